@@ -1,0 +1,31 @@
+"""ament_python build of orientation_planner (colcon and pip both use it)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'orientation_planner'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*_launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='orientation_planner developers',
+    maintainer_email='dev@orientation-planner.invalid',
+    description='Smooth orientation planning with Euler-parameter cubic splines.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'orientation-planner = orientation_planner.cli:main',
+        ],
+    },
+)
