@@ -1,0 +1,1 @@
+"""Smooth pose and orientation planning with Euler-parameter cubic splines."""
