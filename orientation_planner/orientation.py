@@ -1,0 +1,289 @@
+"""Orientation trajectories from Euler parameters (paper section 3).
+
+- ``PointToPoint``: xi(t) = z / |z|, z = xi0 + s(t) (xif - xi0) (eq. 13, 15, 16).
+- ``QuaternionSpline``: a clamped cubic spline per Euler parameter through timed waypoints,
+  then normalised (section 3.2), with given end angular velocities (zero by default).
+- ``PiecewiseSlerp``: spherical linear interpolation (eq. 12) between consecutive waypoints, the
+  reference the paper compares with (omega jumps at the waypoints).
+- ``PiecewiseOrientation``: segments chained on one clock (point-to-point through waypoints,
+  stopping at each, and replanning).
+
+Every class has ``duration`` and ``evaluate(t) -> (q, omega, alpha)`` with q of shape (n, 4)
+wxyz and omega, alpha of shape (n, 3) in the fixed frame (rad/s, rad/s^2): omega = 2 E xi_dot
+(eq. 11) and alpha = 2 E xi_ddot (E(xi_dot) xi_dot = 0). Outside [0, duration] the end
+orientation is held with zero omega and alpha.
+"""
+
+from math import comb
+
+import numpy as np
+
+from . import quaternion as quat
+from .errors import PlanningError
+from .spline import ClampedCubicSpline
+from .timing import check_law, timing_law
+
+#: Smallest raw norm |z(t)| accepted before normalisation. Below it the normalisation divides by
+#: a small number and amplifies omega and alpha (by 1/|z| and 1/|z|^2); at zero it is undefined.
+DEFAULT_MIN_NORM = 0.1
+
+
+def _unit_quaternions(quats, name='orientation'):
+    """Validate (n, 4) near-unit quaternions and return them normalised."""
+    q = np.asarray(quats, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise PlanningError(f'{name}: expected shape (n, 4) wxyz, got {q.shape}')
+    norms = np.linalg.norm(q, axis=1)
+    bad = ~np.isfinite(norms) | (np.abs(norms - 1.0) > quat.UNIT_NORM_TOLERANCE)
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        raise PlanningError(f'waypoint {k}: {name} must be a unit quaternion, got {q[k].tolist()}')
+    return q / norms[:, None]
+
+
+def align_signs(quats):
+    """Flip signs so that consecutive quaternions have dot products >= 0 (the short way)."""
+    q = np.array(quats, dtype=float)
+    flips = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+    q[1:] *= flips[:, None]
+    return q
+
+
+def normalised_derivatives(z, z_dot, z_ddot):
+    """Unit quaternion xi = z / |z| and its first two time derivatives (eq. 15, 16 and on).
+
+    With u = z / v, v = |z|: v' = u.z', u' = (z' - u v') / v and
+    u'' = (z'' - 2 u' v' - u v'') / v with v'' = u'.z' + u.z''. Shapes (n, 4) each.
+    """
+    v = np.linalg.norm(z, axis=-1, keepdims=True)
+    u = z / v
+    v_dot = np.sum(u * z_dot, axis=-1, keepdims=True)
+    u_dot = (z_dot - u * v_dot) / v
+    v_ddot = np.sum(u_dot * z_dot + u * z_ddot, axis=-1, keepdims=True)
+    u_ddot = (z_ddot - 2.0 * u_dot * v_dot - u * v_ddot) / v
+    return u, u_dot, u_ddot
+
+
+def _kinematics(q, q_dot, q_ddot):
+    """(q, omega, alpha) with omega = 2 E(q) q_dot (eq. 11) and alpha = 2 E(q) q_ddot."""
+    return q, quat.omega_from_rate(q, q_dot), quat.omega_from_rate(q, q_ddot)
+
+
+def _hold_outside(t, duration, q, omega, alpha):
+    outside = (t < 0) | (t > duration)
+    omega[outside] = 0.0
+    alpha[outside] = 0.0
+    return q, omega, alpha
+
+
+def _check_duration(duration):
+    if not np.isfinite(duration) or duration <= 0:
+        raise PlanningError(f'duration must be a positive finite number of seconds, got {duration!r}')
+    return float(duration)
+
+
+class PointToPoint:
+    """Rest-to-rest rotation xi(t) = (xi0 + s(t)(xif - xi0)) / |...| (eq. 13 to 16).
+
+    Parameters
+    ----------
+    q0, qf : array_like, shape (4,)
+        Start and final unit quaternions, wxyz.
+    duration : float
+        T > 0, seconds.
+    law : str
+        Timing law s(t) of ``timing.LAWS`` (eq. 14); the paper uses ``cubic``.
+    shortest_path : bool
+        Flip qf so that q0 . qf >= 0; False keeps the signs as given (the long way when negative).
+    min_norm : float
+        Smallest raw norm |z| accepted (PlanningError below it).
+    """
+
+    def __init__(self, q0, qf, duration, law='cubic', shortest_path=True,
+                 min_norm=DEFAULT_MIN_NORM):
+        check_law(law)
+        ends = _unit_quaternions([q0, qf])
+        if shortest_path:
+            ends = align_signs(ends)
+        self.q0, self.qf = ends
+        self.duration = _check_duration(duration)
+        self.law = law
+        delta = self.qf - self.q0
+        # min over s in [0, 1] of |q0 + s delta|, at s* = -q0.delta / |delta|^2 (clipped).
+        dd = float(delta @ delta)
+        s_star = 0.0 if dd == 0 else float(np.clip(-(self.q0 @ delta) / dd, 0.0, 1.0))
+        self.min_raw_norm = float(np.linalg.norm(self.q0 + s_star * delta))
+        if self.min_raw_norm < min_norm:
+            raise PlanningError(
+                f'point-to-point: |xi0 + s (xif - xi0)| falls to {self.min_raw_norm:.3g} '
+                f'(below {min_norm}): the waypoints are (nearly) antipodal with '
+                'shortest_path false; the normalised path is undefined there')
+
+    def evaluate(self, t):
+        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        s = timing_law(t, self.duration, self.law)[:, :, None]
+        delta = self.qf - self.q0
+        q, q_dot, q_ddot = normalised_derivatives(self.q0 + s[0] * delta, s[1] * delta,
+                                                  s[2] * delta)
+        return _hold_outside(t, self.duration, *_kinematics(q, q_dot, q_ddot))
+
+
+class QuaternionSpline:
+    """Orientation through timed waypoints: clamped cubic spline per Euler parameter, normalised.
+
+    Section 3.2 of the paper. The spline of each component passes through the waypoints with end
+    slopes xi_dot = E(xi)^T omega / 2 (eq. 10), so the end angular velocities are
+    ``start_omega`` and ``end_omega`` (zero by default, as in the paper).
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Strictly increasing knot times, seconds, n >= 2; the trajectory clock starts at times[0].
+    quats_wxyz : array_like, shape (n, 4)
+        Unit quaternions at the knots.
+    start_omega, end_omega : array_like, shape (3,), optional
+        Angular velocity (fixed frame, rad/s) at the first and last knot; None means zero.
+    shortest_path : bool
+        Flip waypoint signs so that consecutive dot products are >= 0.
+    min_norm : float
+        Smallest raw spline norm accepted anywhere (PlanningError below it).
+    """
+
+    def __init__(self, times, quats_wxyz, start_omega=None, end_omega=None,
+                 shortest_path=True, min_norm=DEFAULT_MIN_NORM):
+        times = np.asarray(times, dtype=float)
+        quats = _unit_quaternions(quats_wxyz)
+        if times.shape != (len(quats),) or len(quats) < 2:
+            raise PlanningError(f'spline: need n >= 2 times and (n, 4) quaternions, got times '
+                                f'{times.shape} and quaternions {quats.shape}')
+        if shortest_path:
+            quats = align_signs(quats)
+        slopes = [None if w is None else quat.rate_from_omega(q, np.asarray(w, dtype=float))
+                  for q, w in ((quats[0], start_omega), (quats[-1], end_omega))]
+        self.start_time = times[0]
+        self.times = times - times[0]
+        self.duration = float(self.times[-1])
+        self.quats = quats
+        self._spline = ClampedCubicSpline(self.times, quats, *slopes)
+        suspect = _segments_below(self._spline, min_norm)
+        if suspect.size:
+            k = int(suspect[0])
+            found = float(_segment_min_norms(self._spline, suspect[:1])[0])
+            if found < min_norm:
+                raise PlanningError(
+                    f'waypoint {k}: the raw spline norm falls to {found:.3g} (below {min_norm}) '
+                    f'between t = {times[k]:g} s and t = {times[k + 1]:g} s; add waypoints or '
+                    'time between them, or use shortest_path')
+
+    @property
+    def min_raw_norm(self):
+        """Smallest |spline(t)| before normalisation over the whole range (exact per segment)."""
+        segments = np.arange(len(self.times) - 1)
+        return float(_segment_min_norms(self._spline, segments).min())
+
+    def raw(self, t):
+        """The unnormalised component splines and their derivatives, shape (4, n, 4)."""
+        return self._spline.evaluate(t)
+
+    def evaluate(self, t):
+        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        z, z_dot, z_ddot, _ = self._spline.evaluate(t)
+        return _kinematics(*normalised_derivatives(z, z_dot, z_ddot))
+
+
+def _segment_polynomials(spline):
+    """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
+    h = np.diff(spline.times)
+    power = spline._coefficients * (h[:, None, None] ** np.arange(4)[None, :, None])  # (m, 4, 4)
+    squared = np.zeros((len(h), 7))
+    for i in range(4):
+        for j in range(4):
+            squared[:, i + j] += np.sum(power[:, i] * power[:, j], axis=1)
+    return squared
+
+
+# Power basis -> Bernstein basis of degree 6: b_j = sum_{k <= j} C(j, k) / C(6, k) a_k. The
+# Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
+_TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in range(7)]
+                          for j in range(7)])
+
+
+def _segments_below(spline, min_norm):
+    """Indices of segments whose raw norm may fall below min_norm (Bernstein lower bound)."""
+    lower = (_segment_polynomials(spline) @ _TO_BERNSTEIN.T).min(axis=1)
+    return np.flatnonzero(lower < min_norm ** 2)
+
+
+def _segment_min_norms(spline, segments):
+    """Exact minimum of |z(t)| on each listed segment: at an end or a root of d|z|^2/dtau."""
+    squared = _segment_polynomials(spline)[segments]
+    minima = np.empty(len(segments))
+    for i, coefficients in enumerate(squared):
+        poly = np.polynomial.Polynomial(coefficients)
+        roots = poly.deriv().roots()
+        taus = np.concatenate([[0.0, 1.0], roots.real[(np.abs(roots.imag) < 1e-9)
+                                                      & (roots.real > 0) & (roots.real < 1)]])
+        minima[i] = np.sqrt(max(poly(taus).min(), 0.0))
+    return minima
+
+
+class PiecewiseSlerp:
+    """Spherical linear interpolation (eq. 12) between consecutive timed waypoints.
+
+    On [t_k, t_k+1]: xi(t) = exp(u log(xi_k+1 xi_k^*)) xi_k with u = (t - t_k) / h_k, so omega is
+    constant on each segment (the rotation vector of xi_k+1 xi_k^* over h_k) and jumps at the
+    waypoints; alpha is zero inside the segments. The paper's reference method.
+    """
+
+    def __init__(self, times, quats_wxyz, shortest_path=True):
+        times = np.asarray(times, dtype=float)
+        quats = _unit_quaternions(quats_wxyz)
+        if times.shape != (len(quats),) or len(quats) < 2 or not np.all(np.diff(times) > 0):
+            raise PlanningError(f'slerp: need n >= 2 increasing times and (n, 4) quaternions, '
+                                f'got times {times.tolist()} and quaternions {quats.shape}')
+        if shortest_path:
+            quats = align_signs(quats)
+        self.times = times - times[0]
+        self.duration = float(self.times[-1])
+        self.quats = quats
+        relative = quat.multiply(quats[1:], quat.conjugate(quats[:-1]))
+        self._half_rotvecs = quat.log(relative)                      # (n-1, 3)
+        self._omegas = 2.0 * self._half_rotvecs / np.diff(self.times)[:, None]
+
+    def evaluate(self, t):
+        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        clamped = np.clip(t, 0.0, self.duration)
+        k = np.clip(np.searchsorted(self.times, clamped, side='right') - 1, 0, len(self.times) - 2)
+        u = (clamped - self.times[k]) / (self.times[k + 1] - self.times[k])
+        q = quat.multiply(quat.exp(u[:, None] * self._half_rotvecs[k]), self.quats[k])
+        return _hold_outside(t, self.duration, q, self._omegas[k].copy(), np.zeros((len(t), 3)))
+
+
+class PiecewiseOrientation:
+    """Orientation segments played one after another on one clock.
+
+    ``segments`` are objects with ``duration`` and ``evaluate(t)`` (any class of this module);
+    segment k runs over [sum of the durations before it, + its duration]. Used for
+    point-to-point motion through waypoints (stopping at each) and to join a replanning start
+    segment to the rest of a plan.
+    """
+
+    def __init__(self, segments):
+        if not segments:
+            raise PlanningError('piecewise orientation: no segments')
+        self.segments = list(segments)
+        self.offsets = np.concatenate([[0.0], np.cumsum([s.duration for s in self.segments])])
+        self.duration = float(self.offsets[-1])
+
+    def evaluate(self, t):
+        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.offsets, t, side='right') - 1, 0, len(self.segments) - 1)
+        q, omega, alpha = np.empty((len(t), 4)), np.empty((len(t), 3)), np.empty((len(t), 3))
+        for i in np.unique(k):
+            mask = k == i
+            q[mask], omega[mask], alpha[mask] = self.segments[i].evaluate(t[mask] - self.offsets[i])
+        return _hold_outside(t, self.duration, q, omega, alpha)
