@@ -5,8 +5,6 @@
   then normalised (section 3.2), with given end angular velocities (zero by default).
 - ``PiecewiseSlerp``: spherical linear interpolation (eq. 12) between consecutive waypoints, the
   reference the paper compares with (omega jumps at the waypoints).
-- ``PiecewiseOrientation``: segments chained on one clock (point-to-point through waypoints,
-  stopping at each, and replanning).
 
 Every class has ``duration`` and ``evaluate(t) -> (q, omega, alpha)`` with q of shape (n, 4)
 wxyz and omega, alpha of shape (n, 3) in the fixed frame (rad/s, rad/s^2): omega = 2 E xi_dot
@@ -261,29 +259,3 @@ class PiecewiseSlerp:
         q = quat.multiply(quat.exp(u[:, None] * self._half_rotvecs[k]), self.quats[k])
         return _hold_outside(t, self.duration, q, self._omegas[k].copy(), np.zeros((len(t), 3)))
 
-
-class PiecewiseOrientation:
-    """Orientation segments played one after another on one clock.
-
-    ``segments`` are objects with ``duration`` and ``evaluate(t)`` (any class of this module);
-    segment k runs over [sum of the durations before it, + its duration]. Used for
-    point-to-point motion through waypoints (stopping at each) and to join a replanning start
-    segment to the rest of a plan.
-    """
-
-    def __init__(self, segments):
-        if not segments:
-            raise PlanningError('piecewise orientation: no segments')
-        self.segments = list(segments)
-        self.offsets = np.concatenate([[0.0], np.cumsum([s.duration for s in self.segments])])
-        self.duration = float(self.offsets[-1])
-
-    def evaluate(self, t):
-        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        k = np.clip(np.searchsorted(self.offsets, t, side='right') - 1, 0, len(self.segments) - 1)
-        q, omega, alpha = np.empty((len(t), 4)), np.empty((len(t), 3)), np.empty((len(t), 3))
-        for i in np.unique(k):
-            mask = k == i
-            q[mask], omega[mask], alpha[mask] = self.segments[i].evaluate(t[mask] - self.offsets[i])
-        return _hold_outside(t, self.duration, q, omega, alpha)

@@ -1,0 +1,37 @@
+"""Segments played one after another on one clock (orientation or position alike)."""
+
+import numpy as np
+
+from .errors import PlanningError
+
+
+class Chain:
+    """Concatenate segments, each with ``duration`` and ``evaluate(t) -> tuple of (n, d) arrays``.
+
+    Segment k runs over [offset_k, offset_k + duration_k], offset_k the sum of the durations
+    before it, and is evaluated on its own clock t - offset_k. Every segment holds its end values
+    (with zero derivatives) outside its range, so the chain does too. Used for point-to-point
+    motion through waypoints (stopping at each) and to join a replanning start segment to a plan.
+    """
+
+    def __init__(self, segments):
+        if not segments:
+            raise PlanningError('chain: no segments')
+        self.segments = list(segments)
+        self.offsets = np.concatenate([[0.0], np.cumsum([s.duration for s in self.segments])])
+        self.duration = float(self.offsets[-1])
+
+    def evaluate(self, t):
+        """Evaluate the segment that owns each time t (s); returns what the segments return."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        owner = np.clip(np.searchsorted(self.offsets, t, side='right') - 1,
+                        0, len(self.segments) - 1)
+        outputs = None
+        for k in np.unique(owner):
+            mask = owner == k
+            values = self.segments[k].evaluate(t[mask] - self.offsets[k])
+            if outputs is None:
+                outputs = tuple(np.empty((len(t),) + v.shape[1:]) for v in values)
+            for out, v in zip(outputs, values):
+                out[mask] = v
+        return outputs

@@ -1,0 +1,378 @@
+"""
+Position paths: the translational half of a pose trajectory.
+
+Every path has a ``duration`` in seconds and ``evaluate(t) -> (p, v, a)``, each of shape (n, 3),
+in m, m/s and m/s^2, with t in seconds from the path start. Before t = 0 the path holds its start
+and after ``duration`` its end, with zero velocity and acceleration there.
+
+- LinePath: straight line between two points with a timing law (the paper's Fig. 4).
+- PiecewiseLinePath: straight lines through timed waypoints, stopping at each one.
+- ArcPath: circular arc between two points, around a center or through a via point (Fig. 5).
+- HelixPath: helix around the z axis (the paper's second simulation).
+- SplinePath: clamped cubic spline through timed waypoints, per axis.
+- HoldPath: a constant position.
+"""
+
+import numpy as np
+
+from .errors import PlanningError
+from .spline import ClampedCubicSpline
+from .timing import check_law, timing_law
+
+
+def _format(values):
+    """Numbers as a short list, e.g. [nan, 0, 0.5], for error messages."""
+    return '[' + ', '.join(f'{x:g}' for x in np.ravel(values)) + ']'
+
+
+def _vector(value, field):
+    """``value`` as a finite ndarray of shape (3,); PlanningError naming ``field`` otherwise."""
+    try:
+        out = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PlanningError(f'{field}: must be 3 numbers, got {value!r}') from None
+    if out.shape != (3,):
+        raise PlanningError(f'{field}: must be 3 numbers, got shape {out.shape}: {value!r}')
+    if not np.all(np.isfinite(out)):
+        raise PlanningError(f'{field}: must be finite, got {_format(out)}')
+    return out
+
+
+def _number(value, field, positive=False):
+    """``value`` as a finite float (> 0 if ``positive``); PlanningError naming ``field``."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise PlanningError(f'{field}: must be a number, got {value!r}') from None
+    if not np.isfinite(out) or (positive and out <= 0):
+        kind = 'a positive finite number' if positive else 'finite'
+        raise PlanningError(f'{field}: must be {kind}, got {out!r}')
+    return out
+
+
+def _waypoints(times, points):
+    """Validate knot times (n,), seconds, and positions (n, 3), m; return both as float arrays."""
+    try:
+        times = np.asarray(times, dtype=float)
+        points = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):
+        raise PlanningError('waypoints: times and positions must be numbers') from None
+    if times.ndim != 1 or len(times) < 2 or points.shape != (len(times), 3):
+        raise PlanningError(f'waypoints: need n >= 2 times of shape (n,) and positions of shape '
+                            f'(n, 3), got times {times.shape} and positions {points.shape}')
+    bad_time, bad_point = ~np.isfinite(times), ~np.all(np.isfinite(points), axis=1)
+    if np.any(bad_time | bad_point):
+        k = int(np.argmax(bad_time | bad_point))
+        if bad_time[k]:
+            raise PlanningError(f'waypoint {k}: t must be finite, got {float(times[k])!r}')
+        raise PlanningError(f'waypoint {k}: position must be finite, got {_format(points[k])}')
+    if times[0] < 0:
+        raise PlanningError(f'waypoint 0: t must be >= 0 (seconds from the path start), '
+                            f'got {float(times[0])!r}')
+    steps = np.diff(times)
+    if not np.all(steps > 0):
+        k = int(np.argmax(steps <= 0)) + 1
+        raise PlanningError(f'waypoint {k}: t must increase, got {float(times[k])!r} after '
+                            f'{float(times[k - 1])!r}')
+    return times, points
+
+
+def _lerp(a, b, s):
+    """(1 - s) a + s b, exact at s = 0 and s = 1; a, b (n, 3), s (n,)."""
+    s = s[:, None]
+    return (1.0 - s) * a + s * b
+
+
+class _Path:
+    """
+    Base class: holds the ends outside [start, duration] and calls ``_evaluate`` inside.
+
+    Subclasses set ``duration`` and implement ``_evaluate(t)`` for t of shape (n,) inside the
+    active interval. ``_start`` is 0 except for waypoint paths, which begin at their first knot.
+    """
+
+    _start = 0.0
+
+    def evaluate(self, t):
+        """
+        Position, velocity and acceleration at times ``t``.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (n,)
+            Seconds from the path start.
+
+        Returns
+        -------
+        p, v, a : ndarray, shape (n, 3)
+            m, m/s, m/s^2 (n = 1 for scalar t). Before the start the start position is held
+            and after ``duration`` the end position, with zero v and a.
+
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if t.ndim != 1:
+            raise PlanningError(f't: must be a float or of shape (n,), got shape {t.shape}')
+        p, v, a = self._evaluate(np.clip(t, self._start, self.duration))
+        outside = (t < self._start) | (t > self.duration)
+        v[outside] = 0.0
+        a[outside] = 0.0
+        return p, v, a
+
+    def _evaluate(self, t):
+        raise NotImplementedError
+
+
+class LinePath(_Path):
+    """
+    Straight line p(t) = r0 + s(t) (r1 - r0) with a timing law (the paper's Fig. 4).
+
+    Parameters
+    ----------
+    start, end : array_like, shape (3,)
+        r0 and r1, m.
+    duration : float
+        Seconds, > 0.
+    law : str
+        Timing law, one of ``timing.LAWS``.
+
+    """
+
+    def __init__(self, start, end, duration, law='cubic'):
+        """Validate the end points, duration and law."""
+        check_law(law)
+        self.start = _vector(start, 'start')
+        self.end = _vector(end, 'end')
+        self.duration = _number(duration, 'duration', positive=True)
+        self.law = law
+
+    def _evaluate(self, t):
+        s, ds, dds = timing_law(t, self.duration, self.law)[:3]
+        d = self.end - self.start
+        return _lerp(self.start, self.end, s), ds[:, None] * d, dds[:, None] * d
+
+
+class PiecewiseLinePath(_Path):
+    """
+    Straight lines between consecutive timed waypoints, stopping at each one.
+
+    Segment k runs from ``points[k]`` to ``points[k + 1]`` over [times[k], times[k + 1]] with the
+    timing law over that interval, so v = 0 at every waypoint. At a knot, a is the value of the
+    segment that starts there (it jumps for laws with s''(0) != 0, such as the cubic).
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Knot times, n >= 2, strictly increasing, seconds on the path clock (usually
+        times[0] = 0). ``duration`` is times[-1]; for 0 <= t < times[0] the first point is held.
+    points : array_like, shape (n, 3)
+        Waypoint positions, m.
+    law : str
+        Timing law, one of ``timing.LAWS``.
+
+    """
+
+    def __init__(self, times, points, law='cubic'):
+        """Validate the waypoints and the law."""
+        check_law(law)
+        self.times, self.points = _waypoints(times, points)
+        self.duration = float(self.times[-1])
+        self._start = float(self.times[0])
+        self.law = law
+
+    def _evaluate(self, t):
+        k = np.clip(np.searchsorted(self.times, t, side='right') - 1, 0, len(self.times) - 2)
+        h = self.times[k + 1] - self.times[k]
+        s, ds, dds = timing_law((t - self.times[k]) / h, 1.0, self.law)[:3]
+        a, b = self.points[k], self.points[k + 1]
+        return _lerp(a, b, s), (ds / h)[:, None] * (b - a), (dds / h ** 2)[:, None] * (b - a)
+
+
+class ArcPath(_Path):
+    """
+    Circular arc from ``start`` to ``end`` with a timing law (the paper's Fig. 5).
+
+    The arc angle is phi(t) = s(t) Phi. Give exactly one of ``center`` (the shorter arc around
+    it) or ``via`` (the circle through start, via, end, traversed in that order; it may be more
+    than half a circle).
+
+    Parameters
+    ----------
+    start, end : array_like, shape (3,)
+        Arc end points, m.
+    duration : float
+        Seconds, > 0.
+    law : str
+        Timing law, one of ``timing.LAWS``.
+    center : array_like, shape (3,), optional
+        Arc center, m; |start - center| and |end - center| must agree to 1e-6 relative.
+    via : array_like, shape (3,), optional
+        A third point on the arc, m, not collinear with start and end.
+
+    Attributes
+    ----------
+    center : ndarray, shape (3,)
+        m.
+    radius : float
+        |start - center|, m.
+    normal : ndarray, shape (3,)
+        Unit axis; the arc turns positively (right-handed) about it.
+    angle : float
+        Phi, the swept angle, rad, in (0, 2 pi).
+
+    """
+
+    def __init__(self, start, end, duration, law='cubic', center=None, via=None):
+        """Validate the inputs and find the circle: center, radius, plane and swept angle."""
+        check_law(law)
+        self.start = _vector(start, 'start')
+        self.end = _vector(end, 'end')
+        self.duration = _number(duration, 'duration', positive=True)
+        self.law = law
+        if (center is None) == (via is None):
+            raise PlanningError('arc: give exactly one of center and via, got '
+                                f'center={center!r}, via={via!r}')
+        if center is not None:
+            self.center = _vector(center, 'center')
+            u, w = self.start - self.center, self.end - self.center
+            r0, r1 = float(np.linalg.norm(u)), float(np.linalg.norm(w))
+            if r0 == 0 or r1 == 0:
+                raise PlanningError(f'center: must differ from start and end, got '
+                                    f'{_format(self.center)}')
+            if abs(r0 - r1) > 1e-6 * max(r0, r1):
+                raise PlanningError(f'center: |start - center| = {r0!r} and |end - center| = '
+                                    f'{r1!r} differ; the ends must be on one circle')
+            normal = np.cross(u, w)
+            if np.linalg.norm(normal) <= 1e-9 * r0 * r1:
+                raise PlanningError(f'center: start, center and end are collinear (center '
+                                    f'{_format(self.center)}): the arc is ambiguous, give via '
+                                    'instead')
+        else:
+            via = _vector(via, 'via')
+            chord, side = via - self.start, self.end - self.start
+            normal = np.cross(chord, side)
+            n2 = normal @ normal
+            if n2 <= (1e-9 * np.linalg.norm(chord) * np.linalg.norm(side)) ** 2:
+                raise PlanningError(f'via: start, via {_format(via)} and end are collinear; '
+                                    'no circle passes through them')
+            # Circumcenter of the triangle (start, via, end).
+            self.center = self.start + np.cross(
+                (chord @ chord) * side - (side @ side) * chord, normal) / (2.0 * n2)
+            u, w = self.start - self.center, self.end - self.center
+            r0, r1 = np.linalg.norm(u), np.linalg.norm(w)
+        self.normal = normal / np.linalg.norm(normal)
+        self.radius = float(r0)
+        self._radius_change = float(r1 - r0)   # rounding only; keeps p(T) = end exactly
+        self._e1 = u / r0
+        self._e2 = np.cross(self.normal, self._e1)
+        self.angle = float(np.arctan2(w @ self._e2, w @ self._e1) % (2.0 * np.pi))
+
+    def _evaluate(self, t):
+        s, ds, dds = timing_law(t, self.duration, self.law)[:3]
+        phi = s * self.angle
+        radial = np.cos(phi)[:, None] * self._e1 + np.sin(phi)[:, None] * self._e2
+        tangent = np.cross(self.normal, radial)
+        r = (self.radius + s * self._radius_change)[:, None]
+        # q(s) = r(s) radial(phi(s)); derivatives with respect to s, then the chain rule.
+        q1 = self._radius_change * radial + r * self.angle * tangent
+        q2 = 2.0 * self._radius_change * self.angle * tangent - r * self.angle ** 2 * radial
+        p = self.center + r * radial
+        return p, ds[:, None] * q1, dds[:, None] * q1 + (ds ** 2)[:, None] * q2
+
+
+class HelixPath(_Path):
+    """
+    Helix r(t) = c + [R cos(w t + phase), R sin(w t + phase), v t] (the paper's 2nd example).
+
+    Parameters
+    ----------
+    center : array_like, shape (3,)
+        c, m: the point on the axis at t = 0.
+    radius : float
+        R >= 0, m.
+    angular_rate : float
+        w, rad/s (negative turns clockwise about z).
+    climb_rate : float
+        v, m/s along z.
+    duration : float
+        Seconds, > 0. The helix does not stop at its ends: v jumps to zero outside [0, T].
+    phase : float
+        rad.
+
+    """
+
+    def __init__(self, center, radius, angular_rate, climb_rate, duration, phase=0.0):
+        """Validate the helix parameters."""
+        self.center = _vector(center, 'center')
+        self.radius = _number(radius, 'radius')
+        if self.radius < 0:
+            raise PlanningError(f'radius: must be >= 0, got {self.radius!r}')
+        self.angular_rate = _number(angular_rate, 'angular_rate')
+        self.climb_rate = _number(climb_rate, 'climb_rate')
+        self.duration = _number(duration, 'duration', positive=True)
+        self.phase = _number(phase, 'phase')
+
+    def _evaluate(self, t):
+        w, r = self.angular_rate, self.radius
+        theta = w * t + self.phase
+        c, s, zero = np.cos(theta), np.sin(theta), np.zeros_like(t)
+        p = self.center + np.stack([r * c, r * s, self.climb_rate * t], axis=1)
+        v = np.stack([-r * w * s, r * w * c, np.full_like(t, self.climb_rate)], axis=1)
+        a = np.stack([-r * w ** 2 * c, -r * w ** 2 * s, zero], axis=1)
+        return p, v, a
+
+
+class SplinePath(_Path):
+    """
+    Clamped cubic spline through timed waypoint positions, one per axis (C2).
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Knot times, n >= 2, strictly increasing, seconds on the path clock (usually
+        times[0] = 0). ``duration`` is times[-1]; for 0 <= t < times[0] the first point is held.
+    points : array_like, shape (n, 3)
+        Waypoint positions, m.
+    start_velocity, end_velocity : array_like, shape (3,), optional
+        Velocity at the first and last knot, m/s; None means zero. A nonzero start velocity
+        continues a moving state when replanning.
+
+    """
+
+    def __init__(self, times, points, start_velocity=None, end_velocity=None):
+        """Validate the waypoints and end velocities and solve for the spline."""
+        self.times, self.points = _waypoints(times, points)
+        self.start_velocity = (np.zeros(3) if start_velocity is None
+                               else _vector(start_velocity, 'start_velocity'))
+        self.end_velocity = (np.zeros(3) if end_velocity is None
+                             else _vector(end_velocity, 'end_velocity'))
+        self.duration = float(self.times[-1])
+        self._start = float(self.times[0])
+        self._spline = ClampedCubicSpline(self.times, self.points, self.start_velocity,
+                                          self.end_velocity)
+
+    def _evaluate(self, t):
+        p, v, a = self._spline.evaluate(t)[:3]
+        return p, v, a
+
+
+class HoldPath(_Path):
+    """
+    A constant position.
+
+    Parameters
+    ----------
+    point : array_like, shape (3,)
+        m.
+    duration : float
+        Seconds, > 0.
+
+    """
+
+    def __init__(self, point, duration):
+        """Validate the point and duration."""
+        self.point = _vector(point, 'point')
+        self.duration = _number(duration, 'duration', positive=True)
+
+    def _evaluate(self, t):
+        zero = np.zeros((len(t), 3))
+        return np.broadcast_to(self.point, (len(t), 3)).copy(), zero, zero.copy()

@@ -1,0 +1,166 @@
+"""Pose trajectories: a position path and an orientation on one clock.
+
+``PoseTrajectory.sample(times)`` evaluates both in one vectorised pass. Optional limits on
+|omega|, |alpha|, |v| and |a| are met by uniform time scaling: with t' = k t, velocities scale by
+1/k and accelerations by 1/k^2, so the smallest k >= 1 that meets every limit is applied and
+reported as ``time_scale``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import PlanningError
+
+#: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
+PEAK_SAMPLE_RATE = 1000.0
+PEAK_MIN_SAMPLES = 2001
+#: Relative margin added to the time-scaling factor for peaks that fall between samples.
+SCALING_MARGIN = 1e-3
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Largest magnitudes allowed (0 = no limit): rad/s, rad/s^2, m/s, m/s^2."""
+
+    max_angular_velocity: float = 0.0
+    max_angular_acceleration: float = 0.0
+    max_linear_velocity: float = 0.0
+    max_linear_acceleration: float = 0.0
+
+    def __post_init__(self):
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value >= 0):
+                raise PlanningError(f'limits.{name}: must be >= 0 (0 = no limit), got {value!r}')
+
+    @property
+    def active(self):
+        """True if any limit is set."""
+        return any(value > 0 for value in vars(self).values())
+
+    def time_scale(self, peaks):
+        """The smallest factor k >= 1 that brings ``peaks`` (a Peaks) within the limits."""
+        k = 1.0
+        for limit, peak, power in ((self.max_angular_velocity, peaks.angular_velocity, 1),
+                                   (self.max_angular_acceleration, peaks.angular_acceleration, 2),
+                                   (self.max_linear_velocity, peaks.linear_velocity, 1),
+                                   (self.max_linear_acceleration, peaks.linear_acceleration, 2)):
+            if limit > 0 and peak > limit:
+                k = max(k, (peak / limit) ** (1.0 / power))
+        return k if k == 1.0 else k * (1.0 + SCALING_MARGIN)
+
+
+@dataclass(frozen=True)
+class Peaks:
+    """Largest magnitudes over a trajectory: rad/s, rad/s^2, m/s, m/s^2, and where (s)."""
+
+    angular_velocity: float
+    angular_acceleration: float
+    linear_velocity: float
+    linear_acceleration: float
+    angular_velocity_time: float
+
+
+@dataclass(frozen=True)
+class StartState:
+    """A commanded state to start a new plan from: position (3,) m, velocity (3,) m/s,
+    orientation (4,) wxyz, omega (3,) rad/s in the fixed frame."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    orientation: np.ndarray
+    omega: np.ndarray
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """Samples at times t (n,) s: p, v, a (n, 3); q (n, 4) wxyz; omega, alpha (n, 3) fixed frame."""
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    q: np.ndarray
+    omega: np.ndarray
+    alpha: np.ndarray
+
+    def __len__(self):
+        """Number of samples n."""
+        return len(self.t)
+
+    def state(self, i):
+        """The StartState of sample i (for replanning from it)."""
+        return StartState(self.p[i].copy(), self.v[i].copy(), self.q[i].copy(),
+                          self.omega[i].copy())
+
+
+class PoseTrajectory:
+    """Position and orientation on one clock, optionally slowed down to meet ``limits``.
+
+    Parameters
+    ----------
+    position, orientation
+        A path of ``position`` and an orientation of ``orientation``: objects with ``duration``
+        and ``evaluate(t)`` returning (p, v, a) and (q, omega, alpha). The shorter one holds its
+        end until the longer one finishes.
+    limits : Limits, optional
+        Met by uniform time scaling.
+    knot_times : array_like, shape (n,), optional
+        The waypoint times on the unscaled clock, for reports.
+    """
+
+    def __init__(self, position, orientation, limits=None, knot_times=None):
+        self.position = position
+        self.orientation = orientation
+        self.nominal_duration = max(position.duration, orientation.duration)
+        self.duration = self.nominal_duration
+        self.time_scale = 1.0
+        self._peaks = None
+        self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
+        if limits is not None and limits.active:
+            self.time_scale = limits.time_scale(self.peaks)
+            self.duration = self.nominal_duration * self.time_scale
+            self._peaks = None
+
+    @property
+    def knot_times(self):
+        """Waypoint times on this trajectory's (scaled) clock, s; None if not given."""
+        return None if self._knot_times is None else self._knot_times * self.time_scale
+
+    def sample(self, times):
+        """Sample the trajectory at ``times`` (s from the start, float or (n,)) -> TrajectorySample.
+
+        Before 0 the start pose and after ``duration`` the end pose are held, at rest.
+        """
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        k = self.time_scale
+        nominal = t / k
+        p, v, a = self.position.evaluate(nominal)
+        q, omega, alpha = self.orientation.evaluate(nominal)
+        if k != 1.0:
+            v, a, omega, alpha = v / k, a / k ** 2, omega / k, alpha / k ** 2
+        return TrajectorySample(t, p, v, a, q, omega, alpha)
+
+    def sample_uniform(self, rate_hz):
+        """Samples every 1 / rate_hz s from 0 to the end (the end included) -> TrajectorySample."""
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise PlanningError(f'rate: must be a positive number of Hz, got {rate_hz!r}')
+        count = int(np.floor(self.duration * rate_hz + 1e-9)) + 1
+        times = np.arange(count) / rate_hz
+        if times[-1] < self.duration - 1e-12:
+            times = np.append(times, self.duration)
+        return self.sample(times)
+
+    @property
+    def peaks(self):
+        """Peaks of |omega|, |alpha|, |v|, |a| from samples at PEAK_SAMPLE_RATE (computed once)."""
+        if self._peaks is None:
+            count = max(PEAK_MIN_SAMPLES, int(self.duration * PEAK_SAMPLE_RATE) + 1)
+            s = self.sample(np.linspace(0.0, self.duration, count))
+            speed = np.linalg.norm(s.omega, axis=1)
+            self._peaks = Peaks(float(speed.max()),
+                                float(np.linalg.norm(s.alpha, axis=1).max()),
+                                float(np.linalg.norm(s.v, axis=1).max()),
+                                float(np.linalg.norm(s.a, axis=1).max()),
+                                float(s.t[np.argmax(speed)]))
+        return self._peaks

@@ -1,0 +1,362 @@
+"""Waypoint files and requests: parse, validate, build a PoseTrajectory.
+
+A request is timed orientations (and positions) plus the planning options. Files are YAML in the
+format of the README; the node builds requests from PoseArray and Path messages. Every rejection
+is a PlanningError whose message names the waypoint index, the field and the value.
+"""
+
+from dataclasses import dataclass, field, replace
+import math
+
+import numpy as np
+import yaml
+
+from . import quaternion as quat
+from .chain import Chain
+from .errors import PlanningError
+from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
+from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
+from .timing import check_law
+from .trajectory import Limits, PoseTrajectory
+
+ORIENTATION_METHODS = ('spline', 'point_to_point', 'slerp')
+POSITION_PATHS = ('spline', 'line', 'arc', 'helix', 'hold')
+ORIENTATION_FORMS = ('wxyz', 'xyzw', 'matrix', 'rpy', 'euler_zxz')
+#: Norm deviation from 1 below which a quaternion is taken as unit without a warning.
+SILENT_NORM_DEVIATION = 1e-6
+#: Largest deviation of a given rotation matrix from orthonormal (4-digit matrices as the paper's).
+MATRIX_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class HelixOptions:
+    """r(t) = center + [R cos(w t + phase), R sin(w t + phase), v t] (the paper's section 4)."""
+
+    center: tuple = (0.0, 0.0, 0.0)
+    radius: float = 0.5
+    angular_rate: float = math.pi
+    climb_rate: float = 0.2
+    phase: float = 0.0
+
+
+@dataclass(frozen=True)
+class ArcOptions:
+    """An arc from the first to the last waypoint position, around ``center`` or via ``via``."""
+
+    center: tuple = None
+    via: tuple = None
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """How to plan: orientation method, timing law, sign choice, position path, limits."""
+
+    orientation_method: str = 'spline'
+    timing_law: str = 'cubic'
+    shortest_path: bool = True
+    position_path: str = 'spline'
+    helix: HelixOptions = field(default_factory=HelixOptions)
+    arc: ArcOptions = field(default_factory=ArcOptions)
+    limits: Limits = field(default_factory=Limits)
+
+    def __post_init__(self):
+        _choice('orientation.method', self.orientation_method, ORIENTATION_METHODS)
+        _choice('position.path', self.position_path, POSITION_PATHS)
+        check_law(self.timing_law)
+
+
+@dataclass(frozen=True)
+class WaypointRequest:
+    """Timed waypoints: times (n,) s, orientations (n, 4) wxyz, positions (n, 3) m or None.
+
+    ``warnings`` lists what validation repaired (e.g. quaternions normalised).
+    """
+
+    times: np.ndarray
+    orientations: np.ndarray
+    positions: np.ndarray = None
+    frame_id: str = 'world'
+    options: PlanOptions = field(default_factory=PlanOptions)
+    warnings: tuple = ()
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {value!r}')
+
+
+def _format(values):
+    return '[' + ', '.join(f'{x:g}' for x in np.ravel(values)) + ']'
+
+
+def validate_request(request, max_waypoints=None):
+    """Check a request and return it with unit quaternions and float arrays.
+
+    Rejects (PlanningError): fewer than 2 waypoints, more than ``max_waypoints``, non-finite or
+    non-increasing times, non-finite or zero quaternions, norms further than
+    quaternion.UNIT_NORM_TOLERANCE from 1, non-finite positions. Normalises quaternions whose norm
+    is off by more than SILENT_NORM_DEVIATION and says so in ``warnings``.
+    """
+    times = np.asarray(request.times, dtype=float)
+    quats = np.asarray(request.orientations, dtype=float)
+    n = len(times)
+    if times.ndim != 1 or quats.shape != (n, 4):
+        raise PlanningError(f'waypoints: need times (n,) and orientations (n, 4), got '
+                            f'{times.shape} and {quats.shape}')
+    if n < 2:
+        raise PlanningError(f'waypoints: need at least 2 waypoints with orientations, got {n}')
+    if max_waypoints is not None and n > max_waypoints:
+        raise PlanningError(f'waypoints: {n} waypoints exceed max_waypoints = {max_waypoints}')
+    for k in range(n):
+        if not np.isfinite(times[k]):
+            raise PlanningError(f'waypoint {k}: t must be finite, got {times[k]!r}')
+        if k and times[k] <= times[k - 1]:
+            raise PlanningError(f'waypoint {k}: t must increase, got {times[k]:g} after '
+                                f'{times[k - 1]:g}')
+    norms = np.linalg.norm(quats, axis=1)
+    warnings = list(request.warnings)
+    for k in range(n):
+        if not np.all(np.isfinite(quats[k])):
+            raise PlanningError(f'waypoint {k}: orientation must be finite, got {_format(quats[k])}')
+        if norms[k] == 0:
+            raise PlanningError(f'waypoint {k}: orientation is the zero quaternion')
+        deviation = abs(norms[k] - 1.0)
+        if deviation > quat.UNIT_NORM_TOLERANCE:
+            raise PlanningError(f'waypoint {k}: orientation norm {norms[k]:.6g} is not 1 (wxyz '
+                                f'{_format(quats[k])}); give a unit quaternion')
+        if deviation > SILENT_NORM_DEVIATION:
+            warnings.append(f'waypoint {k}: orientation norm {norms[k]:.6g} normalised to 1')
+    positions = request.positions
+    if positions is not None:
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (n, 3):
+            raise PlanningError(f'waypoints: positions must have shape ({n}, 3), got '
+                                f'{positions.shape}')
+        bad = ~np.all(np.isfinite(positions), axis=1)
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            raise PlanningError(f'waypoint {k}: position must be finite, got {_format(positions[k])}')
+    return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
+                   warnings=tuple(warnings))
+
+
+# --- files -----------------------------------------------------------------------------------
+
+_TOP_KEYS = {'frame_id', 'orientation', 'position', 'limits', 'waypoints'}
+_WAYPOINT_KEYS = {'t', 'position', 'orientation'}
+
+
+def _mapping(value, where, allowed):
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise PlanningError(f'{where}: must be a mapping, got {type(value).__name__} {value!r}')
+    unknown = [k for k in value if k not in allowed]
+    if unknown:
+        raise PlanningError(f'{where}: unknown key {unknown[0]!r}; expected one of '
+                            f'{", ".join(sorted(allowed))}')
+    return value
+
+
+def _numbers(value, where, shape):
+    try:
+        out = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PlanningError(f'{where}: must be numbers of shape {shape}, got {value!r}') from None
+    if out.shape != shape:
+        raise PlanningError(f'{where}: must have shape {shape}, got {value!r}')
+    if not np.all(np.isfinite(out)):
+        raise PlanningError(f'{where}: must be finite, got {_format(out)}')
+    return out
+
+
+def _number(value, where):
+    if isinstance(value, bool):
+        raise PlanningError(f'{where}: must be a number, got {value!r}')
+    return float(_numbers(value, where, ()))
+
+
+def _flag(value, where):
+    if not isinstance(value, bool):
+        raise PlanningError(f'{where}: must be true or false, got {value!r}')
+    return value
+
+
+def _waypoint_orientation(spec, where):
+    """One orientation given as exactly one of ORIENTATION_FORMS -> wxyz (4,), maybe not unit."""
+    spec = _mapping(spec, where, set(ORIENTATION_FORMS))
+    if len(spec) != 1:
+        raise PlanningError(f'{where}: give exactly one of {", ".join(ORIENTATION_FORMS)}, got '
+                            f'{sorted(spec) or "none"}')
+    (form, value), = spec.items()
+    where = f'{where}.{form}'
+    if form == 'wxyz':
+        return _numbers(value, where, (4,))
+    if form == 'xyzw':
+        return quat.from_xyzw(_numbers(value, where, (4,)))
+    if form == 'matrix':
+        matrix = _numbers(value, where, (3, 3))
+        error = np.abs(matrix @ matrix.T - np.eye(3)).max()
+        if error > MATRIX_TOLERANCE or np.linalg.det(matrix) < 0:
+            raise PlanningError(f'{where}: not a rotation matrix (|R R^T - I| = {error:.3g}, '
+                                f'det = {np.linalg.det(matrix):.3g})')
+        return quat.from_matrix(matrix)
+    if form == 'rpy':
+        return quat.from_rpy(_numbers(value, where, (3,)))
+    return quat.from_euler_zxz(_numbers(value, where, (3,)))
+
+
+def _options(document):
+    orientation = _mapping(document.get('orientation'), 'orientation',
+                           {'method', 'timing_law', 'shortest_path'})
+    position = _mapping(document.get('position'), 'position', {'path', 'helix', 'arc'})
+    helix = _mapping(position.get('helix'), 'position.helix',
+                     {'center', 'radius', 'angular_rate', 'climb_rate', 'phase'})
+    arc = _mapping(position.get('arc'), 'position.arc', {'center', 'via'})
+    limits = _mapping(document.get('limits'), 'limits', set(Limits.__dataclass_fields__))
+    defaults = PlanOptions()
+    helix_options = HelixOptions(**{
+        key: (tuple(_numbers(value, f'position.helix.{key}', (3,))) if key == 'center'
+              else _number(value, f'position.helix.{key}')) for key, value in helix.items()})
+    arc_options = ArcOptions(**{key: tuple(_numbers(value, f'position.arc.{key}', (3,)))
+                                for key, value in arc.items()})
+    return PlanOptions(
+        orientation_method=orientation.get('method', defaults.orientation_method),
+        timing_law=orientation.get('timing_law', defaults.timing_law),
+        shortest_path=_flag(orientation.get('shortest_path', defaults.shortest_path),
+                            'orientation.shortest_path'),
+        position_path=position.get('path', defaults.position_path),
+        helix=helix_options, arc=arc_options,
+        limits=Limits(**{key: _number(value, f'limits.{key}') for key, value in limits.items()}))
+
+
+def parse_waypoints(document, max_waypoints=None):
+    """A validated WaypointRequest from a parsed waypoint document (a dict, as from YAML)."""
+    document = _mapping(document, 'waypoint file', _TOP_KEYS)
+    frame_id = document.get('frame_id', 'world')
+    if not isinstance(frame_id, str) or not frame_id:
+        raise PlanningError(f'frame_id: must be a non-empty string, got {frame_id!r}')
+    options = _options(document)
+    entries = document.get('waypoints')
+    if not isinstance(entries, list):
+        raise PlanningError(f'waypoints: must be a list of waypoints, got {entries!r}')
+    if max_waypoints is not None and len(entries) > max_waypoints:
+        raise PlanningError(f'waypoints: {len(entries)} waypoints exceed max_waypoints = '
+                            f'{max_waypoints}')
+    times, quats, positions = [], [], []
+    for k, entry in enumerate(entries):
+        entry = _mapping(entry, f'waypoint {k}', _WAYPOINT_KEYS)
+        if 't' not in entry or 'orientation' not in entry:
+            raise PlanningError(f'waypoint {k}: needs t and orientation, got {sorted(entry)}')
+        times.append(_number(entry['t'], f'waypoint {k}: t'))
+        quats.append(_waypoint_orientation(entry['orientation'], f'waypoint {k}: orientation'))
+        positions.append(None if entry.get('position') is None
+                         else _numbers(entry['position'], f'waypoint {k}: position', (3,)))
+    given = [p is not None for p in positions]
+    if all(given) and positions:
+        position_array = np.array(positions)
+    elif options.position_path in ('helix', 'hold') and not any(given[1:]):
+        position_array = None if positions[0] is None else np.repeat(
+            positions[0][None], len(positions), axis=0)
+    else:
+        k = given.index(False)
+        raise PlanningError(f'waypoint {k}: position missing; position path '
+                            f'{options.position_path!r} needs a position at every waypoint')
+    request = WaypointRequest(np.array(times), np.array(quats).reshape(-1, 4), position_array,
+                              frame_id, options)
+    return validate_request(request, max_waypoints)
+
+
+def load_waypoint_file(path, max_waypoints=None):
+    """Read and validate a YAML waypoint file -> WaypointRequest (PlanningError on bad input)."""
+    try:
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+    except OSError as error:
+        raise PlanningError(f'{path}: cannot read: {error.strerror}') from None
+    except yaml.YAMLError as error:
+        raise PlanningError(f'{path}: not valid YAML: {error}') from None
+    try:
+        return parse_waypoints(document, max_waypoints)
+    except PlanningError as error:
+        raise PlanningError(f'{path}: {error}') from None
+
+
+# --- building --------------------------------------------------------------------------------
+
+def _orientation(options, times, quats, start_omega):
+    if options.orientation_method == 'spline':
+        return QuaternionSpline(times, quats, start_omega=start_omega,
+                                shortest_path=options.shortest_path)
+    if options.orientation_method == 'slerp':
+        return PiecewiseSlerp(times, quats, shortest_path=options.shortest_path)
+    if options.shortest_path:
+        quats = align_signs(quats)
+    steps = np.diff(times)
+    segments = [PointToPoint(quats[k], quats[k + 1], steps[k], options.timing_law,
+                             shortest_path=False) for k in range(len(steps))]
+    if start_omega is not None and np.any(start_omega):
+        # Rest-to-rest laws cannot start turning: a two-knot spline leaves the current omega.
+        segments[0] = QuaternionSpline(times[:2], quats[:2], start_omega=start_omega,
+                                       shortest_path=False)
+    return Chain(segments)
+
+
+def _require_positions(positions, path):
+    if positions is None:
+        raise PlanningError(f'waypoint 0: position missing; position path {path!r} needs a '
+                            'position at every waypoint')
+    return positions
+
+
+def _position(options, times, positions, start_state):
+    duration = float(times[-1])
+    path = options.position_path
+    velocity = None if start_state is None else start_state.velocity
+    if path == 'hold':
+        return HoldPath(np.zeros(3) if positions is None else positions[0], duration)
+    if path == 'helix':
+        helix = options.helix
+        center, phase = np.asarray(helix.center, dtype=float), helix.phase
+        if start_state is not None:   # continue the helix from where the robot is
+            offset = start_state.position - center
+            phase = math.atan2(offset[1], offset[0])
+            center = np.array([center[0], center[1], start_state.position[2]])
+        return HelixPath(center, helix.radius, helix.angular_rate, helix.climb_rate, duration,
+                         phase=phase)
+    positions = _require_positions(positions, path)
+    if path == 'spline':
+        return SplinePath(times, positions, start_velocity=velocity)
+    if path == 'arc':
+        return ArcPath(positions[0], positions[-1], duration, options.timing_law,
+                       center=options.arc.center, via=options.arc.via)
+    if velocity is None or not np.any(velocity):
+        return PiecewiseLinePath(times, positions, options.timing_law)
+    # Moving when the plan starts: a cubic leaves the current velocity, then the lines.
+    first = SplinePath(times[:2], positions[:2], start_velocity=velocity)
+    if len(times) == 2:
+        return first
+    return Chain([first, PiecewiseLinePath(times[1:] - times[1], positions[1:],
+                                           options.timing_law)])
+
+
+def build_trajectory(request, start_state=None):
+    """Plan a PoseTrajectory through a (validated) request.
+
+    With ``start_state`` (replanning) the plan starts from that commanded state instead of the
+    first waypoint: its position and orientation replace waypoint 0, its velocity and omega
+    become the start derivatives, so pose and twist are continuous at the switch (for the
+    ``spline``, ``line`` and ``helix`` paths; ``arc`` and ``hold`` start at rest).
+    """
+    times = request.times - request.times[0]
+    quats = np.array(request.orientations)
+    positions = None if request.positions is None else np.array(request.positions)
+    start_omega = None
+    if start_state is not None:
+        quats[0] = start_state.orientation
+        start_omega = start_state.omega
+        if positions is not None:
+            positions[0] = start_state.position
+    orientation = _orientation(request.options, times, quats, start_omega)
+    position = _position(request.options, times, positions, start_state)
+    return PoseTrajectory(position, orientation, limits=request.options.limits, knot_times=times)
