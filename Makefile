@@ -19,7 +19,7 @@ venv: $(STAMP)
 $(STAMP): requirements.txt setup.py package.xml
 	@test -x $(PY) || bash tools/make_venv.sh $(VENV)
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
-	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e . --config-settings editable_mode=compat
 	@touch $@
 
 demo: $(STAMP)

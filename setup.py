@@ -17,12 +17,12 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*_launch.py')),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='orientation_planner developers',
     maintainer_email='dev@orientation-planner.invalid',
     description='Smooth orientation planning with Euler-parameter cubic splines.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'orientation-planner = orientation_planner.cli:main',

@@ -243,6 +243,9 @@ def parse_waypoints(document, max_waypoints=None):
     if max_waypoints is not None and len(entries) > max_waypoints:
         raise PlanningError(f'waypoints: {len(entries)} waypoints exceed max_waypoints = '
                             f'{max_waypoints}')
+    if len(entries) < 2:
+        raise PlanningError(f'waypoints: need at least 2 waypoints with orientations, got '
+                            f'{len(entries)}')
     times, quats, positions = [], [], []
     for k, entry in enumerate(entries):
         entry = _mapping(entry, f'waypoint {k}', _WAYPOINT_KEYS)

@@ -1,0 +1,95 @@
+"""The ``orientation-planner`` command: plan offline, and work with the node and its logs.
+
+Each verb is a function ``_<verb>(args) -> exit status`` registered in ``_parser``. Bad input
+exits with status 2 and one line naming the problem; nothing raises a traceback at a user.
+"""
+
+import argparse
+import csv
+import sys
+
+import numpy as np
+
+from .errors import PlanningError
+from .waypoints import build_trajectory, load_waypoint_file
+
+#: The CSV columns of ``plan`` (README, design.md): w = omega, fixed frame.
+CSV_COLUMNS = ('t', 'px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz',
+               'wx', 'wy', 'wz', 'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
+
+
+def write_csv(sample, path):
+    """Write a TrajectorySample as CSV with CSV_COLUMNS, one row a sample."""
+    table = np.column_stack([sample.t, sample.p, sample.q, sample.v, sample.omega, sample.a,
+                             sample.alpha])
+    with open(path, 'w', newline='', encoding='utf-8') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(CSV_COLUMNS)
+        writer.writerows([[repr(float(x)) for x in row] for row in table])
+
+
+def summary_lines(trajectory, sample):
+    """Human-readable figures of a plan: duration, samples, peaks and where |omega| peaks."""
+    peaks = trajectory.peaks
+    lines = [f'duration        {trajectory.duration:.6g} s'
+             + (f' (time scale {trajectory.time_scale:.4g} to meet the limits)'
+                if trajectory.time_scale != 1.0 else ''),
+             f'samples         {len(sample)}',
+             f'max |omega|     {peaks.angular_velocity:.6g} rad/s at t = '
+             f'{peaks.angular_velocity_time:.4g} s',
+             f'max |alpha|     {peaks.angular_acceleration:.6g} rad/s^2',
+             f'max |v|         {peaks.linear_velocity:.6g} m/s',
+             f'max |a|         {peaks.linear_acceleration:.6g} m/s^2']
+    min_norm = getattr(trajectory.orientation, 'min_raw_norm', None)
+    if min_norm is not None:
+        lines.append(f'min raw norm    {min_norm:.6g} (spline before normalisation)')
+    return lines
+
+
+def _plan(args):
+    request = load_waypoint_file(args.file)
+    for warning in request.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+    trajectory = build_trajectory(request)
+    sample = trajectory.sample_uniform(args.rate)
+    if args.output.endswith('.csv'):
+        write_csv(sample, args.output)
+    else:
+        raise PlanningError(f'-o {args.output}: the output must end in .csv')
+    print(f'wrote {args.output}')
+    if args.plot:
+        from .plotting import plot_sample
+        plot_sample(sample, args.plot, title=args.file, knot_times=trajectory.knot_times,
+                    knot_quats=request.orientations)
+        print(f'wrote {args.plot}')
+    print('\n'.join(summary_lines(trajectory, sample)))
+    return 0
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog='orientation-planner', description=__doc__.split('\n')[0])
+    verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
+    plan = verbs.add_parser('plan', help='plan a waypoint file offline')
+    plan.add_argument('file', help='waypoint file (YAML)')
+    plan.add_argument('-o', '--output', required=True, help='OUT.csv')
+    plan.add_argument('--rate', type=float, default=100.0, help='samples per second (100)')
+    plan.add_argument('--plot', metavar='PNG', help="also write the paper's figures")
+    plan.set_defaults(run=_plan)
+    return parser
+
+
+def main(argv=None):
+    """Entry point of ``orientation-planner``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except PlanningError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,885 @@
+"""rosbag2-compatible MCAP bag writer: the node's inputs and outputs, recorded off its timer.
+
+A run is one rosbag2 bag directory under ``record_dir``::
+
+    orientation_planner_2026_12_13-17_20_05/
+        metadata.yaml                                   rosbag2 metadata, version 9 (Jazzy)
+        orientation_planner_2026_12_13-17_20_05_0.mcap  first file
+        orientation_planner_2026_12_13-17_20_05_1.mcap  next file, only when rotation is on
+
+Each ``.mcap`` file is written the way rosbag2's ``mcap`` storage plugin writes it, so ``ros2 bag
+play``/``info``, Foxglove, ``rosbags`` and ``mcap``'s readers all read it:
+
+- header profile ``ros2``;
+- one schema per message type, encoding ``ros2msg``, named ``pkg/msg/Type``, whose text is built
+  by :func:`schema_text` exactly as rosbag2's ``LocalMessageDefinitionSource`` does;
+- one channel per topic, message encoding ``cdr``, channel metadata ``offered_qos_profiles``
+  (:func:`qos_yaml`) and ``topic_type_hash`` (:func:`type_hash`);
+- messages in CDR from ``rclpy.serialization.serialize_message``; ``log_time`` is when the node
+  received or published the message and ``publish_time`` its header stamp (both ns since the
+  epoch; rosbag2 Jazzy puts the DDS source timestamp in ``publish_time``, this project the stamp);
+- zstd-compressed chunks with message indexes, then a summary with statistics and chunk indexes;
+- a metadata record ``rosbag2`` holding the bag's metadata (as rosbag2 writes at the end of every
+  file), plus any records added with :meth:`BagRecorder.add_metadata`.
+
+Writing never blocks the caller: :meth:`BagRecorder.write` serialises in the caller's thread and
+pushes bytes onto a bounded queue; one writer thread builds, compresses and writes the chunks.
+"""
+
+import atexit
+import errno
+import functools
+import importlib.metadata
+import json
+import logging
+import os
+from pathlib import Path
+import queue
+import re
+import threading
+import time
+import weakref
+
+from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.serialization import serialize_message
+
+__all__ = ['BagRecorder', 'METADATA_VERSION', 'msg_type_of', 'qos_yaml', 'schema_text',
+           'type_hash']
+
+_LOG = logging.getLogger(__name__)
+
+METADATA_VERSION = 9
+"""rosbag2 metadata format written: 9 is ROS 2 Jazzy's (QoS as a YAML list, enums as strings)."""
+
+ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
+
+DEFAULT_CHUNK_SIZE = 768 * 1024
+"""Uncompressed bytes a chunk may hold before it is closed: libmcap's default, as rosbag2 uses."""
+
+_INT64_MAX = 2 ** 63 - 1
+_INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE, as rmw reports it
+
+# rosbag2's LocalMessageDefinitionSource (rosbag2_cpp) reads field types from a .msg text with
+# this expression and skips these primitive types; names without a package are in the package
+# of the file that names them ("Pose" in geometry_msgs/PoseStamped.msg is geometry_msgs/Pose).
+_MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+', re.ASCII)
+_PRIMITIVE_TYPES = frozenset((
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
+    'uint32', 'int64', 'uint64', 'string', 'wstring', 'time', 'duration'))
+_PACKAGE_TYPENAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$')
+_SEPARATOR = '=' * 80 + '\n'
+
+
+def _library():
+    """Header library string: this package and the MCAP writer under it."""
+    try:
+        ours = importlib.metadata.version('orientation_planner')
+    except importlib.metadata.PackageNotFoundError:
+        ours = '0.0.0'
+    return f'orientation_planner {ours}; {LIBRARY_IDENTIFIER}'
+
+
+LIBRARY = _library()
+"""The MCAP header's library field, e.g. ``orientation_planner 0.1.0; mcap-python/1.6.0``."""
+
+
+# --------------------------------------------------------------------------------------------
+# Schemas, type hashes, QoS: pure functions
+# --------------------------------------------------------------------------------------------
+
+def _split_type(msg_type):
+    """``'pkg/msg/Type'`` or ``'pkg/Type'`` -> ``('pkg', 'Type')``; ValueError otherwise."""
+    match = _PACKAGE_TYPENAME.match(msg_type)
+    if not match:
+        raise ValueError(f'message type {msg_type!r}: expected pkg/msg/Type')
+    return match.group(1), match.group(2)
+
+
+def _interface_file(msg_type, suffix):
+    """Path of ``share/<pkg>/msg/<Type><suffix>`` in the ament prefixes; ValueError if missing."""
+    package, name = _split_type(msg_type)
+    try:
+        share = get_package_share_directory(package)
+    except PackageNotFoundError:
+        raise ValueError(f'message type {msg_type!r}: package {package!r} is not in '
+                         f'AMENT_PREFIX_PATH') from None
+    path = Path(share, 'msg', name + suffix)
+    if not path.is_file():
+        raise ValueError(f'message type {msg_type!r}: no {path}')
+    return path
+
+
+@functools.lru_cache(maxsize=None)
+def _msg_text(msg_type):
+    """The installed ``.msg`` file of ``msg_type``, verbatim (comments and blank lines kept)."""
+    with open(_interface_file(msg_type, '.msg'), encoding='utf-8', newline='') as stream:
+        return stream.read()
+
+
+def _msg_dependencies(text, package):
+    """Field types named in a .msg ``text``, in rosbag2's order (sorted, as its std::set)."""
+    found = set()
+    for match in _MSG_FIELD_TYPE.finditer(text):
+        field_type = match.group(1)
+        if field_type in _PRIMITIVE_TYPES:
+            continue
+        found.add(field_type if '/' in field_type else f'{package}/{field_type}')
+    return sorted(found)
+
+
+@functools.lru_cache(maxsize=None)
+def schema_text(msg_type):
+    """The ``ros2msg`` schema of ``msg_type`` as rosbag2 Jazzy writes it into MCAP.
+
+    rosbag2 (``rosbag2_cpp::LocalMessageDefinitionSource::get_full_text``) takes the type's
+    installed ``share/<pkg>/msg/<Type>.msg`` verbatim (comments, blank lines, trailing spaces and
+    all), then walks its field types depth first, each referenced type once, in sorted order of
+    the names as written (``std_msgs/Header``; ``Pose`` in geometry_msgs means
+    ``geometry_msgs/Pose``). Each dependency is appended as a newline, a line of 80 ``=``, a line
+    ``MSG: <name as written>`` and that type's ``.msg`` text.
+
+    Parameters
+    ----------
+    msg_type : str
+        ``'pkg/msg/Type'`` (``'pkg/Type'`` accepted), e.g. ``'geometry_msgs/msg/PoseStamped'``.
+
+    Returns
+    -------
+    str
+        The schema text; encode as UTF-8 for the MCAP schema record.
+
+    Raises
+    ------
+    ValueError
+        The type or one of its dependencies has no ``.msg`` file in ``AMENT_PREFIX_PATH``.
+    """
+    seen = set()
+
+    def append(name, depth):
+        if depth <= 0:
+            raise ValueError(f'message type {msg_type!r}: dependencies nest too deep')
+        package, _ = _split_type(name)
+        text = _msg_text(name)
+        parts = [text]
+        for dependency in _msg_dependencies(text, package):
+            if dependency not in seen:
+                seen.add(dependency)
+                parts += ['\n', _SEPARATOR, f'MSG: {dependency}\n', append(dependency, depth - 1)]
+        return ''.join(parts)
+
+    return append(msg_type, 50)
+
+
+@functools.lru_cache(maxsize=None)
+def type_hash(msg_type):
+    """The RIHS01 type-description hash of ``msg_type``, as rosbag2 stores in ``topic_type_hash``.
+
+    The hash is the one rosidl computed when the message package was built: it is read from the
+    type description ``share/<pkg>/msg/<Type>.json`` installed beside the ``.msg`` file (its
+    ``type_hashes`` entry for the type), never recomputed here.
+
+    Parameters
+    ----------
+    msg_type : str
+        ``'pkg/msg/Type'``.
+
+    Returns
+    -------
+    str
+        ``'RIHS01_'`` followed by 64 hex digits (SHA-256).
+
+    Raises
+    ------
+    ValueError
+        No type description file, or no hash for the type in it.
+    """
+    package, name = _split_type(msg_type)
+    full_name = f'{package}/msg/{name}'
+    with open(_interface_file(msg_type, '.json'), encoding='utf-8') as stream:
+        description = json.load(stream)
+    for entry in description.get('type_hashes', ()):
+        if entry.get('type_name') == full_name:
+            return entry['hash_string']
+    raise ValueError(f'message type {msg_type!r}: no type hash in its type description')
+
+
+def msg_type_of(message):
+    """``'pkg/msg/Type'`` of a generated ROS message instance (or class)."""
+    cls = message if isinstance(message, type) else type(message)
+    parts = cls.__module__.split('.')
+    if len(parts) < 2 or parts[1] != 'msg':
+        raise TypeError(f'{cls.__module__}.{cls.__qualname__} is not a ROS message type')
+    return f'{parts[0]}/msg/{cls.__name__}'
+
+
+# Effective values an rmw reports for a publisher whose profile leaves a policy to the system
+# (rosbag2 records what the publisher's endpoint reports, never "system_default").
+_RELIABILITY = {ReliabilityPolicy.SYSTEM_DEFAULT: 'reliable',
+                ReliabilityPolicy.BEST_AVAILABLE: 'reliable'}
+_DURABILITY = {DurabilityPolicy.SYSTEM_DEFAULT: 'volatile',
+               DurabilityPolicy.BEST_AVAILABLE: 'transient_local'}
+_HISTORY = {HistoryPolicy.SYSTEM_DEFAULT: 'keep_last'}
+_LIVELINESS = {LivelinessPolicy.SYSTEM_DEFAULT: 'automatic',
+               LivelinessPolicy.BEST_AVAILABLE: 'automatic'}
+
+
+def _policy(value, defaults):
+    return defaults.get(value, value.name.lower())
+
+
+def _duration(duration):
+    """rclpy Duration -> ``{'sec', 'nsec'}``; 0 (unspecified) and infinite give rmw's infinite."""
+    nanoseconds = duration.nanoseconds
+    if nanoseconds <= 0 or nanoseconds >= _INT64_MAX:
+        return dict(_INFINITE)
+    return {'sec': nanoseconds // 10 ** 9, 'nsec': nanoseconds % 10 ** 9}
+
+
+def _qos_dicts(qos_profiles):
+    """QoS profiles as rosbag2 (metadata version 9) maps them, keys in rosbag2's order."""
+    return [{
+        'history': _policy(qos.history, _HISTORY),
+        'depth': int(qos.depth),
+        'reliability': _policy(qos.reliability, _RELIABILITY),
+        'durability': _policy(qos.durability, _DURABILITY),
+        'deadline': _duration(qos.deadline),
+        'lifespan': _duration(qos.lifespan),
+        'liveliness': _policy(qos.liveliness, _LIVELINESS),
+        'liveliness_lease_duration': _duration(qos.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
+    } for qos in qos_profiles]
+
+
+def qos_yaml(qos_profiles):
+    """The ``offered_qos_profiles`` channel metadata: a YAML list, one map per publisher.
+
+    The form is rosbag2 Jazzy's (metadata version 9), byte for byte: block style as yaml-cpp
+    emits it, no trailing newline; policies as lower-case strings (``keep_last``, ``reliable``,
+    ``transient_local``, ``automatic``); durations as ``sec``/``nsec`` maps. A policy or duration
+    the profile leaves to the system is written as the value an rmw reports for a publisher
+    (``reliable``, ``volatile``, ``keep_last``, ``automatic``; infinite = sec 9223372036, nsec
+    854775807), since rosbag2 records the endpoint's reported QoS.
+
+    Parameters
+    ----------
+    qos_profiles : list of rclpy.qos.QoSProfile
+
+    Returns
+    -------
+    str
+        E.g. ``'- history: keep_last\\n  depth: 10\\n  reliability: reliable\\n...'``.
+    """
+    return _yaml(_qos_dicts(qos_profiles), 0)
+
+
+# --------------------------------------------------------------------------------------------
+# YAML in yaml-cpp's block style (what rosbag2 writes)
+# --------------------------------------------------------------------------------------------
+
+_PLAIN = re.compile(r'^[A-Za-z_/][A-Za-z0-9_./\-]*$')
+_YAML_WORDS = frozenset(('null', 'true', 'false', 'yes', 'no', 'on', 'off', 'y', 'n', '~'))
+
+
+def _scalar(value):
+    if value is None:
+        return '~'
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    text = str(value)
+    if _PLAIN.match(text) and text.lower() not in _YAML_WORDS:
+        return text
+    return json.dumps(text)      # a double-quoted YAML scalar ('""' for the empty string)
+
+
+def _yaml(value, indent):
+    """Emit dicts, lists and scalars in block style, sequences indented under their key."""
+    pad = ' ' * indent
+    lines = []
+    if isinstance(value, dict):
+        for key, item in value.items():
+            lines.append(_yaml_entry(f'{pad}{_scalar(key)}:', item, indent))
+    else:
+        for item in value:
+            if isinstance(item, dict) and item:
+                body = _yaml(item, indent + 2)
+                lines.append(f'{pad}- {body[indent + 2:]}')
+            elif isinstance(item, list) and item:
+                body = _yaml(item, indent + 2)
+                lines.append(f'{pad}- {body[indent + 2:]}')
+            else:
+                lines.append(f'{pad}- {_inline(item)}')
+    return '\n'.join(lines)
+
+
+def _inline(value):
+    if isinstance(value, dict):
+        return '{}'
+    if isinstance(value, list):
+        return '[]'
+    return _scalar(value)
+
+
+def _yaml_entry(head, item, indent):
+    if isinstance(item, (dict, list)) and item:
+        return head + '\n' + _yaml(item, indent + 2)
+    return f'{head} {_inline(item)}'
+
+
+# --------------------------------------------------------------------------------------------
+# The recorder
+# --------------------------------------------------------------------------------------------
+
+def _open_output(path):
+    """Open one ``.mcap`` file for writing (tests replace this to simulate a full disk)."""
+    return open(path, 'xb')
+
+
+class _Topic:
+    """One recorded topic: what its channel carries and how many messages went to disk."""
+
+    __slots__ = ('name', 'msg_type', 'qos', 'qos_text', 'hash', 'schema', 'sequence', 'count')
+
+    def __init__(self, name, msg_type, qos, hash_, schema):
+        self.name = name
+        self.msg_type = msg_type
+        self.qos = _qos_dicts(qos)          # for metadata.yaml
+        self.qos_text = _yaml(self.qos, 0)  # for the channel metadata
+        self.hash = hash_
+        self.schema = schema
+        self.sequence = 0       # write() calls on the topic (caller thread): gaps show drops
+        self.count = 0          # messages written to the bag (writer thread)
+
+
+class _File:
+    """One ``.mcap`` file of the bag, open or finished (writer thread only)."""
+
+    def __init__(self, path):
+        self.path = path
+        self.stream = None
+        self.writer = None
+        self.schemas = {}       # msg_type -> schema id
+        self.channels = {}      # topic -> channel id
+        self.start = None       # first and last log_time in the file, ns
+        self.end = None
+        self.count = 0
+        self.chunk_since = None  # time.monotonic() of the first message of the open chunk
+
+    def info(self):
+        """The file's entry in metadata.yaml ``files``."""
+        return {
+            'path': self.path.name,
+            'starting_time': {'nanoseconds_since_epoch': _INT64_MAX if self.start is None
+                              else self.start},
+            'duration': {'nanoseconds': 0 if self.start is None else self.end - self.start},
+            'message_count': self.count,
+        }
+
+
+_STOP = object()
+
+
+def _close_at_exit(reference):
+    recorder = reference()
+    if recorder is not None:
+        recorder.close()
+
+
+class BagRecorder:
+    """Write one rosbag2 bag (directory of MCAP files plus metadata.yaml) without blocking.
+
+    Parameters
+    ----------
+    record_dir : str or path-like
+        Parent directory of the bag, created if missing.
+    name : str
+        Bag directory prefix: the bag is ``<record_dir>/<name>_YYYY_MM_DD-HH_MM_SS`` (local
+        time of ``clock()``, as ``ros2 bag record`` names bags, so names sort by start time),
+        with ``_1``, ``_2``... appended if that exists. Its files are ``<bag name>_<i>.mcap``,
+        as rosbag2 names them.
+    max_bytes : int
+        Start a new file before a message once the current one holds at least this many bytes
+        on disk (rosbag2's ``max_bagfile_size``); 0: no size limit.
+    max_duration : float
+        Start a new file before a message whose ``log_time`` is more than this many seconds
+        after the file's first (rosbag2's ``max_bagfile_duration``); 0: no limit.
+    queue_size : int
+        Messages that may wait for the writer thread; past it :meth:`write` drops and counts.
+    max_queue_bytes : int
+        Serialised bytes that may wait; past it :meth:`write` drops and counts.
+    flush_period : float
+        Seconds: the writer thread closes the open chunk and hands it to the OS once its first
+        message is this old, with or without further messages, so a killed process loses at
+        most about this much data.
+    clock : callable
+        Returns ns since the epoch; names the bag and is the default ``log_time``.
+    chunk_size : int
+        Uncompressed bytes a chunk may hold before it is closed early.
+
+    Notes
+    -----
+    Nothing here raises into the caller because of the file system. If the directory cannot be
+    created, or a write fails (disk full, I/O error), :attr:`error` is set once, a log line is
+    emitted once, and the recorder stops: later :meth:`write` calls return False.
+    :meth:`close` (idempotent, registered with ``atexit``, safe in a signal handler) finishes
+    the MCAP file (summary, footer) and writes ``metadata.yaml``.
+    """
+
+    def __init__(self, record_dir, name='orientation_planner', *, max_bytes=0, max_duration=0.0,
+                 queue_size=10000, max_queue_bytes=256 * 1024 * 1024, flush_period=1.0,
+                 clock=time.time_ns, chunk_size=DEFAULT_CHUNK_SIZE):
+        for label, value in (('max_bytes', max_bytes), ('max_duration', max_duration)):
+            if value < 0:
+                raise ValueError(f'{label}: must be >= 0 (0: off), got {value!r}')
+        for label, value in (('queue_size', queue_size), ('max_queue_bytes', max_queue_bytes),
+                             ('flush_period', flush_period), ('chunk_size', chunk_size)):
+            if not value > 0:
+                raise ValueError(f'{label}: must be > 0, got {value!r}')
+        self._max_bytes = int(max_bytes)
+        self._max_duration_ns = int(round(max_duration * 1e9))
+        self._queue_size = int(queue_size)
+        self._max_queue_bytes = int(max_queue_bytes)
+        self._flush_period = float(flush_period)
+        self._clock = clock
+        self._chunk_size = int(chunk_size)
+        if self._max_bytes:
+            self._chunk_size = min(self._chunk_size, max(4096, self._max_bytes // 4))
+
+        # Caller side. The queue is a SimpleQueue: put() never blocks and holds no Python lock,
+        # so close() may put the stop mark from a signal handler that interrupted write().
+        self._queue = queue.SimpleQueue()
+        self._topics = {}
+        self._topic_list = []           # append-only; the writer registers new entries
+        self._write_lock = threading.Lock()
+        self._queued_in = 0             # messages / bytes enqueued (under _write_lock)
+        self._queued_in_bytes = 0
+        self._dropped = 0
+        self._closed = False
+        self._close_lock = threading.Lock()
+        self._error = None
+
+        # Writer side (the writer thread alone, after __init__).
+        self._queued_out = 0
+        self._queued_out_bytes = 0
+        self._written = 0
+        self._bytes_on_disk = 0
+        self._files = []
+        self._file = None
+        self._metadata = []             # (name, data) records, repeated in every file
+        self._registered = 0            # entries of _topic_list registered in the open file
+
+        stamp = time.strftime('%Y_%m_%d-%H_%M_%S', time.localtime(clock() / 1e9))
+        self._path = Path(record_dir) / f'{name}_{stamp}'
+        self._thread = None
+        try:
+            self._path = self._make_bag_dir(Path(record_dir), f'{name}_{stamp}')
+            self._open_file()
+        except Exception as err:        # noqa: B902 - any failure only disables recording
+            self._fail(f'cannot create bag {self._path}: {err}')
+            self._close_file_quietly()
+            return
+        self._thread = threading.Thread(target=self._run, name='orientation_planner-recorder',
+                                        daemon=True)
+        self._thread.start()
+        atexit.register(_close_at_exit, weakref.ref(self))
+
+    @staticmethod
+    def _make_bag_dir(parent, base):
+        parent.mkdir(parents=True, exist_ok=True)
+        for index in range(1000):
+            path = parent / (base if index == 0 else f'{base}_{index}')
+            try:
+                path.mkdir()
+            except FileExistsError:
+                continue
+            return path
+        raise FileExistsError(errno.EEXIST, 'no free bag name', str(parent / base))
+
+    # ---- properties ---------------------------------------------------------------------
+
+    @property
+    def path(self):
+        """The bag directory (``pathlib.Path``); it may not exist if :attr:`error` is set."""
+        return self._path
+
+    @property
+    def error(self):
+        """The first file-system error, as a message, or None while recording works."""
+        return self._error
+
+    @property
+    def dropped(self):
+        """Messages :meth:`write` dropped because the queue was full."""
+        return self._dropped
+
+    @property
+    def written(self):
+        """Messages the writer thread has put into the bag (the open chunk included)."""
+        return self._written
+
+    @property
+    def files(self):
+        """Paths of the bag's ``.mcap`` files so far."""
+        return [file.path for file in list(self._files)]
+
+    @property
+    def closed(self):
+        """True once :meth:`close` was called."""
+        return self._closed
+
+    def stats(self):
+        """Counters as a dict: written, dropped, queued, files, bytes (on disk), error."""
+        return {
+            'written': self._written,
+            'dropped': self._dropped,
+            'queued': max(0, self._queued_in - self._queued_out),
+            'files': len(self._files),
+            'bytes': self._bytes_on_disk,
+            'error': self._error,
+        }
+
+    # ---- caller API ---------------------------------------------------------------------
+
+    def add_topic(self, topic, msg_type, qos=None):
+        """Declare a topic to record (before or while recording; each new file gets them all).
+
+        Parameters
+        ----------
+        topic : str
+            Fully qualified topic name, e.g. ``'/pose'``.
+        msg_type : str
+            ``'pkg/msg/Type'``.
+        qos : rclpy.qos.QoSProfile or list of them, optional
+            The publishers' offered QoS (rosbag2 records the publishers', one per publisher);
+            None: ``QoSProfile(depth=10)`` (reliable, volatile, keep last 10).
+
+        Raises
+        ------
+        ValueError
+            The topic was declared with another type, or the type has no definition installed.
+        """
+        package, name = _split_type(msg_type)
+        msg_type = f'{package}/msg/{name}'
+        known = self._topics.get(topic)
+        if known is not None:
+            if known.msg_type != msg_type:
+                raise ValueError(f'topic {topic!r}: recorded as {known.msg_type}, '
+                                 f'not {msg_type}')
+            return
+        if qos is None:
+            qos = [QoSProfile(depth=10)]
+        elif isinstance(qos, QoSProfile):
+            qos = [qos]
+        entry = _Topic(topic, msg_type, qos, type_hash(msg_type),
+                       schema_text(msg_type).encode('utf-8'))
+        self._topics[topic] = entry
+        self._topic_list.append(entry)
+
+    def write(self, topic, message, log_time_ns=None, publish_time_ns=None):
+        """Queue one message for the bag; never blocks, never raises for file-system trouble.
+
+        Parameters
+        ----------
+        topic : str
+            A topic from :meth:`add_topic`; a message object on an undeclared topic declares
+            it with default QoS.
+        message : ROS message, bytes, bytearray or memoryview
+            A message object (serialised here, in the caller's thread, by
+            ``rclpy.serialization.serialize_message``) or its CDR bytes.
+        log_time_ns : int, optional
+            When the node received or published it, ns since the epoch; default ``clock()``.
+        publish_time_ns : int, optional
+            Default: the message's ``header.stamp`` in ns if it has one, else ``log_time_ns``.
+
+        Returns
+        -------
+        bool
+            True if queued; False if dropped (queue full, counted in :attr:`dropped`), after
+            :meth:`close`, or after an :attr:`error`.
+        """
+        if self._closed or self._error is not None:
+            return False
+        entry = self._topics.get(topic)
+        if isinstance(message, (bytes, bytearray, memoryview)):
+            if entry is None:
+                raise ValueError(f'topic {topic!r}: call add_topic() before writing bytes')
+            data = bytes(message)
+        else:
+            msg_type = msg_type_of(message)
+            if entry is None:
+                self.add_topic(topic, msg_type)
+                entry = self._topics[topic]
+            elif entry.msg_type != msg_type:
+                raise TypeError(f'topic {topic!r}: records {entry.msg_type}, got {msg_type}')
+            data = serialize_message(message)
+            if publish_time_ns is None:
+                stamp = getattr(getattr(message, 'header', None), 'stamp', None)
+                if stamp is not None:
+                    publish_time_ns = stamp.sec * 10 ** 9 + stamp.nanosec
+        if log_time_ns is None:
+            log_time_ns = self._clock()
+        if publish_time_ns is None:
+            publish_time_ns = log_time_ns
+        with self._write_lock:
+            sequence = entry.sequence
+            entry.sequence = (sequence + 1) & 0xFFFFFFFF
+            if (self._queued_in - self._queued_out >= self._queue_size or
+                    self._queued_in_bytes - self._queued_out_bytes + len(data)
+                    > self._max_queue_bytes):
+                self._dropped += 1
+                return False
+            self._queued_in += 1
+            self._queued_in_bytes += len(data)
+            self._queue.put((entry, data, int(log_time_ns), int(publish_time_ns), sequence))
+        return True
+
+    def add_metadata(self, name, data):
+        """Queue an MCAP metadata record (e.g. the planner's parameters), repeated in each file.
+
+        Parameters
+        ----------
+        name : str
+            Record name, e.g. ``'orientation_planner/parameters'``.
+        data : dict of str to str
+            Keys and values must be strings (MCAP metadata is a string map).
+
+        Returns
+        -------
+        bool
+            False after :meth:`close` or an :attr:`error`. Metadata is never dropped.
+        """
+        if not isinstance(name, str) or not all(
+                isinstance(key, str) and isinstance(value, str) for key, value in data.items()):
+            raise TypeError('add_metadata: name and every key and value must be str')
+        if self._closed or self._error is not None:
+            return False
+        self._queue.put((name, dict(data)))
+        return True
+
+    def close(self, timeout=10.0):
+        """Finish the bag: last chunk, summary and footer, then ``metadata.yaml``.
+
+        Idempotent: later calls (and a call from a signal handler while an earlier one runs)
+        return at once. Safe from signal handlers and ``atexit``: it takes no lock that
+        :meth:`write` holds.
+
+        Parameters
+        ----------
+        timeout : float or None
+            Seconds to wait for the writer thread to drain the queue and finish; None: no limit.
+
+        Returns
+        -------
+        bool
+            True if the bag was finished (or there was nothing to finish) within ``timeout``.
+        """
+        if not self._close_lock.acquire(blocking=False):
+            return self._thread is None or not self._thread.is_alive()
+        self._closed = True
+        thread = self._thread
+        if thread is None:
+            return True
+        self._queue.put(_STOP)
+        if thread is not threading.current_thread():
+            thread.join(timeout)
+        return not thread.is_alive()
+
+    def __enter__(self):
+        """Use as a context manager: close on exit."""
+        return self
+
+    def __exit__(self, *exc_info):
+        """Close the bag."""
+        self.close()
+
+    # ---- writer thread ------------------------------------------------------------------
+
+    def _fail(self, message):
+        """Record the first error, log it once, stop recording."""
+        if self._error is None:
+            self._error = message
+            _LOG.error('recording stopped: %s', message)
+
+    def _run(self):
+        while True:
+            timeout = None
+            file = self._file
+            if file is not None and file.chunk_since is not None:
+                timeout = max(0.0, file.chunk_since + self._flush_period - time.monotonic())
+            try:
+                item = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                break
+            if item is not None:
+                self._handle(item)
+            file = self._file
+            if (file is not None and file.chunk_since is not None and
+                    time.monotonic() - file.chunk_since >= self._flush_period):
+                self._guard(self._flush_chunk)
+        self._guard(self._finish_file)
+        try:                            # also after an error: it lists what reached the disk
+            self._write_metadata_yaml()
+        except Exception as err:        # noqa: B902
+            self._fail(f'writing {self._path / "metadata.yaml"}: {err}')
+
+    def _guard(self, action, *args):
+        """Run ``action`` unless recording failed; turn any exception into :attr:`error`."""
+        if self._error is not None:
+            return
+        try:
+            action(*args)
+        except Exception as err:        # noqa: B902 - disk full, I/O error: stop, never raise
+            name = self._file.path if self._file is not None else self._path
+            self._fail(f'writing {name}: {err}')
+            self._close_file_quietly()
+
+    def _handle(self, item):
+        if len(item) == 2:
+            self._metadata.append(item)
+            self._guard(self._write_metadata, *item)
+            return
+        entry, data, log_time, publish_time, sequence = item
+        self._queued_out += 1
+        self._queued_out_bytes += len(data)
+        self._guard(self._write_message, entry, data, log_time, publish_time, sequence)
+
+    def _write_message(self, entry, data, log_time, publish_time, sequence):
+        file = self._file
+        if file.count and (
+                (self._max_bytes and file.stream.tell() >= self._max_bytes) or
+                (self._max_duration_ns and log_time - file.start > self._max_duration_ns)):
+            self._split()
+            file = self._file
+        self._register_topics()
+        before = file.stream.tell()
+        file.writer.add_message(channel_id=file.channels[entry.name], log_time=log_time,
+                                data=data, publish_time=publish_time, sequence=sequence)
+        after = file.stream.tell()
+        if after != before:             # the writer closed a full chunk, this message in it
+            file.chunk_since = None
+            self._bytes_on_disk += after - before
+        elif file.chunk_since is None:
+            file.chunk_since = time.monotonic()
+        file.start = log_time if file.start is None else min(file.start, log_time)
+        file.end = log_time if file.end is None else max(file.end, log_time)
+        file.count += 1
+        entry.count += 1
+        self._written += 1
+
+    def _write_metadata(self, name, data):
+        file = self._file
+        before = file.stream.tell()
+        file.writer.add_metadata(name, data)
+        self._bytes_on_disk += file.stream.tell() - before
+
+    def _flush_chunk(self):
+        """Close the open chunk and push everything to the OS (survives a killed process)."""
+        file = self._file
+        before = file.stream.tell()
+        file.writer.flush()
+        self._bytes_on_disk += file.stream.tell() - before
+        file.chunk_since = None
+
+    def _register_topics(self):
+        """Give every declared topic its schema and channel in the open file."""
+        file = self._file
+        while self._registered < len(self._topic_list):
+            entry = self._topic_list[self._registered]
+            schema_id = file.schemas.get(entry.msg_type)
+            if schema_id is None:
+                schema_id = file.writer.register_schema(name=entry.msg_type, encoding='ros2msg',
+                                                        data=entry.schema)
+                file.schemas[entry.msg_type] = schema_id
+            file.channels[entry.name] = file.writer.register_channel(
+                topic=entry.name, message_encoding='cdr', schema_id=schema_id,
+                metadata={'offered_qos_profiles': entry.qos_text,
+                          'topic_type_hash': entry.hash})
+            self._registered += 1
+
+    def _open_file(self):
+        path = self._path / f'{self._path.name}_{len(self._files)}.mcap'
+        file = _File(path)
+        self._files.append(file)
+        file.stream = _open_output(path)
+        file.writer = Writer(file.stream, chunk_size=self._chunk_size,
+                             compression=CompressionType.ZSTD, enable_data_crcs=True)
+        file.writer.start(profile='ros2', library=LIBRARY)
+        self._file = file
+        self._registered = 0
+        self._register_topics()
+        for name, data in self._metadata:
+            file.writer.add_metadata(name, data)
+        self._bytes_on_disk += file.stream.tell()
+
+    def _finish_file(self):
+        """rosbag2's last records of a file (its metadata record), summary, footer, close."""
+        file = self._file
+        self._register_topics()
+        before = file.stream.tell()
+        file.writer.add_metadata('rosbag2', {
+            'serialized_metadata': _yaml(self._bag_metadata(), 0) + '\n',
+            'ROS_DISTRO': ROS_DISTRO})
+        file.writer.finish()
+        self._bytes_on_disk += file.stream.tell() - before
+        file.chunk_since = None
+        stream, file.stream = file.stream, None
+        stream.close()
+
+    def _split(self):
+        self._finish_file()
+        self._open_file()
+
+    def _close_file_quietly(self):
+        file = self._file
+        if file is not None and file.stream is not None:
+            stream, file.stream = file.stream, None
+            try:
+                stream.close()
+            except Exception:           # noqa: B902 - the error is already recorded
+                pass
+
+    def _bag_metadata(self):
+        """The bag's metadata (rosbag2 ``BagMetadata``, version 9) from what is on disk."""
+        starts = [file.start for file in self._files if file.start is not None]
+        ends = [file.end for file in self._files if file.end is not None]
+        start = min(starts) if starts else _INT64_MAX
+        return {
+            'version': METADATA_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': max(ends) - start if starts else 0},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': sum(file.count for file in self._files),
+            'topics_with_message_count': [{
+                'topic_metadata': {
+                    'name': entry.name,
+                    'type': entry.msg_type,
+                    'serialization_format': 'cdr',
+                    'offered_qos_profiles': entry.qos,
+                    'type_description_hash': entry.hash,
+                },
+                'message_count': entry.count,
+            } for entry in self._topic_list],
+            'compression_format': '',   # chunk compression belongs to the storage plugin
+            'compression_mode': '',
+            'relative_file_paths': [file.path.name for file in self._files],
+            'files': [file.info() for file in self._files],
+            'custom_data': None,
+            'ros_distro': ROS_DISTRO,
+        }
+
+    def _write_metadata_yaml(self):
+        """``metadata.yaml`` as rosbag2 writes it, replaced atomically."""
+        text = _yaml({'rosbag2_bagfile_information': self._bag_metadata()}, 0) + '\n'
+        target = self._path / 'metadata.yaml'
+        temporary = target.with_name('metadata.yaml.tmp')
+        with open(temporary, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, target)

@@ -1,0 +1,88 @@
+"""The ``orientation-planner`` command and the offline demo, run as users run them."""
+
+import csv
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+from orientation_planner.cli import CSV_COLUMNS
+from orientation_planner.waypoints import build_trajectory, load_waypoint_file
+import pytest
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+HELIX = REPOSITORY / 'config' / 'paper_helix.yaml'
+COMMAND = Path(sys.executable).parent / 'orientation-planner'
+
+
+def _run(*args, cwd):
+    return subprocess.run([str(COMMAND), *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_plan_writes_the_documented_csv_columns(tmp_path):
+    out = tmp_path / 'helix.csv'
+    run = _run('plan', HELIX, '-o', out, '--rate', 50, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    with open(out, newline='') as stream:
+        rows = list(csv.reader(stream))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    table = np.array(rows[1:], dtype=float)
+    assert table.shape == (101, 20)
+    np.testing.assert_allclose(np.diff(table[:, 0]), 0.02, atol=1e-12)
+    # The CSV carries exactly what the core samples (no rounding, columns in the named order).
+    expected = build_trajectory(load_waypoint_file(HELIX)).sample(table[:, 0])
+    columns = dict(zip(CSV_COLUMNS, table.T))
+    np.testing.assert_array_equal(np.column_stack([columns['qw'], columns['qx'], columns['qy'],
+                                                   columns['qz']]), expected.q)
+    np.testing.assert_array_equal(np.column_stack([columns['wx'], columns['wy'],
+                                                   columns['wz']]), expected.omega)
+    np.testing.assert_array_equal(np.column_stack([columns['alpha_x'], columns['alpha_y'],
+                                                   columns['alpha_z']]), expected.alpha)
+    assert 'max |omega|' in run.stdout and 'min raw norm' in run.stdout
+    assert 'normalised to 1' in run.stderr   # the paper's 4-digit quaternions
+
+
+def test_plan_with_plot_writes_a_png(tmp_path):
+    png = tmp_path / 'figures.png'
+    run = _run('plan', HELIX, '-o', tmp_path / 'out.csv', '--plot', png, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.mark.parametrize('text, message', [
+    ('waypoints: [{t: 0, orientation: {wxyz: [1, 0, 0, 0]}}]', 'at least 2 waypoints'),
+    ('waypoints: [{t: 0, orientation: {wxyz: [1, 0, 0, 0]}},\n'
+     '            {t: 0, orientation: {wxyz: [1, 0, 0, 0]}}]\nposition: {path: hold}',
+     'waypoint 1: t must increase'),
+    ('colour: red', "unknown key 'colour'"),
+    ('waypoints: [', 'not valid YAML'),
+])
+def test_plan_rejects_bad_files_with_one_line_and_status_2(tmp_path, text, message):
+    path = tmp_path / 'bad.yaml'
+    path.write_text(text)
+    run = _run('plan', path, '-o', tmp_path / 'out.csv', cwd=tmp_path)
+    assert run.returncode == 2
+    assert message in run.stderr
+    assert 'Traceback' not in run.stderr
+    assert not (tmp_path / 'out.csv').exists()
+
+
+def test_plan_refuses_an_unknown_output_kind(tmp_path):
+    run = _run('plan', HELIX, '-o', tmp_path / 'out.txt', cwd=tmp_path)
+    assert run.returncode == 2 and 'out.txt' in run.stderr
+
+
+def test_missing_file_is_an_error_not_a_traceback(tmp_path):
+    run = _run('plan', tmp_path / 'absent.yaml', '-o', tmp_path / 'o.csv', cwd=tmp_path)
+    assert run.returncode == 2 and 'cannot read' in run.stderr
+
+
+def test_demo_writes_csv_and_figures_and_prints_a_summary(tmp_path):
+    run = subprocess.run([sys.executable, '-m', 'orientation_planner.demo'], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    for line in ('csv ', 'figures ', 'duration ', 'samples ', 'max |omega| ', 'max |alpha| '):
+        assert line in run.stdout
+    assert (tmp_path / 'demo_output' / 'paper_helix.csv').stat().st_size > 0
+    assert (tmp_path / 'demo_output' / 'paper_helix.png').stat().st_size > 0
