@@ -6,7 +6,8 @@ from .errors import PlanningError
 
 
 class Chain:
-    """Concatenate segments, each with ``duration`` and ``evaluate(t) -> tuple of (n, d) arrays``.
+    """
+    Concatenate segments, each with ``duration`` and ``evaluate(t) -> tuple of (n, d) arrays``.
 
     Segment k runs over [offset_k, offset_k + duration_k], offset_k the sum of the durations
     before it, and is evaluated on its own clock t - offset_k. Every segment holds its end values

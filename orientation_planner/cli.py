@@ -1,4 +1,5 @@
-"""The ``orientation-planner`` command: plan offline, and work with the node and its logs.
+"""
+The ``orientation-planner`` command: plan offline, and work with the node and its logs.
 
 Each verb is a function ``_<verb>(args) -> exit status`` registered in ``_parser``. Bad input
 exits with status 2 and one line naming the problem; nothing raises a traceback at a user.
@@ -67,7 +68,8 @@ def _plan(args):
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog='orientation-planner', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='orientation-planner',
+                                     description=__doc__.split('\n')[0])
     verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
     plan = verbs.add_parser('plan', help='plan a waypoint file offline')
     plan.add_argument('file', help='waypoint file (YAML)')

@@ -1,4 +1,5 @@
-"""Orientation trajectories from Euler parameters (paper section 3).
+"""
+Orientation trajectories from Euler parameters (paper section 3).
 
 - ``PointToPoint``: xi(t) = z / |z|, z = xi0 + s(t) (xif - xi0) (eq. 13, 15, 16).
 - ``QuaternionSpline``: a clamped cubic spline per Euler parameter through timed waypoints,
@@ -48,7 +49,8 @@ def align_signs(quats):
 
 
 def normalised_derivatives(z, z_dot, z_ddot):
-    """Unit quaternion xi = z / |z| and its first two time derivatives (eq. 15, 16 and on).
+    """
+    Normalise z to xi = z / |z| with its first two time derivatives (eq. 15, 16 and on).
 
     With u = z / v, v = |z|: v' = u.z', u' = (z' - u v') / v and
     u'' = (z'' - 2 u' v' - u v'') / v with v'' = u'.z' + u.z''. Shapes (n, 4) each.
@@ -76,12 +78,14 @@ def _hold_outside(t, duration, q, omega, alpha):
 
 def _check_duration(duration):
     if not np.isfinite(duration) or duration <= 0:
-        raise PlanningError(f'duration must be a positive finite number of seconds, got {duration!r}')
+        raise PlanningError(f'duration must be a positive finite number of seconds, got '
+                            f'{duration!r}')
     return float(duration)
 
 
 class PointToPoint:
-    """Rest-to-rest rotation xi(t) = (xi0 + s(t)(xif - xi0)) / |...| (eq. 13 to 16).
+    """
+    Rest-to-rest rotation xi(t) = (xi0 + s(t)(xif - xi0)) / |...| (eq. 13 to 16).
 
     Parameters
     ----------
@@ -95,6 +99,7 @@ class PointToPoint:
         Flip qf so that q0 . qf >= 0; False keeps the signs as given (the long way when negative).
     min_norm : float
         Smallest raw norm |z| accepted (PlanningError below it).
+
     """
 
     def __init__(self, q0, qf, duration, law='cubic', shortest_path=True,
@@ -128,7 +133,8 @@ class PointToPoint:
 
 
 class QuaternionSpline:
-    """Orientation through timed waypoints: clamped cubic spline per Euler parameter, normalised.
+    """
+    Orientation through timed waypoints: clamped cubic spline per Euler parameter, normalised.
 
     Section 3.2 of the paper. The spline of each component passes through the waypoints with end
     slopes xi_dot = E(xi)^T omega / 2 (eq. 10), so the end angular velocities are
@@ -146,6 +152,7 @@ class QuaternionSpline:
         Flip waypoint signs so that consecutive dot products are >= 0.
     min_norm : float
         Smallest raw spline norm accepted anywhere (PlanningError below it).
+
     """
 
     def __init__(self, times, quats_wxyz, start_omega=None, end_omega=None,
@@ -181,7 +188,7 @@ class QuaternionSpline:
         return float(_segment_min_norms(self._spline, segments).min())
 
     def raw(self, t):
-        """The unnormalised component splines and their derivatives, shape (4, n, 4)."""
+        """Evaluate the unnormalised component splines and derivatives, shape (4, n, 4)."""
         return self._spline.evaluate(t)
 
     def evaluate(self, t):
@@ -209,7 +216,7 @@ _TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in r
 
 
 def _segments_below(spline, min_norm):
-    """Indices of segments whose raw norm may fall below min_norm (Bernstein lower bound)."""
+    """Find the segments whose raw norm may fall below min_norm (Bernstein lower bound)."""
     lower = (_segment_polynomials(spline) @ _TO_BERNSTEIN.T).min(axis=1)
     return np.flatnonzero(lower < min_norm ** 2)
 
@@ -228,7 +235,8 @@ def _segment_min_norms(spline, segments):
 
 
 class PiecewiseSlerp:
-    """Spherical linear interpolation (eq. 12) between consecutive timed waypoints.
+    """
+    Spherical linear interpolation (eq. 12) between consecutive timed waypoints.
 
     On [t_k, t_k+1]: xi(t) = exp(u log(xi_k+1 xi_k^*)) xi_k with u = (t - t_k) / h_k, so omega is
     constant on each segment (the rotation vector of xi_k+1 xi_k^* over h_k) and jumps at the
@@ -258,4 +266,3 @@ class PiecewiseSlerp:
         u = (clamped - self.times[k]) / (self.times[k + 1] - self.times[k])
         q = quat.multiply(quat.exp(u[:, None] * self._half_rotvecs[k]), self.quats[k])
         return _hold_outside(t, self.duration, q, self._omegas[k].copy(), np.zeros((len(t), 3)))
-

@@ -1,4 +1,5 @@
-"""The paper's figures from a trajectory sample.
+"""
+The paper's figures from a trajectory sample.
 
 One PNG with: the Euler parameters and their norm (Fig. 1, 6), their time derivatives (Fig. 2,
 7), omega in the fixed frame (Fig. 3, 8), alpha, and the path in 3D with orientation frames
@@ -26,7 +27,8 @@ def _frames(ax, positions, quats, count, length):
 
 
 def plot_sample(sample, png_path, title='', knot_times=None, knot_quats=None, frames=12):
-    """Write the paper's figures for a TrajectorySample to ``png_path``.
+    """
+    Write the paper's figures for a TrajectorySample to ``png_path``.
 
     ``knot_times`` (k,) and ``knot_quats`` (k, 4) mark the waypoints on the Euler-parameter plot
     (circles, as in Fig. 6). Returns the path written.

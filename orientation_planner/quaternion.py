@@ -1,4 +1,5 @@
-"""Euler-parameter (unit quaternion) algebra of the paper's section 2.
+"""
+Euler-parameter (unit quaternion) algebra of the paper's section 2.
 
 A quaternion is ``(w, x, y, z)`` = the paper's ``xi = [eta, eps1, eps2, eps3]``; arrays have shape
 (..., 4) and every function works over leading axes. Angular velocities are in the fixed frame
@@ -34,21 +35,22 @@ def skew(v):
 
 
 def E(q):
-    """E(xi) = [-eps, eta I + S(eps)] (eq. 8); shape (..., 4) -> (..., 3, 4)."""
+    """Return the matrix of eq. 8, [-eps, eta I + S(eps)]; shape (..., 4) -> (..., 3, 4)."""
     q = _as_quaternion(q)
     eta, eps = q[..., 0], q[..., 1:]
     return np.concatenate([-eps[..., None], eta[..., None, None] * np.eye(3) + skew(eps)], -1)
 
 
 def G(q):
-    """G(xi) = [-eps, eta I - S(eps)] (after eq. 8); shape (..., 4) -> (..., 3, 4)."""
+    """Return the matrix [-eps, eta I - S(eps)] (after eq. 8); shape (..., 4) -> (..., 3, 4)."""
     q = _as_quaternion(q)
     eta, eps = q[..., 0], q[..., 1:]
     return np.concatenate([-eps[..., None], eta[..., None, None] * np.eye(3) - skew(eps)], -1)
 
 
 def to_matrix(q):
-    """Rotation matrix R(xi) = (eta^2 - eps.eps) I + 2 eta S(eps) + 2 eps eps^T (eq. 7).
+    """
+    Rotation matrix R(xi) = (eta^2 - eps.eps) I + 2 eta S(eps) + 2 eps eps^T (eq. 7).
 
     The paper prints the last term as eps eps^T; its expanded matrix (and E G^T) has the factor 2.
     Shape (..., 4) -> (..., 3, 3); q must be of unit norm.
@@ -58,7 +60,8 @@ def to_matrix(q):
 
 
 def from_matrix(R):
-    """Unit quaternion with eta >= 0 of rotation matrices R, shape (..., 3, 3) -> (..., 4).
+    """
+    Convert rotation matrices R to unit quaternions with eta >= 0; (..., 3, 3) -> (..., 4).
 
     Eq. 9 takes square roots of all four diagonal combinations, which loses precision where a
     component nearly vanishes (the paper's xi0 has eps1 = 0.0076). This uses Shepperd's choice:
@@ -90,7 +93,7 @@ def from_matrix(R):
 
 
 def canonical(q):
-    """The sign of q that has eta >= 0 (for eta = 0, the first nonzero of eps positive)."""
+    """Choose the sign of q with eta >= 0 (for eta = 0, the first nonzero of eps positive)."""
     q = _as_quaternion(q)
     lead = np.where(q[..., :1] != 0, q[..., :1],
                     np.where(q[..., 1:2] != 0, q[..., 1:2],
@@ -104,7 +107,7 @@ def norm(q):
 
 
 def normalize(q):
-    """q / |q| (eq. 6); raises PlanningError for a zero or non-finite quaternion."""
+    """Return q / |q| (eq. 6); raises PlanningError for a zero or non-finite quaternion."""
     q = _as_quaternion(q)
     n = norm(q)
     if not np.all(np.isfinite(n)) or np.any(n == 0):
@@ -134,14 +137,15 @@ def rotate(q, v):
 
 
 def exp(v):
-    """exp of the pure quaternion (0, v): (cos|v|, sin|v| v/|v|); shape (..., 3) -> (..., 4)."""
+    """Exponential of the pure quaternion (0, v): (cos|v|, sin|v| v/|v|); (..., 3) -> (..., 4)."""
     v = np.asarray(v, dtype=float)
     angle = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.concatenate([np.cos(angle), np.sinc(angle / np.pi) * v], -1)
 
 
 def log(q):
-    """log of unit quaternions: the vector v with exp(v) = q, |v| <= pi; (..., 4) -> (..., 3).
+    """
+    Logarithm of unit quaternions: the vector v with exp(v) = q, |v| <= pi; (..., 4) -> (..., 3).
 
     For eta >= 0, 2 log(q) is the rotation vector (axis times angle, eq. 4).
     """
@@ -152,12 +156,12 @@ def log(q):
 
 
 def from_rotvec(rotvec):
-    """Unit quaternion of a rotation vector (axis * angle, radians), eq. 4; (..., 3) -> (..., 4)."""
+    """Convert rotation vectors (axis * angle, rad) to quaternions, eq. 4; (..., 3) -> (..., 4)."""
     return exp(np.asarray(rotvec, dtype=float) / 2.0)
 
 
 def to_rotvec(q):
-    """Rotation vector (axis * angle, angle in [0, pi]) of unit quaternions; (..., 4) -> (..., 3)."""
+    """Convert unit quaternions to rotation vectors (angle in [0, pi]); (..., 4) -> (..., 3)."""
     return 2.0 * log(canonical(q))
 
 
@@ -172,7 +176,7 @@ def to_xyzw(q):
 
 
 def omega_from_rate(q, q_dot):
-    """Angular velocity in the fixed frame, omega = 2 E(xi) xi_dot (eq. 11); (..., 4) -> (..., 3)."""
+    """Angular velocity in the fixed frame, omega = 2 E xi_dot (eq. 11); (..., 4) -> (..., 3)."""
     return 2.0 * np.einsum('...ij,...j->...i', E(q), np.asarray(q_dot, dtype=float))
 
 
@@ -195,7 +199,8 @@ def _axis_rotation(axis, angle):
 
 
 def from_euler_zxz(angles):
-    """The paper's z-x-z Euler angles [psi, theta, phi] (section 2.1) -> quaternion.
+    """
+    Convert the paper's z-x-z Euler angles [psi, theta, phi] (section 2.1) to quaternions.
 
     R = R_z(psi) R_x(theta) R_z(phi), rotations about the current axes. Shape (..., 3) -> (..., 4).
     """
@@ -205,7 +210,8 @@ def from_euler_zxz(angles):
 
 
 def to_euler_zxz(q, tolerance=1e-9):
-    """Z-x-z Euler angles [psi, theta, phi] of unit quaternions, theta in [0, pi].
+    """
+    Z-x-z Euler angles [psi, theta, phi] of unit quaternions, theta in [0, pi].
 
     Returns ``(angles, singular)``: angles of shape (..., 3) and a boolean mask (...) that flags
     the singular poses of section 2.1 (r33 = +-1 within ``tolerance``: theta = 0 or pi), where
@@ -233,7 +239,8 @@ def from_rpy(rpy):
 
 
 def to_rpy(q, tolerance=1e-9):
-    """Roll, pitch, yaw of unit quaternions, pitch in [-pi/2, pi/2].
+    """
+    Roll, pitch, yaw of unit quaternions, pitch in [-pi/2, pi/2].
 
     Returns ``(rpy, singular)``; ``singular`` flags pitch = +-pi/2 (gimbal lock, |r31| = 1 within
     ``tolerance``), where only roll -+ yaw is determined: roll is set to 0 there.

@@ -1,4 +1,5 @@
-"""Clamped cubic splines over stacks of components (paper section 3.2).
+"""
+Clamped cubic splines over stacks of components (paper section 3.2).
 
 One tridiagonal (banded) solve gives the knot slopes of all components at once; evaluation finds
 each sample's segment once and returns the value and its derivatives in one Horner pass.
@@ -11,7 +12,8 @@ from .errors import PlanningError
 
 
 def _knot_slopes(times, values, start_slope, end_slope):
-    """Knot slopes m_k, shape (n, d), of the C2 cubic spline with m_0 and m_{n-1} given.
+    """
+    Knot slopes m_k, shape (n, d), of the C2 cubic spline with m_0 and m_{n-1} given.
 
     Interior rows: h_k m_{k-1} + 2 (h_{k-1} + h_k) m_k + h_{k-1} m_{k+1}
     = 3 (h_k delta_{k-1} + h_{k-1} delta_k), h_k = t_{k+1} - t_k, delta_k the secant slope.
@@ -34,7 +36,8 @@ def _knot_slopes(times, values, start_slope, end_slope):
 
 
 class ClampedCubicSpline:
-    """Cubic spline through (t_k, y_k) with prescribed end slopes, C2 inside.
+    """
+    Cubic spline through (t_k, y_k) with prescribed end slopes, C2 inside.
 
     Parameters
     ----------
@@ -44,6 +47,7 @@ class ClampedCubicSpline:
         Knot values of d components.
     start_slope, end_slope : array_like, shape (d,), optional
         dy/dt at the first and last knot; None means zero (the paper's clamped ends).
+
     """
 
     def __init__(self, times, values, start_slope=None, end_slope=None):
@@ -56,7 +60,8 @@ class ClampedCubicSpline:
         steps = np.diff(times)
         if not np.all(steps > 0):
             k = int(np.argmax(steps <= 0)) + 1
-            raise PlanningError(f'waypoint {k}: t must increase, got {times[k]!r} after {times[k - 1]!r}')
+            raise PlanningError(f'waypoint {k}: t must increase, got {times[k]!r} after '
+                                f'{times[k - 1]!r}')
         d = values.shape[1]
         start = np.zeros(d) if start_slope is None else np.asarray(start_slope, dtype=float)
         end = np.zeros(d) if end_slope is None else np.asarray(end_slope, dtype=float)
@@ -70,11 +75,12 @@ class ClampedCubicSpline:
 
     @property
     def dimension(self):
-        """Number of components d."""
+        """Return the number of components d."""
         return self._coefficients.shape[2]
 
     def evaluate(self, t):
-        """Value and first three derivatives at times ``t``.
+        """
+        Value and first three derivatives at times ``t``.
 
         Parameters
         ----------
@@ -85,6 +91,7 @@ class ClampedCubicSpline:
         -------
         ndarray, shape (4, m, d)
             y, dy/dt, d2y/dt2, d3y/dt3.
+
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         t0, tn = self.times[0], self.times[-1]

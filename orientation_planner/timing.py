@@ -1,4 +1,5 @@
-"""Timing laws s(t) for point-to-point motion (paper section 3.1, eq. 14).
+"""
+Timing laws s(t) for point-to-point motion (paper section 3.1, eq. 14).
 
 Every law rises from s(0) = 0 to s(T) = 1 with s'(0) = s'(T) = 0. Before the start s holds 0 and
 after the end it holds 1, with all derivatives zero there.
@@ -18,7 +19,7 @@ def _polynomial(coefficients, tau):
 
 
 def _normalised_law(law, tau):
-    """The law on tau in [0, 1], with d/dtau derivatives up to the third; shape (4, *tau.shape)."""
+    """Evaluate the law on tau in [0, 1] and its first three d/dtau; (4, *tau.shape)."""
     if law == 'cubic':          # 3 tau^2 - 2 tau^3: the paper's example
         return _polynomial([0, 0, 3, -2], tau)
     if law == 'quintic':        # also s'' = 0 at both ends
@@ -43,7 +44,8 @@ def check_law(law):
 
 
 def timing_law(t, duration, law='cubic'):
-    """Evaluate s(t) and its time derivatives for a motion of ``duration`` seconds.
+    """
+    Evaluate s(t) and its time derivatives for a motion of ``duration`` seconds.
 
     Parameters
     ----------
@@ -59,10 +61,12 @@ def timing_law(t, duration, law='cubic'):
     ndarray, shape (4,) or (4, n)
         s, ds/dt (1/s), d2s/dt2 (1/s^2), d3s/dt3 (1/s^3). Outside [0, T] s is clamped to 0 or 1
         and the derivatives are zero.
+
     """
     check_law(law)
     if not np.isfinite(duration) or duration <= 0:
-        raise PlanningError(f'timing_law: duration must be a positive finite number, got {duration!r}')
+        raise PlanningError(f'timing_law: duration must be a positive finite number, got '
+                            f'{duration!r}')
     t = np.asarray(t, dtype=float)
     tau = np.clip(t / duration, 0.0, 1.0)
     out = _normalised_law(law, tau)

@@ -1,4 +1,5 @@
-"""Pose trajectories: a position path and an orientation on one clock.
+"""
+Pose trajectories: a position path and an orientation on one clock.
 
 ``PoseTrajectory.sample(times)`` evaluates both in one vectorised pass. Optional limits on
 |omega|, |alpha|, |v| and |a| are met by uniform time scaling: with t' = k t, velocities scale by
@@ -35,11 +36,11 @@ class Limits:
 
     @property
     def active(self):
-        """True if any limit is set."""
+        """Tell whether any limit is set."""
         return any(value > 0 for value in vars(self).values())
 
     def time_scale(self, peaks):
-        """The smallest factor k >= 1 that brings ``peaks`` (a Peaks) within the limits."""
+        """Return the smallest factor k >= 1 that brings ``peaks`` (a Peaks) within the limits."""
         k = 1.0
         for limit, peak, power in ((self.max_angular_velocity, peaks.angular_velocity, 1),
                                    (self.max_angular_acceleration, peaks.angular_acceleration, 2),
@@ -63,8 +64,11 @@ class Peaks:
 
 @dataclass(frozen=True)
 class StartState:
-    """A commanded state to start a new plan from: position (3,) m, velocity (3,) m/s,
-    orientation (4,) wxyz, omega (3,) rad/s in the fixed frame."""
+    """
+    A commanded state to start a new plan from.
+
+    position (3,) m, velocity (3,) m/s, orientation (4,) wxyz, omega (3,) rad/s fixed frame.
+    """
 
     position: np.ndarray
     velocity: np.ndarray
@@ -74,7 +78,7 @@ class StartState:
 
 @dataclass(frozen=True)
 class TrajectorySample:
-    """Samples at times t (n,) s: p, v, a (n, 3); q (n, 4) wxyz; omega, alpha (n, 3) fixed frame."""
+    """Samples at times t (n,) s: p, v, a (n, 3); q (n, 4) wxyz; omega, alpha (n, 3), fixed."""
 
     t: np.ndarray
     p: np.ndarray
@@ -85,17 +89,18 @@ class TrajectorySample:
     alpha: np.ndarray
 
     def __len__(self):
-        """Number of samples n."""
+        """Return the number of samples n."""
         return len(self.t)
 
     def state(self, i):
-        """The StartState of sample i (for replanning from it)."""
+        """Return the StartState of sample i (for replanning from it)."""
         return StartState(self.p[i].copy(), self.v[i].copy(), self.q[i].copy(),
                           self.omega[i].copy())
 
 
 class PoseTrajectory:
-    """Position and orientation on one clock, optionally slowed down to meet ``limits``.
+    """
+    Position and orientation on one clock, optionally slowed down to meet ``limits``.
 
     Parameters
     ----------
@@ -107,6 +112,7 @@ class PoseTrajectory:
         Met by uniform time scaling.
     knot_times : array_like, shape (n,), optional
         The waypoint times on the unscaled clock, for reports.
+
     """
 
     def __init__(self, position, orientation, limits=None, knot_times=None):
@@ -128,7 +134,8 @@ class PoseTrajectory:
         return None if self._knot_times is None else self._knot_times * self.time_scale
 
     def sample(self, times):
-        """Sample the trajectory at ``times`` (s from the start, float or (n,)) -> TrajectorySample.
+        """
+        Sample the trajectory at ``times`` (s from the start, float or (n,)) -> TrajectorySample.
 
         Before 0 the start pose and after ``duration`` the end pose are held, at rest.
         """
@@ -142,7 +149,7 @@ class PoseTrajectory:
         return TrajectorySample(t, p, v, a, q, omega, alpha)
 
     def sample_uniform(self, rate_hz):
-        """Samples every 1 / rate_hz s from 0 to the end (the end included) -> TrajectorySample."""
+        """Sample every 1 / rate_hz s from 0 to the end (the end included) -> TrajectorySample."""
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise PlanningError(f'rate: must be a positive number of Hz, got {rate_hz!r}')
         count = int(np.floor(self.duration * rate_hz + 1e-9)) + 1

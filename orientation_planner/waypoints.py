@@ -1,4 +1,5 @@
-"""Waypoint files and requests: parse, validate, build a PoseTrajectory.
+"""
+Waypoint files and requests: parse, validate, build a PoseTrajectory.
 
 A request is timed orientations (and positions) plus the planning options. Files are YAML in the
 format of the README; the node builds requests from PoseArray and Path messages. Every rejection
@@ -67,7 +68,8 @@ class PlanOptions:
 
 @dataclass(frozen=True)
 class WaypointRequest:
-    """Timed waypoints: times (n,) s, orientations (n, 4) wxyz, positions (n, 3) m or None.
+    """
+    Timed waypoints: times (n,) s, orientations (n, 4) wxyz, positions (n, 3) m or None.
 
     ``warnings`` lists what validation repaired (e.g. quaternions normalised).
     """
@@ -90,7 +92,8 @@ def _format(values):
 
 
 def validate_request(request, max_waypoints=None):
-    """Check a request and return it with unit quaternions and float arrays.
+    """
+    Check a request and return it with unit quaternions and float arrays.
 
     Rejects (PlanningError): fewer than 2 waypoints, more than ``max_waypoints``, non-finite or
     non-increasing times, non-finite or zero quaternions, norms further than
@@ -117,7 +120,8 @@ def validate_request(request, max_waypoints=None):
     warnings = list(request.warnings)
     for k in range(n):
         if not np.all(np.isfinite(quats[k])):
-            raise PlanningError(f'waypoint {k}: orientation must be finite, got {_format(quats[k])}')
+            raise PlanningError(f'waypoint {k}: orientation must be finite, got '
+                                f'{_format(quats[k])}')
         if norms[k] == 0:
             raise PlanningError(f'waypoint {k}: orientation is the zero quaternion')
         deviation = abs(norms[k] - 1.0)
@@ -135,7 +139,8 @@ def validate_request(request, max_waypoints=None):
         bad = ~np.all(np.isfinite(positions), axis=1)
         if np.any(bad):
             k = int(np.argmax(bad))
-            raise PlanningError(f'waypoint {k}: position must be finite, got {_format(positions[k])}')
+            raise PlanningError(f'waypoint {k}: position must be finite, got '
+                                f'{_format(positions[k])}')
     return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
                    warnings=tuple(warnings))
 
@@ -231,7 +236,7 @@ def _options(document):
 
 
 def parse_waypoints(document, max_waypoints=None):
-    """A validated WaypointRequest from a parsed waypoint document (a dict, as from YAML)."""
+    """Validate a parsed waypoint document (a dict, as from YAML) -> WaypointRequest."""
     document = _mapping(document, 'waypoint file', _TOP_KEYS)
     frame_id = document.get('frame_id', 'world')
     if not isinstance(frame_id, str) or not frame_id:
@@ -344,7 +349,8 @@ def _position(options, times, positions, start_state):
 
 
 def build_trajectory(request, start_state=None):
-    """Plan a PoseTrajectory through a (validated) request.
+    """
+    Plan a PoseTrajectory through a (validated) request.
 
     With ``start_state`` (replanning) the plan starts from that commanded state instead of the
     first waypoint: its position and orientation replace waypoint 0, its velocity and omega

@@ -17,7 +17,7 @@ SOURCES = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch
 
 @pytest.fixture(scope='module')
 def workspace(tmp_path_factory):
-    """A colcon workspace with a copy of the package, built as ROS users build it."""
+    """Build a colcon workspace with a copy of the package, as ROS users build it."""
     colcon = shutil.which('colcon', path=str(VENV_BIN)) or shutil.which('colcon')
     if colcon is None:
         pytest.fail('colcon is not installed: it is in requirements.txt, run make venv')
