@@ -198,21 +198,21 @@ class QuaternionSpline:
         return _kinematics(*normalised_derivatives(z, z_dot, z_ddot))
 
 
-def _segment_polynomials(spline):
-    """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
-    h = np.diff(spline.times)
-    power = spline._coefficients * (h[:, None, None] ** np.arange(4)[None, :, None])  # (m, 4, 4)
-    squared = np.zeros((len(h), 7))
-    for i in range(4):
-        for j in range(4):
-            squared[:, i + j] += np.sum(power[:, i] * power[:, j], axis=1)
-    return squared
-
-
+# Gram entries (i, j) of the power-basis coefficients -> coefficient i + j of |z(tau)|^2.
+_GRAM_TO_SQUARED = np.array([[1.0 if i + j == k else 0.0 for k in range(7)]
+                             for i in range(4) for j in range(4)])
 # Power basis -> Bernstein basis of degree 6: b_j = sum_{k <= j} C(j, k) / C(6, k) a_k. The
 # Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
 _TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in range(7)]
                           for j in range(7)])
+
+
+def _segment_polynomials(spline, segments=slice(None)):
+    """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
+    h = np.diff(spline.times)[segments]
+    power = spline._coefficients[segments] * (h[:, None, None] ** np.arange(4)[None, :, None])
+    gram = (power @ power.transpose(0, 2, 1)).reshape(len(h), 16)
+    return gram @ _GRAM_TO_SQUARED
 
 
 def _segments_below(spline, min_norm):
@@ -223,7 +223,7 @@ def _segments_below(spline, min_norm):
 
 def _segment_min_norms(spline, segments):
     """Exact minimum of |z(t)| on each listed segment: at an end or a root of d|z|^2/dtau."""
-    squared = _segment_polynomials(spline)[segments]
+    squared = _segment_polynomials(spline, segments)
     minima = np.empty(len(segments))
     for i, coefficients in enumerate(squared):
         poly = np.polynomial.Polynomial(coefficients)
