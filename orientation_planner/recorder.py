@@ -1,4 +1,5 @@
-"""rosbag2-compatible MCAP bag writer: the node's inputs and outputs, recorded off its timer.
+"""
+rosbag2-compatible MCAP bag writer: the node's inputs and outputs, recorded off its timer.
 
 A run is one rosbag2 bag directory under ``record_dir``::
 
@@ -114,7 +115,7 @@ def _interface_file(msg_type, suffix):
 
 @functools.lru_cache(maxsize=None)
 def _msg_text(msg_type):
-    """The installed ``.msg`` file of ``msg_type``, verbatim (comments and blank lines kept)."""
+    """Read the installed ``.msg`` file of ``msg_type`` verbatim, comments and all."""
     with open(_interface_file(msg_type, '.msg'), encoding='utf-8', newline='') as stream:
         return stream.read()
 
@@ -132,7 +133,8 @@ def _msg_dependencies(text, package):
 
 @functools.lru_cache(maxsize=None)
 def schema_text(msg_type):
-    """The ``ros2msg`` schema of ``msg_type`` as rosbag2 Jazzy writes it into MCAP.
+    """
+    Build the ``ros2msg`` schema of ``msg_type`` as rosbag2 Jazzy writes it into MCAP.
 
     rosbag2 (``rosbag2_cpp::LocalMessageDefinitionSource::get_full_text``) takes the type's
     installed ``share/<pkg>/msg/<Type>.msg`` verbatim (comments, blank lines, trailing spaces and
@@ -155,6 +157,7 @@ def schema_text(msg_type):
     ------
     ValueError
         The type or one of its dependencies has no ``.msg`` file in ``AMENT_PREFIX_PATH``.
+
     """
     seen = set()
 
@@ -175,7 +178,8 @@ def schema_text(msg_type):
 
 @functools.lru_cache(maxsize=None)
 def type_hash(msg_type):
-    """The RIHS01 type-description hash of ``msg_type``, as rosbag2 stores in ``topic_type_hash``.
+    """
+    Look up the RIHS01 type hash of ``msg_type``, as rosbag2 stores in ``topic_type_hash``.
 
     The hash is the one rosidl computed when the message package was built: it is read from the
     type description ``share/<pkg>/msg/<Type>.json`` installed beside the ``.msg`` file (its
@@ -195,6 +199,7 @@ def type_hash(msg_type):
     ------
     ValueError
         No type description file, or no hash for the type in it.
+
     """
     package, name = _split_type(msg_type)
     full_name = f'{package}/msg/{name}'
@@ -231,7 +236,7 @@ def _policy(value, defaults):
 
 
 def _duration(duration):
-    """rclpy Duration -> ``{'sec', 'nsec'}``; 0 (unspecified) and infinite give rmw's infinite."""
+    """Map an rclpy Duration to ``{'sec', 'nsec'}``; 0 (unspecified) maps to rmw's infinite."""
     nanoseconds = duration.nanoseconds
     if nanoseconds <= 0 or nanoseconds >= _INT64_MAX:
         return dict(_INFINITE)
@@ -239,7 +244,7 @@ def _duration(duration):
 
 
 def _qos_dicts(qos_profiles):
-    """QoS profiles as rosbag2 (metadata version 9) maps them, keys in rosbag2's order."""
+    """Map QoS profiles as rosbag2 (metadata version 9) does, keys in rosbag2's order."""
     return [{
         'history': _policy(qos.history, _HISTORY),
         'depth': int(qos.depth),
@@ -254,7 +259,8 @@ def _qos_dicts(qos_profiles):
 
 
 def qos_yaml(qos_profiles):
-    """The ``offered_qos_profiles`` channel metadata: a YAML list, one map per publisher.
+    r"""
+    Write the ``offered_qos_profiles`` channel metadata: a YAML list, one map per publisher.
 
     The form is rosbag2 Jazzy's (metadata version 9), byte for byte: block style as yaml-cpp
     emits it, no trailing newline; policies as lower-case strings (``keep_last``, ``reliable``,
@@ -266,11 +272,13 @@ def qos_yaml(qos_profiles):
     Parameters
     ----------
     qos_profiles : list of rclpy.qos.QoSProfile
+        One profile per publisher of the topic.
 
     Returns
     -------
     str
-        E.g. ``'- history: keep_last\\n  depth: 10\\n  reliability: reliable\\n...'``.
+        E.g. ``'- history: keep_last\n  depth: 10\n  reliability: reliable\n...'``.
+
     """
     return _yaml(_qos_dicts(qos_profiles), 0)
 
@@ -367,10 +375,10 @@ class _File:
         self.start = None       # first and last log_time in the file, ns
         self.end = None
         self.count = 0
-        self.chunk_since = None  # time.monotonic() of the first message of the open chunk
+        self.dirty_since = None  # time.monotonic() of the oldest record not yet flushed
 
     def info(self):
-        """The file's entry in metadata.yaml ``files``."""
+        """Return the file's entry in metadata.yaml ``files``."""
         return {
             'path': self.path.name,
             'starting_time': {'nanoseconds_since_epoch': _INT64_MAX if self.start is None
@@ -390,7 +398,8 @@ def _close_at_exit(reference):
 
 
 class BagRecorder:
-    """Write one rosbag2 bag (directory of MCAP files plus metadata.yaml) without blocking.
+    """
+    Write one rosbag2 bag (directory of MCAP files plus metadata.yaml) without blocking.
 
     Parameters
     ----------
@@ -418,7 +427,8 @@ class BagRecorder:
     clock : callable
         Returns ns since the epoch; names the bag and is the default ``log_time``.
     chunk_size : int
-        Uncompressed bytes a chunk may hold before it is closed early.
+        Uncompressed bytes a chunk may hold before it is closed early; with ``max_bytes`` at
+        most a quarter of it (and at least 4 KiB), so that files end close to ``max_bytes``.
 
     Notes
     -----
@@ -427,11 +437,13 @@ class BagRecorder:
     emitted once, and the recorder stops: later :meth:`write` calls return False.
     :meth:`close` (idempotent, registered with ``atexit``, safe in a signal handler) finishes
     the MCAP file (summary, footer) and writes ``metadata.yaml``.
+
     """
 
     def __init__(self, record_dir, name='orientation_planner', *, max_bytes=0, max_duration=0.0,
                  queue_size=10000, max_queue_bytes=256 * 1024 * 1024, flush_period=1.0,
                  clock=time.time_ns, chunk_size=DEFAULT_CHUNK_SIZE):
+        """Create the bag directory and its first file, start the writer thread."""
         for label, value in (('max_bytes', max_bytes), ('max_duration', max_duration)):
             if value < 0:
                 raise ValueError(f'{label}: must be >= 0 (0: off), got {value!r}')
@@ -459,6 +471,7 @@ class BagRecorder:
         self._queued_in_bytes = 0
         self._dropped = 0
         self._closed = False
+        self._sealed = False            # set by the writer thread: it takes no more items
         self._close_lock = threading.Lock()
         self._error = None
 
@@ -503,12 +516,12 @@ class BagRecorder:
 
     @property
     def path(self):
-        """The bag directory (``pathlib.Path``); it may not exist if :attr:`error` is set."""
+        """Bag directory (``pathlib.Path``); it may not exist if :attr:`error` is set."""
         return self._path
 
     @property
     def error(self):
-        """The first file-system error, as a message, or None while recording works."""
+        """First file-system error, as a message, or None while recording works."""
         return self._error
 
     @property
@@ -528,7 +541,7 @@ class BagRecorder:
 
     @property
     def closed(self):
-        """True once :meth:`close` was called."""
+        """Whether :meth:`close` was called."""
         return self._closed
 
     def stats(self):
@@ -545,7 +558,8 @@ class BagRecorder:
     # ---- caller API ---------------------------------------------------------------------
 
     def add_topic(self, topic, msg_type, qos=None):
-        """Declare a topic to record (before or while recording; each new file gets them all).
+        """
+        Declare a topic to record (before or while recording; each new file gets them all).
 
         Parameters
         ----------
@@ -561,6 +575,7 @@ class BagRecorder:
         ------
         ValueError
             The topic was declared with another type, or the type has no definition installed.
+
         """
         package, name = _split_type(msg_type)
         msg_type = f'{package}/msg/{name}'
@@ -580,7 +595,8 @@ class BagRecorder:
         self._topic_list.append(entry)
 
     def write(self, topic, message, log_time_ns=None, publish_time_ns=None):
-        """Queue one message for the bag; never blocks, never raises for file-system trouble.
+        """
+        Queue one message for the bag; never blocks, never raises for file-system trouble.
 
         Parameters
         ----------
@@ -600,6 +616,7 @@ class BagRecorder:
         bool
             True if queued; False if dropped (queue full, counted in :attr:`dropped`), after
             :meth:`close`, or after an :attr:`error`.
+
         """
         if self._closed or self._error is not None:
             return False
@@ -634,11 +651,15 @@ class BagRecorder:
                 return False
             self._queued_in += 1
             self._queued_in_bytes += len(data)
-            self._queue.put((entry, data, int(log_time_ns), int(publish_time_ns), sequence))
-        return True
+            item = [entry, data, int(log_time_ns), int(publish_time_ns), sequence, False]
+            self._queue.put(item)
+        # close() may have run meanwhile (a signal handler): the writer's last look at the queue
+        # comes after it sets _sealed, so an item it has not taken by then is lost.
+        return not self._sealed or item[5]
 
     def add_metadata(self, name, data):
-        """Queue an MCAP metadata record (e.g. the planner's parameters), repeated in each file.
+        """
+        Queue an MCAP metadata record (e.g. the planner's parameters), repeated in each file.
 
         Parameters
         ----------
@@ -651,6 +672,7 @@ class BagRecorder:
         -------
         bool
             False after :meth:`close` or an :attr:`error`. Metadata is never dropped.
+
         """
         if not isinstance(name, str) or not all(
                 isinstance(key, str) and isinstance(value, str) for key, value in data.items()):
@@ -658,10 +680,11 @@ class BagRecorder:
         if self._closed or self._error is not None:
             return False
         self._queue.put((name, dict(data)))
-        return True
+        return not self._sealed
 
     def close(self, timeout=10.0):
-        """Finish the bag: last chunk, summary and footer, then ``metadata.yaml``.
+        """
+        Finish the bag: last chunk, summary and footer, then ``metadata.yaml``.
 
         Idempotent: later calls (and a call from a signal handler while an earlier one runs)
         return at once. Safe from signal handlers and ``atexit``: it takes no lock that
@@ -675,7 +698,9 @@ class BagRecorder:
         Returns
         -------
         bool
-            True if the bag was finished (or there was nothing to finish) within ``timeout``.
+            True if the writer thread is done (or never ran) within ``timeout``. The bag is
+            complete if, in addition, :attr:`error` is None.
+
         """
         if not self._close_lock.acquire(blocking=False):
             return self._thread is None or not self._thread.is_alive()
@@ -708,8 +733,8 @@ class BagRecorder:
         while True:
             timeout = None
             file = self._file
-            if file is not None and file.chunk_since is not None:
-                timeout = max(0.0, file.chunk_since + self._flush_period - time.monotonic())
+            if file is not None and file.dirty_since is not None:
+                timeout = max(0.0, file.dirty_since + self._flush_period - time.monotonic())
             try:
                 item = self._queue.get(timeout=timeout)
             except queue.Empty:
@@ -719,9 +744,17 @@ class BagRecorder:
             if item is not None:
                 self._handle(item)
             file = self._file
-            if (file is not None and file.chunk_since is not None and
-                    time.monotonic() - file.chunk_since >= self._flush_period):
+            if (file is not None and file.dirty_since is not None and
+                    time.monotonic() - file.dirty_since >= self._flush_period):
                 self._guard(self._flush_chunk)
+        self._sealed = True
+        while True:                     # what write() calls queued before _sealed was set
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if item is not _STOP:
+                self._handle(item)
         self._guard(self._finish_file)
         try:                            # also after an error: it lists what reached the disk
             self._write_metadata_yaml()
@@ -740,14 +773,15 @@ class BagRecorder:
             self._close_file_quietly()
 
     def _handle(self, item):
-        if len(item) == 2:
+        if isinstance(item, tuple):     # (name, data): a metadata record
             self._metadata.append(item)
             self._guard(self._write_metadata, *item)
             return
-        entry, data, log_time, publish_time, sequence = item
+        entry, data, log_time, publish_time, sequence, _ = item
         self._queued_out += 1
         self._queued_out_bytes += len(data)
         self._guard(self._write_message, entry, data, log_time, publish_time, sequence)
+        item[5] = True                  # taken (see write())
 
     def _write_message(self, entry, data, log_time, publish_time, sequence):
         file = self._file
@@ -760,12 +794,9 @@ class BagRecorder:
         before = file.stream.tell()
         file.writer.add_message(channel_id=file.channels[entry.name], log_time=log_time,
                                 data=data, publish_time=publish_time, sequence=sequence)
-        after = file.stream.tell()
-        if after != before:             # the writer closed a full chunk, this message in it
-            file.chunk_since = None
-            self._bytes_on_disk += after - before
-        elif file.chunk_since is None:
-            file.chunk_since = time.monotonic()
+        self._bytes_on_disk += file.stream.tell() - before     # a full chunk was closed
+        if file.dirty_since is None:
+            file.dirty_since = time.monotonic()
         file.start = log_time if file.start is None else min(file.start, log_time)
         file.end = log_time if file.end is None else max(file.end, log_time)
         file.count += 1
@@ -777,14 +808,21 @@ class BagRecorder:
         before = file.stream.tell()
         file.writer.add_metadata(name, data)
         self._bytes_on_disk += file.stream.tell() - before
+        if file.dirty_since is None:
+            file.dirty_since = time.monotonic()
 
     def _flush_chunk(self):
-        """Close the open chunk and push everything to the OS (survives a killed process)."""
+        """
+        Close the open chunk and hand everything written so far to the OS.
+
+        Data the OS has survives the death of the process (SIGKILL), not a power cut: the
+        file is not fsynced here, only when it is finished.
+        """
         file = self._file
         before = file.stream.tell()
         file.writer.flush()
         self._bytes_on_disk += file.stream.tell() - before
-        file.chunk_since = None
+        file.dirty_since = None
 
     def _register_topics(self):
         """Give every declared topic its schema and channel in the open file."""
@@ -827,8 +865,11 @@ class BagRecorder:
             'ROS_DISTRO': ROS_DISTRO})
         file.writer.finish()
         self._bytes_on_disk += file.stream.tell() - before
-        file.chunk_since = None
+        file.dirty_since = None
         stream, file.stream = file.stream, None
+        stream.flush()
+        if hasattr(stream, 'fileno'):
+            os.fsync(stream.fileno())
         stream.close()
 
     def _split(self):
@@ -845,7 +886,7 @@ class BagRecorder:
                 pass
 
     def _bag_metadata(self):
-        """The bag's metadata (rosbag2 ``BagMetadata``, version 9) from what is on disk."""
+        """Build the bag's metadata (rosbag2 ``BagMetadata``, version 9) from what is on disk."""
         starts = [file.start for file in self._files if file.start is not None]
         ends = [file.end for file in self._files if file.end is not None]
         start = min(starts) if starts else _INT64_MAX

@@ -1,0 +1,122 @@
+"""
+Read rosbag2 MCAP logs: a bag directory (metadata.yaml plus .mcap files) or one .mcap file.
+
+Reading streams the records, so it also reads a file cut short by a crash (no footer, a torn
+last chunk): everything up to the cut is returned and ``truncated`` says so. Messages stay
+serialised (CDR) until ``decode`` is called, so logs with types this machine lacks can still be
+listed and counted.
+"""
+
+from dataclasses import dataclass, field
+import importlib
+from pathlib import Path
+
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+import yaml
+
+from .errors import PlanningError
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One recorded message: topic, type ('pkg/msg/Type'), times in ns, CDR bytes."""
+
+    topic: str
+    type: str
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+@dataclass
+class Log:
+    """Everything read from a log: messages in file order, topic types, metadata records."""
+
+    files: list
+    messages: list = field(default_factory=list)
+    topics: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    truncated_files: list = field(default_factory=list)   # (path, why) pairs
+
+    @property
+    def truncated(self):
+        """Tell whether any file ended before its footer (a crash or a kill)."""
+        return bool(self.truncated_files)
+
+    def on(self, topic):
+        """Return the messages of one topic, in log-time order."""
+        return sorted((m for m in self.messages if m.topic == topic), key=lambda m: m.log_time)
+
+
+def mcap_files(path):
+    """List the .mcap files of a log: a bag directory (in metadata.yaml order) or one file."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise PlanningError(f'{path}: no such log (expected a bag directory or an .mcap file)')
+    metadata = path / 'metadata.yaml'
+    if metadata.is_file():
+        try:
+            info = yaml.safe_load(metadata.read_text())['rosbag2_bagfile_information']
+            listed = [path / name for name in info.get('relative_file_paths', [])]
+        except (yaml.YAMLError, KeyError, TypeError):
+            listed = []
+        present = [p for p in listed if p.is_file()]
+        if present:
+            return present
+    found = sorted(path.glob('*.mcap'), key=_split_index)
+    if not found:
+        raise PlanningError(f'{path}: a directory without .mcap files')
+    return found
+
+
+def _split_index(path):
+    """Sort key for rosbag2 split files name_0.mcap, name_1.mcap, ... (numerically)."""
+    stem, _, index = path.stem.rpartition('_')
+    return (stem, int(index)) if index.isdigit() else (path.stem, -1)
+
+
+def read_log(path):
+    """Read every message and metadata record of a log -> Log (tolerates truncated files)."""
+    log = Log(files=mcap_files(path))
+    for file in log.files:
+        schemas, channels, complete = {}, {}, False
+        with open(file, 'rb') as stream:
+            try:
+                for record in StreamReader(stream, validate_crcs=False).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record.name
+                    elif isinstance(record, Channel):
+                        channels[record.id] = (record.topic, schemas.get(record.schema_id, ''))
+                        log.topics.setdefault(record.topic, schemas.get(record.schema_id, ''))
+                    elif isinstance(record, Message) and record.channel_id in channels:
+                        topic, type_name = channels[record.channel_id]
+                        log.messages.append(LogMessage(topic, type_name, record.log_time,
+                                                       record.publish_time, bytes(record.data)))
+                    elif isinstance(record, Metadata):
+                        log.metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Footer):
+                        complete = True
+            except Exception as error:  # noqa: B902  a torn end fails in zstd, struct or mcap
+                log.truncated_files.append((file, f'{type(error).__name__}: {error}'))
+                continue
+        if not complete:
+            log.truncated_files.append((file, 'no footer'))
+    return log
+
+
+def message_class(type_name):
+    """Return the Python class of a ROS message type 'pkg/msg/Type' (PlanningError if absent)."""
+    package, _, name = type_name.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError):
+        raise PlanningError(f'message type {type_name!r} is not installed here') from None
+
+
+def decode(message):
+    """Deserialise a LogMessage into its ROS message object."""
+    from rclpy.serialization import deserialize_message
+    return deserialize_message(message.data, message_class(message.type))
