@@ -67,6 +67,13 @@ def _plan(args):
     return 0
 
 
+def _info(args):
+    from .logs import log_summary_lines, read_log
+    log = read_log(args.log)
+    print('\n'.join(log_summary_lines(log)))
+    return 0
+
+
 def _parser():
     parser = argparse.ArgumentParser(prog='orientation-planner',
                                      description=__doc__.split('\n')[0])
@@ -77,6 +84,9 @@ def _parser():
     plan.add_argument('--rate', type=float, default=100.0, help='samples per second (100)')
     plan.add_argument('--plot', metavar='PNG', help="also write the paper's figures")
     plan.set_defaults(run=_plan)
+    info = verbs.add_parser('info', help='topics, counts, rates and plan figures of a log')
+    info.add_argument('log', help='bag directory or .mcap file')
+    info.set_defaults(run=_info)
     return parser
 
 

@@ -120,3 +120,45 @@ def decode(message):
     """Deserialise a LogMessage into its ROS message object."""
     from rclpy.serialization import deserialize_message
     return deserialize_message(message.data, message_class(message.type))
+
+
+#: Input topics of the planner node (their messages are plan requests).
+INPUT_TOPICS = ('waypoints', 'waypoint_path')
+
+
+def _base_name(topic):
+    return topic.rstrip('/').rpartition('/')[2]
+
+
+def log_summary_lines(log):
+    """Describe a log for ``orientation-planner info``: topics, counts, rates, plan figures."""
+    import numpy as np
+    files = ', '.join(str(f) for f in log.files)
+    lines = [f'log           {files}']
+    for file, why in log.truncated_files:
+        lines.append(f'TRUNCATED     {file}: {why} (read up to the cut)')
+    if not log.messages:
+        return lines + ['messages      0']
+    times = np.array([m.log_time for m in log.messages])
+    duration = (times.max() - times.min()) * 1e-9
+    lines += [f'duration      {duration:.3f} s', f'messages      {len(log.messages)}', '',
+              f'{"topic":<28} {"type":<44} {"count":>7} {"rate Hz":>9}']
+    for topic, type_name in sorted(log.topics.items()):
+        stamps = np.array([m.log_time for m in log.messages if m.topic == topic])
+        span = (stamps.max() - stamps.min()) * 1e-9 if len(stamps) else 0.0
+        rate = f'{(len(stamps) - 1) / span:9.2f}' if len(stamps) > 1 and span > 0 else ' ' * 9
+        lines.append(f'{topic:<28} {type_name:<44} {len(stamps):>7} {rate}')
+    requests = [m for m in log.messages if _base_name(m.topic) in INPUT_TOPICS]
+    lines += ['', f'plan requests {len(requests)} (the first a plan, '
+              f'{max(len(requests) - 1, 0)} replans)']
+    twists = [m for m in log.messages if m.type == 'geometry_msgs/msg/TwistStamped']
+    if twists:
+        omega = np.array([[t.twist.angular.x, t.twist.angular.y, t.twist.angular.z]
+                          for t in map(decode, twists)])
+        lines.append(f'max |omega|   {np.linalg.norm(omega, axis=1).max():.6g} rad/s '
+                     f'({twists[0].topic})')
+    for name, data in sorted(log.metadata.items()):
+        if name != 'rosbag2':
+            pairs = ', '.join(f'{k}={v}' for k, v in data.items())
+            lines.append(f'metadata      {name}: {pairs}')
+    return lines

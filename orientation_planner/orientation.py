@@ -172,14 +172,14 @@ class QuaternionSpline:
         self.quats = quats
         self._spline = ClampedCubicSpline(self.times, quats, *slopes)
         suspect = _segments_below(self._spline, min_norm)
-        if suspect.size:
-            k = int(suspect[0])
-            found = float(_segment_min_norms(self._spline, suspect[:1])[0])
-            if found < min_norm:
-                raise PlanningError(
-                    f'waypoint {k}: the raw spline norm falls to {found:.3g} (below {min_norm}) '
-                    f'between t = {times[k]:g} s and t = {times[k + 1]:g} s; add waypoints or '
-                    'time between them, or use shortest_path')
+        found = _segment_min_norms(self._spline, suspect)
+        if np.any(found < min_norm):
+            first = int(np.argmax(found < min_norm))
+            k, found = int(suspect[first]), float(found[first])
+            raise PlanningError(
+                f'waypoint {k}: the raw spline norm falls to {found:.3g} (below {min_norm}) '
+                f'between t = {times[k]:g} s and t = {times[k + 1]:g} s; add waypoints or '
+                'time between them, or use shortest_path')
 
     @property
     def min_raw_norm(self):

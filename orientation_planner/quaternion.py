@@ -14,7 +14,9 @@ from .errors import PlanningError
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 #: Largest | |q| - 1 | accepted as a unit quaternion written with few digits (normalised then);
 #: anything further from 1 is a mistake, not rounding.
-UNIT_NORM_TOLERANCE = 0.05
+UNIT_NORM_TOLERANCE = 0.01
+#: Below this sin(theta) (z-x-z) or cos(pitch) (rpy) the regular formulas are undefined.
+_UNDEFINED_ANGLE = 1e-12
 
 
 def _as_quaternion(q):
@@ -147,12 +149,15 @@ def log(q):
     """
     Logarithm of unit quaternions: the vector v with exp(v) = q, |v| <= pi; (..., 4) -> (..., 3).
 
-    For eta >= 0, 2 log(q) is the rotation vector (axis times angle, eq. 4).
+    For eta >= 0, 2 log(q) is the rotation vector (axis times angle, eq. 4). log(-1) is any
+    vector of length pi; this returns [pi, 0, 0].
     """
     q = _as_quaternion(q)
     vector_norm = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
     half_angle = np.arctan2(vector_norm, q[..., :1])
-    return q[..., 1:] / np.sinc(half_angle / np.pi) / np.maximum(norm(q)[..., None], 1e-300)
+    v = q[..., 1:] / np.sinc(half_angle / np.pi) / np.maximum(norm(q)[..., None], 1e-300)
+    minus_one = (vector_norm[..., 0] == 0) & (q[..., 0] < 0)
+    return np.where(minus_one[..., None], np.array([np.pi, 0.0, 0.0]), v)
 
 
 def from_rotvec(rotvec):
@@ -215,8 +220,9 @@ def to_euler_zxz(q, tolerance=1e-9):
 
     Returns ``(angles, singular)``: angles of shape (..., 3) and a boolean mask (...) that flags
     the singular poses of section 2.1 (r33 = +-1 within ``tolerance``: theta = 0 or pi), where
-    only psi + phi (theta = 0) or psi - phi (theta = pi) is determined; there phi is set to 0 and
-    psi carries the whole angle, a valid but not unique answer.
+    only psi + phi (theta = 0) or psi - phi (theta = pi) is well determined. The angles always
+    reproduce R; where sin(theta) vanishes phi is set to 0 and psi carries the whole angle, a
+    valid but not unique answer.
     """
     R = to_matrix(q)
     r33 = R[..., 2, 2]
@@ -225,9 +231,9 @@ def to_euler_zxz(q, tolerance=1e-9):
     psi = np.arctan2(R[..., 0, 2], -R[..., 1, 2])
     phi = np.arctan2(R[..., 2, 0], R[..., 2, 1])
     # At theta = 0: R = R_z(psi + phi); at theta = pi: R = R_z(psi - phi) R_x(pi).
-    psi_singular = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    psi = np.where(singular, psi_singular, psi)
-    phi = np.where(singular, 0.0, phi)
+    undefined = np.hypot(R[..., 0, 2], R[..., 1, 2]) < _UNDEFINED_ANGLE
+    psi = np.where(undefined, np.arctan2(R[..., 1, 0], R[..., 0, 0]), psi)
+    phi = np.where(undefined, 0.0, phi)
     return np.stack([psi, theta, phi], -1), singular
 
 
@@ -243,7 +249,8 @@ def to_rpy(q, tolerance=1e-9):
     Roll, pitch, yaw of unit quaternions, pitch in [-pi/2, pi/2].
 
     Returns ``(rpy, singular)``; ``singular`` flags pitch = +-pi/2 (gimbal lock, |r31| = 1 within
-    ``tolerance``), where only roll -+ yaw is determined: roll is set to 0 there.
+    ``tolerance``), where only yaw -+ roll is well determined. The angles always reproduce R;
+    where cos(pitch) vanishes roll is set to 0.
     """
     R = to_matrix(q)
     r31 = R[..., 2, 0]
@@ -252,7 +259,7 @@ def to_rpy(q, tolerance=1e-9):
     roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
     # Gimbal lock: R = R_z(yaw) R_y(-+pi/2) R_x(roll) depends on yaw -+ roll only.
-    yaw_singular = np.arctan2(-R[..., 0, 1], R[..., 1, 1])
-    yaw = np.where(singular, yaw_singular, yaw)
-    roll = np.where(singular, 0.0, roll)
+    undefined = np.hypot(R[..., 0, 0], R[..., 1, 0]) < _UNDEFINED_ANGLE
+    yaw = np.where(undefined, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), yaw)
+    roll = np.where(undefined, 0.0, roll)
     return np.stack([roll, pitch, yaw], -1), singular

@@ -317,6 +317,38 @@ def _require_positions(positions, path):
     return positions
 
 
+def _helix(helix, times, start_state):
+    """
+    Build the helix path; from a start state, continue it from where the robot is.
+
+    On the helix and moving along it (the usual replan), the helix simply continues from the
+    robot's phase and height. Anywhere else a cubic blends the start state into the helix over
+    the first waypoint interval, so position and velocity stay continuous.
+    """
+    duration = float(times[-1])
+    center, phase = np.asarray(helix.center, dtype=float), helix.phase
+    if start_state is None:
+        return HelixPath(center, helix.radius, helix.angular_rate, helix.climb_rate, duration,
+                         phase=phase)
+    offset = start_state.position - center
+    phase = math.atan2(offset[1], offset[0])
+    center = np.array([center[0], center[1], start_state.position[2]])
+    continued = HelixPath(center, helix.radius, helix.angular_rate, helix.climb_rate, duration,
+                          phase=phase)
+    p0, v0, _ = continued.evaluate(0.0)
+    if (np.allclose(p0[0], start_state.position, rtol=0, atol=1e-9)
+            and np.allclose(v0[0], start_state.velocity, rtol=0, atol=1e-9)):
+        return continued
+    t1 = float(times[1])
+    p1, v1, _ = continued.evaluate(t1)
+    blend = SplinePath([0.0, t1], [start_state.position, p1[0]],
+                       start_velocity=start_state.velocity, end_velocity=v1[0])
+    rest = HelixPath(center + np.array([0.0, 0.0, helix.climb_rate * t1]), helix.radius,
+                     helix.angular_rate, helix.climb_rate, duration - t1,
+                     phase=phase + helix.angular_rate * t1)
+    return Chain([blend, rest])
+
+
 def _position(options, times, positions, start_state):
     duration = float(times[-1])
     path = options.position_path
@@ -324,14 +356,7 @@ def _position(options, times, positions, start_state):
     if path == 'hold':
         return HoldPath(np.zeros(3) if positions is None else positions[0], duration)
     if path == 'helix':
-        helix = options.helix
-        center, phase = np.asarray(helix.center, dtype=float), helix.phase
-        if start_state is not None:   # continue the helix from where the robot is
-            offset = start_state.position - center
-            phase = math.atan2(offset[1], offset[0])
-            center = np.array([center[0], center[1], start_state.position[2]])
-        return HelixPath(center, helix.radius, helix.angular_rate, helix.climb_rate, duration,
-                         phase=phase)
+        return _helix(options.helix, times, start_state)
     positions = _require_positions(positions, path)
     if path == 'spline':
         return SplinePath(times, positions, start_velocity=velocity)
@@ -355,7 +380,8 @@ def build_trajectory(request, start_state=None):
     With ``start_state`` (replanning) the plan starts from that commanded state instead of the
     first waypoint: its position and orientation replace waypoint 0, its velocity and omega
     become the start derivatives, so pose and twist are continuous at the switch (for the
-    ``spline``, ``line`` and ``helix`` paths; ``arc`` and ``hold`` start at rest).
+    ``spline``, ``line`` and ``helix`` paths; ``arc`` and ``hold`` start at rest; the ``slerp``
+    orientation keeps its constant-omega segments, so omega jumps there).
     """
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
