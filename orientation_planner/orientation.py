@@ -19,7 +19,7 @@ import numpy as np
 
 from . import quaternion as quat
 from .errors import PlanningError
-from .spline import ClampedCubicSpline
+from .spline import CHUNK, ClampedCubicSpline
 from .timing import check_law, timing_law
 
 #: Smallest raw norm |z(t)| accepted before normalisation. Below it the normalisation divides by
@@ -32,7 +32,7 @@ def _unit_quaternions(quats, name='orientation'):
     q = np.asarray(quats, dtype=float)
     if q.ndim != 2 or q.shape[1] != 4:
         raise PlanningError(f'{name}: expected shape (n, 4) wxyz, got {q.shape}')
-    norms = np.linalg.norm(q, axis=1)
+    norms = np.sqrt(np.einsum('ij,ij->i', q, q))
     bad = ~np.isfinite(norms) | (np.abs(norms - 1.0) > quat.UNIT_NORM_TOLERANCE)
     if np.any(bad):
         k = int(np.argmax(bad))
@@ -43,7 +43,7 @@ def _unit_quaternions(quats, name='orientation'):
 def align_signs(quats):
     """Flip signs so that consecutive quaternions have dot products >= 0 (the short way)."""
     q = np.array(quats, dtype=float)
-    flips = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+    flips = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
     q[1:] *= flips[:, None]
     return q
 
@@ -132,6 +132,36 @@ class PointToPoint:
         return _hold_outside(t, self.duration, *_kinematics(q, q_dot, q_ddot))
 
 
+def _times_e(w, x, y, z, a):
+    """E(z) a (eq. 8) for component rows w, x, y, z (m,) and a (4, m); returns (3, m)."""
+    a0, a1, a2, a3 = a
+    return np.stack([w * a1 - x * a0 + y * a3 - z * a2,
+                     w * a2 - y * a0 + z * a1 - x * a3,
+                     w * a3 - z * a0 + x * a2 - y * a1])
+
+
+def _normalised_kinematics(z, z_dot, z_ddot, out):
+    """
+    Write (q, omega, alpha) of xi = z / |z| from the raw spline rows z, z', z'' (each (4, m)).
+
+    Since E(z) z = 0 and E(a) a = 0: omega = 2 E(xi) xi' = 2 E(z) z' / |z|^2 (eq. 11), and its
+    derivative alpha = 2 E(z) z'' / |z|^2 - omega (2 z.z' / |z|^2). The same values as
+    ``normalised_derivatives`` followed by eq. 11, in one pass without (m, 3, 4) matrices.
+    ``out`` is (q, omega, alpha) of shapes (m, 4), (m, 3), (m, 3).
+    """
+    w, x, y, zz = z
+    inverse = 1.0 / (w * w + x * x + y * y + zz * zz)
+    omega = _times_e(w, x, y, zz, z_dot)
+    omega *= 2.0 * inverse
+    rate = (w * z_dot[0] + x * z_dot[1] + y * z_dot[2] + zz * z_dot[3])
+    rate *= 2.0 * inverse
+    alpha = _times_e(w, x, y, zz, z_ddot)
+    alpha *= 2.0 * inverse
+    alpha -= omega * rate
+    z *= np.sqrt(inverse)
+    out[0][:], out[1][:], out[2][:] = z.T, omega.T, alpha.T
+
+
 class QuaternionSpline:
     """
     Orientation through timed waypoints: clamped cubic spline per Euler parameter, normalised.
@@ -194,44 +224,81 @@ class QuaternionSpline:
     def evaluate(self, t):
         """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        z, z_dot, z_ddot, _ = self._spline.evaluate(t)
-        return _kinematics(*normalised_derivatives(z, z_dot, z_ddot))
+        m = len(t)
+        out = np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3))
+        for start in range(0, m, CHUNK):
+            part = slice(start, start + CHUNK)
+            _normalised_kinematics(*self._spline.columns(t[part], 2),
+                                   out=[x[part] for x in out])
+        return out
 
 
-# Gram entries (i, j) of the power-basis coefficients -> coefficient i + j of |z(tau)|^2.
-_GRAM_TO_SQUARED = np.array([[1.0 if i + j == k else 0.0 for k in range(7)]
-                             for i in range(4) for j in range(4)])
 # Power basis -> Bernstein basis of degree 6: b_j = sum_{k <= j} C(j, k) / C(6, k) a_k. The
 # Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
 _TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in range(7)]
                           for j in range(7)])
 
 
+def _squared_norm_rows(spline, segments=slice(None)):
+    """|z(tau)|^2 per segment, tau = (t - t_k) / h_k: coefficient rows of degree 0..6, (7, m)."""
+    h = np.diff(spline.times)[segments]
+    columns = spline._columns[:, :, segments]                  # (4, d, m)
+    power = [columns[0], columns[1] * h, columns[2] * (h * h), columns[3] * (h * h * h)]
+    # Coefficient k of |z(tau)|^2 = sum over i + j = k of p_i . p_j (p_i: (d, m) rows).
+    dot = {(i, j): np.einsum('dm,dm->m', power[i], power[j])
+           for i in range(4) for j in range(i, 4)}
+    rows = np.empty((7, len(h)))
+    rows[0] = dot[0, 0]
+    rows[1] = 2.0 * dot[0, 1]
+    rows[2] = 2.0 * dot[0, 2] + dot[1, 1]
+    rows[3] = 2.0 * (dot[0, 3] + dot[1, 2])
+    rows[4] = 2.0 * dot[1, 3] + dot[2, 2]
+    rows[5] = 2.0 * dot[2, 3]
+    rows[6] = dot[3, 3]
+    return rows
+
+
 def _segment_polynomials(spline, segments=slice(None)):
     """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
-    h = np.diff(spline.times)[segments]
-    power = spline._coefficients[segments] * (h[:, None, None] ** np.arange(4)[None, :, None])
-    gram = (power @ power.transpose(0, 2, 1)).reshape(len(h), 16)
-    return gram @ _GRAM_TO_SQUARED
+    return _squared_norm_rows(spline, segments).T
 
 
 def _segments_below(spline, min_norm):
     """Find the segments whose raw norm may fall below min_norm (Bernstein lower bound)."""
-    lower = (_segment_polynomials(spline) @ _TO_BERNSTEIN.T).min(axis=1)
+    lower = np.min(_TO_BERNSTEIN @ _squared_norm_rows(spline), axis=0)
     return np.flatnonzero(lower < min_norm ** 2)
 
 
 def _segment_min_norms(spline, segments):
-    """Exact minimum of |z(t)| on each listed segment: at an end or a root of d|z|^2/dtau."""
-    squared = _segment_polynomials(spline, segments)
-    minima = np.empty(len(segments))
-    for i, coefficients in enumerate(squared):
-        poly = np.polynomial.Polynomial(coefficients)
-        roots = poly.deriv().roots()
-        taus = np.concatenate([[0.0, 1.0], roots.real[(np.abs(roots.imag) < 1e-9)
-                                                      & (roots.real > 0) & (roots.real < 1)]])
-        minima[i] = np.sqrt(max(poly(taus).min(), 0.0))
-    return minima
+    """
+    Exact minimum of |z(t)| on each listed segment: at an end or a root of d|z|^2/dtau.
+
+    The roots of all the quintic derivatives come from one batched eigenvalue call on their
+    companion matrices (what ``np.polynomial`` does one segment at a time); a derivative of
+    lower degree (a zero leading coefficient) takes the one-at-a-time path.
+    """
+    squared = _segment_polynomials(spline, segments)            # (m, 7), degree 0..6
+    m = len(squared)
+    derivative = squared[:, 1:] * np.arange(1.0, 7.0)            # (m, 6), degree 0..5
+    candidates = np.zeros((m, 7))                                # tau = 0, 1 and 5 roots
+    candidates[:, 1] = 1.0
+    regular = derivative[:, 5] != 0
+    if np.any(regular):
+        monic = derivative[regular, :5] / derivative[regular, 5:]
+        companion = np.zeros((len(monic), 5, 5))
+        companion[:, np.arange(1, 5), np.arange(4)] = 1.0
+        companion[:, :, 4] = -monic
+        roots = np.linalg.eigvals(companion)
+        inside = (np.abs(roots.imag) < 1e-9) & (roots.real > 0) & (roots.real < 1)
+        candidates[regular, 2:] = np.where(inside, roots.real, 0.0)
+    for i in np.flatnonzero(~regular):
+        roots = np.polynomial.Polynomial(derivative[i]).roots()
+        real = roots.real[(np.abs(roots.imag) < 1e-9) & (roots.real > 0) & (roots.real < 1)]
+        candidates[i, 2:2 + len(real)] = real
+    values = np.zeros_like(candidates)
+    for k in range(6, -1, -1):                                   # Horner over all candidates
+        values = values * candidates + squared[:, k:k + 1]
+    return np.sqrt(np.maximum(values.min(axis=1), 0.0))
 
 
 class PiecewiseSlerp:

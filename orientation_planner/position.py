@@ -351,7 +351,7 @@ class SplinePath(_Path):
                                           self.end_velocity)
 
     def _evaluate(self, t):
-        p, v, a = self._spline.evaluate(t)[:3]
+        p, v, a = self._spline.columns(t, 2).transpose(0, 2, 1)
         return p, v, a
 
 

@@ -155,9 +155,11 @@ def log(q):
     q = _as_quaternion(q)
     vector_norm = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
     half_angle = np.arctan2(vector_norm, q[..., :1])
-    v = q[..., 1:] / np.sinc(half_angle / np.pi) / np.maximum(norm(q)[..., None], 1e-300)
+    # half_angle / |eps| from the components themselves: no sin() of an angle near pi.
+    scale = np.divide(half_angle, vector_norm, out=np.zeros_like(half_angle),
+                      where=vector_norm > 0)
     minus_one = (vector_norm[..., 0] == 0) & (q[..., 0] < 0)
-    return np.where(minus_one[..., None], np.array([np.pi, 0.0, 0.0]), v)
+    return np.where(minus_one[..., None], np.array([np.pi, 0.0, 0.0]), q[..., 1:] * scale)
 
 
 def from_rotvec(rotvec):

@@ -10,29 +10,44 @@ from scipy.linalg import solve_banded
 
 from .errors import PlanningError
 
+#: Samples per pass of an evaluation: one pass's temporaries stay in the cache (on 10^5
+#: samples in one pass every temporary takes fresh pages, about 2x slower).
+CHUNK = 8192
 
-def _knot_slopes(times, values, start_slope, end_slope):
+
+def _knot_slope_rows(times, y, start_slope, end_slope):
     """
-    Knot slopes m_k, shape (n, d), of the C2 cubic spline with m_0 and m_{n-1} given.
+    Knot slopes, component-major: y (d, n) -> m (d, n), with m[:, 0] and m[:, -1] given.
 
     Interior rows: h_k m_{k-1} + 2 (h_{k-1} + h_k) m_k + h_{k-1} m_{k+1}
     = 3 (h_k delta_{k-1} + h_{k-1} delta_k), h_k = t_{k+1} - t_k, delta_k the secant slope.
     """
     h = np.diff(times)
-    delta = np.diff(values, axis=0) / h[:, None]
+    delta = np.diff(y, axis=1)
+    delta /= h
     n = len(times)
-    slopes = np.empty_like(values)
-    slopes[0], slopes[-1] = start_slope, end_slope
+    slopes = np.empty_like(y)
+    slopes[:, 0], slopes[:, -1] = start_slope, end_slope
     if n > 2:
-        rhs = 3.0 * (h[1:, None] * delta[:-1] + h[:-1, None] * delta[1:])
-        rhs[0] -= h[1] * slopes[0]
-        rhs[-1] -= h[-2] * slopes[-1]
+        rhs = h[1:] * delta[:, :-1]
+        rhs += h[:-1] * delta[:, 1:]
+        rhs *= 3.0
+        rhs[:, 0] -= h[1] * slopes[:, 0]
+        rhs[:, -1] -= h[-2] * slopes[:, -1]
         bands = np.zeros((3, n - 2))
         bands[0, 1:] = h[:-2]          # super-diagonal: coefficient h_{k-1} of m_{k+1}
         bands[1] = 2.0 * (h[:-1] + h[1:])
         bands[2, :-1] = h[2:]          # sub-diagonal: coefficient h_k of m_{k-1}
-        slopes[1:-1] = solve_banded((1, 1), bands, rhs, check_finite=False)
+        # rhs.T is Fortran-ordered (n - 2, d): LAPACK takes it without a copy.
+        slopes[:, 1:-1] = solve_banded((1, 1), bands, rhs.T, check_finite=False,
+                                       overwrite_ab=True, overwrite_b=True).T
     return slopes
+
+
+def _knot_slopes(times, values, start_slope, end_slope):
+    """Knot slopes m_k, shape (n, d), of the C2 cubic spline with m_0 and m_{n-1} given."""
+    y = np.ascontiguousarray(np.asarray(values, dtype=float).T)
+    return _knot_slope_rows(times, y, start_slope, end_slope).T
 
 
 class ClampedCubicSpline:
@@ -65,18 +80,59 @@ class ClampedCubicSpline:
         d = values.shape[1]
         start = np.zeros(d) if start_slope is None else np.asarray(start_slope, dtype=float)
         end = np.zeros(d) if end_slope is None else np.asarray(end_slope, dtype=float)
-        slopes = _knot_slopes(times, values, start, end)
-        h = steps[:, None]
-        delta = np.diff(values, axis=0) / h
-        c2 = (3.0 * delta - 2.0 * slopes[:-1] - slopes[1:]) / h
-        c3 = (slopes[:-1] + slopes[1:] - 2.0 * delta) / h ** 2
+        # Coefficients component-major, (4, d, n-1): power i, component, segment. Evaluation
+        # gathers one (4, d) block per sample batch and works on contiguous rows.
+        h = steps
+        y = np.ascontiguousarray(values.T)
+        m = _knot_slope_rows(times, y, start, end)
+        columns = np.empty((4, d, len(h)))
+        columns[0] = y[:, :-1]
+        columns[1] = m[:, :-1]
+        delta = np.diff(y, axis=1)
+        delta /= h
+        columns[2] = (3.0 * delta - 2.0 * m[:, :-1] - m[:, 1:]) / h
+        columns[3] = (m[:, :-1] + m[:, 1:] - 2.0 * delta) / (h * h)
         self.times = times
-        self._coefficients = np.stack([values[:-1], slopes[:-1], c2, c3], axis=1)  # (n-1, 4, d)
+        self._columns = columns
+        self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
 
     @property
     def dimension(self):
         """Return the number of components d."""
         return self._coefficients.shape[2]
+
+    def columns(self, t, order=2):
+        """
+        Value and derivatives up to ``order`` (<= 3), component-major: shape (order + 1, d, m).
+
+        The fast path behind ``evaluate``: one segment search, one gather of the coefficients,
+        one Horner pass per derivative over contiguous (d, m) rows. Outside the knot range the
+        end value is held with zero derivatives.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        times = self.times
+        t0, tn = times[0], times[-1]
+        clamped = np.clip(t, t0, tn)
+        segment = np.searchsorted(times, clamped, side='right') - 1
+        np.clip(segment, 0, len(times) - 2, out=segment)
+        out = np.empty((order + 1, self._columns.shape[1], len(t)))
+        for start in range(0, len(t), CHUNK):
+            part = slice(start, start + CHUNK)
+            seg = segment[part]
+            a, b, c, d = np.take(self._columns, seg, axis=2)       # each (d, chunk)
+            dt = clamped[part] - times[seg]
+            out[0, :, part] = a + dt * (b + dt * (c + dt * d))
+            if order >= 1:
+                d3 = 3.0 * d
+                out[1, :, part] = b + dt * (2.0 * c + dt * d3)
+            if order >= 2:
+                out[2, :, part] = 2.0 * c + (2.0 * dt) * d3
+            if order >= 3:
+                out[3, :, part] = 6.0 * d
+        outside = (t < t0) | (t > tn)
+        if outside.any():
+            out[1:, :, outside] = 0.0
+        return out
 
     def evaluate(self, t):
         """
@@ -93,17 +149,4 @@ class ClampedCubicSpline:
             y, dy/dt, d2y/dt2, d3y/dt3.
 
         """
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        t0, tn = self.times[0], self.times[-1]
-        clamped = np.clip(t, t0, tn)
-        segment = np.clip(np.searchsorted(self.times, clamped, side='right') - 1,
-                          0, len(self.times) - 2)
-        a, b, c, d = np.moveaxis(self._coefficients[segment], 1, 0)
-        dt = (clamped - self.times[segment])[:, None]
-        out = np.stack([a + dt * (b + dt * (c + dt * d)),
-                        b + dt * (2.0 * c + 3.0 * dt * d),
-                        2.0 * c + 6.0 * dt * d,
-                        6.0 * d])
-        outside = (t < t0) | (t > tn)
-        out[1:, outside] = 0.0
-        return out
+        return self.columns(t, 3).transpose(0, 2, 1)

@@ -110,21 +110,27 @@ def validate_request(request, max_waypoints=None):
         raise PlanningError(f'waypoints: need at least 2 waypoints with orientations, got {n}')
     if max_waypoints is not None and n > max_waypoints:
         raise PlanningError(f'waypoints: {n} waypoints exceed max_waypoints = {max_waypoints}')
-    for k in range(n):
+    # Vectorised checks; the loops below run only from the first offending waypoint on, so
+    # the messages (and the waypoint they name) are those of a waypoint-by-waypoint scan.
+    bad_time = ~np.isfinite(times)
+    bad_time[1:] |= ~(times[1:] > times[:-1])
+    for k in np.flatnonzero(bad_time)[:1]:
         if not np.isfinite(times[k]):
             raise PlanningError(f'waypoint {k}: t must be finite, got {times[k]!r}')
-        if k and times[k] <= times[k - 1]:
-            raise PlanningError(f'waypoint {k}: t must increase, got {times[k]:g} after '
-                                f'{times[k - 1]:g}')
+        raise PlanningError(f'waypoint {k}: t must increase, got {times[k]:g} after '
+                            f'{times[k - 1]:g}')
     norms = np.linalg.norm(quats, axis=1)
     warnings = list(request.warnings)
-    for k in range(n):
+    deviations = np.abs(norms - 1.0)
+    suspect = (~np.all(np.isfinite(quats), axis=1) | (norms == 0)
+               | ~(deviations <= SILENT_NORM_DEVIATION))
+    for k in np.flatnonzero(suspect):
         if not np.all(np.isfinite(quats[k])):
             raise PlanningError(f'waypoint {k}: orientation must be finite, got '
                                 f'{_format(quats[k])}')
         if norms[k] == 0:
             raise PlanningError(f'waypoint {k}: orientation is the zero quaternion')
-        deviation = abs(norms[k] - 1.0)
+        deviation = deviations[k]
         if deviation > quat.UNIT_NORM_TOLERANCE:
             raise PlanningError(f'waypoint {k}: orientation norm {norms[k]:.6g} is not 1 (wxyz '
                                 f'{_format(quats[k])}); give a unit quaternion')
