@@ -28,5 +28,21 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+# Benchmarks (bench/README.md): peers installed one by one with numpy/scipy held; a peer that
+# fails to install is reported unavailable by the harness. BENCH_ARGS=--quick: under 2 minutes.
+BENCH_STAMP := $(VENV)/.bench-installed
+
+$(BENCH_STAMP): $(STAMP) requirements-bench.txt
+	$(PY) -m pip freeze --disable-pip-version-check | grep -iE '^(numpy|scipy)==' > $(VENV)/bench-constraints.txt
+	@failed=; for req in $$(sed 's/#.*//' requirements-bench.txt); do \
+	    $(PY) -m pip install --disable-pip-version-check -q -c $(VENV)/bench-constraints.txt "$$req" \
+	        || failed="$$failed $$req"; \
+	done; \
+	if [ -n "$$failed" ]; then echo "bench: could not install$$failed; the harness reports it as unavailable"; \
+	else touch $@; fi
+
+bench: $(BENCH_STAMP)
+	$(PY) -m bench.run $(BENCH_ARGS)
+
 clean:
 	rm -rf $(VENV) build install log .pytest_cache demo_output
