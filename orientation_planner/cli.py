@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 
+from .environment import ensure_ament_prefix
 from .errors import PlanningError
 from .waypoints import build_trajectory, load_waypoint_file
 
@@ -48,6 +49,8 @@ def summary_lines(trajectory, sample):
 
 
 def _plan(args):
+    if not args.output.endswith(('.csv', '.mcap')):
+        raise PlanningError(f'-o {args.output}: the output must end in .csv or .mcap')
     request = load_waypoint_file(args.file)
     for warning in request.warnings:
         print(f'warning: {warning}', file=sys.stderr)
@@ -56,7 +59,8 @@ def _plan(args):
     if args.output.endswith('.csv'):
         write_csv(sample, args.output)
     else:
-        raise PlanningError(f'-o {args.output}: the output must end in .csv')
+        from .offline_log import write_plan_mcap
+        write_plan_mcap(args.output, args.file, request, trajectory, sample)
     print(f'wrote {args.output}')
     if args.plot:
         from .plotting import plot_sample
@@ -74,30 +78,93 @@ def _info(args):
     return 0
 
 
+def _verify(args):
+    from .verification import verify_log
+    report = verify_log(args.log)
+    print('\n'.join(report.lines))
+    worst = max(report.position_error, report.orientation_error)
+    if worst > args.tolerance:
+        print(f'FAILED: deviation {worst:.3g} above the tolerance {args.tolerance:g}')
+        return 1
+    print(f'ok: within {args.tolerance:g}')
+    return 0
+
+
+def _replay(args):
+    from .replay import replay
+    replay(args.log, rate=args.rate, loop=args.loop, topics=args.topics, remaps=args.remap,
+           start=args.start, end=args.end, delay=args.delay)
+    return 0
+
+
+def _plot(args):
+    from .plotting import plot_sample
+    if args.source.endswith(('.yaml', '.yml')):
+        request = load_waypoint_file(args.source)
+        trajectory = build_trajectory(request)
+        sample = trajectory.sample_uniform(args.rate)
+        plot_sample(sample, args.output, title=args.source, knot_times=trajectory.knot_times,
+                    knot_quats=request.orientations)
+    else:
+        from .logs import logged_sample, read_log
+        log = read_log(args.source)
+        plot_sample(logged_sample(log), args.output,
+                    title=args.source + (' (truncated)' if log.truncated else ''))
+    print(f'wrote {args.output}')
+    return 0
+
+
 def _parser():
     parser = argparse.ArgumentParser(prog='orientation-planner',
                                      description=__doc__.split('\n')[0])
     verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
     plan = verbs.add_parser('plan', help='plan a waypoint file offline')
     plan.add_argument('file', help='waypoint file (YAML)')
-    plan.add_argument('-o', '--output', required=True, help='OUT.csv')
+    plan.add_argument('-o', '--output', required=True,
+                      help='OUT.csv, or OUT.mcap (the node\'s topics, for Foxglove and replay)')
     plan.add_argument('--rate', type=float, default=100.0, help='samples per second (100)')
     plan.add_argument('--plot', metavar='PNG', help="also write the paper's figures")
     plan.set_defaults(run=_plan)
     info = verbs.add_parser('info', help='topics, counts, rates and plan figures of a log')
     info.add_argument('log', help='bag directory or .mcap file')
     info.set_defaults(run=_info)
+    verify = verbs.add_parser('verify', help='plan a log\'s waypoints again and compare with its '
+                              'recorded poses')
+    verify.add_argument('log', help='bag directory or .mcap file')
+    verify.add_argument('--tolerance', type=float, default=1e-6,
+                        help='largest deviation accepted, m and rad (1e-6)')
+    verify.set_defaults(run=_verify)
+    plot = verbs.add_parser('plot', help="the paper's figures of a log or a waypoint file")
+    plot.add_argument('source', metavar='LOG|FILE.yaml', help='log, or waypoint file to plan')
+    plot.add_argument('-o', '--output', required=True, metavar='PNG')
+    plot.add_argument('--rate', type=float, default=100.0,
+                      help='samples per second when planning a file (100)')
+    plot.set_defaults(run=_plot)
+    replay = verbs.add_parser('replay', help='republish a log with its original timing')
+    replay.add_argument('log', help='bag directory or .mcap file')
+    replay.add_argument('--rate', type=float, default=1.0, help='speed factor (1)')
+    replay.add_argument('--loop', action='store_true', help='start again at the end')
+    replay.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
+    replay.add_argument('--remap', action='append', metavar='FROM:=TO', help='rename a topic')
+    replay.add_argument('--start', type=float, default=0.0, help='s into the log to start at')
+    replay.add_argument('--end', type=float, help='s into the log to stop at')
+    replay.add_argument('--delay', type=float, default=1.0,
+                        help='s to wait before the first message, for discovery (1)')
+    replay.set_defaults(run=_replay)
     return parser
 
 
 def main(argv=None):
     """Entry point of ``orientation-planner``; returns the exit status."""
+    ensure_ament_prefix()
     args = _parser().parse_args(argv)
     try:
         return args.run(args)
     except PlanningError as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
     except OSError as error:
         print(f'error: {error}', file=sys.stderr)
         return 1

@@ -36,6 +36,7 @@ class Log:
     files: list
     messages: list = field(default_factory=list)
     topics: dict = field(default_factory=dict)
+    channel_metadata: dict = field(default_factory=dict)   # topic -> the channel's metadata
     metadata: dict = field(default_factory=dict)
     truncated_files: list = field(default_factory=list)   # (path, why) pairs
 
@@ -91,6 +92,7 @@ def read_log(path):
                     elif isinstance(record, Channel):
                         channels[record.id] = (record.topic, schemas.get(record.schema_id, ''))
                         log.topics.setdefault(record.topic, schemas.get(record.schema_id, ''))
+                        log.channel_metadata.setdefault(record.topic, dict(record.metadata))
                     elif isinstance(record, Message) and record.channel_id in channels:
                         topic, type_name = channels[record.channel_id]
                         log.messages.append(LogMessage(topic, type_name, record.log_time,
@@ -122,12 +124,47 @@ def decode(message):
     return deserialize_message(message.data, message_class(message.type))
 
 
+def logged_sample(log):
+    """
+    Collect the log's ``pose``, ``twist`` and ``accel`` samples into a TrajectorySample.
+
+    Matched by header stamp (samples missing on one topic are left out); t is seconds from the
+    first pose. PlanningError if the log has no poses.
+    """
+    import numpy as np
+
+    from .messages import pose_arrays, vector_arrays
+    from .trajectory import TrajectorySample
+    decoded = {}
+    for topic in ('pose', 'twist', 'accel'):
+        decoded[topic] = {m.publish_time: decode(m) for m in log.messages
+                          if _base_name(m.topic) == topic}
+    stamps = sorted(set(decoded['pose']).intersection(decoded['twist'], decoded['accel']))
+    if not stamps:
+        raise PlanningError('the log has no pose, twist and accel samples with common stamps')
+    p, q = pose_arrays([decoded['pose'][s].pose for s in stamps])
+    twists = [decoded['twist'][s].twist for s in stamps]
+    accels = [decoded['accel'][s].accel for s in stamps]
+    t = (np.array(stamps, dtype=np.int64) - stamps[0]) * 1e-9
+    return TrajectorySample(t, p, vector_arrays(tw.linear for tw in twists),
+                            vector_arrays(ac.linear for ac in accels), q,
+                            vector_arrays(tw.angular for tw in twists),
+                            vector_arrays(ac.angular for ac in accels))
+
+
 #: Input topics of the planner node (their messages are plan requests).
 INPUT_TOPICS = ('waypoints', 'waypoint_path')
 
 
 def _base_name(topic):
     return topic.rstrip('/').rpartition('/')[2]
+
+
+def _short(text, width=40):
+    """One-line preview of a metadata value."""
+    if '\n' in text or len(text) > width:
+        return f'<{len(text)} characters, {text.count(chr(10)) + 1} lines>'
+    return text
 
 
 def log_summary_lines(log):
@@ -159,6 +196,6 @@ def log_summary_lines(log):
                      f'({twists[0].topic})')
     for name, data in sorted(log.metadata.items()):
         if name != 'rosbag2':
-            pairs = ', '.join(f'{k}={v}' for k, v in data.items())
+            pairs = ', '.join(f'{k}={_short(v)}' for k, v in data.items())
             lines.append(f'metadata      {name}: {pairs}')
     return lines

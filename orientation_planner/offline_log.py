@@ -1,0 +1,76 @@
+"""
+``orientation-planner plan -o OUT.mcap``: an offline plan recorded as the node records a run.
+
+The MCAP file holds the same topics as a node's log: the input ``waypoints`` (PoseArray), the
+``planned_path`` and the samples on ``pose``, ``twist`` and ``accel``, stamped from the moment
+the plan was made. A metadata record ``orientation_planner.plan`` keeps the waypoint file, so
+``verify`` can plan it again and compare.
+"""
+
+from pathlib import Path
+import shutil
+import tempfile
+import time
+
+import numpy as np
+
+from . import messages
+from .errors import PlanningError
+from .recorder import BagRecorder
+
+#: Name of the metadata record holding the waypoint file of an offline plan.
+PLAN_METADATA = 'orientation_planner.plan'
+#: Poses of planned_path.
+PATH_POSES = 100
+
+
+def write_plan_mcap(output, source_file, request, trajectory, sample):
+    """Record ``sample`` of ``trajectory`` (planned from ``request``) into one MCAP file."""
+    output = Path(output)
+    start_ns = time.time_ns()
+    stamps = start_ns + np.round(sample.t * messages.NS).astype(np.int64)
+    frame = request.frame_id
+    with tempfile.TemporaryDirectory(dir=output.parent or '.') as scratch:
+        recorder = BagRecorder(scratch, name=output.stem)
+        if recorder.error:
+            raise PlanningError(f'{output}: cannot record: {recorder.error}')
+        recorder.add_metadata(PLAN_METADATA, {
+            'waypoint_file': Path(source_file).read_text(encoding='utf-8'),
+            'source': str(source_file), 'start_ns': str(start_ns)})
+        recorder.write('waypoints', messages.pose_array_message(
+            frame, _positions(request), request.orientations, start_ns), start_ns)
+        path_sample = trajectory.sample(np.linspace(0.0, trajectory.duration, PATH_POSES))
+        path_stamps = start_ns + np.round(path_sample.t * messages.NS).astype(np.int64)
+        poses = messages.stamped_poses(frame, path_stamps, path_sample.p, path_sample.q)
+        recorder.write('planned_path', messages.path_message(frame, start_ns, poses), start_ns)
+        state = messages.StateMessages(frame)
+        for stamp, row in zip(stamps.tolist(), messages.sample_rows(sample)):
+            for topic, msg in zip(('pose', 'twist', 'accel'), state.fill(stamp, row)):
+                recorder.write(topic, msg, stamp, stamp)
+        recorder.close()
+        if recorder.error or recorder.dropped:
+            raise PlanningError(f'{output}: recording failed: '
+                                f'{recorder.error or f"{recorder.dropped} messages dropped"}')
+        shutil.move(recorder.files[0], output)
+
+
+def replan_offline(log):
+    """
+    Plan the waypoint file kept in an offline log again -> (stamps_ns (n,), TrajectorySample).
+
+    The sample is taken at the stamps of the log's ``pose`` messages, for ``verify``.
+    """
+    import yaml
+
+    from .waypoints import build_trajectory, parse_waypoints
+    record = log.metadata[PLAN_METADATA]
+    request = parse_waypoints(yaml.safe_load(record['waypoint_file']))
+    stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)
+    times = (stamps - int(record['start_ns'])) * 1e-9
+    return stamps, build_trajectory(request).sample(times)
+
+
+def _positions(request):
+    if request.positions is not None:
+        return request.positions
+    return np.zeros((len(request.times), 3))

@@ -1,0 +1,128 @@
+"""``orientation-planner replay``: republish a recorded log with its original timing."""
+
+import sys
+import time
+
+import yaml
+
+from .errors import PlanningError
+from .logs import message_class, read_log
+
+NS = 1_000_000_000
+PROGRESS_PERIOD = 1.0        # s between progress lines
+SPIN_AHEAD = 0.002           # s before a message is due, stop sleeping and spin-wait
+
+
+def parse_remaps(remaps):
+    """['from:=to', ...] -> {from: to}; PlanningError for a malformed rule."""
+    table = {}
+    for rule in remaps or ():
+        source, sep, target = rule.partition(':=')
+        if not sep or not source or not target:
+            raise PlanningError(f'--remap {rule!r}: expected FROM:=TO')
+        table[source] = target
+    return table
+
+
+def _qos(metadata):
+    """Rebuild the first recorded publisher's QoS of a topic (reliability, durability, depth)."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    profile = QoSProfile(depth=10)
+    try:
+        offered = yaml.safe_load(metadata.get('offered_qos_profiles', '')) or []
+        first = offered[0]
+        profile.depth = max(1, int(first.get('depth', 10)))
+        if first.get('durability') == 'transient_local':
+            profile.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        if first.get('reliability') == 'best_effort':
+            profile.reliability = ReliabilityPolicy.BEST_EFFORT
+    except (yaml.YAMLError, IndexError, KeyError, TypeError, ValueError, AttributeError):
+        pass
+    return profile
+
+
+def select(log, topics=None, start=0.0, end=None):
+    """Pick the messages to replay by log time: ``topics`` (None: all) in [start, end] s."""
+    messages = sorted(log.messages, key=lambda m: m.log_time)
+    if not messages:
+        return []
+    origin = messages[0].log_time
+    wanted = set(topics) if topics else None
+    if wanted:
+        unknown = wanted - set(log.topics)
+        if unknown:
+            raise PlanningError(f'--topics: not in the log: {", ".join(sorted(unknown))}; the '
+                                f'log has {", ".join(sorted(log.topics))}')
+    low, high = origin + start * NS, None if end is None else origin + end * NS
+    return [m for m in messages if (wanted is None or m.topic in wanted)
+            and m.log_time >= low and (high is None or m.log_time <= high)]
+
+
+def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=None,
+           delay=1.0, progress=sys.stderr, context=None):
+    """
+    Publish the messages of the log at ``path`` as they were recorded, ``rate`` times as fast.
+
+    Returns the number of messages published. Types that are not installed here are skipped
+    with a warning. ``delay`` s pass between creating the publishers and the first message, for
+    subscribers to discover them. ``context``: an initialised rclpy context (tests), else its own.
+    """
+    import rclpy
+    if not rate > 0:
+        raise PlanningError(f'--rate: must be > 0, got {rate!r}')
+    log = read_log(path)
+    chosen = select(log, topics, start, end)
+    if not chosen:
+        raise PlanningError(f'{path}: nothing to replay in the chosen topics and times')
+    if log.truncated:
+        print(f'warning: {path} is truncated; replaying what was read', file=progress)
+    remap = parse_remaps(remaps)
+    own_context = context is None
+    if own_context:
+        context = rclpy.Context()
+        rclpy.init(context=context)
+    node = rclpy.create_node('orientation_planner_replay', context=context)
+    try:
+        publishers = {}
+        for topic in sorted({m.topic for m in chosen}):
+            try:
+                cls = message_class(log.topics[topic])
+            except PlanningError as error:
+                print(f'warning: skipping {topic}: {error}', file=progress)
+                continue
+            publishers[topic] = node.create_publisher(
+                cls, remap.get(topic, topic), _qos(log.channel_metadata.get(topic, {})))
+        chosen = [m for m in chosen if m.topic in publishers]
+        time.sleep(max(delay, 0.0))
+        return _play(chosen, publishers, rate, loop, progress)
+    finally:
+        node.destroy_node()
+        if own_context:
+            rclpy.try_shutdown(context=context)
+
+
+def _play(chosen, publishers, rate, loop, progress):
+    origin = chosen[0].log_time
+    span = (chosen[-1].log_time - origin) / NS
+    sent = 0
+    while True:
+        wall_start = time.monotonic()
+        next_report = wall_start + PROGRESS_PERIOD
+        for message in chosen:
+            due = wall_start + (message.log_time - origin) / NS / rate
+            while True:
+                wait = due - time.monotonic()
+                if wait <= 0:
+                    break
+                time.sleep(wait - SPIN_AHEAD if wait > SPIN_AHEAD else 0)
+            publishers[message.topic].publish(message.data)
+            sent += 1
+            now = time.monotonic()
+            if now >= next_report:
+                print(f'replaying {(now - wall_start) * rate:7.2f} / {span:.2f} s of the log, '
+                      f'{sent} messages', file=progress, flush=True)
+                next_report = now + PROGRESS_PERIOD
+        if not loop:
+            print(f'replayed {sent} messages ({span:.2f} s of the log at {rate:g}x)',
+                  file=progress)
+            return sent

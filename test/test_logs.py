@@ -1,0 +1,143 @@
+"""Logs without the node: offline plans to MCAP, info, reading truncated files, replay."""
+
+from collections import Counter
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+from orientation_planner import logs
+from orientation_planner.offline_log import PLAN_METADATA
+import pytest
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+HELIX = REPOSITORY / 'config' / 'paper_helix.yaml'
+COMMAND = Path(sys.executable).parent / 'orientation-planner'
+NAV2 = REPOSITORY.parent / 'shared' / 'data' / 'nav2_turtlebot.mcap'
+
+
+def _run(*args, cwd):
+    return subprocess.run([str(COMMAND), *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.fixture(scope='module')
+def helix_mcap(tmp_path_factory):
+    """Plan the paper's helix offline into an MCAP file at 100 Hz."""
+    out = tmp_path_factory.mktemp('plan') / 'helix.mcap'
+    run = _run('plan', HELIX, '-o', out, cwd=out.parent)
+    assert run.returncode == 0, run.stderr
+    return out
+
+
+def test_offline_mcap_is_read_by_rosbags(helix_mcap):
+    from rosbags.highlevel import AnyReader
+    with AnyReader([helix_mcap]) as reader:
+        counts = Counter(c.topic for c, _, _ in reader.messages())
+        types = {c.topic: c.msgtype for c in reader.connections}
+        poses = [reader.deserialize(raw, c.msgtype) for c, _, raw in
+                 reader.messages(connections=[c for c in reader.connections if c.topic == 'pose'])]
+    assert counts == {'pose': 201, 'twist': 201, 'accel': 201, 'waypoints': 1,
+                      'planned_path': 1}
+    assert types['pose'] == 'geometry_msgs/msg/PoseStamped'
+    assert types['planned_path'] == 'nav_msgs/msg/Path'
+    stamps = np.array([p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in poses])
+    np.testing.assert_array_equal(np.diff(stamps), 10_000_000)
+    quats = np.array([[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                       p.pose.orientation.w] for p in poses])
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-12)
+
+
+def test_offline_mcap_keeps_the_waypoint_file(helix_mcap):
+    log = logs.read_log(helix_mcap)
+    assert not log.truncated
+    assert log.metadata[PLAN_METADATA]['waypoint_file'] == HELIX.read_text()
+
+
+def test_info_lists_the_topics_of_a_real_rosbag2_recording(tmp_path):
+    if not NAV2.exists():
+        pytest.skip(f'{NAV2} is absent (shared data folder not beside the repository)')
+    run = _run('info', NAV2, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    rows = {line.split()[0]: line.split() for line in run.stdout.splitlines()
+            if line.startswith('/')}
+    assert {topic: int(row[2]) for topic, row in rows.items()} == {
+        '/odom': 2639, '/tf': 5422, '/tf_static': 1, '/amcl_pose': 135}
+    assert rows['/odom'][1] == 'nav_msgs/msg/Odometry'
+
+
+def test_info_of_an_offline_plan(helix_mcap, tmp_path):
+    run = _run('info', helix_mcap, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert 'plan requests 1' in run.stdout
+    rate = next(line for line in run.stdout.splitlines() if line.startswith('pose '))
+    assert float(rate.split()[-1]) == pytest.approx(100.0, rel=1e-6)
+    omega = next(line for line in run.stdout.splitlines() if line.startswith('max |omega|'))
+    assert float(omega.split()[2]) == pytest.approx(2.976, abs=2e-3)
+
+
+def test_a_truncated_file_is_read_up_to_the_cut(helix_mcap, tmp_path):
+    data = helix_mcap.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    log = logs.read_log(cut)
+    assert log.truncated
+    full = logs.read_log(helix_mcap)
+    # Whatever was read is a prefix of the complete file's messages, byte for byte.
+    assert 0 < len(log.messages) <= len(full.messages)
+    assert all(a == b for a, b in zip(log.messages, full.messages))
+    run = _run('info', cut, cwd=tmp_path)
+    assert run.returncode == 0 and 'TRUNCATED' in run.stdout
+
+
+def test_bag_directory_lists_its_files_in_split_order(helix_mcap, tmp_path):
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    for index in (10, 2, 0, 1):
+        shutil.copy(helix_mcap, bag / f'run_{index}.mcap')
+    assert [p.name for p in logs.mcap_files(bag)] == ['run_0.mcap', 'run_1.mcap', 'run_2.mcap',
+                                                      'run_10.mcap']
+
+
+def test_verify_an_offline_plan_and_catch_tampering(helix_mcap, tmp_path):
+    run = _run('verify', helix_mcap, cwd=tmp_path)
+    assert run.returncode == 0, run.stdout + run.stderr
+    deviation = float(next(line for line in run.stdout.splitlines()
+                           if 'max orientation deviation' in line).split()[3])
+    assert deviation < 1e-12
+    tampered = tmp_path / 'tampered.yaml'
+    tampered.write_text(HELIX.read_text().replace('climb_rate: 0.2', 'climb_rate: 0.2001'))
+    out = tmp_path / 'tampered.mcap'
+    assert _run('plan', tampered, '-o', out, cwd=tmp_path).returncode == 0
+    # Edit the (uncompressed) metadata record back to the original climb rate: the logged
+    # poses were planned with 0.2001 m/s and no longer match the plan of the file they claim.
+    data = out.read_bytes()
+    assert data.count(b'climb_rate: 0.2001') >= 1
+    out.write_bytes(data.replace(b'climb_rate: 0.2001', b'climb_rate: 0.2000'))
+    assert 'climb_rate: 0.2000' in logs.read_log(out).metadata[PLAN_METADATA]['waypoint_file']
+    run = _run('verify', out, cwd=tmp_path)
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert 'FAILED' in run.stdout
+
+
+def test_unknown_log_is_a_clear_error(tmp_path):
+    run = _run('info', tmp_path / 'nothing', cwd=tmp_path)
+    assert run.returncode == 2 and 'no such log' in run.stderr
+
+
+def test_plot_a_log_and_a_waypoint_file(helix_mcap, tmp_path):
+    for source in (helix_mcap, REPOSITORY / 'config' / 'paper_point_to_point.yaml'):
+        png = tmp_path / (Path(source).stem + '.png')
+        run = _run('plot', source, '-o', png, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        assert png.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_logged_sample_is_what_was_planned(helix_mcap):
+    from orientation_planner.waypoints import build_trajectory, load_waypoint_file
+    sample = logs.logged_sample(logs.read_log(helix_mcap))
+    expected = build_trajectory(load_waypoint_file(HELIX)).sample(sample.t)
+    for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
+        np.testing.assert_allclose(getattr(sample, name), getattr(expected, name), atol=1e-9,
+                                   err_msg=name)
