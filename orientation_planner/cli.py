@@ -114,6 +114,17 @@ def _plot(args):
     return 0
 
 
+def _send(args):
+    from .node import send_waypoint_file
+    try:
+        count = send_waypoint_file(args.file, args.topic, args.timeout)
+    except TimeoutError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 1
+    print(f'sent {count} waypoints on {args.topic}')
+    return 0
+
+
 def _parser():
     parser = argparse.ArgumentParser(prog='orientation-planner',
                                      description=__doc__.split('\n')[0])
@@ -125,6 +136,14 @@ def _parser():
     plan.add_argument('--rate', type=float, default=100.0, help='samples per second (100)')
     plan.add_argument('--plot', metavar='PNG', help="also write the paper's figures")
     plan.set_defaults(run=_plan)
+    send = verbs.add_parser('send', help='publish a waypoint file to a running planner_node')
+    send.add_argument('file', help='waypoint file (YAML)')
+    send.add_argument('--topic', default='waypoints',
+                      help='waypoints (PoseArray, the node times it) or waypoint_path (Path with '
+                      'the file\'s knot times)')
+    send.add_argument('--timeout', type=float, default=10.0,
+                      help='s to wait for the node to subscribe (10)')
+    send.set_defaults(run=_send)
     info = verbs.add_parser('info', help='topics, counts, rates and plan figures of a log')
     info.add_argument('log', help='bag directory or .mcap file')
     info.set_defaults(run=_info)

@@ -1,9 +1,22 @@
-"""``make demo``: plan the paper's helix simulation, write CSV and figures, print a summary."""
+"""
+``make demo``: the paper's helix simulation, offline and then through the real ROS graph.
 
+Offline: plan ``config/paper_helix.yaml``, write a CSV and the paper's figures. Graph: start
+``planner_node`` as a process (helix position path, recording on), send it the file as a
+``waypoint_path``, send it again halfway (a continuous replan), let it run to the end, stop it
+with SIGINT and print what was published, the replan's continuity, and ``verify`` of its log.
+"""
+
+import os
 from pathlib import Path
+import signal
+import subprocess
 import sys
+import threading
+import time
 
 from .cli import summary_lines, write_csv
+from .environment import ensure_ament_prefix
 from .plotting import plot_sample
 from .waypoints import build_trajectory, load_waypoint_file
 
@@ -11,10 +24,11 @@ REPOSITORY = Path(__file__).resolve().parent.parent
 DEMO_FILE = REPOSITORY / 'config' / 'paper_helix.yaml'
 OUTPUT = Path('demo_output')
 RATE_HZ = 100.0
+NAMESPACE = '/demo'
 
 
-def main():
-    """Run the offline demo; returns the exit status."""
+def offline():
+    """Plan the file, write CSV and figures, print the summary."""
     request = load_waypoint_file(DEMO_FILE)
     trajectory = build_trajectory(request)
     sample = trajectory.sample_uniform(RATE_HZ)
@@ -27,7 +41,93 @@ def main():
     print(f'csv             {csv_path.resolve()}')
     print(f'figures         {png_path.resolve()}')
     print('\n'.join(summary_lines(trajectory, sample)))
+    return trajectory.duration
+
+
+def _node_command():
+    installed = Path(sys.executable).parent / 'planner_node'
+    command = [str(installed)] if installed.exists() else [sys.executable, '-m',
+                                                           'orientation_planner.node']
+    return command + ['--ros-args', '-r', f'__ns:={NAMESPACE}', '-p', f'rate_hz:={RATE_HZ}',
+                      '-p', 'position_path:=helix', '-p', 'record:=true',
+                      '-p', f'record_dir:={(OUTPUT / "logs").resolve()}']
+
+
+def graph(duration):
+    """Run planner_node, drive it from topics, stop it, report; returns the exit status."""
+    import numpy as np
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+
+    from .node import send_waypoint_file
+    from .verification import verify_log
+
+    environment = dict(os.environ)
+    environment.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    node = subprocess.Popen(_node_command(), env=environment, stderr=subprocess.PIPE,
+                            text=True)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    listener = rclpy.create_node('demo_listener', namespace=NAMESPACE, context=context)
+    received = {'pose': [], 'twist': [], 'diagnostics': []}
+    for topic, kind in (('pose', PoseStamped), ('twist', TwistStamped),
+                        ('/diagnostics', DiagnosticArray)):
+        listener.create_subscription(kind, topic, lambda msg, key=topic.strip('/'): received[
+            key].append((time.monotonic(), msg)), 1000)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        send_waypoint_file(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=30.0)
+        print(f'\nplanner_node running; sent {DEMO_FILE.name} on {NAMESPACE}/waypoint_path')
+        time.sleep(duration / 2)
+        send_waypoint_file(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=10.0)
+        print('sent it again halfway: a continuous replan from the moving state')
+        time.sleep(duration + 0.5)
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            _, errors = node.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            _, errors = node.communicate()
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.try_shutdown(context=context)
+    poses, twists = received['pose'], received['twist']
+    if node.returncode != 0 or not poses:
+        print(f'planner_node failed (exit {node.returncode}):\n{errors}', file=sys.stderr)
+        return 1
+    arrival = np.array([t for t, _ in poses])
+    omega = np.array([[m.twist.angular.x, m.twist.angular.y, m.twist.angular.z]
+                      for _, m in twists])
+    values = {}
+    for _, msg in received['diagnostics']:
+        for status in msg.status:
+            if status.hardware_id.startswith(NAMESPACE):
+                values.update({kv.key: kv.value for kv in status.values})
+    print(f'published       {len(poses)} poses, {len(twists)} twists; rate achieved '
+          f'{(len(poses) - 1) / (arrival[-1] - arrival[0]):.2f} Hz (asked {RATE_HZ:g})')
+    print(f'max |omega|     {np.linalg.norm(omega, axis=1).max():.6g} rad/s (from twist; the '
+          'replan turns back through the file\'s waypoints from mid-motion)')
+    jumps = {k: v for k, v in values.items() if k.startswith('continuity')}
+    print('replan          ' + (', '.join(f'{k} {v}' for k, v in jumps.items()) or
+                                'no continuity figures in /diagnostics'))
+    bags = sorted((OUTPUT / 'logs').iterdir())
+    report = verify_log(bags[-1])
+    print(f'log             {bags[-1].resolve()}')
+    print('verify          ' + '; '.join(report.lines[2:]))
+    print(f'stopped cleanly (SIGINT, exit {node.returncode})')
     return 0
+
+
+def main():
+    """Run the offline demo, then the graph demo; returns the exit status."""
+    ensure_ament_prefix()
+    duration = offline()
+    return graph(duration)
 
 
 if __name__ == '__main__':

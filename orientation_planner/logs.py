@@ -46,8 +46,15 @@ class Log:
         return bool(self.truncated_files)
 
     def on(self, topic):
-        """Return the messages of one topic, in log-time order."""
-        return sorted((m for m in self.messages if m.topic == topic), key=lambda m: m.log_time)
+        """
+        Return the messages of one topic, in log-time order.
+
+        A relative name such as ``pose`` also matches the topic in any namespace
+        (``/robot/pose``): the node's topics are relative to its namespace.
+        """
+        def wanted(name):
+            return name == topic or ('/' not in topic and _base_name(name) == topic)
+        return sorted((m for m in self.messages if wanted(m.topic)), key=lambda m: m.log_time)
 
 
 def mcap_files(path):

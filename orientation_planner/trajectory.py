@@ -124,9 +124,13 @@ class PoseTrajectory:
         self._peaks = None
         self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
         if limits is not None and limits.active:
-            self.time_scale = limits.time_scale(self.peaks)
-            self.duration = self.nominal_duration * self.time_scale
-            self._peaks = None
+            nominal = self.peaks
+            k = self.time_scale = limits.time_scale(nominal)
+            self.duration = self.nominal_duration * k
+            self._peaks = Peaks(nominal.angular_velocity / k,
+                                nominal.angular_acceleration / k ** 2,
+                                nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
+                                nominal.angular_velocity_time * k)
 
     @property
     def knot_times(self):

@@ -30,11 +30,84 @@ def logged_poses(log):
     return stamps, positions, orientations
 
 
+def replan_node(log):
+    """
+    Plan a node's log again -> (stamps_ns (n,), TrajectorySample) at its ``pose`` stamps.
+
+    Uses the node's own planning rule (``node.plan_input``) with the logged parameters, for
+    every input that took over (the switch records), each from the plan it was planned from.
+    Parameter changes made while the node ran are not in the log and are not replayed.
+    """
+    import json
+
+    from .logs import INPUT_TOPICS
+    from .messages import NS, read_path, read_pose_array
+    from .node import make_config, PARAMETERS_METADATA, plan_input, SWITCH_METADATA
+    config = make_config({name: json.loads(value)
+                          for name, value in log.metadata[PARAMETERS_METADATA].items()})
+    inputs = {(m.topic, m.log_time): m for m in log.messages
+              if m.topic.rpartition('/')[2] in INPUT_TOPICS}
+    switches = sorted((int(name.rpartition('/')[2]), record) for name, record
+                      in log.metadata.items() if name.startswith(SWITCH_METADATA + '/'))
+    plans = {}                                       # number -> (start_ns, trajectory)
+    if config.initial_pose:
+        pose = np.asarray(config.initial_pose, dtype=float)
+        plans[0] = (0, _held(pose[:3], quat.normalize(quat.from_xyzw(pose[3:]))))
+    served = []                                      # (switch_ns, start_ns, trajectory)
+    for number, record in switches:
+        key = (record['topic'], int(record['received_ns']))
+        if key not in inputs:
+            raise PlanningError(f'switch {number}: its input on {key[0]} is not in the log')
+        reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
+        origin = plans.get(int(record['continues'])) if record['continues'] else None
+        commanded = None if origin is None else (
+            lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
+        trajectory, start, _ = plan_input(config, reader(inputs[key].data), key[1],
+                                             int(record['next_tick_ns']), commanded)
+        plans[number] = (start, trajectory)
+        served.append((int(record['switch_ns']), start, trajectory))
+    stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)
+    if not served:
+        raise PlanningError('the log has no plan that took over: nothing to verify')
+    owner = np.searchsorted([switch for switch, _, _ in served], stamps, side='right') - 1
+    if np.any(owner < 0):
+        raise PlanningError('the log has poses before its first plan (initial_pose): only '
+                            'planned poses can be verified')
+    rows = [None] * len(stamps)
+    for k in np.unique(owner):
+        _, start, trajectory = served[k]
+        where = np.flatnonzero(owner == k)
+        sample = trajectory.sample((stamps[where] - start) / NS)
+        for i, index in enumerate(where):
+            rows[index] = (sample.p[i], sample.q[i])
+    return stamps, _Poses(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]))
+
+
+@dataclass(frozen=True)
+class _Poses:
+    p: np.ndarray
+    q: np.ndarray
+
+
+def _held(position, orientation):
+    from .position import HoldPath
+    from .orientation import PointToPoint
+    from .trajectory import PoseTrajectory
+    return PoseTrajectory(HoldPath(position, 1e-9), PointToPoint(orientation, orientation, 1e-9))
+
+
 def verify_log(path):
     """Re-plan the log at ``path`` and measure how far its recorded poses are -> VerifyReport."""
-    log = read_log(path)
+    return verify(read_log(path), path)
+
+
+def verify(log, path):
+    """Re-plan a Log read from ``path`` and compare with its recorded poses -> VerifyReport."""
+    from .node import PARAMETERS_METADATA
     if PLAN_METADATA in log.metadata:
         stamps, expected = replan_offline(log)
+    elif PARAMETERS_METADATA in log.metadata:
+        stamps, expected = replan_node(log)
     else:
         raise PlanningError(f'{path}: no planner metadata record; was it written by '
                             'orientation_planner?')

@@ -80,9 +80,14 @@ def test_missing_file_is_an_error_not_a_traceback(tmp_path):
 
 def test_demo_writes_csv_and_figures_and_prints_a_summary(tmp_path):
     run = subprocess.run([sys.executable, '-m', 'orientation_planner.demo'], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr
-    for line in ('csv ', 'figures ', 'duration ', 'samples ', 'max |omega| ', 'max |alpha| '):
-        assert line in run.stdout
+    for line in ('csv ', 'figures ', 'duration ', 'samples ', 'max |omega| ', 'max |alpha| ',
+                 'published ', 'rate achieved', 'replan ', 'continuity_position',
+                 'stopped cleanly'):
+        assert line in run.stdout, line
+    verify = next(line for line in run.stdout.splitlines() if line.startswith('verify'))
+    assert float(verify.split('max position deviation')[1].split()[0]) < 1e-9
+    assert (tmp_path / 'demo_output' / 'logs').is_dir()
     assert (tmp_path / 'demo_output' / 'paper_helix.csv').stat().st_size > 0
     assert (tmp_path / 'demo_output' / 'paper_helix.png').stat().st_size > 0

@@ -1,0 +1,346 @@
+"""
+Benchmark of planner_node at 1 kHz: tick regularity and replan latency, over real DDS.
+
+The node runs as its own process (``python -m orientation_planner.node``), as in a robot graph,
+with this process subscribed to its ``pose``. Two phases:
+
+1. steady: a 99-s plan of 100 waypoints is served for ``--duration`` s (60 by default). Ticks
+   missed (gaps in the stamps) and the period error |t_k+1 - t_k - 1/rate|, p50/p99/max, of
+   three clocks: when the node handed each pose to DDS (its source timestamp, the node's own
+   regularity), when DDS here received it, and when the callback here ran (all a Python
+   subscriber sees); also stamp-to-publish delay and the node's CPU share.
+2. replan: ``--replans`` 100-waypoint PoseArrays, 10 per second. Latency: from just before
+   ``publish`` to the DDS receipt of the new plan's first pose (``replan: restart``, so that
+   pose is recognisable: it is the new first waypoint, x = 1000 + i). Interleaved with them,
+   the floor: the round trip of the same PoseArray to an echo process (a raw rclpy
+   subscription that answers with a PoseStamped) and back, to its DDS receipt here.
+3. baseline: with the planner stopped, ``--baseline`` s of a bare rclpy timer process that
+   publishes one PoseStamped per tick: the regularity that rclpy itself gives on this machine.
+
+Writes bench/results/node.json and node.md. Run from the repository root:
+``.venv/bin/python bench/bench_node.py [--duration 60] [--replans 200]``.
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import platform
+import signal
+import subprocess
+import sys
+import time
+
+from geometry_msgs.msg import PoseArray, PoseStamped
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from orientation_planner import messages, quaternion as quat
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+RESULTS = REPOSITORY / 'bench' / 'results'
+NS = messages.NS
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+WAYPOINTS = 100
+MARK = 1000.0               # replan i starts at x = MARK + i
+TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 2.0}
+
+
+def _environment(domain):
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(domain))
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    return env
+
+
+def _waypoints(rng, first_x=None):
+    """Make a smooth 100-waypoint PoseArray (1 m, 0.5 rad steps); waypoint 0 at x = first_x."""
+    positions = np.cumsum(rng.normal(0.0, 0.3, (WAYPOINTS, 3)), axis=0)
+    quats = quat.from_rotvec(np.cumsum(rng.normal(0.0, 0.3, (WAYPOINTS, 3)), axis=0))
+    if first_x is not None:
+        positions[0, 0] = first_x
+    return messages.pose_array_message('', positions, quats)
+
+
+def helper(kind, rate):
+    """Run a helper process: ``echo`` (the floor) or ``ticker`` (the rclpy baseline)."""
+    rclpy.init()
+    node = rclpy.create_node(f'bench_{kind}', namespace=f'/bench_{kind}')
+    answer = PoseStamped()
+    if kind == 'echo':      # every PoseArray on ping is answered with a PoseStamped on pong
+        pong = node.create_publisher(PoseStamped, 'pong', QOS)
+        node.create_subscription(PoseArray, 'ping', lambda _: pong.publish(answer), QOS,
+                                 raw=True)
+    else:                   # a bare timer publishing one PoseStamped per tick
+        pose = node.create_publisher(PoseStamped, 'pose', QOS)
+        node.create_timer(1.0 / rate, lambda: pose.publish(answer))
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+class Bench:
+    """The measuring side: subscriptions with receive times, the inputs, the echo pings."""
+
+    def __init__(self):
+        """Create the node, its publishers and raw subscriptions."""
+        self.node = rclpy.create_node('bench', namespace='/bench')
+        self.poses = []                 # (callback ns, source ns, DDS receipt ns, CDR bytes)
+        self.pongs = []                 # DDS receipt ns
+        self.ticks = []                 # source ns of the baseline ticker
+        self.node.create_subscription(PoseStamped, 'pose', self._on_pose, QOS, raw=True)
+        self.node.create_subscription(
+            PoseStamped, '/bench_ticker/pose',
+            lambda _, info: self.ticks.append(info['source_timestamp']), QOS, raw=True)
+        self.node.create_subscription(
+            PoseStamped, '/bench_echo/pong',
+            lambda _, info: self.pongs.append(info['received_timestamp']), QOS, raw=True)
+        self.waypoints = self.node.create_publisher(PoseArray, 'waypoints', QOS)
+        self.ping = self.node.create_publisher(PoseArray, '/bench_echo/ping', QOS)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+
+    def _on_pose(self, data, info):
+        self.poses.append((time.time_ns(), info['source_timestamp'], info['received_timestamp'],
+                           data))
+
+    def spin_for(self, seconds):
+        """Spin for ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.01, end - time.monotonic())))
+
+    def wait_for_graph(self, timeout=30.0):
+        """Wait until the planner and the echo are matched."""
+        end = time.monotonic() + timeout
+        while (self.waypoints.get_subscription_count() < 1 or self.ping.get_subscription_count()
+               < 1 or self.node.count_publishers('pose') < 1):
+            if time.monotonic() > end:
+                raise TimeoutError('planner_node or the echo did not come up')
+            self.spin_for(0.05)
+
+
+def _cpu_seconds(pid):
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _machine_ticks():
+    """System-wide CPU time so far (/proc/stat), in clock ticks: busy and stolen."""
+    fields = [int(x) for x in Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:]]
+    return {'total': sum(fields), 'idle': fields[3] + fields[4], 'steal': fields[7]}
+
+
+def _machine_share(before):
+    """Shares of all CPUs since ``before`` (a _machine_ticks()): busy and stolen."""
+    now = _machine_ticks()
+    total = max(1, now['total'] - before['total'])
+    return {'busy': 1.0 - (now['idle'] - before['idle']) / total,
+            'steal': (now['steal'] - before['steal']) / total}
+
+
+def _percentiles(values_ns):
+    values = np.asarray(values_ns, dtype=float) / 1e6
+    if not len(values):
+        return {'n': 0}
+    return {'n': int(len(values)), 'p50_ms': float(np.percentile(values, 50)),
+            'p99_ms': float(np.percentile(values, 99)), 'max_ms': float(values.max())}
+
+
+def _ticks(records, period):
+    """Tick figures of Bench.poses records."""
+    times = np.array([record[:3] for record in records], dtype=np.int64).reshape(-1, 3)
+    stamps = np.array([messages.read_pose_stamped(record[3])[0] for record in records],
+                      dtype=np.int64)
+    steps = np.diff(stamps)
+    figures = {'samples': int(len(stamps)), 'missed_ticks': int(np.sum(steps // period - 1)),
+               'stamp_steps_not_one_period': int(np.count_nonzero(steps != period)),
+               'period_error_stamps': _percentiles(np.abs(steps - period))}
+    for k, name in enumerate(('callback', 'published', 'dds_received')):
+        figures[f'period_error_{name}'] = _percentiles(np.abs(np.diff(times[:, k]) - period))
+    figures['stamp_to_published'] = _percentiles(times[:, 1] - stamps)
+    figures['stamp_to_callback'] = _percentiles(times[:, 0] - stamps)
+    return figures
+
+
+def run(args):
+    """Run both phases against a planner_node process; return the results."""
+    period = round(NS / args.rate)
+    env = _environment(args.domain)
+    os.environ.update(env)
+    node_cmd = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
+                '__ns:=/bench', '-p', f'rate_hz:={args.rate}', '-p', 'replan:=restart',
+                '-p', 'segment_duration:=1.0']
+    planner = subprocess.Popen(node_cmd, env=env, stderr=subprocess.DEVNULL)
+    echo_process = subprocess.Popen([sys.executable, __file__, '--helper', 'echo'], env=env)
+    rclpy.init()
+    bench = Bench()
+    rng = np.random.default_rng(0)
+    try:
+        bench.wait_for_graph()
+        bench.waypoints.publish(_waypoints(rng))
+        bench.spin_for(2.0)                                 # warm up
+        bench.poses.clear()
+        cpu, own, machine = _cpu_seconds(planner.pid), time.process_time(), _machine_ticks()
+        wall = time.monotonic()
+        bench.spin_for(args.duration)
+        wall = time.monotonic() - wall
+        steady = _ticks(bench.poses, period)
+        steady['planner_cpu_share'] = (_cpu_seconds(planner.pid) - cpu) / wall
+        steady['bench_cpu_share'] = (time.process_time() - own) / wall
+        steady['machine_cpu_share'] = _machine_share(machine)
+
+        bench.poses.clear()
+        sent, pings = [], []
+        inputs = [_waypoints(rng, MARK + i) for i in range(args.replans)]
+        for i, msg in enumerate(inputs):
+            pings.append(time.time_ns())
+            bench.ping.publish(msg)
+            bench.spin_for(0.05)
+            sent.append(time.time_ns())
+            bench.waypoints.publish(msg)
+            bench.spin_for(0.05)
+        bench.spin_for(0.2)
+        replan = _ticks(bench.poses, period)
+        first = {}
+        for _, _, received, data in bench.poses:
+            x = round(messages.read_pose_stamped(data)[1][0] - MARK)
+            if 0 <= x < args.replans and x not in first:
+                first[x] = received
+        latency = [first[i] - sent[i] for i in range(args.replans) if i in first]
+        floor = [pong - ping for ping, pong in zip(pings, bench.pongs)]
+        replan['latency'] = _percentiles(latency)
+        replan['floor_round_trip'] = _percentiles(floor)
+        replan['replans_seen'] = len(latency)
+        _stop(planner, echo_process)
+        ticker = subprocess.Popen([sys.executable, __file__, '--helper', 'ticker', '--rate',
+                                   str(args.rate)], env=env)
+        bench.spin_for(2.0)
+        bench.ticks.clear()
+        bench.spin_for(args.baseline)
+        _stop(ticker)
+        steps = np.diff(bench.ticks)
+        baseline = {'samples': len(bench.ticks),
+                    'late_ticks': int(np.count_nonzero(steps > 1.5 * period)),
+                    'period_error_published': _percentiles(np.abs(steps - period))}
+    finally:
+        _stop(planner, echo_process)
+        bench.node.destroy_node()
+        rclpy.try_shutdown()
+    above = {key: replan['latency'][key] - replan['floor_round_trip'][key]
+             for key in ('p50_ms', 'p99_ms')}
+    results = {
+        'rate_hz': args.rate, 'duration_s': args.duration, 'replans': args.replans,
+        'machine': {'python': platform.python_version(), 'cpus': os.cpu_count(),
+                    'load_average': os.getloadavg(), 'platform': platform.platform()},
+        'steady': steady, 'replan': replan, 'baseline_bare_rclpy_timer': baseline,
+        'replan_above_floor_ms': above,
+        'targets': TARGETS,
+        'met': {'missed_ticks': steady['missed_ticks'] <= TARGETS['missed_ticks'],
+                'period_error_p99': steady['period_error_published']['p99_ms']
+                < TARGETS['period_error_p99_ms'],
+                'replan_latency_p99': above['p99_ms'] < TARGETS['replan_above_floor_p99_ms']},
+    }
+    return results
+
+
+def _stop(*processes):
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    for process in processes:
+        process.wait(10)
+
+
+def _row(name, figures):
+    return (f'| {name} | {figures["p50_ms"]:.3f} | {figures["p99_ms"]:.3f} | '
+            f'{figures["max_ms"]:.3f} | {figures["n"]} |')
+
+
+def markdown(results):
+    """Format the results as a Markdown report."""
+    steady, replan = results['steady'], results['replan']
+    lines = [
+        f'# planner_node at {results["rate_hz"]:g} Hz',
+        '',
+        f'{results["duration_s"]:g} s steady, then {results["replans"]} replans of '
+        f'{WAYPOINTS}-waypoint PoseArrays; one subscriber (this bench, another process). '
+        f'Machine: {results["machine"]["cpus"]} CPUs, load average '
+        f'{results["machine"]["load_average"][0]:.2f} at the end, Python '
+        f'{results["machine"]["python"]}. During the steady phase all CPUs were '
+        f'{100 * steady["machine_cpu_share"]["busy"]:.0f} % busy (this bench included), '
+        f'{100 * steady["machine_cpu_share"]["steal"]:.1f} % stolen by the hypervisor.',
+        '',
+        '| phase | samples | missed ticks | stamp steps != 1 period | planner CPU | bench CPU |',
+        '| --- | --- | --- | --- | --- | --- |',
+        f'| steady | {steady["samples"]} | {steady["missed_ticks"]} | '
+        f'{steady["stamp_steps_not_one_period"]} | {100 * steady["planner_cpu_share"]:.1f} % | '
+        f'{100 * steady["bench_cpu_share"]:.1f} % |',
+        f'| replan | {replan["samples"]} | {replan["missed_ticks"]} | '
+        f'{replan["stamp_steps_not_one_period"]} | | |',
+        '',
+        '| ms | p50 | p99 | max | n |',
+        '| --- | --- | --- | --- | --- |',
+        _row('steady: period error, stamps', steady['period_error_stamps']),
+        _row('steady: period error, node publish times', steady['period_error_published']),
+        _row('steady: period error, DDS receipt here', steady['period_error_dds_received']),
+        _row('steady: period error, subscriber callback', steady['period_error_callback']),
+        _row('steady: stamp to publish', steady['stamp_to_published']),
+        _row('steady: stamp to subscriber callback', steady['stamp_to_callback']),
+        _row('replan phase: period error, node publish times',
+             replan['period_error_published']),
+        _row('replan latency (publish to first new pose)', replan['latency']),
+        _row('floor: rclpy round trip to another process', replan['floor_round_trip']),
+        _row(f'baseline: period error of a bare rclpy timer '
+             f'({results["baseline_bare_rclpy_timer"]["late_ticks"]} ticks > 1.5 periods)',
+             results['baseline_bare_rclpy_timer']['period_error_published']),
+        '',
+        f'Replan latency above the floor: p50 {results["replan_above_floor_ms"]["p50_ms"]:.3f} '
+        f'ms, p99 {results["replan_above_floor_ms"]["p99_ms"]:.3f} ms.',
+        '',
+        'Targets: no missed ticks, p99 period error < 0.25 ms, replan latency p99 < 2 ms above '
+        'the floor. Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}'
+                                       for k, v in results['met'].items()) + '.',
+        '',
+        'Reading the numbers: stamps are exact (grid times, whatever the jitter); the period '
+        'error of the publish times is the rclpy executor waking the timer late. The baseline '
+        'row is the same executor with nothing but a timer and one publish per tick, measured '
+        'in the same run: the node cannot be more regular than that. Replan latency above the '
+        'floor is the planning itself (validate_request, build_trajectory and the first '
+        'sample: about 1.3 ms for 100 waypoints) plus one executor wake.',
+        '',
+    ]
+    return '\n'.join(lines)
+
+
+def main():
+    """Parse arguments, run, write bench/results/node.json and node.md."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--duration', type=float, default=60.0, help='steady phase, s')
+    parser.add_argument('--replans', type=int, default=200, help='replans to time')
+    parser.add_argument('--rate', type=float, default=1000.0, help='rate_hz of the node')
+    parser.add_argument('--domain', type=int, default=63, help='ROS_DOMAIN_ID if unset')
+    parser.add_argument('--baseline', type=float, default=30.0,
+                        help='bare rclpy timer phase, s')
+    parser.add_argument('--helper', choices=('echo', 'ticker'), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.helper:
+        helper(args.helper, args.rate)
+        return
+    results = run(args)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / 'node.json').write_text(json.dumps(results, indent=2) + '\n')
+    report = markdown(results)
+    (RESULTS / 'node.md').write_text(report)
+    print(report)
+
+
+if __name__ == '__main__':
+    main()

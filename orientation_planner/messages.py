@@ -1,0 +1,327 @@
+"""
+ROS messages <-> numpy arrays: the one module that knows ROS's x, y, z, w quaternion order.
+
+Inside the project a quaternion is (w, x, y, z); ROS messages carry x, y, z, w. Inputs are read
+straight from their CDR bytes (a raw subscription, ~50x faster than rclpy's deserialisation of a
+100-pose PoseArray); outputs are filled into reused message objects, since the node publishes up
+to 1000 times a second. Times are int nanoseconds of the node clock at this edge.
+"""
+
+from dataclasses import dataclass
+import struct
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (AccelStamped, Point, Pose, PoseArray, PoseStamped,
+                               TwistStamped)
+from nav_msgs.msg import Path
+import numpy as np
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from . import quaternion as quat
+from .errors import PlanningError
+from .trajectory import StartState
+
+NS = 1_000_000_000
+#: Columns of a sample row (see :func:`sample_rows`).
+ROW_FIELDS = ('px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'wx', 'wy', 'wz',
+              'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
+_XYZW = [1, 2, 3, 0]        # wxyz -> xyzw columns
+_WXYZ = [3, 0, 1, 2]        # xyzw -> wxyz columns
+_AXIS_COLORS = ((1.0, 0.0, 0.0), (0.0, 0.8, 0.0), (0.0, 0.3, 1.0))   # x red, y green, z blue
+
+
+# --- time --------------------------------------------------------------------------------------
+
+def to_ns(stamp):
+    """builtin_interfaces/Time -> int ns."""
+    return stamp.sec * NS + stamp.nanosec
+
+
+def to_stamp(ns):
+    """Int ns -> builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(ns), NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def to_seconds(stamp):
+    """builtin_interfaces/Time -> float s."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_text(ns):
+    """Int ns -> exact decimal seconds, e.g. '12.000500000'."""
+    sign, ns = ('-', -ns) if ns < 0 else ('', ns)
+    return f'{sign}{ns // NS}.{ns % NS:09d}'
+
+
+# --- inputs ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Waypoints:
+    """
+    Waypoints as received.
+
+    stamp_ns: header stamp; frame_id: header frame; positions (n, 3) m; orientations (n, 4)
+    wxyz, as sent (not normalised); pose_stamps_ns (n,) int and pose_frames (n,) str for a
+    Path, None for a PoseArray.
+    """
+
+    stamp_ns: int
+    frame_id: str
+    positions: np.ndarray
+    orientations: np.ndarray
+    pose_stamps_ns: np.ndarray = None
+    pose_frames: tuple = None
+
+    def __len__(self):
+        """Return the number of waypoints n."""
+        return len(self.positions)
+
+
+def _split_poses(rows):
+    """Rows (n, 7) of x, y, z, qx, qy, qz, qw -> positions (n, 3), orientations (n, 4) wxyz."""
+    rows = np.asarray(rows, dtype=float).reshape(-1, 7)
+    return rows[:, :3].copy(), rows[:, 3:][:, _WXYZ]
+
+
+def _pose_row(pose):
+    p, o = pose.position, pose.orientation
+    return (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+
+
+class _Cdr:
+    """A cursor over plain (XCDR1) CDR bytes, as Fast DDS sends ROS messages."""
+
+    class Unsupported(Exception):
+        """Another encapsulation: let rclpy deserialise."""
+
+    def __init__(self, data):
+        self.data = memoryview(data).cast('B')
+        if len(self.data) < 4 or self.data[0] != 0 or self.data[1] not in (0, 1):
+            raise self.Unsupported
+        self.order = '<' if self.data[1] else '>'
+        self.offset = 4                   # alignment counts from the end of this header
+
+    def _take(self, size, count=1):
+        if count:                         # an empty sequence has no padding
+            self.offset += -(self.offset - 4) % size
+        start = self.offset
+        self.offset += size * count
+        if self.offset > len(self.data):
+            raise PlanningError(f'waypoints: message truncated at byte {start}')
+        return start
+
+    def uint32(self):
+        return struct.unpack_from(self.order + 'I', self.data, self._take(4))[0]
+
+    def stamp_ns(self):
+        sec, nanosec = struct.unpack_from(self.order + 'iI', self.data, self._take(4, 2))
+        return sec * NS + nanosec
+
+    def string(self):
+        size = self.uint32()
+        start = self._take(1, size)
+        return bytes(self.data[start:start + max(size - 1, 0)]).decode('utf-8', 'replace')
+
+    def doubles(self, count):
+        start = self._take(8, count)
+        return np.frombuffer(self.data, self.order + 'f8', count, start)
+
+
+def read_pose_array(data):
+    """geometry_msgs/PoseArray, as CDR bytes or a message -> Waypoints."""
+    if isinstance(data, PoseArray):
+        positions, quats = _split_poses([_pose_row(p) for p in data.poses])
+        return Waypoints(to_ns(data.header.stamp), data.header.frame_id, positions, quats)
+    try:
+        cdr = _Cdr(data)
+    except _Cdr.Unsupported:
+        return read_pose_array(deserialize_message(bytes(data), PoseArray))
+    stamp, frame = cdr.stamp_ns(), cdr.string()
+    count = cdr.uint32()
+    positions, quats = _split_poses(cdr.doubles(7 * count))
+    return Waypoints(stamp, frame, positions, quats)
+
+
+def read_pose_stamped(data):
+    """geometry_msgs/PoseStamped CDR bytes -> (stamp ns, position (3,), orientation (4,) wxyz)."""
+    cdr = _Cdr(data)
+    stamp, _ = cdr.stamp_ns(), cdr.string()
+    positions, quats = _split_poses(cdr.doubles(7))
+    return stamp, positions[0], quats[0]
+
+
+def read_path(data):
+    """nav_msgs/Path, as CDR bytes or a message -> Waypoints with per-pose stamps and frames."""
+    if isinstance(data, Path):
+        rows = [_pose_row(p.pose) for p in data.poses]
+        stamps = [to_ns(p.header.stamp) for p in data.poses]
+        frames = tuple(p.header.frame_id for p in data.poses)
+        stamp, frame = to_ns(data.header.stamp), data.header.frame_id
+    else:
+        try:
+            cdr = _Cdr(data)
+        except _Cdr.Unsupported:
+            return read_path(deserialize_message(bytes(data), Path))
+        stamp, frame = cdr.stamp_ns(), cdr.string()
+        rows, stamps, frames = [], [], []
+        for _ in range(cdr.uint32()):
+            stamps.append(cdr.stamp_ns())
+            frames.append(cdr.string())
+            rows.append(cdr.doubles(7))
+        frames = tuple(frames)
+    positions, quats = _split_poses(rows)
+    return Waypoints(stamp, frame, positions, quats, np.array(stamps, dtype=np.int64), frames)
+
+
+# --- outputs -----------------------------------------------------------------------------------
+
+def sample_rows(sample):
+    """Turn a TrajectorySample into n rows of floats, columns ROW_FIELDS (q is wxyz)."""
+    return np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a,
+                      sample.alpha]).tolist()
+
+
+def row_state(row):
+    """Turn a sample row into the StartState a new plan continues from."""
+    return StartState(np.array(row[0:3]), np.array(row[7:10]), np.array(row[3:7]),
+                      np.array(row[10:13]))
+
+
+class StateMessages:
+    """The PoseStamped, TwistStamped and AccelStamped of one sample, reused from tick to tick."""
+
+    def __init__(self, frame_id):
+        """Make the three messages in ``frame_id``."""
+        self.pose, self.twist, self.accel = PoseStamped(), TwistStamped(), AccelStamped()
+        self._stamps = []
+        for msg in (self.pose, self.twist, self.accel):
+            msg.header.frame_id = frame_id
+            self._stamps.append(msg.header.stamp)
+
+    def fill(self, stamp_ns, row):
+        """Set all three to one sample row (see :func:`sample_rows`) stamped ``stamp_ns``."""
+        sec, nanosec = divmod(stamp_ns, NS)
+        for stamp in self._stamps:
+            stamp.sec, stamp.nanosec = sec, nanosec
+        p, o = self.pose.pose.position, self.pose.pose.orientation
+        p.x, p.y, p.z, o.w, o.x, o.y, o.z = row[0:7]
+        for vector, values in ((self.twist.twist.linear, row[7:10]),
+                               (self.twist.twist.angular, row[10:13]),
+                               (self.accel.accel.linear, row[13:16]),
+                               (self.accel.accel.angular, row[16:19])):
+            vector.x, vector.y, vector.z = values
+        return self.pose, self.twist, self.accel
+
+
+def _set_pose(pose, position, xyzw):
+    """Fill a geometry_msgs/Pose from a position and an x, y, z, w list; return it."""
+    pose.position.x, pose.position.y, pose.position.z = position
+    o = pose.orientation
+    o.x, o.y, o.z, o.w = xyzw
+    return pose
+
+
+def stamped_poses(frame_id, stamps_ns, positions, orientations):
+    """Stamps (n,) int ns, positions (n, 3), orientations (n, 4) wxyz -> list of PoseStamped."""
+    poses = []
+    for stamp, p, q in zip(np.asarray(stamps_ns).tolist(), np.asarray(positions).tolist(),
+                           np.asarray(orientations)[:, _XYZW].tolist()):
+        msg = PoseStamped()
+        msg.header.frame_id = frame_id
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp), NS)
+        _set_pose(msg.pose, p, q)
+        poses.append(msg)
+    return poses
+
+
+def path_message(frame_id, stamp_ns, poses):
+    """Wrap ``poses`` (from :func:`stamped_poses`) in a nav_msgs/Path."""
+    msg = Path(poses=poses)
+    msg.header.frame_id = frame_id
+    msg.header.stamp = to_stamp(stamp_ns)
+    return msg
+
+
+def pose_array_message(frame_id, positions, orientations, stamp_ns=0):
+    """Positions (n, 3), orientations (n, 4) wxyz -> geometry_msgs/PoseArray."""
+    msg = PoseArray(poses=[_set_pose(Pose(), p, q) for p, q in zip(
+        np.asarray(positions).tolist(), np.asarray(orientations)[:, _XYZW].tolist())])
+    msg.header.frame_id = frame_id
+    msg.header.stamp = to_stamp(stamp_ns)
+    return msg
+
+
+def _marker(frame_id, stamp_ns, namespace, marker_id, kind, width, color):
+    msg = Marker(ns=namespace, id=marker_id, type=kind, action=Marker.ADD)
+    msg.header.frame_id = frame_id
+    msg.header.stamp = to_stamp(stamp_ns)
+    msg.pose.orientation.w = 1.0
+    msg.scale.x = msg.scale.y = msg.scale.z = width
+    msg.color = ColorRGBA(r=color[0], g=color[1], b=color[2], a=1.0)
+    return msg
+
+
+def _points(rows):
+    return [Point(x=x, y=y, z=z) for x, y, z in np.asarray(rows).tolist()]
+
+
+def frame_markers(frame_id, stamp_ns, positions, orientations, axis_length, knots=None):
+    """
+    Orientation frames along a plan, as the paper's Fig. 4, 5 and 9 draw them.
+
+    Positions (m, 3) and orientations (m, 4) wxyz of the frames; each frame is three axes of
+    ``axis_length`` m (x red, y green, z blue), one LINE_LIST marker per axis (namespace
+    ``frames``); ``knots`` (k, 3), the waypoint positions, become a SPHERE_LIST (namespace
+    ``waypoints``). Marker ids are fixed, so a new array replaces the previous plan's.
+    """
+    positions = np.asarray(positions, dtype=float)
+    axes = quat.to_matrix(np.asarray(orientations, dtype=float))      # (m, 3, 3), columns
+    width = axis_length / 15.0
+    markers = []
+    for i, color in enumerate(_AXIS_COLORS):
+        msg = _marker(frame_id, stamp_ns, 'frames', i, Marker.LINE_LIST, width, color)
+        ends = positions + axis_length * axes[:, :, i]
+        msg.points = _points(np.stack([positions, ends], axis=1).reshape(-1, 3))
+        markers.append(msg)
+    if knots is not None:
+        msg = _marker(frame_id, stamp_ns, 'waypoints', 0, Marker.SPHERE_LIST, 2.5 * width,
+                      (1.0, 0.6, 0.0))
+        msg.points = _points(knots)
+        markers.append(msg)
+    return MarkerArray(markers=markers)
+
+
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR}
+
+
+def diagnostic_array(stamp_ns, name, hardware_id, level, message, values):
+    """One DiagnosticStatus (level 'ok' | 'warn' | 'error', values a dict) in an array."""
+    status = DiagnosticStatus(level=LEVELS[level], name=name, hardware_id=hardware_id,
+                              message=message,
+                              values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = to_stamp(stamp_ns)
+    return msg
+
+
+def _text(value):
+    if isinstance(value, float):
+        return f'{value:.9g}'
+    return str(value)
+
+
+# --- logs --------------------------------------------------------------------------------------
+
+def pose_arrays(poses):
+    """geometry_msgs/Pose list -> positions (n, 3) m, orientations (n, 4) wxyz."""
+    return _split_poses([_pose_row(pose) for pose in poses])
+
+
+def vector_arrays(vectors):
+    """geometry_msgs/Vector3 list -> array (n, 3)."""
+    return np.array([(v.x, v.y, v.z) for v in vectors], dtype=float).reshape(-1, 3)

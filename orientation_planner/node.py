@@ -1,0 +1,742 @@
+"""
+The planner node ``orientation_planner``: timed waypoints in, pose, twist and accel out.
+
+Stamps. The node keeps a tick grid on its clock, stamp_j = epoch + j * period, with the epoch
+read off its timer. Each timer call publishes the tick that fell due (and up to
+CATCH_UP_TICKS - 1 earlier ones it was too late for; older ones are skipped and counted as
+missed), stamped with the grid time and sampled from the trajectory at exactly that time, so
+stamps are 1/rate_hz apart whatever the callback's jitter. With use_sim_time it all runs on
+/clock.
+
+Replanning. An input is parsed, checked and planned in its subscription callback, which overlaps
+planning with the wait for the next tick. The plan starts at instant S (the next tick, or a
+later header stamp) from the commanded state at S (``replan: continuous``) or at its first
+waypoint (``restart``); the first tick at or after S switches to it (published at the end of
+the callback if planning took past it). A newer input replaces a plan that has not started
+yet, and the subscriptions keep only the newest unread message, so a flood of inputs is
+coalesced at the reader and the timer runs between any two plans.
+
+Work per tick. Samples come from rows computed ahead in blocks of ticks; after publishing, a
+tick spends at most half a period on deferred work: sampling the next block and, a step at a
+time, the display job of a new plan (planned_path, markers, the plan's figures).
+
+Every input passes through ``_on_input`` and every output through ``_publish``: the recorder
+(``record``) hooks in there. All callbacks are in the node's default, mutually exclusive
+callback group: any executor runs them one at a time, so the node needs no locks.
+"""
+
+from dataclasses import dataclass
+import gc
+import json
+import math
+import os
+import sys
+import time
+import traceback
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped, PoseArray, PoseStamped, TwistStamped
+from nav_msgs.msg import Path
+import numpy as np
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import MarkerArray
+
+from . import messages, quaternion as quat
+from .environment import ensure_ament_prefix
+from .errors import PlanningError
+from .recorder import BagRecorder, msg_type_of
+from .timing import LAWS
+from .trajectory import Limits, TrajectorySample
+from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
+                        ORIENTATION_METHODS, PlanOptions, POSITION_PATHS, validate_request,
+                        WaypointRequest)
+
+NS = messages.NS
+REPLAN_MODES = ('continuous', 'restart')
+#: Metadata records of a node's log: its parameters (JSON values) and, numbered from 1, each
+#: input that took over (topic, received_ns, next_tick_ns, start_ns, switch_ns, and the number
+#: of the plan it was planned from, 0 for initial_pose, empty for none).
+PARAMETERS_METADATA = 'orientation_planner/parameters'
+SWITCH_METADATA = 'orientation_planner/switch'
+JUMP_NS = NS                # ticks this far off the clock restart the tick grid
+CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
+FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan latency)
+BLOCK = 256                 # ticks sampled at a time afterwards
+REFILL = 32                 # sample the next block when fewer rows than this are left
+HOUSEKEEPING_SHARE = 0.5    # of a period, for deferred work after a tick's publish
+DISPLAY_SAMPLES = 1000      # plan samples for planned_path, markers and max |omega|
+DISPLAY_CHUNKS = 4          # display sampling steps
+PATH_POSES = 100            # poses in planned_path
+PATH_CHUNK = 25             # poses built per display step
+FRAMES = 20                 # orientation frames in markers
+AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
+AXIS_MIN = 0.05             # ... but at least this, m
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _range(low, high):
+    return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high)]}
+
+
+def _one_of(choices):
+    return {'additional_constraints': 'one of: ' + ', '.join(choices)}
+
+
+_LIMITS = tuple(Limits.__dataclass_fields__)
+_READ_ONLY = {'read_only': True}
+
+#: name, default (or type when empty by default), description, descriptor fields
+PARAMETERS = (
+    ('rate_hz', 100.0, 'output rate of pose, twist and accel, Hz; a change takes effect at '
+     'the next tick', _range(1.0, 2000.0)),
+    ('frame_id', 'world', 'fixed frame of inputs and outputs; inputs in another frame are '
+     'rejected (no tf lookups)', _READ_ONLY),
+    ('segment_duration', 1.0, 'PoseArray: s between waypoints, unless waypoint_times matches',
+     _range(0.001, 3600.0)),
+    ('waypoint_times', Parameter.Type.DOUBLE_ARRAY, 'PoseArray: knot times, s from the start '
+     '(0 first, increasing), used when their count matches the poses', {}),
+    ('orientation_method', 'spline', 'orientation planner', _one_of(ORIENTATION_METHODS)),
+    ('timing_law', 'cubic', 'timing law s(t) of point-to-point segments and lines',
+     _one_of(LAWS)),
+    ('position_path', 'spline', 'position path', _one_of(POSITION_PATHS)),
+    ('helix.center', [0.0, 0.0, 0.0], 'helix axis point x y z, m', {}),
+    ('helix.radius', 0.5, 'helix radius, m', _range(1e-6, 1e3)),
+    ('helix.angular_rate', math.pi, 'helix turn rate, rad/s', _range(-1e3, 1e3)),
+    ('helix.climb_rate', 0.2, 'helix climb rate along z, m/s', _range(-1e3, 1e3)),
+    ('helix.phase', 0.0, 'helix angle at the start, rad', _range(-10.0, 10.0)),
+    ('arc.center', Parameter.Type.DOUBLE_ARRAY, 'arc path: center x y z, m (this or arc.via)',
+     {}),
+    ('arc.via', Parameter.Type.DOUBLE_ARRAY, 'arc path: a point x y z on the arc, m', {}),
+    ('shortest_path', True, 'flip quaternion signs so that every segment turns the short way',
+     {}),
+    ('replan', 'continuous', 'continuous: a new plan starts from the commanded state; restart: '
+     'at its first waypoint', _one_of(REPLAN_MODES)),
+    *((f'limits.{name}', 0.0, f'{name}, 0: no limit (met by slowing the plan down)',
+       _range(0.0, 1e6)) for name in _LIMITS),
+    ('hold_after_end', True, 'after the end keep publishing the final pose at rest', {}),
+    ('initial_pose', Parameter.Type.DOUBLE_ARRAY, 'x y z qx qy qz qw held before the first '
+     'plan; empty: publish nothing until then', _READ_ONLY),
+    ('max_waypoints', 1000, 'inputs with more waypoints are rejected',
+     {'integer_range': [IntegerRange(from_value=2, to_value=100000)]}),
+    ('max_knot_time', 3600.0, 'inputs whose last knot is later than this, s after the first, '
+     'are rejected', _range(0.001, 1e7)),
+    ('max_start_delay', 60.0, 'inputs stamped to start further than this in the future, s, '
+     'are rejected', _range(0.0, 1e7)),
+    ('record', True, 'record inputs and outputs to a rosbag2 MCAP bag under record_dir',
+     _READ_ONLY),
+    ('record_dir', '~/.ros/orientation_planner', 'parent directory of the bags', _READ_ONLY),
+)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The node's parameters, checked, with the planning options built from them."""
+
+    rate_hz: float
+    frame_id: str
+    segment_duration: float
+    waypoint_times: tuple
+    options: PlanOptions
+    replan: str
+    hold_after_end: bool
+    initial_pose: tuple
+    max_waypoints: int
+    max_knot_time: float
+    max_start_delay: float
+    record: bool
+    record_dir: str
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {value!r}')
+
+
+def _point(values, name, optional=False):
+    """Parameter ``name`` as a tuple of 3 finite numbers (or None when optional and empty)."""
+    point = tuple(values[name] or ())
+    if optional and not point:
+        return None
+    if len(point) != 3 or not np.all(np.isfinite(point)):
+        raise PlanningError(f'{name}: must be 3 finite numbers x y z, got {list(point)}')
+    return point
+
+
+def make_config(values):
+    """Check parameter values (a dict by name) -> Config; PlanningError naming the parameter."""
+    times = tuple(values['waypoint_times'] or ())
+    steps = np.diff(times)
+    if times and (times[0] != 0.0 or not np.all(np.isfinite(times)) or np.any(steps <= 0)):
+        raise PlanningError(f'waypoint_times: must start at 0 and increase, got {list(times)}')
+    arc = ArcOptions(_point(values, 'arc.center', True), _point(values, 'arc.via', True))
+    if values['position_path'] == 'arc' and (arc.center is None) == (arc.via is None):
+        raise PlanningError('position_path: arc needs exactly one of arc.center and arc.via')
+    pose = tuple(values['initial_pose'] or ())
+    if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
+        raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
+                            f' got {list(pose)}')
+    for name, allowed in (('orientation_method', ORIENTATION_METHODS), ('timing_law', LAWS),
+                          ('position_path', POSITION_PATHS), ('replan', REPLAN_MODES)):
+        _choice(name, values[name], allowed)
+    helix = HelixOptions(_point(values, 'helix.center'), *(
+        values[f'helix.{key}'] for key in ('radius', 'angular_rate', 'climb_rate', 'phase')))
+    options = PlanOptions(orientation_method=values['orientation_method'],
+                          timing_law=values['timing_law'],
+                          shortest_path=values['shortest_path'],
+                          position_path=values['position_path'], helix=helix, arc=arc,
+                          limits=Limits(**{name: values[f'limits.{name}'] for name in _LIMITS}))
+    return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
+                  options, values['replan'], values['hold_after_end'], pose,
+                  values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
+                  values['record'], values['record_dir'])
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Tick j is at epoch_ns + j * period_ns on the node clock."""
+
+    epoch_ns: int
+    period_ns: int
+
+    def stamp(self, j):
+        return self.epoch_ns + j * self.period_ns
+
+    def stamps(self, j, count):
+        return self.epoch_ns + (j + np.arange(count, dtype=np.int64)) * self.period_ns
+
+    def index(self, stamp_ns):
+        """Return the last tick at or before ``stamp_ns``."""
+        return (stamp_ns - self.epoch_ns) // self.period_ns
+
+    def first_at(self, stamp_ns):
+        """Return the first tick at or after ``stamp_ns``."""
+        return -((self.epoch_ns - stamp_ns) // self.period_ns)
+
+
+class _Hold:
+    """A pose held at rest (``initial_pose``), with the trajectory interface the node uses."""
+
+    duration = 0.0
+    time_scale = 1.0
+    knot_times = None
+
+    def __init__(self, position, orientation):
+        self._pose = np.concatenate([position, orientation])
+
+    def sample(self, times):
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        pose, zeros = np.tile(self._pose, (len(t), 1)), np.zeros((len(t), 3))
+        return TrajectorySample(t, pose[:, :3], zeros, zeros, pose[:, 3:], zeros, zeros)
+
+
+class _Plan:
+    """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
+
+    def __init__(self, trajectory, start_ns, source, waypoints, previous):
+        self.trajectory = trajectory
+        self.start_ns = start_ns
+        self.end_ns = start_ns + round(trajectory.duration * NS)
+        self.source = source                # input topic, or 'initial_pose'
+        self.waypoints = waypoints
+        self.previous = previous            # commanded state of the replaced plan at start_ns
+        self.max_omega = None               # figures, filled in by the display job
+        self.continuity = {}
+        self.done = False                   # its end sample went out (hold_after_end false)
+        self._grid, self._first, self._rows = None, 0, []
+        self._end_row = None
+
+    @property
+    def end_row(self):
+        """Return the row of the final pose at rest."""
+        if self._end_row is None:
+            self._end_row = messages.sample_rows(
+                self.trajectory.sample([self.trajectory.duration + 1.0]))[0]
+        return self._end_row
+
+    def row(self, grid, j):
+        """Sample row of tick j (see messages.sample_rows), sampling a block from j if needed."""
+        row = self._cached(grid, j)
+        if row is None:
+            self._sample(grid, j, FIRST_BLOCK)
+            row = self._rows[0]
+        return row
+
+    def _cached(self, grid, j):
+        if grid.stamp(j) > self.end_ns:
+            return self.end_row
+        k = j - self._first
+        return self._rows[k] if grid is self._grid and 0 <= k < len(self._rows) else None
+
+    def refill(self, grid, j):
+        """Sample a block from tick j when fewer than REFILL rows are left; tell if it did."""
+        end = self._first + len(self._rows)
+        if grid is self._grid and (end - j >= REFILL or grid.stamp(end) > self.end_ns):
+            return False
+        self._sample(grid, j, BLOCK)
+        return True
+
+    def state(self, grid, stamp_ns):
+        """Return the commanded StartState at ``stamp_ns``."""
+        j = grid.index(stamp_ns)
+        row = self._cached(grid, j) if grid.stamp(j) == stamp_ns else None
+        if row is not None:
+            return messages.row_state(row)
+        return self.trajectory.sample([(stamp_ns - self.start_ns) / NS]).state(0)
+
+    def _sample(self, grid, j, count):
+        count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
+        times = (grid.stamps(j, count) - self.start_ns) / NS
+        self._grid, self._first = grid, j
+        self._rows = messages.sample_rows(self.trajectory.sample(times))
+
+
+def _continuity(before, after):
+    """Jumps between two StartStates: m, rad, m/s, rad/s."""
+    turn = quat.multiply(quat.conjugate(before.orientation), after.orientation)
+    return {'position': float(np.linalg.norm(after.position - before.position)),
+            'orientation': 2.0 * math.atan2(float(np.linalg.norm(turn[1:])), abs(turn[0])),
+            'velocity': float(np.linalg.norm(after.velocity - before.velocity)),
+            'omega': float(np.linalg.norm(after.omega - before.omega))}
+
+
+def _duplicate(waypoints, times):
+    """Index k of the first waypoint equal to waypoint k - 1 (a Path: at the same stamp)."""
+    same = (np.all(waypoints.positions[1:] == waypoints.positions[:-1], axis=1) &
+            np.all(waypoints.orientations[1:] == waypoints.orientations[:-1], axis=1))
+    if waypoints.pose_stamps_ns is not None:
+        same &= times[1:] == times[:-1]
+    return int(np.argmax(same)) + 1 if np.any(same) else None
+
+
+def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state):
+    """
+    Check and plan one input as the node does -> (PoseTrajectory, start_ns, log note).
+
+    ``waypoints``: messages.Waypoints as received at ``now_ns``; the plan starts at the next tick
+    ``next_tick_ns`` or at a later requested stamp. ``commanded_state(start_ns)`` gives the
+    state of the plan being served (None: nothing served); with ``replan: continuous`` the new
+    plan starts from it. Shared with ``orientation-planner verify``, which plans a log again.
+    PlanningError names what is wrong with a bad input.
+    """
+    frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
+    if frames:
+        raise PlanningError(f'frame_id: {sorted(frames)[0]!r} is not the planner frame '
+                            f'{config.frame_id!r} (no tf lookups)')
+    n = len(waypoints)
+    if waypoints.pose_stamps_ns is not None:            # Path: the stamps are the knots
+        stamps = waypoints.pose_stamps_ns
+        requested = int(stamps[0]) if n else 0
+        times = (stamps - requested) / NS
+    else:                                               # PoseArray
+        requested = waypoints.stamp_ns
+        times = (np.array(config.waypoint_times) if len(config.waypoint_times) == n
+                 else config.segment_duration * np.arange(n))
+    duplicate = _duplicate(waypoints, times) if n > 1 else None
+    if duplicate is not None:
+        raise PlanningError(f'waypoint {duplicate}: duplicates waypoint {duplicate - 1}')
+    request = validate_request(WaypointRequest(
+        times, waypoints.orientations, waypoints.positions, config.frame_id,
+        config.options), config.max_waypoints)
+    if times[-1] > config.max_knot_time:
+        raise PlanningError(f'waypoint {n - 1}: t = {times[-1]:g} s exceeds max_knot_time '
+                            f'= {config.max_knot_time:g} s')
+    if requested - now_ns > config.max_start_delay * NS:
+        raise PlanningError(f'header.stamp: start {(requested - now_ns) / NS:g} s in the '
+                            f'future exceeds max_start_delay = {config.max_start_delay:g} s')
+    start = next_tick_ns
+    note = ''
+    if requested > start:
+        start = requested
+    elif requested:
+        note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
+    previous = (commanded_state(start) if commanded_state is not None
+                and config.replan == 'continuous' else None)
+    trajectory = build_trajectory(request, previous)
+    for warning in request.warnings:
+        note += f'; {warning}'
+    return trajectory, start, note
+
+
+class PlannerNode(Node):
+    """The ``orientation_planner`` node (see the module docstring); ``kwargs`` go to Node."""
+
+    def __init__(self, **kwargs):
+        """Declare parameters, create topics, start the timer (PlanningError: bad parameter)."""
+        super().__init__('orientation_planner', **kwargs)
+        for name, default, description, extra in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(
+                name=name, description=description, **extra))
+        self._config = make_config(self._values())
+        frame = self._config.frame_id
+        self._state_messages = messages.StateMessages(frame)
+        # The periodic outputs go without rclpy's default QoS-event handlers: every handler is a
+        # waitable that the executor rebuilds its wait set with at each tick (twice the CPU).
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self._pose_pub = self.create_publisher(PoseStamped, 'pose', 10, event_callbacks=quiet)
+        self._twist_pub = self.create_publisher(TwistStamped, 'twist', 10, event_callbacks=quiet)
+        self._accel_pub = self.create_publisher(AccelStamped, 'accel', 10, event_callbacks=quiet)
+        self._path_pub = self.create_publisher(Path, 'planned_path', LATCHED)
+        self._markers_pub = self.create_publisher(MarkerArray, 'markers', LATCHED)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
+                                                      event_callbacks=quiet)
+        self._inputs = {}
+        for msg_type, topic, read in ((PoseArray, 'waypoints', messages.read_pose_array),
+                                      (Path, 'waypoint_path', messages.read_path)):
+            sub = self.create_subscription(
+                msg_type, topic, lambda data, topic=topic: self._on_input(topic, data),
+                NEWEST, raw=True)
+            self._inputs[topic] = (sub, read)
+        self._recorder = self._open_recorder() if self._config.record else None
+
+        self._plan = None                   # the plan being served
+        self._pending = None                # the plan that takes over at its start_ns
+        if self._config.initial_pose:
+            pose = np.asarray(self._config.initial_pose)
+            hold = _Hold(pose[:3], quat.normalize(quat.from_xyzw(pose[3:])))
+            self._plan = _Plan(hold, 0, 'initial_pose', 1, None)
+        self._state = 'idle'
+        self._counts = dict.fromkeys(('ticks_published', 'ticks_missed', 'inputs_accepted',
+                                      'inputs_rejected', 'replans'), 0)
+        self._rejection = None              # (reason, stamp) of the last rejected input
+        self._switches = 0                  # plans that took over, numbered in the log
+        self._error = False                 # the last input was rejected
+        self._diagnostics_due = False       # publish diagnostics after the next tick
+        self._display = None                # display job (generator) in progress
+        self._displayed = None              # the plan whose display job last started
+        self._timer = self.create_timer(1.0 / self._config.rate_hz, self._on_tick)
+        self._start_grid()
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(
+            f'serving {self.get_namespace().rstrip("/")}/pose at {self._config.rate_hz:g} Hz in '
+            f'frame {frame!r}, replan {self._config.replan}')
+
+    # --- parameters ----------------------------------------------------------------------------
+
+    def _values(self, changes=()):
+        values = {name: self.get_parameter_or(name, Parameter(name)).value    # unset: None
+                  for name, *_ in PARAMETERS}
+        values.update((p.name, p.value) for p in changes)
+        return values
+
+    def _check_parameters(self, parameters):
+        try:
+            make_config(self._values(parameters))
+        except PlanningError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters):
+        self._config = make_config(self._values())
+        if any(p.name == 'rate_hz' for p in parameters):
+            self._start_grid()
+            self.get_logger().info(f'rate_hz now {self._config.rate_hz:g}')
+
+    def _start_grid(self):
+        """(Re)start the timer at rate_hz and align the tick grid to it: tick 0 is now."""
+        period = round(NS / self._config.rate_hz)
+        self._timer.timer_period_ns = period
+        self._timer.reset()
+        now = self._now_ns()
+        self._grid = _Grid(now + self._timer.time_until_next_call() - period, period)
+        self._tick = 0                      # the last tick published (or skipped)
+
+    # --- inputs --------------------------------------------------------------------------------
+
+    def _on_input(self, topic, data):
+        """Take one waypoint message (CDR bytes); never raises."""
+        now = self._now_ns()
+        if self._recorder is not None:
+            self._recorder.write(self._inputs[topic][0].topic_name, data, now)
+        try:
+            plan, note = self._plan_input(topic, data, now)
+        except PlanningError as error:
+            self._reject(topic, str(error), now)
+            return
+        except Exception as error:          # noqa: B902 - a bug must not stop the node
+            self.get_logger().error(traceback.format_exc())
+            self._reject(topic, f'internal error: {error!r}', now)
+            return
+        self._pending = plan
+        self._counts['inputs_accepted'] += 1
+        self._error = False
+        self._diagnostics_due = True
+        if self._grid.index(self._now_ns()) > self._tick:    # planning overran a tick
+            self._on_tick()
+        self.get_logger().info(
+            f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} s '
+            f'from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
+            f'{self._config.replan}{note}')
+
+    def _plan_input(self, topic, data, now):
+        """Parse, check and plan one input -> (_Plan, log note); PlanningError if bad."""
+        waypoints = self._inputs[topic][1](data)
+        served, next_tick = self._plan, self._grid.stamp(self._tick + 1)
+        trajectory, start, note = plan_input(
+            self._config, waypoints, now, next_tick,
+            None if served is None else (lambda stamp: served.state(self._grid, stamp)))
+        # The commanded state at the switch, in either replan mode: continuity is reported.
+        previous = None if served is None else served.state(self._grid, start)
+        plan = _Plan(trajectory, start, topic, len(waypoints), previous)
+        plan.row(self._grid, self._grid.first_at(start))    # sample its first ticks now
+        plan.received_ns, plan.next_tick_ns = now, next_tick
+        plan.continues = self._switches if served is not None else None
+        return plan, note
+
+    def _reject(self, topic, reason, now):
+        self._counts['inputs_rejected'] += 1
+        self._rejection = (f'rejected input on {topic}: {reason}', now)
+        self._error = True
+        self.get_logger().error(f'{self._rejection[0]}; the running trajectory goes on')
+        self._diagnostics_due = True
+
+    # --- output --------------------------------------------------------------------------------
+
+    def _on_tick(self):
+        now = self._now_ns()
+        grid = self._grid
+        due = grid.index(now)
+        if abs(due - self._tick) * grid.period_ns > JUMP_NS:
+            jump = (due - self._tick) * grid.period_ns / NS
+            self.get_logger().warning(f'ticks {jump:g} s off the clock (a clock jump or a '
+                                      'stall): restarting the tick grid')
+            self._start_grid()
+            return
+        first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)
+        self._counts['ticks_missed'] += max(0, first - self._tick - 1)
+        for j in range(first, due + 1):
+            self._publish_tick(grid, j)
+        self._tick = max(self._tick, due)
+        self._housekeeping(time.perf_counter() + HOUSEKEEPING_SHARE * grid.period_ns / NS)
+
+    def _publish_tick(self, grid, j):
+        stamp = grid.stamp(j)
+        if self._pending is not None and stamp >= self._pending.start_ns:
+            self._plan, self._pending = self._pending, None
+            self._counts['replans'] += self._plan.previous is not None
+            if self._recorder is not None:
+                self._record_switch(self._plan, stamp)
+        plan = self._plan
+        if plan is None:
+            return
+        if stamp <= plan.end_ns:
+            self._state = 'moving'
+        elif self._config.hold_after_end or plan.source == 'initial_pose':
+            self._state = 'holding'
+        elif plan.done:
+            self._state = 'idle'
+            return
+        else:
+            plan.done = True
+        pose, twist, accel = self._state_messages.fill(stamp, plan.row(grid, j))
+        self._publish(self._pose_pub, pose)
+        self._publish(self._twist_pub, twist)
+        self._publish(self._accel_pub, accel)
+        self._counts['ticks_published'] += 1
+
+    def _publish(self, publisher, msg):
+        publisher.publish(msg)
+        if self._recorder is not None:
+            self._recorder.write(publisher.topic_name, msg, self._now_ns())
+
+    def _housekeeping(self, deadline):
+        """Deferred work after a tick, until ``deadline`` (time.perf_counter) or none is left."""
+        plan = self._plan
+        if plan is not None and plan.refill(self._grid, self._tick + 1):
+            return
+        if self._diagnostics_due:
+            self._publish_diagnostics()
+            if time.perf_counter() > deadline:
+                return
+        if self._display is None and plan is not self._displayed and plan is not None:
+            self._display, self._displayed = self._display_steps(plan), plan
+        while self._display is not None:
+            if next(self._display, StopIteration) is StopIteration:
+                self._display = None
+            elif time.perf_counter() > deadline:
+                return
+
+    def _display_steps(self, plan):
+        """Publish planned_path and markers of ``plan`` and work out its figures, in steps."""
+        trajectory, frame = plan.trajectory, self._config.frame_id
+        times = np.linspace(0.0, trajectory.duration, DISPLAY_SAMPLES)
+        parts = []
+        for chunk in np.array_split(times, DISPLAY_CHUNKS):
+            parts.append(trajectory.sample(chunk))
+            yield
+        p, q, omega = (np.concatenate([getattr(s, name) for s in parts])
+                       for name in ('p', 'q', 'omega'))
+        plan.max_omega = float(np.linalg.norm(omega, axis=1).max())
+        if plan.previous is not None:
+            plan.continuity = _continuity(plan.previous, parts[0].state(0))
+        stamps = plan.start_ns + np.round(times * NS).astype(np.int64)
+        pick = np.linspace(0, DISPLAY_SAMPLES - 1, PATH_POSES).round().astype(int)
+        poses = []
+        for low in range(0, PATH_POSES, PATH_CHUNK):
+            rows = pick[low:low + PATH_CHUNK]
+            poses += messages.stamped_poses(frame, stamps[rows], p[rows], q[rows])
+            yield
+        now = self._now_ns()
+        self._publish(self._path_pub, messages.path_message(frame, now, poses))
+        yield
+        frames = np.linspace(0, DISPLAY_SAMPLES - 1, FRAMES).round().astype(int)
+        knots = (None if trajectory.knot_times is None
+                 else trajectory.sample(trajectory.knot_times).p)
+        axis = max(AXIS_MIN, AXIS_SHARE * float(np.ptp(p, axis=0).max()))
+        self._publish(self._markers_pub, messages.frame_markers(
+            frame, now, p[frames], q[frames], axis, knots))
+        self._diagnostics_due = True
+
+    def _publish_diagnostics(self):
+        self._diagnostics_due = False
+        now = self._now_ns()
+        values = {'state': self._state, 'rate_hz': self._config.rate_hz,
+                  'replan': self._config.replan, **self._counts}
+        plan = self._plan
+        if plan is not None:
+            values.update(plan_source=plan.source, plan_waypoints=plan.waypoints,
+                          plan_start=messages.seconds_text(plan.start_ns),
+                          plan_duration=plan.trajectory.duration,
+                          time_scale=plan.trajectory.time_scale)
+            if plan.max_omega is not None:
+                values['max_omega'] = plan.max_omega
+            if plan.previous is not None:
+                values['switch_instant'] = messages.seconds_text(plan.start_ns)
+                values.update((f'continuity_{key}', value)
+                              for key, value in plan.continuity.items())
+        if self._pending is not None:
+            values['pending_start'] = messages.seconds_text(self._pending.start_ns)
+        if self._rejection is not None:
+            values['last_rejected'], rejected_at = self._rejection
+            values['last_rejected_at'] = messages.seconds_text(rejected_at)
+        level, message = 'ok', self._state
+        if self._recorder is not None and self._recorder.error:
+            level, message = 'warn', f'{self._state}; recording stopped: {self._recorder.error}'
+        if self._error:
+            level, message = 'error', self._rejection[0]
+        self._publish(self._diagnostics_pub, messages.diagnostic_array(
+            now, f'{self.get_fully_qualified_name()}: planner', self.get_fully_qualified_name(),
+            level, message, values))
+
+    # --- recording -----------------------------------------------------------------------------
+
+    def _open_recorder(self):
+        recorder = BagRecorder(os.path.expanduser(self._config.record_dir), self.get_name())
+        if recorder.error:
+            self.get_logger().error(f'record: {recorder.error}')
+            return recorder
+        for publisher, msg_type in ((self._pose_pub, PoseStamped),
+                                    (self._twist_pub, TwistStamped),
+                                    (self._accel_pub, AccelStamped), (self._path_pub, Path),
+                                    (self._markers_pub, MarkerArray),
+                                    (self._diagnostics_pub, DiagnosticArray)):
+            recorder.add_topic(publisher.topic_name, msg_type_of(msg_type),
+                               publisher.qos_profile)
+        for sub, _ in self._inputs.values():
+            recorder.add_topic(sub.topic_name, msg_type_of(sub.msg_type))
+        recorder.add_metadata(PARAMETERS_METADATA, {
+            name: json.dumps(value, default=list) for name, value in self._values().items()})
+        self.get_logger().info(f'recording to {recorder.path}')
+        return recorder
+
+    def _record_switch(self, plan, stamp):
+        """Log which input took over at tick ``stamp``, for ``verify`` to plan it again."""
+        self._switches += 1
+        self._recorder.add_metadata(f'{SWITCH_METADATA}/{self._switches}', {
+            'topic': self._inputs[plan.source][0].topic_name, 'received_ns': str(plan.received_ns),
+            'start_ns': str(plan.start_ns), 'switch_ns': str(stamp),
+            'next_tick_ns': str(plan.next_tick_ns),
+            'continues': '' if plan.continues is None else str(plan.continues)})
+
+    def destroy_node(self):
+        """Close the bag (if recording), then destroy the node."""
+        if self._recorder is not None:
+            self._recorder.close()
+        super().destroy_node()
+
+    def _now_ns(self):
+        return self.get_clock().now().nanoseconds
+
+
+def send_waypoint_file(path, topic='waypoints', timeout=10.0):
+    """
+    Publish a waypoint file to a running planner node; return the number of waypoints sent.
+
+    On ``waypoints`` (or any topic not ending in ``waypoint_path``) a PoseArray stamped zero:
+    the node starts it on receipt and times it by its own ``waypoint_times`` or
+    ``segment_duration``. On ``waypoint_path`` a Path whose stamps are the file's knot times
+    from zero (relative: the node starts it on receipt). The file's planning options are not
+    sent: the node plans with its parameters. Waits up to ``timeout`` s for a subscriber and
+    for the delivery to be acknowledged. Raises PlanningError for a bad file and TimeoutError.
+    """
+    request = load_waypoint_file(path)
+    positions = (np.zeros((len(request.times), 3)) if request.positions is None
+                 else request.positions)
+    if topic.rstrip('/').endswith('waypoint_path'):
+        stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
+        msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
+            '', stamps, positions, request.orientations))
+    else:
+        msg = messages.pose_array_message(request.frame_id, positions, request.orientations)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    node = None
+    try:
+        node = rclpy.create_node('orientation_planner_send', context=context,
+                                 start_parameter_services=False)
+        publisher = node.create_publisher(type(msg), topic, NEWEST)
+        deadline = time.monotonic() + timeout
+        while publisher.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'no subscriber on {publisher.topic_name} within {timeout:g} s')
+            time.sleep(0.01)
+        publisher.publish(msg)
+        left = max(0.1, deadline - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=round(left * NS))):
+            raise TimeoutError(f'{publisher.topic_name}: delivery not acknowledged within '
+                               f'{timeout:g} s')
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return len(request.times)
+
+
+def main(args=None):
+    """Run the planner node until SIGINT or SIGTERM; return the exit status."""
+    ensure_ament_prefix()   # the recorder reads message definitions from the ament index
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        gc.freeze()     # full collections skip start-up objects: shorter pauses of the timer
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PlanningError, ParameterException) as error:
+        rclpy.logging.get_logger('orientation_planner').fatal(f'bad parameters: {error}')
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,591 @@
+"""The planner node over real DDS on loopback: timing, the paper's helix, replanning, bad input."""
+
+import ast
+import math
+import os
+from pathlib import Path as FilePath
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from mcap.reader import make_reader
+from nav_msgs.msg import Path
+import numpy as np
+from orientation_planner import messages, quaternion as quat
+from orientation_planner.errors import PlanningError
+from orientation_planner.node import (FRAMES, LATCHED, PARAMETERS, PATH_POSES, PlannerNode,
+                                      send_waypoint_file)
+from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
+                                           validate_request, WaypointRequest)
+import pytest
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from ros_fixtures import diagnostics_of, header_stamps, Ros, wait_until
+from visualization_msgs.msg import Marker, MarkerArray
+import yaml
+
+pytestmark = pytest.mark.ros
+
+NS = messages.NS
+REPOSITORY = FilePath(__file__).resolve().parent.parent
+HELIX = REPOSITORY / 'config' / 'paper_helix.yaml'
+PARAMS_FILE = REPOSITORY / 'config' / 'planner.yaml'
+POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
+ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
+OTHER_POSITIONS = np.array([[0.2, -0.1, 0.1], [0.0, -0.4, 0.3], [-0.3, -0.2, 0.0]])
+OTHER_ORIENTATIONS = quat.from_rotvec([[0.4, 0.1, -0.3], [-0.5, 0.2, 0.2], [0.0, -0.7, 0.4]])
+
+
+@pytest.fixture(scope='module')
+def ros_session():
+    harness = Ros()
+    yield harness
+    harness.close()
+
+
+@pytest.fixture
+def ros(ros_session):
+    yield ros_session
+    ros_session.remove_all()                # a test's nodes stop with it
+
+
+def _pose_array(positions=POSITIONS, orientations=ORIENTATIONS, frame='', stamp_ns=0):
+    return messages.pose_array_message(frame, positions, orientations, stamp_ns)
+
+
+def _path(stamps_ns, positions=POSITIONS, orientations=ORIENTATIONS, frame='', pose_frame=''):
+    return messages.path_message(frame, 0, messages.stamped_poses(
+        pose_frame, stamps_ns, positions, orientations))
+
+
+def _poses(log):
+    """Stamps (n,), positions (n, 3), orientations (n, 4) wxyz of a PoseStamped log."""
+    waypoints = messages.read_path(Path(poses=[msg for _, msg in log]))
+    return waypoints.pose_stamps_ns, waypoints.positions, waypoints.orientations
+
+
+def _vectors(log, field):
+    """(linear, angular) arrays (n, 3) of a TwistStamped or AccelStamped log."""
+    values = [getattr(msg, field) for _, msg in log]
+    return tuple(np.array([[v.x, v.y, v.z] for v in (getattr(value, part) for value in values)])
+                 for part in ('linear', 'angular'))
+
+
+def _angle(a, b):
+    """Rotation angles between orientations a and b (..., 4) wxyz, rad."""
+    relative = quat.multiply(quat.conjugate(a), b)
+    return 2.0 * np.arctan2(np.linalg.norm(relative[..., 1:], axis=-1), np.abs(relative[..., 0]))
+
+
+def _ns(text):
+    """Exact ns of a diagnostics time like '12.000500000'."""
+    seconds, fraction = text.split('.')
+    return int(seconds) * NS + int(fraction)
+
+
+def _diagnostics(log, planner, **expected):
+    """Wait for diagnostics of ``planner`` whose values contain ``expected``; return them."""
+    def matching():
+        values = diagnostics_of(log, planner)
+        if values and all(key in values and (value(values[key]) if callable(value)
+                                             else values[key] == value)
+                          for key, value in expected.items()):
+            return values
+        return None
+    values = wait_until(matching, timeout=5.0)
+    assert values, f'no diagnostics with {expected}; last: {diagnostics_of(log, planner)}'
+    return values
+
+
+def _listen_outputs(probe):
+    return (probe.listen(PoseStamped, 'pose'), probe.listen(TwistStamped, 'twist'),
+            probe.listen(AccelStamped, 'accel'), probe.listen(DiagnosticArray, '/diagnostics'))
+
+
+def _trajectory(positions=POSITIONS, orientations=ORIENTATIONS, segment=1.0, **options):
+    times = segment * np.arange(len(positions))
+    return build_trajectory(validate_request(WaypointRequest(
+        times, orientations, positions, options=PlanOptions(**options))))
+
+
+def test_nothing_before_a_plan_then_rate_and_stamps(ros):
+    planner = ros.planner('/rate', rate_hz=200.0, segment_duration=0.3)
+    probe = ros.probe('/rate')
+    poses, twists, accels, _ = _listen_outputs(probe)
+    time.sleep(0.3)
+    assert not (poses or twists or accels)
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(accels) >= 200)
+    time.sleep(0.05)
+    period = NS // 200
+    stamps = np.array(header_stamps(poses))
+    steps = np.diff(stamps)
+    assert np.all(steps % period == 0) and np.all(steps > 0)
+    assert np.mean(steps == period) > 0.98, np.unique(steps, return_counts=True)
+    n = 150
+    assert header_stamps(poses)[:n] == header_stamps(twists)[:n] == header_stamps(accels)[:n]
+    received = np.array([t for t, _ in poses[:n]])
+    rate = (n - 1) * NS / (received[-1] - received[0])
+    assert rate == pytest.approx(200.0, rel=0.1)
+    assert planner.count_subscribers('pose') == 1
+
+
+def test_paper_helix_end_to_end(ros):
+    request = load_waypoint_file(HELIX)
+    helix = request.options.helix
+    planner = ros.planner('/helix', rate_hz=200.0, position_path='helix',
+                          helix__center=list(map(float, helix.center)),
+                          helix__radius=helix.radius, helix__angular_rate=helix.angular_rate,
+                          helix__climb_rate=helix.climb_rate)
+    probe = ros.probe('/helix')
+    poses, twists, _, diagnostics = _listen_outputs(probe)
+    assert send_waypoint_file(HELIX, '/helix/waypoint_path', timeout=10.0) == 5
+    assert wait_until(lambda: poses and header_stamps(poses)[-1] - header_stamps(poses)[0]
+                      >= 2.2 * NS)
+    stamps, p, q = _poses(poses)
+    start = stamps[0]                       # idle before: the first pose is the plan's start
+    t = (stamps - start) / NS
+    for knot_time, waypoint in zip(request.times, request.orientations):
+        i = int(np.flatnonzero(stamps == start + round(knot_time * NS))[0])
+        assert _angle(q[i], waypoint) < 1e-6
+        angle = helix.angular_rate * knot_time
+        np.testing.assert_allclose(p[i], [0.5 * math.cos(angle), 0.5 * math.sin(angle),
+                                          0.2 * knot_time], atol=1e-9)
+    by_stamp = {s: k for k, s in enumerate(header_stamps(twists))}
+    v, omega = (values[[by_stamp[s] for s in stamps]] for values in _vectors(twists, 'twist'))
+    inner = np.flatnonzero((t[1:-1] > 0) & (t[1:-1] < 2.0) & (np.diff(stamps, 2) == 0)) + 1
+    h = (t[inner + 1] - t[inner - 1])[:, None]
+    q_dot = (q[inner + 1] - q[inner - 1]) / h
+    omega_fd = quat.omega_from_rate(q[inner], q_dot)
+    peak = np.linalg.norm(omega, axis=1).max()
+    assert np.abs(omega_fd - omega[inner]).max() < 0.01 * peak
+    v_fd = (p[inner + 1] - p[inner - 1]) / h
+    assert np.abs(v_fd - v[inner]).max() < 0.01 * np.linalg.norm(v, axis=1).max()
+    assert np.all(omega[t > 2.0] == 0.0) and np.all(v[t > 2.0] == 0.0)
+
+    values = _diagnostics(diagnostics, planner, state='holding')
+    assert values['level'] == DiagnosticStatus.OK
+    assert _ns(values['plan_start']) == start
+    assert float(values['plan_duration']) == 2.0 and float(values['time_scale']) == 1.0
+    assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
+    assert values['plan_waypoints'] == '5' and values['plan_source'] == 'waypoint_path'
+
+    late = ros.probe('/helix')              # transient local: a late subscriber gets the plan
+    paths, markers = late.listen(Path, 'planned_path', LATCHED), late.listen(
+        MarkerArray, 'markers', LATCHED)
+    assert wait_until(lambda: paths and markers)
+    path = paths[-1][1]
+    path_stamps, path_p, path_q = _poses([(0, pose) for pose in path.poses])
+    assert len(path.poses) == PATH_POSES and path.header.frame_id == 'world'
+    assert path_stamps[0] == start and path_stamps[-1] == start + 2 * NS
+    assert _angle(path_q[-1], request.orientations[-1]) < 1e-6
+    np.testing.assert_allclose(path_p[0], p[0], atol=1e-12)
+    axes = [m for m in markers[-1][1].markers if m.ns == 'frames']
+    knots = [m for m in markers[-1][1].markers if m.ns == 'waypoints']
+    assert [m.type for m in axes] == [Marker.LINE_LIST] * 3
+    assert all(len(m.points) == 2 * FRAMES for m in axes)
+    assert len(knots) == 1 and len(knots[0].points) == 5
+    assert knots[0].points[2].x == pytest.approx(-0.5) and knots[0].points[2].z == (
+        pytest.approx(0.2))
+
+
+def test_pose_array_timing_rules(ros, capfd):
+    planner = ros.planner('/timing', rate_hz=100.0, segment_duration=0.25,
+                          waypoint_times=[0.0, 0.2, 0.5])
+    probe = ros.probe('/timing')
+    poses, _, _, diagnostics = _listen_outputs(probe)
+    probe.publish('waypoints', _pose_array())                  # waypoint_times match
+    values = _diagnostics(diagnostics, planner, plan_waypoints='3', plan_duration='0.5')
+    start = _ns(values['plan_start'])
+    assert wait_until(lambda: poses and header_stamps(poses)[-1] > start + NS // 2)
+    stamps, p, q = _poses(poses)
+    assert stamps[0] == start
+    for k, knot_time in ((1, 0.2), (2, 0.5)):
+        i = int(np.flatnonzero(stamps == start + round(knot_time * NS))[0])
+        np.testing.assert_allclose(p[i], POSITIONS[k], atol=1e-9)
+        assert _angle(q[i], ORIENTATIONS[k]) < 1e-9
+
+    four = np.vstack([POSITIONS, [[0.0, 0.5, 0.5]]])          # 4 poses: segment_duration
+    probe.publish('waypoints', _pose_array(four, np.vstack([ORIENTATIONS, ORIENTATIONS[:1]])))
+    _diagnostics(diagnostics, planner, plan_waypoints='4', plan_duration='0.75')
+
+    requested = probe.now_ns() + 350_000_000                   # a start in the future
+    probe.publish('waypoints', _pose_array(stamp_ns=requested))
+    _diagnostics(diagnostics, planner, pending_start=messages.seconds_text(requested))
+    _diagnostics(diagnostics, planner, plan_start=messages.seconds_text(requested))
+    assert wait_until(lambda: header_stamps(poses)[-1] > requested)
+    assert int(np.count_nonzero(np.array(header_stamps(poses)) >= requested)) >= 1
+
+    sent = probe.now_ns()                                     # a start in the past: now
+    probe.publish('waypoints', _pose_array(OTHER_POSITIONS, stamp_ns=sent - 5 * NS))
+    values = _diagnostics(diagnostics, planner, plan_start=lambda s: _ns(s) > sent)
+    assert _ns(values['plan_start']) - sent < NS // 2
+    assert 'in the past: starting now' in capfd.readouterr().err
+
+
+def test_path_timing_rules(ros):
+    planner = ros.planner('/path', rate_hz=100.0)
+    probe = ros.probe('/path')
+    _, _, _, diagnostics = _listen_outputs(probe)
+    first = probe.now_ns() + 300_000_000                       # absolute stamps
+    probe.publish('waypoint_path', _path(first + np.array([0, 200, 500]) * 1_000_000))
+    _diagnostics(diagnostics, planner, plan_start=messages.seconds_text(first),
+                 plan_duration='0.5', plan_waypoints='3')
+    sent = probe.now_ns()                                      # relative stamps: on receipt
+    probe.publish('waypoint_path', _path(np.array([0, 300, 400]) * 1_000_000))
+    values = _diagnostics(diagnostics, planner, plan_duration='0.4')
+    assert 0 < _ns(values['plan_start']) - sent < NS // 2
+
+
+def _switch_run(ros, namespace, **parameters):
+    """Plan A, then plan B mid-motion; return planner, logs, and plan A's start."""
+    planner = ros.planner(namespace, rate_hz=200.0, segment_duration=0.4, **parameters)
+    probe = ros.probe(namespace)
+    logs = _listen_outputs(probe)
+    poses, diagnostics = logs[0], logs[3]
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 70)               # 0.35 s into A's 0.8 s
+    probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
+    values = _diagnostics(diagnostics, planner, replans='1', continuity_omega=lambda _: True)
+    switch = _ns(values['switch_instant'])
+    assert wait_until(lambda: header_stamps(poses)[-1] > switch + 9 * NS // 10)   # B: 0.8 s
+    return values, switch, logs
+
+
+def test_continuous_replanning_has_no_jump(ros):
+    values, switch, (poses, twists, accels, _) = _switch_run(ros, '/continuous')
+    for key in ('position', 'velocity'):
+        assert float(values[f'continuity_{key}']) < 1e-9
+    for key in ('orientation', 'omega'):
+        assert float(values[f'continuity_{key}']) < 1e-6
+    stamps, p, q = _poses(poses)
+    n = min(len(stamps), len(twists), len(accels))
+    stamps, p, q = stamps[:n], p[:n], q[:n]
+    assert header_stamps(twists)[:n] == header_stamps(accels)[:n] == list(stamps)
+    v, omega = _vectors(twists[:n], 'twist')
+    a, alpha = _vectors(accels[:n], 'accel')
+    dt = np.diff(stamps)[:, None] / NS
+
+    def bound(rate):                    # one tick of motion, at the larger of the two samples
+        speed = np.linalg.norm(rate, axis=1)
+        return 1.5 * np.maximum(speed[1:], speed[:-1]) * dt[:, 0] + 1e-9
+
+    assert np.all(np.linalg.norm(np.diff(p, axis=0), axis=1) <= bound(v))
+    assert np.all(_angle(q[1:], q[:-1]) <= bound(omega) + 1e-6)
+    assert np.all(np.linalg.norm(np.diff(v, axis=0), axis=1) <= bound(a))
+    assert np.all(np.linalg.norm(np.diff(omega, axis=0), axis=1) <= bound(alpha))
+    i = int(np.argmax(stamps >= switch))                      # the first tick of plan B
+    assert np.linalg.norm(v[i]) > 0.1                          # it switched while moving
+    np.testing.assert_allclose(p[-1], OTHER_POSITIONS[-1], atol=1e-9)
+
+
+def test_restart_replanning_starts_at_the_first_waypoint(ros):
+    values, switch, (poses, twists, _, _) = _switch_run(ros, '/restart', replan='restart')
+    stamps, p, q = _poses(poses)
+    after = stamps >= switch                                   # plan B, from its first waypoint
+    sample = _trajectory(OTHER_POSITIONS, OTHER_ORIENTATIONS, 0.4).sample(
+        (stamps[after] - switch) / NS)
+    np.testing.assert_allclose(p[after], sample.p, atol=1e-12)
+    np.testing.assert_allclose(q[after], sample.q, atol=1e-12)
+    i = int(np.argmax(after))
+    assert float(values['continuity_position']) == pytest.approx(
+        np.linalg.norm(OTHER_POSITIONS[0] - p[i - 1]), rel=0.1)
+    assert values['replan'] == 'restart'
+
+
+def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
+    planner = ros.planner('/params', rate_hz=100.0, initial_pose=[0.0] * 6 + [1.0],
+                          segment_duration=0.5)
+    probe = ros.probe('/params')
+    poses = probe.listen(PoseStamped, 'pose')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    assert wait_until(lambda: len(poses) >= 10)
+    assert all(result.successful for result in probe.set_parameters(planner, rate_hz=250.0))
+    changed = len(poses)
+    assert wait_until(lambda: len(poses) >= changed + 60)
+    steps = np.diff(header_stamps(poses)[changed + 2:])
+    assert np.mean(steps == NS // 250) > 0.95 and np.all(steps % (NS // 250) == 0)
+
+    refused = [('rate_hz', 0.0), ('orientation_method', 'bogus'), ('replan', 'sometimes'),
+               ('timing_law', 'linear'), ('position_path', 'teleport'),
+               ('position_path', 'arc'), ('arc__via', [0.0, float('nan'), 0.0]),
+               ('waypoint_times', [0.0, 0.5, 0.4]), ('helix__center', [1.0, 2.0]),
+               ('limits__max_angular_velocity', -1.0), ('max_waypoints', 1), ('frame_id', 'map')]
+    for name, value in refused:
+        result, = probe.set_parameters(planner, **{name: value})
+        assert not result.successful and result.reason, name
+    assert planner.get_parameter('rate_hz').value == 250.0
+    assert planner.get_parameter('orientation_method').value == 'spline'
+    for name, value in (('arc__via', [0.2, 0.5, 0.1]), ('position_path', 'arc')):
+        result, = probe.set_parameters(planner, **{name: value})
+        assert result.successful, (name, result.reason)
+    probe.publish('waypoints', _pose_array())
+    _diagnostics(diagnostics, planner, inputs_accepted='1', plan_duration='1')
+    assert probe.set_parameters(planner, position_path='spline')[0].successful
+    assert all(result.successful for result in probe.set_parameters(
+        planner, orientation_method='point_to_point', limits__max_angular_velocity=0.5))
+    probe.publish('waypoints', _pose_array())                  # the next plan uses them
+    values = _diagnostics(diagnostics, planner, inputs_accepted='2', max_omega=lambda _: True)
+    assert float(values['time_scale']) > 1.0 and float(values['max_omega']) <= 0.5
+    scaled = _trajectory(segment=0.5, orientation_method='point_to_point')
+    assert float(values['plan_duration']) == pytest.approx(
+        scaled.duration * float(values['time_scale']))
+
+
+def test_bad_parameters_at_start_up_are_errors(ros):
+    with pytest.raises(PlanningError, match='orientation_method'):
+        PlannerNode(namespace='/bad_start', context=ros.context,
+                    parameter_overrides=[Parameter('orientation_method', value='bogus')])
+    with pytest.raises(InvalidParameterValueException):
+        PlannerNode(namespace='/bad_start', context=ros.context,
+                    parameter_overrides=[Parameter('rate_hz', value=0.0)])
+
+
+def _bad_inputs(now_ns):
+    p, q = POSITIONS, ORIENTATIONS
+    nan, inf = p.copy(), q.copy()
+    nan[1, 0], inf[2, 3] = np.nan, np.inf
+    zero, unnormed = q.copy(), q.copy()
+    zero[1], unnormed[1] = 0.0, 2.0 * q[1]
+    ms = 1_000_000
+    too_few = 'need at least 2 waypoints with orientations'
+    return [
+        ('empty', 'waypoints', _pose_array(p[:0], q[:0]), f'{too_few}, got 0'),
+        ('one pose', 'waypoints', _pose_array(p[:1], q[:1]), f'{too_few}, got 1'),
+        ('empty path', 'waypoint_path', _path(np.array([], int), p[:0], q[:0]),
+         f'{too_few}, got 0'),
+        ('NaN', 'waypoints', _pose_array(nan), 'waypoint 1: position must be finite'),
+        ('inf', 'waypoints', _pose_array(p, inf), 'waypoint 2: orientation must be finite'),
+        ('zero quaternion', 'waypoints', _pose_array(p, zero), 'waypoint 1: orientation is the '
+         'zero quaternion'),
+        ('not unit', 'waypoints', _pose_array(p, unnormed), 'waypoint 1: orientation norm 2'),
+        ('non-increasing', 'waypoint_path', _path(np.array([0, 500, 400]) * ms),
+         'waypoint 2: t must increase'),
+        ('duplicate', 'waypoints', _pose_array(p[[0, 1, 1, 2]], q[[0, 1, 1, 2]]),
+         'waypoint 2: duplicates waypoint 1'),
+        ('duplicate stamp', 'waypoint_path', _path(np.array([0, 500, 500]) * ms, p[[0, 1, 1]],
+                                                   q[[0, 1, 1]]),
+         'waypoint 2: duplicates waypoint 1'),
+        ('too many', 'waypoints', _pose_array(np.arange(33.0).reshape(11, 3),
+                                              np.tile(q[:1], (11, 1))),
+         '11 waypoints exceed max_waypoints = 10'),
+        ('absurd knot time', 'waypoint_path', _path(np.array([0, 1, 100_000]) * NS),
+         'exceeds max_knot_time'),
+        ('far future', 'waypoints', _pose_array(stamp_ns=now_ns + 86_400 * NS),
+         'exceeds max_start_delay'),
+        ('wrong frame', 'waypoints', _pose_array(frame='map'), "'map' is not the planner frame"),
+        ('wrong pose frame', 'waypoint_path', _path(np.array([0, 1, 2]) * NS, pose_frame='odom'),
+         "'odom' is not the planner frame"),
+    ]
+
+
+def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
+    planner = ros.planner('/bad', rate_hz=100.0, segment_duration=1.5, max_waypoints=10)
+    probe = ros.probe('/bad')
+    poses, _, _, diagnostics = _listen_outputs(probe)
+    probe.publish('waypoints', _pose_array())
+    start = _ns(_diagnostics(diagnostics, planner, plan_waypoints='3')['plan_start'])
+    capfd.readouterr()
+    cases = _bad_inputs(probe.now_ns())
+    for name, topic, msg, expected in cases:
+        rejected = planner._counts['inputs_rejected']
+        probe.publish(topic, msg)
+        assert wait_until(lambda: planner._counts['inputs_rejected'] > rejected), name
+        values = _diagnostics(diagnostics, planner, inputs_rejected=str(rejected + 1))
+        assert values['level'] == DiagnosticStatus.ERROR, name
+        assert expected in values['message'] and expected in values['last_rejected'], (
+            name, values['message'])
+        assert _ns(values['plan_start']) == start, name
+    log = [line for line in capfd.readouterr().err.splitlines() if 'rejected' in line]
+    assert len(log) == len(cases)
+    assert all(case[-1] in line for line, case in zip(log, cases))
+    assert planner._counts['inputs_accepted'] == 1 and planner._pending is None
+
+    stamps, p, q = _poses(poses)                      # the stream is plan A's, untouched
+    sample = _trajectory(segment=1.5).sample((stamps - start) / NS)
+    np.testing.assert_allclose(p, sample.p, atol=1e-12)
+    assert np.all(_angle(q, sample.q) < 1e-9)
+    assert np.all(np.diff(stamps) % (NS // 100) == 0)
+
+    probe.publish('waypoints', _pose_array(OTHER_POSITIONS))    # a good input clears the error
+    assert _diagnostics(diagnostics, planner, inputs_accepted='2')['level'] == (
+        DiagnosticStatus.OK)
+
+
+def test_a_flood_of_replans_does_not_stall_the_timer(ros):
+    planner = ros.planner('/flood', rate_hz=200.0, segment_duration=0.2)
+    probe = ros.probe('/flood')
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 10)
+    begin = len(poses)
+    rng = np.random.default_rng(3)
+    sent_at = time.monotonic()
+    for _ in range(300):
+        probe.publish('waypoints', _pose_array(POSITIONS + rng.normal(0.0, 0.01, (3, 3))))
+        time.sleep(0.002)
+    flood = time.monotonic() - sent_at
+    time.sleep(0.1)
+    during = poses[begin:]
+    steps = np.diff(header_stamps(during))
+    assert len(during) >= 0.9 * 200 * flood
+    assert np.mean(steps == NS // 200) > 0.95 and steps.max() <= 4 * NS // 200
+    received = np.diff([t for t, _ in during]) / NS
+    assert received.max() < 0.05
+    assert planner._counts['inputs_accepted'] > 20 and planner._counts['inputs_rejected'] == 0
+
+
+def test_initial_pose_then_no_hold_after_the_end(ros):
+    angle = 0.8
+    initial = [0.1, 0.2, 0.3, 0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2)]
+    planner = ros.planner('/hold', rate_hz=100.0, initial_pose=initial, hold_after_end=False,
+                          segment_duration=0.2)
+    probe = ros.probe('/hold')
+    poses, twists, _, diagnostics = _listen_outputs(probe)
+    assert wait_until(lambda: len(twists) >= 10)
+    _, p, q = _poses(poses[:10])
+    np.testing.assert_allclose(p, np.tile(initial[:3], (10, 1)))
+    assert np.all(_angle(q, quat.from_xyzw(initial[3:])) < 1e-12)
+    assert not np.any(np.hstack(_vectors(twists[:10], 'twist')))
+    _diagnostics(diagnostics, planner, state='holding', plan_source='initial_pose')
+
+    probe.publish('waypoints', _pose_array())
+    _diagnostics(diagnostics, planner, plan_source='waypoints')
+    assert wait_until(lambda: len(poses) > 10 and time.monotonic_ns() - poses[-1][0] > 0.3 * NS,
+                      timeout=3.0)
+    stamps, p, q = _poses(poses)
+    assert np.all(np.diff(stamps) % (NS // 100) == 0)
+    jumps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    assert jumps.max() < 0.05                         # continuous from the initial pose
+    np.testing.assert_allclose(p[-1], POSITIONS[-1], atol=1e-12)
+    assert not np.any(np.hstack(_vectors(twists[-1:], 'twist')))
+    assert stamps[-1] - _ns(diagnostics_of(diagnostics, planner)['plan_start']) <= (
+        0.4 * NS + NS // 100)                         # one at-rest sample after the end
+    _diagnostics(diagnostics, planner, state='idle')
+
+
+def test_use_sim_time_runs_on_clock(ros):
+    ros.planner('/sim', rate_hz=100.0, use_sim_time=True, initial_pose=[0.0] * 6 + [1.0])
+    probe = ros.probe('/sim')
+    poses = probe.listen(PoseStamped, 'pose')
+    clock = probe.node.create_publisher(Clock, '/clock', 10)
+    assert wait_until(lambda: clock.get_subscription_count() > 0)
+    start = 1000 * NS
+    for k in range(300):                              # 0.6 s of sim time, 2 ms steps
+        clock.publish(Clock(clock=messages.to_stamp(start + k * 2_000_000)))
+        time.sleep(0.002)
+    stamps = np.array(header_stamps(poses))
+    assert len(stamps) >= 20
+    assert np.all((stamps >= start) & (stamps < start + NS))
+    assert np.all(np.diff(stamps) % (NS // 100) == 0)
+
+
+def _executable():
+    """Return the command of the installed planner_node (as ``ros2 run`` finds it) or module."""
+    for path in (FilePath(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
+                 FilePath(sys.executable).parent / 'planner_node'):
+        if path.exists():
+            return [str(path)]
+    return [sys.executable, '-m', 'orientation_planner.node']
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
+    namespace = f'/process_{signum.name.lower()}'
+    process = subprocess.Popen(
+        _executable() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
+                         f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
+                         f'record_dir:={tmp_path}'],
+        env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = ros.probe(namespace)
+        assert wait_until(lambda: probe.node.count_publishers('pose'), timeout=20.0)
+        poses = probe.listen(PoseStamped, 'pose')
+        probe.publish('waypoints', _pose_array())
+        assert wait_until(lambda: len(poses) >= 20)
+        process.send_signal(signum)
+        _, err = process.communicate(timeout=10.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, err
+    assert 'Traceback' not in err and 'waypoints accepted' in err
+    # The params file records by default: the signal leaves a complete log.
+    from orientation_planner.logs import read_log
+    bags = list(tmp_path.iterdir())
+    assert len(bags) == 1 and (bags[0] / 'metadata.yaml').is_file()
+    log = read_log(bags[0])
+    assert not log.truncated, log.truncated_files
+    assert len(log.on('pose')) >= 20 and len(log.on('waypoints')) == 1
+
+
+def test_recording_holds_inputs_and_outputs(ros, tmp_path):
+    planner = ros.planner('/rec', rate_hz=100.0, segment_duration=0.2, record=True,
+                          record_dir=str(tmp_path))
+    probe = ros.probe('/rec')
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 30)
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    assert (bag / 'metadata.yaml').exists()
+    counts = {}
+    with open(next(bag.glob('*.mcap')), 'rb') as stream:
+        for _, channel, _ in make_reader(stream).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts['/rec/waypoints'] == 1
+    assert counts['/rec/pose'] >= 30 and counts['/rec/twist'] == counts['/rec/pose']
+    assert counts['/rec/planned_path'] == 1 and counts['/rec/markers'] == 1
+
+
+def test_params_file_sets_every_parameter():
+    document = yaml.safe_load(PARAMS_FILE.read_text())['orientation_planner']['ros__parameters']
+
+    def flatten(tree, prefix=''):
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                yield from flatten(value, f'{prefix}{key}.')
+            else:
+                yield prefix + key
+    assert sorted(flatten(document)) == sorted(name for name, *_ in PARAMETERS)
+
+
+def test_launch_file_is_a_jazzy_launch_description():
+    source = (REPOSITORY / 'launch' / 'planner_launch.py').read_text()
+    tree = ast.parse(source)
+    compile(tree, 'planner_launch.py', 'exec')
+    functions = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    for needle in ("executable='planner_node'", "'planner.yaml'", 'remappings=', 'parameters='):
+        assert needle in source
+
+
+def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
+    planner = ros.planner('/verify', rate_hz=200.0, segment_duration=0.3, record=True,
+                          record_dir=str(tmp_path))
+    probe = ros.probe('/verify')
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 60)
+    # A continuous replan while moving, then a restart-free second one on the same topic.
+    probe.publish('waypoints', _pose_array(orientations=ORIENTATIONS[::-1]))
+    assert wait_until(lambda: len(poses) >= 200)
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    from orientation_planner.verification import verify_log
+    report = verify_log(bag)
+    assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
+    assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
+    # The same run claimed with other parameters no longer matches.
+    from orientation_planner.logs import read_log
+    from orientation_planner.node import PARAMETERS_METADATA
+    from orientation_planner.verification import verify
+    log = read_log(bag)
+    assert log.metadata[PARAMETERS_METADATA]['segment_duration'] == '0.3'
+    log.metadata[PARAMETERS_METADATA]['segment_duration'] = '0.31'
+    tampered = verify(log, bag)
+    assert tampered.position_error > 1e-3 or tampered.orientation_error > 1e-3
