@@ -168,7 +168,7 @@ def _parser():
     replay.add_argument('--start', type=float, default=0.0, help='s into the log to start at')
     replay.add_argument('--end', type=float, help='s into the log to stop at')
     replay.add_argument('--delay', type=float, default=1.0,
-                        help='s to wait before the first message, for discovery (1)')
+                        help='s to wait at most for subscribers before the first message (1)')
     replay.set_defaults(run=_replay)
     return parser
 

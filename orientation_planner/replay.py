@@ -11,6 +11,9 @@ from .logs import message_class, read_log
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
 SPIN_AHEAD = 0.002           # s before a message is due, stop sleeping and spin-wait
+VOLATILE_DEPTH = 1000        # history depth of replayed volatile topics
+SETTLE = 0.3                 # s after matching: the subscriber's side of the match completes
+ACK_TIMEOUT = 2.0            # s to wait for reliable subscribers to acknowledge the end
 
 
 def parse_remaps(remaps):
@@ -34,6 +37,8 @@ def _qos(metadata):
         profile.depth = max(1, int(first.get('depth', 10)))
         if first.get('durability') == 'transient_local':
             profile.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        else:   # a deeper writer history: a busy subscriber still gets every message
+            profile.depth = max(profile.depth, VOLATILE_DEPTH)
         if first.get('reliability') == 'best_effort':
             profile.reliability = ReliabilityPolicy.BEST_EFFORT
     except (yaml.YAMLError, IndexError, KeyError, TypeError, ValueError, AttributeError):
@@ -53,7 +58,9 @@ def select(log, topics=None, start=0.0, end=None):
         if unknown:
             raise PlanningError(f'--topics: not in the log: {", ".join(sorted(unknown))}; the '
                                 f'log has {", ".join(sorted(log.topics))}')
-    low, high = origin + start * NS, None if end is None else origin + end * NS
+    # Integer ns: a float of ns since the epoch is rounded to 256 ns and can skip a message.
+    low = origin + round(start * NS)
+    high = None if end is None else origin + round(end * NS)
     return [m for m in messages if (wanted is None or m.topic in wanted)
             and m.log_time >= low and (high is None or m.log_time <= high)]
 
@@ -64,10 +71,12 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
     Publish the messages of the log at ``path`` as they were recorded, ``rate`` times as fast.
 
     Returns the number of messages published. Types that are not installed here are skipped
-    with a warning. ``delay`` s pass between creating the publishers and the first message, for
-    subscribers to discover them. ``context``: an initialised rclpy context (tests), else its own.
+    with a warning. Before the first message it waits until every topic has a subscriber, or
+    ``delay`` s at most (DDS discovery takes a moment; messages sent before it are lost).
+    ``context``: an initialised rclpy context (tests), else its own.
     """
     import rclpy
+    from rclpy.duration import Duration
     if not rate > 0:
         raise PlanningError(f'--rate: must be > 0, got {rate!r}')
     log = read_log(path)
@@ -80,7 +89,7 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
     own_context = context is None
     if own_context:
         context = rclpy.Context()
-        rclpy.init(context=context)
+        rclpy.init(args=[], context=context)
     node = rclpy.create_node('orientation_planner_replay', context=context)
     try:
         publishers = {}
@@ -93,8 +102,15 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
             publishers[topic] = node.create_publisher(
                 cls, remap.get(topic, topic), _qos(log.channel_metadata.get(topic, {})))
         chosen = [m for m in chosen if m.topic in publishers]
-        time.sleep(max(delay, 0.0))
-        return _play(chosen, publishers, rate, loop, progress)
+        deadline = time.monotonic() + max(delay, 0.0)
+        while (time.monotonic() < deadline
+               and not all(p.get_subscription_count() for p in publishers.values())):
+            time.sleep(0.01)
+        time.sleep(SETTLE)
+        sent = _play(chosen, publishers, rate, loop, progress)
+        for publisher in publishers.values():     # deliver the last messages before leaving
+            publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+        return sent
     finally:
         node.destroy_node()
         if own_context:

@@ -63,7 +63,7 @@ def replan_node(log):
         commanded = None if origin is None else (
             lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
         trajectory, start, _ = plan_input(config, reader(inputs[key].data), key[1],
-                                             int(record['next_tick_ns']), commanded)
+                                          int(record['next_tick_ns']), commanded)
         plans[number] = (start, trajectory)
         served.append((int(record['switch_ns']), start, trajectory))
     stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)

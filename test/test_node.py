@@ -24,7 +24,7 @@ import pytest
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from ros_fixtures import diagnostics_of, header_stamps, Ros, wait_until
+from ros_fixtures import diagnostics_of, header_stamps, wait_until
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -38,19 +38,6 @@ POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
 ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
 OTHER_POSITIONS = np.array([[0.2, -0.1, 0.1], [0.0, -0.4, 0.3], [-0.3, -0.2, 0.0]])
 OTHER_ORIENTATIONS = quat.from_rotvec([[0.4, 0.1, -0.3], [-0.5, 0.2, 0.2], [0.0, -0.7, 0.4]])
-
-
-@pytest.fixture(scope='module')
-def ros_session():
-    harness = Ros()
-    yield harness
-    harness.close()
-
-
-@pytest.fixture
-def ros(ros_session):
-    yield ros_session
-    ros_session.remove_all()                # a test's nodes stop with it
 
 
 def _pose_array(positions=POSITIONS, orientations=ORIENTATIONS, frame='', stamp_ns=0):

@@ -499,18 +499,13 @@ def test_unwritable_directory(tmp_path, caplog):
     assert len([r for r in caplog.records if r.levelno == logging.ERROR]) == 1
 
 
-class FullDisk:
-    """A file that takes ``limit`` bytes, then fails every write as a full disk does."""
+class WrappedFile:
+    """A real file whose ``write`` subclasses replace, to simulate a failing disk."""
 
-    def __init__(self, path, limit):
+    def __init__(self, path):
         self._file = open(path, 'xb')
-        self._limit = limit
-        self.size = 0
 
     def write(self, data):
-        if self.size + len(data) > self._limit:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self.size += len(data)
         return self._file.write(data)
 
     def tell(self):
@@ -521,6 +516,21 @@ class FullDisk:
 
     def close(self):
         self._file.close()
+
+
+class FullDisk(WrappedFile):
+    """A file that takes ``limit`` bytes, then fails every write as a full disk does."""
+
+    def __init__(self, path, limit):
+        super().__init__(path)
+        self._limit = limit
+        self.size = 0
+
+    def write(self, data):
+        if self.size + len(data) > self._limit:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.size += len(data)
+        return self._file.write(data)
 
 
 def wait_for(predicate, timeout=5.0):
@@ -550,11 +560,11 @@ def test_disk_full(tmp_path, monkeypatch, caplog):
     assert 0 < len(recovered) <= rec.written
 
 
-class GatedFile:
+class GatedFile(WrappedFile):
     """A file whose writes wait for ``gate`` once ``armed``: a stalled disk."""
 
     def __init__(self, path):
-        self._file = open(path, 'xb')
+        super().__init__(path)
         self.armed = False
         self.stalled = threading.Event()
         self.gate = threading.Event()
@@ -564,15 +574,6 @@ class GatedFile:
             self.stalled.set()
             self.gate.wait()
         return self._file.write(data)
-
-    def tell(self):
-        return self._file.tell()
-
-    def flush(self):
-        self._file.flush()
-
-    def close(self):
-        self._file.close()
 
 
 def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):

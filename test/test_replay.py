@@ -1,19 +1,17 @@
 """``replay`` republishes a log with its timing, into real subscribers on loopback."""
 
-import io
 from pathlib import Path
 import subprocess
 import sys
-import threading
 import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from orientation_planner import logs
-from orientation_planner.replay import parse_remaps, replay
+from orientation_planner.replay import parse_remaps, replay, select
 import pytest
 import rclpy
-from ros_fixtures import Ros, wait_until
+from ros_fixtures import wait_until
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 HELIX = REPOSITORY / 'config' / 'paper_helix.yaml'
@@ -30,14 +28,6 @@ def helix_mcap(tmp_path_factory):
     return out
 
 
-@pytest.fixture()
-def ros():
-    """Give an rclpy context with a spinning executor."""
-    context = Ros()
-    yield context
-    context.close()
-
-
 def test_replay_keeps_the_recorded_intervals_and_content(helix_mcap, ros):
     probe = ros.add(rclpy.create_node('replay_probe', context=ros.context))
     received = []
@@ -45,12 +35,12 @@ def test_replay_keeps_the_recorded_intervals_and_content(helix_mcap, ros):
                               lambda msg: received.append((time.monotonic(), msg)),
                               10000)
     rate = 2.0
-    worker = threading.Thread(target=replay, args=(helix_mcap,), kwargs=dict(
-        rate=rate, topics=['pose'], remaps=['pose:=/replayed/pose'], delay=1.0,
-        context=ros.context, progress=io.StringIO()))
-    worker.start()
-    worker.join(30)
-    assert wait_until(lambda: len(received) >= 201, timeout=5)
+    run = subprocess.run([str(COMMAND), 'replay', str(helix_mcap), '--rate', str(rate),
+                          '--topics', 'pose', '--remap', 'pose:=/replayed/pose', '--delay', '10'],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert 'replayed 201 messages' in run.stderr
+    assert wait_until(lambda: len(received) >= 201, timeout=5), len(received)
     assert len(received) == 201
     arrival = np.array([t for t, _ in received])
     intervals = np.diff(arrival)
@@ -61,6 +51,14 @@ def test_replay_keeps_the_recorded_intervals_and_content(helix_mcap, ros):
     logged = logs.read_log(helix_mcap).on('pose')
     assert [m.publish_time for m in logged] == [
         msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec for _, msg in received]
+
+
+def test_selection_keeps_the_first_message_and_the_time_window(helix_mcap):
+    log = logs.read_log(helix_mcap)
+    assert len(select(log, ['pose'])) == 201        # ns since the epoch stay integers
+    window = select(log, ['pose'], start=0.5, end=1.0)
+    assert len(window) == 51 and window[0].publish_time - log.on('pose')[0].publish_time == \
+        500_000_000
 
 
 def test_replay_rejects_unknown_topics_and_bad_remaps(helix_mcap):
