@@ -131,6 +131,15 @@ class _Cdr:
         return np.frombuffer(self.data, self.order + 'f8', count, start)
 
 
+def _deserialize(data, msg_type):
+    """Let rclpy deserialise bytes of another encapsulation; PlanningError if it cannot."""
+    try:
+        return deserialize_message(bytes(data), msg_type)
+    except Exception as error:      # noqa: B902 - rclpy raises RMWError and others for bad bytes
+        raise PlanningError(f'waypoints: {len(data)} bytes are not a {msg_type.__name__} '
+                            f'({type(error).__name__})') from None
+
+
 def read_pose_array(data):
     """geometry_msgs/PoseArray, as CDR bytes or a message -> Waypoints."""
     if isinstance(data, PoseArray):
@@ -139,7 +148,7 @@ def read_pose_array(data):
     try:
         cdr = _Cdr(data)
     except _Cdr.Unsupported:
-        return read_pose_array(deserialize_message(bytes(data), PoseArray))
+        return read_pose_array(_deserialize(data, PoseArray))
     stamp, frame = cdr.stamp_ns(), cdr.string()
     count = cdr.uint32()
     positions, quats = _split_poses(cdr.doubles(7 * count))
@@ -165,7 +174,7 @@ def read_path(data):
         try:
             cdr = _Cdr(data)
         except _Cdr.Unsupported:
-            return read_path(deserialize_message(bytes(data), Path))
+            return read_path(_deserialize(data, Path))
         stamp, frame = cdr.stamp_ns(), cdr.string()
         rows, stamps, frames = [], [], []
         for _ in range(cdr.uint32()):

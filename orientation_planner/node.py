@@ -731,6 +731,11 @@ def main(args=None):
     except (PlanningError, ParameterException) as error:
         rclpy.logging.get_logger('orientation_planner').fatal(f'bad parameters: {error}')
         return 1
+    except Exception:           # noqa: B902
+        if rclpy.ok():
+            raise
+        # SIGTERM's shutdown raced the executor's wait (RCLError "context is not valid"):
+        # that is the clean stop it asked for.
     finally:
         if node is not None:
             node.destroy_node()

@@ -16,6 +16,10 @@ from .errors import PlanningError
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
 PEAK_SAMPLE_RATE = 1000.0
 PEAK_MIN_SAMPLES = 2001
+#: Most samples taken to find the peaks (a very long plan is sampled more coarsely).
+PEAK_MAX_SAMPLES = 200_001
+#: Longest trajectory accepted, s (limits that stretch a plan beyond it are refused).
+MAX_DURATION = 1e9
 #: Relative margin added to the time-scaling factor for peaks that fall between samples.
 SCALING_MARGIN = 1e-3
 
@@ -127,6 +131,9 @@ class PoseTrajectory:
             nominal = self.peaks
             k = self.time_scale = limits.time_scale(nominal)
             self.duration = self.nominal_duration * k
+            if not self.duration <= MAX_DURATION:
+                raise PlanningError(f'limits: meeting them takes {self.duration:.3g} s (time '
+                                    f'scale {k:.3g}), longer than {MAX_DURATION:g} s')
             self._peaks = Peaks(nominal.angular_velocity / k,
                                 nominal.angular_acceleration / k ** 2,
                                 nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
@@ -164,9 +171,14 @@ class PoseTrajectory:
 
     @property
     def peaks(self):
-        """Peaks of |omega|, |alpha|, |v|, |a| from samples at PEAK_SAMPLE_RATE (computed once)."""
+        """
+        Peaks of |omega|, |alpha|, |v|, |a| sampled at PEAK_SAMPLE_RATE, computed once.
+
+        At most PEAK_MAX_SAMPLES samples: beyond 200 s a plan is sampled more coarsely.
+        """
         if self._peaks is None:
-            count = max(PEAK_MIN_SAMPLES, int(self.duration * PEAK_SAMPLE_RATE) + 1)
+            count = min(PEAK_MAX_SAMPLES,
+                        max(PEAK_MIN_SAMPLES, int(self.duration * PEAK_SAMPLE_RATE) + 1))
             s = self.sample(np.linspace(0.0, self.duration, count))
             speed = np.linalg.norm(s.omega, axis=1)
             self._peaks = Peaks(float(speed.max()),

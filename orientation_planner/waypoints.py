@@ -25,6 +25,11 @@ POSITION_PATHS = ('spline', 'line', 'arc', 'helix', 'hold')
 ORIENTATION_FORMS = ('wxyz', 'xyzw', 'matrix', 'rpy', 'euler_zxz')
 #: Norm deviation from 1 below which a quaternion is taken as unit without a warning.
 SILENT_NORM_DEVIATION = 1e-6
+#: Bounds that keep every number of a plan finite: |t| s, the smallest step between knots s,
+#: and |position| m (splines square the steps and multiply coordinates).
+MAX_TIME = 1e9
+MIN_KNOT_INTERVAL = 1e-9
+MAX_COORDINATE = 1e9
 #: Largest deviation of a given rotation matrix from orthonormal (4-digit matrices as the paper's).
 MATRIX_TOLERANCE = 1e-3
 
@@ -84,7 +89,13 @@ class WaypointRequest:
 
 def _choice(name, value, allowed):
     if value not in allowed:
-        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {value!r}')
+        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {_show(value)}')
+
+
+def _show(value, width=60):
+    """Repr of a value for an error message, cut to ``width`` characters."""
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + '...'
 
 
 def _format(values):
@@ -112,13 +123,17 @@ def validate_request(request, max_waypoints=None):
         raise PlanningError(f'waypoints: {n} waypoints exceed max_waypoints = {max_waypoints}')
     # Vectorised checks; the loops below run only from the first offending waypoint on, so
     # the messages (and the waypoint they name) are those of a waypoint-by-waypoint scan.
-    bad_time = ~np.isfinite(times)
-    bad_time[1:] |= ~(times[1:] > times[:-1])
+    bad_time = ~(np.abs(times) <= MAX_TIME)
+    bad_time[1:] |= ~(times[1:] - times[:-1] >= MIN_KNOT_INTERVAL)
     for k in np.flatnonzero(bad_time)[:1]:
-        if not np.isfinite(times[k]):
-            raise PlanningError(f'waypoint {k}: t must be finite, got {times[k]!r}')
-        raise PlanningError(f'waypoint {k}: t must increase, got {times[k]:g} after '
-                            f'{times[k - 1]:g}')
+        if not np.abs(times[k]) <= MAX_TIME:
+            raise PlanningError(f'waypoint {k}: t must be finite and within +-{MAX_TIME:g} s, '
+                                f'got {times[k]!r}')
+        if times[k] <= times[k - 1]:
+            raise PlanningError(f'waypoint {k}: t must increase, got {times[k]:g} after '
+                                f'{times[k - 1]:g}')
+        raise PlanningError(f'waypoint {k}: t = {times[k]!r} is only {times[k] - times[k - 1]:.3g}'
+                            f' s after the previous waypoint (at least {MIN_KNOT_INTERVAL:g} s)')
     norms = np.linalg.norm(quats, axis=1)
     warnings = list(request.warnings)
     deviations = np.abs(norms - 1.0)
@@ -142,11 +157,11 @@ def validate_request(request, max_waypoints=None):
         if positions.shape != (n, 3):
             raise PlanningError(f'waypoints: positions must have shape ({n}, 3), got '
                                 f'{positions.shape}')
-        bad = ~np.all(np.isfinite(positions), axis=1)
+        bad = ~np.all(np.abs(positions) <= MAX_COORDINATE, axis=1)
         if np.any(bad):
             k = int(np.argmax(bad))
-            raise PlanningError(f'waypoint {k}: position must be finite, got '
-                                f'{_format(positions[k])}')
+            raise PlanningError(f'waypoint {k}: position must be finite and within '
+                                f'+-{MAX_COORDINATE:g} m, got {_format(positions[k])}')
     return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
                    warnings=tuple(warnings))
 
@@ -161,10 +176,11 @@ def _mapping(value, where, allowed):
     if value is None:
         return {}
     if not isinstance(value, dict):
-        raise PlanningError(f'{where}: must be a mapping, got {type(value).__name__} {value!r}')
+        raise PlanningError(f'{where}: must be a mapping, got {type(value).__name__} '
+                            f'{_show(value)}')
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise PlanningError(f'{where}: unknown key {unknown[0]!r}; expected one of '
+        raise PlanningError(f'{where}: unknown key {_show(unknown[0])}; expected one of '
                             f'{", ".join(sorted(allowed))}')
     return value
 
@@ -172,10 +188,11 @@ def _mapping(value, where, allowed):
 def _numbers(value, where, shape):
     try:
         out = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise PlanningError(f'{where}: must be numbers of shape {shape}, got {value!r}') from None
+    except (TypeError, ValueError, OverflowError, RecursionError):
+        raise PlanningError(f'{where}: must be numbers of shape {shape}, got '
+                            f'{_show(value)}') from None
     if out.shape != shape:
-        raise PlanningError(f'{where}: must have shape {shape}, got {value!r}')
+        raise PlanningError(f'{where}: must have shape {shape}, got {_show(value)}')
     if not np.all(np.isfinite(out)):
         raise PlanningError(f'{where}: must be finite, got {_format(out)}')
     return out
@@ -183,13 +200,13 @@ def _numbers(value, where, shape):
 
 def _number(value, where):
     if isinstance(value, bool):
-        raise PlanningError(f'{where}: must be a number, got {value!r}')
+        raise PlanningError(f'{where}: must be a number, got {_show(value)}')
     return float(_numbers(value, where, ()))
 
 
 def _flag(value, where):
     if not isinstance(value, bool):
-        raise PlanningError(f'{where}: must be true or false, got {value!r}')
+        raise PlanningError(f'{where}: must be true or false, got {_show(value)}')
     return value
 
 
@@ -246,11 +263,11 @@ def parse_waypoints(document, max_waypoints=None):
     document = _mapping(document, 'waypoint file', _TOP_KEYS)
     frame_id = document.get('frame_id', 'world')
     if not isinstance(frame_id, str) or not frame_id:
-        raise PlanningError(f'frame_id: must be a non-empty string, got {frame_id!r}')
+        raise PlanningError(f'frame_id: must be a non-empty string, got {_show(frame_id)}')
     options = _options(document)
     entries = document.get('waypoints')
     if not isinstance(entries, list):
-        raise PlanningError(f'waypoints: must be a list of waypoints, got {entries!r}')
+        raise PlanningError(f'waypoints: must be a list of waypoints, got {_show(entries)}')
     if max_waypoints is not None and len(entries) > max_waypoints:
         raise PlanningError(f'waypoints: {len(entries)} waypoints exceed max_waypoints = '
                             f'{max_waypoints}')
@@ -281,13 +298,29 @@ def parse_waypoints(document, max_waypoints=None):
     return validate_request(request, max_waypoints)
 
 
+class _WaypointLoader(yaml.SafeLoader):
+    """yaml's safe loader without aliases: a few bytes of them expand to millions of nodes."""
+
+    def compose_node(self, parent, index):
+        """Refuse an alias (``*name``); compose any other node as the safe loader does."""
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(None, None, 'aliases (*name) are not accepted in '
+                                              'waypoint files', event.start_mark)
+        return super().compose_node(parent, index)
+
+
 def load_waypoint_file(path, max_waypoints=None):
     """Read and validate a YAML waypoint file -> WaypointRequest (PlanningError on bad input)."""
     try:
         with open(path, encoding='utf-8') as stream:
-            document = yaml.safe_load(stream)
+            document = yaml.load(stream, Loader=_WaypointLoader)
     except OSError as error:
         raise PlanningError(f'{path}: cannot read: {error.strerror}') from None
+    except UnicodeDecodeError as error:
+        raise PlanningError(f'{path}: not UTF-8 text (byte {error.start})') from None
+    except RecursionError:
+        raise PlanningError(f'{path}: nested too deeply to be a waypoint file') from None
     except yaml.YAMLError as error:
         raise PlanningError(f'{path}: not valid YAML: {error}') from None
     try:
@@ -400,4 +433,13 @@ def build_trajectory(request, start_state=None):
             positions[0] = start_state.position
     orientation = _orientation(request.options, times, quats, start_omega)
     position = _position(request.options, times, positions, start_state)
-    return PoseTrajectory(position, orientation, limits=request.options.limits, knot_times=times)
+    trajectory = PoseTrajectory(position, orientation, limits=request.options.limits,
+                                knot_times=times)
+    at_knots = trajectory.sample(trajectory.knot_times)
+    for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
+        values = getattr(at_knots, name)
+        if not np.all(np.isfinite(values)):
+            k = int(np.argmax(~np.all(np.isfinite(values), axis=1)))
+            raise PlanningError(f'waypoint {k}: the plan is not finite there ({name} = '
+                                f'{_format(values[k])}); the numbers are too extreme')
+    return trajectory
