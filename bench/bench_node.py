@@ -175,9 +175,12 @@ def run(args):
     period = round(NS / args.rate)
     env = _environment(args.domain)
     os.environ.update(env)
+    record_dir = getattr(args, 'record_dir', None)
     node_cmd = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
                 '__ns:=/bench', '-p', f'rate_hz:={args.rate}', '-p', 'replan:=restart',
-                '-p', 'segment_duration:=1.0']
+                '-p', 'segment_duration:=1.0', '-p', f'record:={record_dir is not None}']
+    if record_dir is not None:
+        node_cmd += ['-p', f'record_dir:={record_dir}']
     planner = subprocess.Popen(node_cmd, env=env, stderr=subprocess.DEVNULL)
     echo_process = subprocess.Popen([sys.executable, __file__, '--helper', 'echo'], env=env)
     rclpy.init()
