@@ -16,7 +16,9 @@ from .errors import PlanningError
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
 PEAK_SAMPLE_RATE = 1000.0
 PEAK_MIN_SAMPLES = 2001
-#: Most samples taken to find the peaks (a very long plan is sampled more coarsely).
+#: Most samples taken to find the peaks: PEAK_SAMPLES_PER_SEGMENT per waypoint interval, and
+#: PEAK_MAX_SAMPLES in all (a long plan is sampled more coarsely: planning stays quick).
+PEAK_SAMPLES_PER_SEGMENT = 100
 PEAK_MAX_SAMPLES = 200_001
 #: Longest trajectory accepted, s (limits that stretch a plan beyond it are refused).
 MAX_DURATION = 1e9
@@ -174,11 +176,15 @@ class PoseTrajectory:
         """
         Peaks of |omega|, |alpha|, |v|, |a| sampled at PEAK_SAMPLE_RATE, computed once.
 
-        At most PEAK_MAX_SAMPLES samples: beyond 200 s a plan is sampled more coarsely.
+        At most PEAK_SAMPLES_PER_SEGMENT samples per waypoint interval (at least
+        PEAK_MIN_SAMPLES) and PEAK_MAX_SAMPLES in all: a long plan is sampled more coarsely.
         """
         if self._peaks is None:
-            count = min(PEAK_MAX_SAMPLES,
-                        max(PEAK_MIN_SAMPLES, int(self.duration * PEAK_SAMPLE_RATE) + 1))
+            cap = PEAK_MAX_SAMPLES
+            if self._knot_times is not None:
+                cap = min(cap, max(PEAK_MIN_SAMPLES,
+                                   PEAK_SAMPLES_PER_SEGMENT * (len(self._knot_times) - 1) + 1))
+            count = min(cap, max(PEAK_MIN_SAMPLES, int(self.duration * PEAK_SAMPLE_RATE) + 1))
             s = self.sample(np.linspace(0.0, self.duration, count))
             speed = np.linalg.norm(s.omega, axis=1)
             self._peaks = Peaks(float(speed.max()),

@@ -28,8 +28,9 @@ SILENT_NORM_DEVIATION = 1e-6
 #: Bounds that keep every number of a plan finite: |t| s, the smallest step between knots s,
 #: and |position| m (splines square the steps and multiply coordinates).
 MAX_TIME = 1e9
-MIN_KNOT_INTERVAL = 1e-9
+MIN_KNOT_INTERVAL = 0.5e-9          # a ROS stamp's 1 ns step passes, with rounding
 MAX_COORDINATE = 1e9
+MAX_HELIX_RATE = 1e6                # rad/s and rad
 #: Largest deviation of a given rotation matrix from orthonormal (4-digit matrices as the paper's).
 MATRIX_TOLERANCE = 1e-3
 
@@ -43,6 +44,14 @@ class HelixOptions:
     angular_rate: float = math.pi
     climb_rate: float = 0.2
     phase: float = 0.0
+
+    def __post_init__(self):
+        for name, bound in (('radius', MAX_COORDINATE), ('angular_rate', MAX_HELIX_RATE),
+                            ('climb_rate', MAX_COORDINATE), ('phase', MAX_HELIX_RATE)):
+            value = getattr(self, name)
+            if not abs(value) <= bound:
+                raise PlanningError(f'position.helix.{name}: must be finite and within '
+                                    f'+-{bound:g}, got {value!r}')
 
 
 @dataclass(frozen=True)
