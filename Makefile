@@ -12,7 +12,7 @@ export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export MPLBACKEND := Agg
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench soak clean
 
 venv: $(STAMP)
 
@@ -43,6 +43,10 @@ $(BENCH_STAMP): $(STAMP) requirements-bench.txt
 
 bench: $(BENCH_STAMP)
 	$(PY) -m bench.run $(BENCH_ARGS)
+
+# The long reliability runs (10 min soak at 1 kHz, load, rate scan): bench/results/soak.*.
+soak: $(STAMP)
+	$(PY) -m bench.soak $(SOAK_ARGS)
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache demo_output
