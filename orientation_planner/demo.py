@@ -25,6 +25,7 @@ DEMO_FILE = REPOSITORY / 'config' / 'paper_helix.yaml'
 OUTPUT = Path('demo_output')
 RATE_HZ = 100.0
 NAMESPACE = '/demo'
+DIAGNOSTICS_WAIT = 10.0     # s to wait for /diagnostics to report the replan's continuity
 
 
 def offline():
@@ -86,6 +87,11 @@ def graph(duration):
         send_waypoint_file(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=10.0)
         print('sent it again halfway: a continuous replan from the moving state')
         time.sleep(duration + 0.5)
+        deadline = time.monotonic() + DIAGNOSTICS_WAIT    # the replan's figures come at 1 Hz
+        while time.monotonic() < deadline and not any(
+                kv.key == 'continuity_position' for _, msg in list(received['diagnostics'])
+                for status in msg.status for kv in status.values):
+            time.sleep(0.05)
     finally:
         node.send_signal(signal.SIGINT)
         try:
