@@ -168,44 +168,37 @@ def read_bag(bag, namespace, decode_outputs):
 
     With ``decode_outputs`` the pose/twist rows are kept for the continuity check.
     """
-    from mcap.records import Channel, Footer, Message
-    from mcap.stream_reader import StreamReader
     from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray, TwistStamped
     from orientation_planner import messages
+    from orientation_planner.logs import FileStream, LogMessage
     import yaml
 
     files = sorted(bag.glob('*.mcap'))
     counts, stamps, inputs, last_diagnostics = {}, [], [], None
     rows, twists, complete, error = {}, {}, True, None
     for file in files:
-        channels, footer = {}, False
-        with open(file, 'rb') as stream:
-            try:
-                for record in StreamReader(stream, validate_crcs=False).records:
-                    if isinstance(record, Channel):
-                        channels[record.id] = record.topic
-                    elif isinstance(record, Message):
-                        topic = channels.get(record.channel_id, '?')
-                        counts[topic] = counts.get(topic, 0) + 1
-                        if topic == f'{namespace}/pose':
-                            stamps.append(record.publish_time)
-                            if decode_outputs:
-                                rows[record.publish_time] = messages.read_pose_stamped(
-                                    record.data)
-                        elif topic == f'{namespace}/twist' and decode_outputs:
-                            twists[record.publish_time] = deserialize_message(
-                                record.data, TwistStamped).twist
-                        elif topic == f'{namespace}/waypoints':
-                            inputs.append(deserialize_message(record.data, PoseArray))
-                        elif topic == '/diagnostics':
-                            last_diagnostics = record.data
-                    elif isinstance(record, Footer):
-                        footer = True
-            except Exception as caught:  # noqa: B902 - a torn end
-                error = f'{file.name}: {type(caught).__name__}: {caught}'
-        complete = complete and footer and error is None
+        stream = FileStream(file)
+        for message in stream:
+            if not isinstance(message, LogMessage):
+                continue
+            topic = message.topic
+            counts[topic] = counts.get(topic, 0) + 1
+            if topic == f'{namespace}/pose':
+                stamps.append(message.publish_time)
+                if decode_outputs:
+                    rows[message.publish_time] = messages.read_pose_stamped(message.data)
+            elif topic == f'{namespace}/twist' and decode_outputs:
+                twists[message.publish_time] = deserialize_message(message.data,
+                                                                   TwistStamped).twist
+            elif topic == f'{namespace}/waypoints':
+                inputs.append(deserialize_message(message.data, PoseArray))
+            elif topic == '/diagnostics':
+                last_diagnostics = message.data
+        if stream.problem is not None and error is None:
+            error = f'{file.name}: {stream.problem}'
+        complete = complete and stream.problem is None
     metadata_path = bag / 'metadata.yaml'
     metadata = None
     if metadata_path.is_file():

@@ -86,33 +86,61 @@ def _split_index(path):
     return (stem, int(index)) if index.isdigit() else (path.stem, -1)
 
 
-def read_log(path):
-    """Read every message and metadata record of a log -> Log (tolerates truncated files)."""
-    log = Log(files=mcap_files(path))
-    for file in log.files:
+class FileStream:
+    """
+    The messages and metadata records of one .mcap file, in file order, held one at a time.
+
+    Iterating yields LogMessage objects and ``(name, dict)`` metadata pairs. Afterwards
+    ``topics`` (topic -> type), ``channel_metadata`` (topic -> dict) and ``problem`` (None for a
+    complete file, else why it ended early: no footer, or the error at the cut) are set.
+    """
+
+    def __init__(self, file):
+        """Stream ``file`` (a path) when iterated."""
+        self.file = file
+        self.topics, self.channel_metadata, self.problem = {}, {}, None
+
+    def __iter__(self):
+        """Yield the records; a torn end stops the iteration and sets ``problem``."""
         schemas, channels, complete = {}, {}, False
-        with open(file, 'rb') as stream:
+        with open(self.file, 'rb') as stream:
             try:
                 for record in StreamReader(stream, validate_crcs=False).records:
                     if isinstance(record, Schema):
                         schemas[record.id] = record.name
                     elif isinstance(record, Channel):
                         channels[record.id] = (record.topic, schemas.get(record.schema_id, ''))
-                        log.topics.setdefault(record.topic, schemas.get(record.schema_id, ''))
-                        log.channel_metadata.setdefault(record.topic, dict(record.metadata))
+                        self.topics.setdefault(*channels[record.id])
+                        self.channel_metadata.setdefault(record.topic, dict(record.metadata))
                     elif isinstance(record, Message) and record.channel_id in channels:
                         topic, type_name = channels[record.channel_id]
-                        log.messages.append(LogMessage(topic, type_name, record.log_time,
-                                                       record.publish_time, bytes(record.data)))
+                        yield LogMessage(topic, type_name, record.log_time,
+                                         record.publish_time, bytes(record.data))
                     elif isinstance(record, Metadata):
-                        log.metadata[record.name] = dict(record.metadata)
+                        yield record.name, dict(record.metadata)
                     elif isinstance(record, Footer):
                         complete = True
             except Exception as error:  # noqa: B902  a torn end fails in zstd, struct or mcap
-                log.truncated_files.append((file, f'{type(error).__name__}: {error}'))
-                continue
-        if not complete:
-            log.truncated_files.append((file, 'no footer'))
+                self.problem = f'{type(error).__name__}: {error}'
+                return
+        self.problem = None if complete else 'no footer'
+
+
+def read_log(path):
+    """Read every message and metadata record of a log -> Log (tolerates truncated files)."""
+    log = Log(files=mcap_files(path))
+    for file in log.files:
+        stream = FileStream(file)
+        for item in stream:
+            if isinstance(item, LogMessage):
+                log.messages.append(item)
+            else:
+                log.metadata[item[0]] = item[1]
+        if stream.problem is not None:
+            log.truncated_files.append((file, stream.problem))
+        for topic, type_name in stream.topics.items():
+            log.topics.setdefault(topic, type_name)
+            log.channel_metadata.setdefault(topic, stream.channel_metadata[topic])
     return log
 
 
