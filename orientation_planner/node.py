@@ -513,6 +513,8 @@ class PlannerNode(Node):
             jump = (due - self._tick) * grid.period_ns / NS
             self.get_logger().warning(f'ticks {jump:g} s off the clock (a clock jump or a '
                                       'stall): restarting the tick grid')
+            if due > self._tick:        # forward: the ticks in between were not published
+                self._counts['ticks_missed'] += due - self._tick - 1
             self._start_grid()
             return
         first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)

@@ -733,7 +733,8 @@ class BagRecorder:
         while True:
             timeout = None
             file = self._file
-            if file is not None and file.dirty_since is not None:
+            # After an error nothing is flushed again: block until the next item, never spin.
+            if file is not None and file.dirty_since is not None and self._error is None:
                 timeout = max(0.0, file.dirty_since + self._flush_period - time.monotonic())
             try:
                 item = self._queue.get(timeout=timeout)
