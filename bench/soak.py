@@ -256,7 +256,7 @@ def continuity(rows, twists):
 
 def run_phase(name, rate_hz, duration, feed, env, work, decode_outputs=False, rss_every=1.0):
     """Start a node, run ``feed(driver, deadline, samples)``, stop it, read its log."""
-    namespace = f'/soak_{name}'
+    namespace = f'/soak_{name}_{os.getpid()}'    # no cross-talk with a concurrent run
     node = Node(namespace, rate_hz, work / name, env)
     driver = Driver(namespace)
     rss = []
