@@ -3,8 +3,9 @@ ROS messages <-> numpy arrays: the one module that knows ROS's x, y, z, w quater
 
 Inside the project a quaternion is (w, x, y, z); ROS messages carry x, y, z, w. Inputs are read
 straight from their CDR bytes (a raw subscription, ~50x faster than rclpy's deserialisation of a
-100-pose PoseArray); outputs are filled into reused message objects, since the node publishes up
-to 1000 times a second. Times are int nanoseconds of the node clock at this edge.
+100-pose PoseArray). The per-tick pose, twist and accel are packed straight into CDR bytes
+(:class:`StateCdr`), since the node publishes them up to 1000 times a second; the other outputs
+are built as message objects. Times are int nanoseconds of the node clock at this edge.
 """
 
 from dataclasses import dataclass
@@ -12,8 +13,7 @@ import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import (AccelStamped, Point, Pose, PoseArray, PoseStamped,
-                               TwistStamped)
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
@@ -200,30 +200,41 @@ def row_state(row):
                       np.array(row[10:13]))
 
 
-class StateMessages:
-    """The PoseStamped, TwistStamped and AccelStamped of one sample, reused from tick to tick."""
+#: CDR encapsulation header: plain CDR, little endian (what rmw_fastrtps writes).
+CDR_LE = b'\x00\x01\x00\x00'
+#: The type of each output of :class:`StateCdr`, in its order.
+STATE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/TwistStamped',
+               'geometry_msgs/msg/AccelStamped')
+
+
+class StateCdr:
+    """
+    The CDR bytes of a sample's PoseStamped, TwistStamped and AccelStamped, packed directly.
+
+    ``rclpy`` publishes and the recorder records bytes as they are, so a tick costs three
+    ``struct`` packs instead of filling three messages and serialising each twice (once to
+    publish, once to record), about 4x less work. The layout is plain CDR: the header (stamp
+    sec int32, nanosec uint32, frame_id as uint32 length with its NUL, padded to 8 bytes from the
+    start of the payload), then 7 (pose: position xyz, orientation xyzw) or 6 float64.
+    """
 
     def __init__(self, frame_id):
-        """Make the three messages in ``frame_id``."""
-        self.pose, self.twist, self.accel = PoseStamped(), TwistStamped(), AccelStamped()
-        self._stamps = []
-        for msg in (self.pose, self.twist, self.accel):
-            msg.header.frame_id = frame_id
-            self._stamps.append(msg.header.stamp)
+        """Precompute the three layouts for ``frame_id``."""
+        frame = frame_id.encode('utf-8') + b'\x00'
+        header = struct.pack('<I', len(frame)) + frame
+        header += bytes(-(8 + len(header)) % 8)          # pad the payload to 8 bytes
+        self._header = header
+        self._pose = struct.Struct(f'<4siI{len(header)}s7d')
+        self._vectors = struct.Struct(f'<4siI{len(header)}s6d')
 
-    def fill(self, stamp_ns, row):
-        """Set all three to one sample row (see :func:`sample_rows`) stamped ``stamp_ns``."""
+    def pack(self, stamp_ns, row):
+        """One sample row (see :func:`sample_rows`) stamped ``stamp_ns`` -> 3 bytes objects."""
         sec, nanosec = divmod(stamp_ns, NS)
-        for stamp in self._stamps:
-            stamp.sec, stamp.nanosec = sec, nanosec
-        p, o = self.pose.pose.position, self.pose.pose.orientation
-        p.x, p.y, p.z, o.w, o.x, o.y, o.z = row[0:7]
-        for vector, values in ((self.twist.twist.linear, row[7:10]),
-                               (self.twist.twist.angular, row[10:13]),
-                               (self.accel.accel.linear, row[13:16]),
-                               (self.accel.accel.angular, row[16:19])):
-            vector.x, vector.y, vector.z = values
-        return self.pose, self.twist, self.accel
+        header = self._header
+        return (self._pose.pack(CDR_LE, sec, nanosec, header, row[0], row[1], row[2], row[4],
+                                row[5], row[6], row[3]),
+                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[7:13]),
+                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[13:19]))
 
 
 def _set_pose(pose, position, xyzw):

@@ -16,9 +16,11 @@ the callback if planning took past it). A newer input replaces a plan that has n
 yet, and the subscriptions keep only the newest unread message, so a flood of inputs is
 coalesced at the reader and the timer runs between any two plans.
 
-Work per tick. Samples come from rows computed ahead in blocks of ticks; after publishing, a
-tick spends at most half a period on deferred work: sampling the next block and, a step at a
-time, the display job of a new plan (planned_path, markers, the plan's figures).
+Work per tick. Samples come from rows computed ahead in blocks of ticks; pose, twist and accel
+are packed as CDR bytes, published raw and recorded as they are (no message objects, no
+serialisation). After publishing, a tick spends at most half a period on deferred work:
+sampling the next block and, a step at a time, the display job of a new plan (planned_path,
+markers, the plan's figures).
 
 Every input passes through ``_on_input`` and every output through ``_publish``: the recorder
 (``record``) hooks in there. All callbacks are in the node's default, mutually exclusive
@@ -380,13 +382,14 @@ class PlannerNode(Node):
                 name=name, description=description, **extra))
         self._config = make_config(self._values())
         frame = self._config.frame_id
-        self._state_messages = messages.StateMessages(frame)
+        self._state_cdr = messages.StateCdr(frame)
         # The periodic outputs go without rclpy's default QoS-event handlers: every handler is a
         # waitable that the executor rebuilds its wait set with at each tick (twice the CPU).
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._pose_pub = self.create_publisher(PoseStamped, 'pose', 10, event_callbacks=quiet)
         self._twist_pub = self.create_publisher(TwistStamped, 'twist', 10, event_callbacks=quiet)
         self._accel_pub = self.create_publisher(AccelStamped, 'accel', 10, event_callbacks=quiet)
+        self._state_pubs = (self._pose_pub, self._twist_pub, self._accel_pub)
         self._path_pub = self.create_publisher(Path, 'planned_path', LATCHED)
         self._markers_pub = self.create_publisher(MarkerArray, 'markers', LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
@@ -543,16 +546,16 @@ class PlannerNode(Node):
             return
         else:
             plan.done = True
-        pose, twist, accel = self._state_messages.fill(stamp, plan.row(grid, j))
-        self._publish(self._pose_pub, pose)
-        self._publish(self._twist_pub, twist)
-        self._publish(self._accel_pub, accel)
+        packed = self._state_cdr.pack(stamp, plan.row(grid, j))
+        for publisher, data in zip(self._state_pubs, packed):
+            self._publish(publisher, data, stamp)
         self._counts['ticks_published'] += 1
 
-    def _publish(self, publisher, msg):
+    def _publish(self, publisher, msg, stamp_ns=None):
+        """Publish and record a message object, or CDR bytes stamped ``stamp_ns``."""
         publisher.publish(msg)
         if self._recorder is not None:
-            self._recorder.write(publisher.topic_name, msg, self._now_ns())
+            self._recorder.write(publisher.topic_name, msg, self._now_ns(), stamp_ns)
 
     def _housekeeping(self, deadline):
         """Deferred work after a tick, until ``deadline`` (time.perf_counter) or none is left."""

@@ -43,10 +43,13 @@ def write_plan_mcap(output, source_file, request, trajectory, sample):
         path_stamps = start_ns + np.round(path_sample.t * messages.NS).astype(np.int64)
         poses = messages.stamped_poses(frame, path_stamps, path_sample.p, path_sample.q)
         recorder.write('planned_path', messages.path_message(frame, start_ns, poses), start_ns)
-        state = messages.StateMessages(frame)
+        topics = ('pose', 'twist', 'accel')
+        for topic, msg_type in zip(topics, messages.STATE_TYPES):
+            recorder.add_topic(topic, msg_type)
+        state = messages.StateCdr(frame)
         for stamp, row in zip(stamps.tolist(), messages.sample_rows(sample)):
-            for topic, msg in zip(('pose', 'twist', 'accel'), state.fill(stamp, row)):
-                recorder.write(topic, msg, stamp, stamp)
+            for topic, data in zip(topics, state.pack(stamp, row)):
+                recorder.write(topic, data, stamp, stamp)
         recorder.close()
         if recorder.error or recorder.dropped:
             raise PlanningError(f'{output}: recording failed: '

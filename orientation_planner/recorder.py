@@ -23,11 +23,13 @@ play``/``info``, Foxglove, ``rosbags`` and ``mcap``'s readers all read it:
 - a metadata record ``rosbag2`` holding the bag's metadata (as rosbag2 writes at the end of every
   file), plus any records added with :meth:`BagRecorder.add_metadata`.
 
-Writing never blocks the caller: :meth:`BagRecorder.write` serialises in the caller's thread and
-pushes bytes onto a bounded queue; one writer thread builds, compresses and writes the chunks.
+Writing never blocks the caller: :meth:`BagRecorder.write` serialises in the caller's thread (or
+takes CDR bytes as they are) and pushes them onto a bounded queue; one writer thread, looking at
+the queue every POLL_PERIOD, builds, compresses and writes the chunks.
 """
 
 import atexit
+import collections
 import errno
 import functools
 import importlib.metadata
@@ -35,7 +37,6 @@ import json
 import logging
 import os
 from pathlib import Path
-import queue
 import re
 import threading
 import time
@@ -59,6 +60,8 @@ ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 
 DEFAULT_CHUNK_SIZE = 768 * 1024
 """Uncompressed bytes a chunk may hold before it is closed: libmcap's default, as rosbag2 uses."""
+POLL_PERIOD = 0.02
+"""Seconds between the writer thread's looks at its queue."""
 
 _INT64_MAX = 2 ** 63 - 1
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE, as rmw reports it
@@ -347,6 +350,14 @@ def _open_output(path):
     return open(path, 'xb')
 
 
+def _unlinked(stream):
+    """Tell whether the open file behind ``stream`` has no name left on disk (deleted)."""
+    try:
+        return os.fstat(stream.fileno()).st_nlink == 0
+    except (AttributeError, OSError, ValueError):    # not a real file (tests), or closed
+        return False
+
+
 class _Topic:
     """One recorded topic: what its channel carries and how many messages went to disk."""
 
@@ -461,9 +472,11 @@ class BagRecorder:
         if self._max_bytes:
             self._chunk_size = min(self._chunk_size, max(4096, self._max_bytes // 4))
 
-        # Caller side. The queue is a SimpleQueue: put() never blocks and holds no Python lock,
-        # so close() may put the stop mark from a signal handler that interrupted write().
-        self._queue = queue.SimpleQueue()
+        # Caller side. The queue is a deque: append() never blocks, takes no Python lock (so
+        # close() may append the stop mark from a signal handler that interrupted write()) and
+        # wakes nobody: the writer thread looks every POLL_PERIOD s. Waking it per message
+        # (a queue.Queue) cost more CPU than all the rest of recording: two GIL hand-overs each.
+        self._queue = collections.deque()
         self._topics = {}
         self._topic_list = []           # append-only; the writer registers new entries
         self._write_lock = threading.Lock()
@@ -652,7 +665,7 @@ class BagRecorder:
             self._queued_in += 1
             self._queued_in_bytes += len(data)
             item = [entry, data, int(log_time_ns), int(publish_time_ns), sequence, False]
-            self._queue.put(item)
+            self._queue.append(item)
         # close() may have run meanwhile (a signal handler): the writer's last look at the queue
         # comes after it sets _sealed, so an item it has not taken by then is lost.
         return not self._sealed or item[5]
@@ -679,7 +692,7 @@ class BagRecorder:
             raise TypeError('add_metadata: name and every key and value must be str')
         if self._closed or self._error is not None:
             return False
-        self._queue.put((name, dict(data)))
+        self._queue.append((name, dict(data)))
         return not self._sealed
 
     def close(self, timeout=10.0):
@@ -708,7 +721,7 @@ class BagRecorder:
         thread = self._thread
         if thread is None:
             return True
-        self._queue.put(_STOP)
+        self._queue.append(_STOP)
         if thread is not threading.current_thread():
             thread.join(timeout)
         return not thread.is_alive()
@@ -731,36 +744,33 @@ class BagRecorder:
 
     def _run(self):
         while True:
-            timeout = None
-            file = self._file
-            # After an error nothing is flushed again: block until the next item, never spin.
-            if file is not None and file.dirty_since is not None and self._error is None:
-                timeout = max(0.0, file.dirty_since + self._flush_period - time.monotonic())
-            try:
-                item = self._queue.get(timeout=timeout)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
-                break
-            if item is not None:
-                self._handle(item)
+            stop = self._drain()
             file = self._file
             if (file is not None and file.dirty_since is not None and
                     time.monotonic() - file.dirty_since >= self._flush_period):
                 self._guard(self._flush_chunk)
-        self._sealed = True
-        while True:                     # what write() calls queued before _sealed was set
-            try:
-                item = self._queue.get_nowait()
-            except queue.Empty:
+            if stop:
                 break
-            if item is not _STOP:
-                self._handle(item)
+            time.sleep(POLL_PERIOD)
+        self._sealed = True
+        self._drain()                   # what write() calls queued before _sealed was set
         self._guard(self._finish_file)
         try:                            # also after an error: it lists what reached the disk
             self._write_metadata_yaml()
         except Exception as err:        # noqa: B902
             self._fail(f'writing {self._path / "metadata.yaml"}: {err}')
+
+    def _drain(self):
+        """Write every queued item; tell whether the stop mark was among them."""
+        stop = False
+        pending = self._queue
+        while pending:
+            item = pending.popleft()
+            if item is _STOP:
+                stop = True
+            else:
+                self._handle(item)
+        return stop
 
     def _guard(self, action, *args):
         """Run ``action`` unless recording failed; turn any exception into :attr:`error`."""
@@ -824,6 +834,9 @@ class BagRecorder:
         file.writer.flush()
         self._bytes_on_disk += file.stream.tell() - before
         file.dirty_since = None
+        if _unlinked(file.stream):
+            raise OSError('the file was deleted (its bag directory removed?): what it held and '
+                          'all that follows is lost')
 
     def _register_topics(self):
         """Give every declared topic its schema and channel in the open file."""

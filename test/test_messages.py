@@ -3,14 +3,15 @@
 import struct
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import AccelStamped, PoseArray, PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
 from orientation_planner import messages, quaternion as quat
 from orientation_planner.errors import PlanningError
+from orientation_planner.recorder import msg_type_of
 from orientation_planner.trajectory import TrajectorySample
 import pytest
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker
 
 RNG = np.random.default_rng(7)
@@ -82,22 +83,38 @@ def _sample(n):
                             omega, alpha)
 
 
-def test_state_messages_put_wxyz_into_ros_order():
-    sample = _sample(2)
-    out = messages.StateMessages('world')
+@pytest.mark.parametrize('frame_id', ['', 'w', 'world', 'map_frame', 'odom/base_link_long'])
+def test_state_cdr_equals_rclpy_serialisation_of_the_messages(frame_id):
+    sample = _sample(3)
     rows = messages.sample_rows(sample)
     assert len(rows[0]) == len(messages.ROW_FIELDS)
-    pose, twist, accel = out.fill(12 * 10 ** 9 + 5, rows[1])
+    stamp = 12 * 10 ** 9 + 5
+    packed = messages.StateCdr(frame_id).pack(stamp, rows[1])
+    pose, twist, accel = PoseStamped(), TwistStamped(), AccelStamped()
     for msg in (pose, twist, accel):
-        assert msg.header.frame_id == 'world'
-        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 5)
-    o = pose.pose.orientation
-    np.testing.assert_array_equal([o.w, o.x, o.y, o.z], sample.q[1])
-    p = pose.pose.position
-    np.testing.assert_array_equal([p.x, p.y, p.z], sample.p[1])
-    for vector, expected in ((twist.twist.linear, sample.v), (twist.twist.angular, sample.omega),
-                             (accel.accel.linear, sample.a), (accel.accel.angular, sample.alpha)):
-        np.testing.assert_array_equal([vector.x, vector.y, vector.z], expected[1])
+        msg.header.frame_id = frame_id
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 5
+    p, o = pose.pose.position, pose.pose.orientation
+    p.x, p.y, p.z = sample.p[1]
+    o.w, o.x, o.y, o.z = sample.q[1]
+    for vector, values in ((twist.twist.linear, sample.v), (twist.twist.angular, sample.omega),
+                           (accel.accel.linear, sample.a), (accel.accel.angular, sample.alpha)):
+        vector.x, vector.y, vector.z = values[1]
+    # rclpy leaves the padding after frame_id uninitialised: compare everything else.
+    text_end = 4 + 12 + len(frame_id) + 1
+    values = 4 + -(-(text_end - 4) // 8) * 8
+    for data, msg in zip(packed, (pose, twist, accel)):
+        reference = serialize_message(msg)
+        assert len(data) == len(reference)
+        assert data[:text_end] == reference[:text_end] and data[values:] == reference[values:]
+        assert data[text_end:values] == bytes(values - text_end)
+        assert deserialize_message(data, type(msg)) == msg
+    assert messages.STATE_TYPES == tuple(msg_type_of(m) for m in (pose, twist, accel))
+
+
+def test_sample_rows_give_the_start_state():
+    sample = _sample(2)
+    rows = messages.sample_rows(sample)
     state = messages.row_state(rows[1])
     for name, expected in (('position', sample.p), ('velocity', sample.v),
                            ('orientation', sample.q), ('omega', sample.omega)):
