@@ -32,6 +32,7 @@ import gc
 import json
 import math
 import os
+import signal
 import sys
 import time
 import traceback
@@ -46,10 +47,11 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages, quaternion as quat
@@ -82,6 +84,7 @@ PATH_CHUNK = 25             # poses built per display step
 FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
 AXIS_MIN = 0.05             # ... but at least this, m
+STOP_POLL = 0.1             # s: main() looks for a stop signal at least this often
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -296,6 +299,12 @@ class _Plan:
         if row is not None:
             return messages.row_state(row)
         return self.trajectory.sample([(stamp_ns - self.start_ns) / NS]).state(0)
+
+    def shift(self, ns):
+        """Move the plan by ``ns`` on the node clock (after the clock jumped back)."""
+        self.start_ns += ns
+        self.end_ns += ns
+        self._grid, self._rows = None, []
 
     def _sample(self, grid, j, count):
         count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
@@ -514,11 +523,18 @@ class PlannerNode(Node):
         due = grid.index(now)
         if abs(due - self._tick) * grid.period_ns > JUMP_NS:
             jump = (due - self._tick) * grid.period_ns / NS
-            self.get_logger().warning(f'ticks {jump:g} s off the clock (a clock jump or a '
-                                      'stall): restarting the tick grid')
+            self.get_logger().warning(
+                f'ticks {jump:g} s off the clock (a clock jump or a stall): restarting the tick '
+                'grid' + ('; the plans move back with the clock' if jump < 0 else ''))
             if due > self._tick:        # forward: the ticks in between were not published
                 self._counts['ticks_missed'] += due - self._tick - 1
+            last = self._tick
             self._start_grid()
+            if due < last:              # back: the plans move with the clock, the pose holds
+                shift = self._grid.stamp(1) - grid.stamp(last + 1)
+                for plan in (self._plan, self._pending):
+                    if plan is not None:
+                        plan.shift(shift)
             return
         first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)
         self._counts['ticks_missed'] += max(0, first - self._tick - 1)
@@ -721,26 +737,30 @@ def send_waypoint_file(path, topic='waypoints', timeout=10.0):
 
 
 def main(args=None):
-    """Run the planner node until SIGINT or SIGTERM; return the exit status."""
+    """
+    Run the planner node until SIGINT or SIGTERM; return the exit status.
+
+    The node handles both signals itself instead of rclpy: a signal only asks the spin loop to
+    stop, so the tick being published completes (pose, twist and accel all go out and into the
+    log) before the node and its bag are closed. rclpy's handlers shut the context down at
+    once, and a tick then lost its last messages.
+    """
     ensure_ament_prefix()   # the recorder reads message definitions from the ament index
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, _: stop.append(number))
     node = None
     try:
         node = PlannerNode()
         gc.freeze()     # full collections skip start-up objects: shorter pauses of the timer
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=STOP_POLL)
     except (PlanningError, ParameterException) as error:
         rclpy.logging.get_logger('orientation_planner').fatal(f'bad parameters: {error}')
         return 1
-    except Exception:           # noqa: B902
-        if rclpy.ok():
-            raise
-        # SIGTERM's shutdown raced the executor's wait (RCLError "context is not valid"):
-        # that is the clean stop it asked for.
     finally:
         if node is not None:
             node.destroy_node()

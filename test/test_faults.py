@@ -1,0 +1,536 @@
+"""
+Faults and load: signals, a vanishing record directory, a full disk, clock jumps, stalls.
+
+Also slow and vanishing subscribers and a flood of replans at 1 kHz with recording on.
+
+Each test states the documented outcome (docs/reliability.md, "Faults" and "Load"); in every
+case the node must keep publishing. Signal and load tests run the node as its own process
+(``python -m orientation_planner.node``), as a robot graph would; the others run it in this
+process, where the test can reach its counters.
+"""
+
+import os
+from pathlib import Path
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+from orientation_planner import messages, quaternion as quat
+from orientation_planner.logs import decode, read_log
+import pytest
+import rclpy
+from rosgraph_msgs.msg import Clock
+from ros_fixtures import diagnostics_of, header_stamps, Ros, wait_until
+import yaml
+
+pytestmark = pytest.mark.ros
+
+NS = messages.NS
+REPOSITORY = Path(__file__).resolve().parent.parent
+POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
+ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
+HOLD = [0.0] * 6 + [1.0]
+#: Missed ticks allowed in the short load and subscriber tests, as a share of the ticks. The
+#: bound tells a node that keeps up from one that stalls or falls behind; on this shared 2-core
+#: machine the test process (publishing at 200 Hz) runs beside the node, and other test
+#: sessions beside both. bench/soak.py measures the figures (docs/reliability.md).
+MISSED_SHARE = 0.10
+#: After a SIGKILL at most this much of the end of the log may be missing: the recorder's
+#: flush period (1 s) and the writer thread's wake-up.
+KILL_LOSS_S = 1.25
+
+
+def _pose_array(rng=None, noise=0.0, nan=False):
+    positions = POSITIONS + (0.0 if rng is None else rng.normal(0.0, noise, POSITIONS.shape))
+    if nan:
+        positions = positions.copy()
+        positions[1, 2] = np.nan
+    return messages.pose_array_message('', positions, ORIENTATIONS)
+
+
+class NodeProcess:
+    """planner_node as a process of its own, output to a file."""
+
+    def __init__(self, tmp_path, namespace, **parameters):
+        """Start ``python -m orientation_planner.node`` in ``namespace`` with ``parameters``."""
+        self.namespace = namespace
+        command = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
+                   f'__ns:={namespace}']
+        for name, value in parameters.items():
+            if isinstance(value, bool):
+                value = 'true' if value else 'false'
+            command += ['-p', f'{name.replace("__", ".")}:={value}']
+        self.output_path = tmp_path / f'{namespace.strip("/")}.out'
+        self._output = open(self.output_path, 'w')
+        self.process = subprocess.Popen(command, stdout=self._output, stderr=subprocess.STDOUT,
+                                        env=dict(os.environ), cwd=REPOSITORY)
+
+    def wait_serving(self, probe, timeout=30.0):
+        """Wait until the node's pose publisher is discovered."""
+        assert wait_until(lambda: probe.node.count_publishers(f'{self.namespace}/pose') > 0
+                          or self.process.poll() is not None, timeout=timeout)
+        assert self.process.poll() is None, self.output()
+
+    def stop(self, signum, timeout=20.0):
+        """Send ``signum`` and wait; return the exit status."""
+        self.process.send_signal(signum)
+        return self.process.wait(timeout)
+
+    def output(self):
+        """Return everything the process printed."""
+        self._output.flush()
+        return self.output_path.read_text()
+
+    def close(self):
+        """Kill the process if it still runs."""
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(10)
+        self._output.close()
+
+
+@pytest.fixture
+def processes():
+    started = []
+    yield started
+    for process in started:
+        process.close()
+
+
+def _bag(record_dir):
+    bags = [path for path in Path(record_dir).iterdir() if path.is_dir()]
+    assert len(bags) == 1, bags
+    return bags[0]
+
+
+def _stamps(log, topic):
+    return np.array(sorted(m.publish_time for m in log.on(topic)), dtype=np.int64)
+
+
+def _missed(stamps, period):
+    steps = np.diff(stamps)
+    assert np.all(steps > 0) and np.all(steps % period == 0), np.unique(steps % period)
+    return int(np.sum(steps // period - 1))
+
+
+# --- signals while recording ---------------------------------------------------------------------
+
+def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, processes,
+                                                               record_property):
+    node = NodeProcess(tmp_path, '/kill', rate_hz=500.0, record=True,
+                       record_dir=str(tmp_path / 'bags'), initial_pose=str(HOLD))
+    processes.append(node)
+    probe = ros.probe('/kill')
+    node.wait_serving(probe)
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 1500, timeout=20.0)      # 3 s at 500 Hz
+    time.sleep(random.uniform(0.0, 1.0))        # at any phase of the recorder's 1 s flushes
+    last_seen = header_stamps(poses)[-1]
+    node.process.kill()
+    node.process.wait(10)
+    bag = _bag(tmp_path / 'bags')
+    assert not (bag / 'metadata.yaml').exists()         # written only on a clean finish
+    log = read_log(bag)
+    assert log.truncated
+    stamps = _stamps(log, '/kill/pose')
+    lost = (last_seen - stamps[-1]) / NS
+    record_property('lost_seconds', lost)
+    print(f'SIGKILL: {len(stamps)} poses in the log, the last {lost:.3f} s before the kill lost')
+    assert len(stamps) >= 500 and lost <= KILL_LOSS_S, (len(stamps), lost)
+    _missed(stamps, NS // 500)                          # what is there is on the grid
+    assert len(log.on('/kill/waypoints')) == 1
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_sigterm_and_sigint_finish_the_log(ros, tmp_path, processes, signum):
+    # Outcome: status 0, the log complete (footer, metadata.yaml), every published pose in it.
+    namespace = f'/finish_{signum.name.lower()}'
+    node = NodeProcess(tmp_path, namespace, rate_hz=1000.0, record=True,
+                       record_dir=str(tmp_path / 'bags'), segment_duration=0.3)
+    processes.append(node)
+    probe = ros.probe(namespace)
+    node.wait_serving(probe)
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 1200, timeout=20.0)
+    status = node.stop(signum)
+    bag = _bag(tmp_path / 'bags')
+    log = read_log(bag)
+    assert not log.truncated, log.truncated_files
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['message_count'] == len(log.messages)
+    counts = {entry['topic_metadata']['name']: entry['message_count']
+              for entry in info['topics_with_message_count']}
+    for topic in log.topics:
+        assert counts[topic] == len(log.on(topic)), topic
+    stamps = _stamps(log, f'{namespace}/pose')
+    assert set(header_stamps(poses)) <= set(stamps.tolist())       # nothing published is lost
+    assert stamps[-1] >= header_stamps(poses)[-1]
+    assert counts[f'{namespace}/waypoints'] == 1 and counts[f'{namespace}/planned_path'] == 1
+    ticks = {topic: counts[f'{namespace}/{topic}'] for topic in ('pose', 'twist', 'accel')}
+    assert len(set(ticks.values())) == 1, f'a tick cut short by the shutdown: {ticks}'
+    # and the process ends as a clean shutdown: status 0, no traceback
+    assert status == 0 and 'Traceback' not in node.output(), node.output()[-3000:]
+
+
+# --- the record directory goes away, the disk fills ----------------------------------------------
+
+def _recording_planner(ros, namespace, record_dir, rate_hz=200.0):
+    planner = ros.planner(namespace, rate_hz=rate_hz, record=True, record_dir=str(record_dir),
+                          initial_pose=HOLD, segment_duration=0.5)
+    probe = ros.probe(namespace)
+    poses = probe.listen(PoseStamped, 'pose')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    probe.publish('waypoints', _pose_array())
+    # a chunk on disk: the recorder closes one a second (flush_period)
+    assert wait_until(lambda: planner._recorder.stats()['bytes'] > 20_000, timeout=5.0)
+    return planner, probe, poses, diagnostics
+
+
+def _recording_stopped(diagnostics, planner, timeout):
+    def warned():
+        values = diagnostics_of(diagnostics, planner)
+        return (values and values['level'] == DiagnosticStatus.WARN
+                and 'recording stopped' in values['message'] and values)
+    return wait_until(warned, timeout=timeout)
+
+
+def _keeps_publishing(planner, seconds, rate_hz):
+    # the node's own count: in this process the test's subscriber shares the executor and the
+    # GIL with it (the rate itself is measured in the load tests, the node in a process)
+    begin = planner._counts['ticks_published']
+    time.sleep(seconds)
+    published = planner._counts['ticks_published'] - begin
+    assert published >= 0.8 * seconds * rate_hz, (
+        f'{published} ticks published in {seconds:g} s at {rate_hz:g} Hz')
+
+
+def test_record_directory_removed_while_running(ros, tmp_path):
+    # Outcome: the node serves on; the recorder sees at its next chunk flush (within a second)
+    # that its file has no name left, stops recording and says so in diagnostics.
+    planner, probe, poses, diagnostics = _recording_planner(ros, '/removed', tmp_path)
+    bag = planner._recorder.path
+    shutil.rmtree(bag)
+    bag.write_text('a file where the bag directory was\n')
+    warned_while_running = _recording_stopped(diagnostics, planner, timeout=2.5)
+    assert warned_while_running, ('the loss of the bag directory was not reported while '
+                                  'running (diagnostics stayed OK)')
+    assert 'deleted' in warned_while_running['message']
+    _keeps_publishing(planner, 1.0, 200.0)
+    recorder = planner._recorder
+    started = time.monotonic()
+    ros.remove(planner)
+    assert time.monotonic() - started < 5.0
+    assert recorder.error and 'deleted' in recorder.error
+
+
+def _chattr(flag, *paths):
+    return subprocess.run(['chattr', flag, *map(str, paths)], capture_output=True).returncode == 0
+
+
+def test_record_directory_made_read_only_while_running(ros, tmp_path):
+    # Root ignores permission bits; the immutable attribute stops root too. Outcome: the next
+    # chunk flush fails, diagnostics turn WARN ("recording stopped: ..."), the node serves on,
+    # and the log holds what reached the disk before (read as truncated).
+    planner, probe, poses, diagnostics = _recording_planner(ros, '/read_only', tmp_path)
+    bag = planner._recorder.path
+    files = list(bag.iterdir())
+    if shutil.which('chattr') is None or not _chattr('+i', *files, bag):
+        pytest.skip('chattr +i is not available on this file system')
+    try:
+        frozen = header_stamps(poses)[-1]
+        assert _recording_stopped(diagnostics, planner, timeout=4.0), diagnostics_of(
+            diagnostics, planner)
+        _keeps_publishing(planner, 0.5, 200.0)
+        recorder = planner._recorder
+        started = time.monotonic()
+        ros.remove(planner)
+        assert time.monotonic() - started < 5.0
+        assert 'Operation not permitted' in recorder.error
+    finally:
+        _chattr('-i', *files, bag)
+    log = read_log(bag)
+    assert log.truncated
+    stamps = _stamps(log, '/read_only/pose')
+    assert len(stamps) > 100 and stamps[-1] <= frozen + int(1.5 * NS)
+
+
+def _mount_tmpfs(path, size):
+    path.mkdir()
+    result = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(path)],
+                            capture_output=True, text=True)
+    return result.returncode == 0
+
+
+def test_disk_full_while_recording(ros, tmp_path):
+    # A tmpfs of 256 KiB: at 1 kHz the bag fills it within seconds. Outcome: the write that
+    # fails stops recording, diagnostics turn WARN, the node serves on; the log holds what fit.
+    mount = tmp_path / 'small'
+    if not _mount_tmpfs(mount, '256k'):
+        pytest.skip('cannot mount a tmpfs here (needs root outside a restricted container)')
+    try:
+        planner = ros.planner('/full', rate_hz=1000.0, record=True, record_dir=str(mount),
+                              initial_pose=HOLD, segment_duration=2.0)
+        probe = ros.probe('/full')
+        probe.listen(PoseStamped, 'pose')       # a subscriber, as in a robot graph
+        diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+        probe.publish('waypoints', _pose_array())
+        values = _recording_stopped(diagnostics, planner, timeout=30.0)
+        assert values and 'No space left on device' in values['message'], diagnostics_of(
+            diagnostics, planner)
+        _keeps_publishing(planner, 1.0, 1000.0)
+        recorder = planner._recorder
+        bag = recorder.path
+        started = time.monotonic()
+        ros.remove(planner)
+        assert time.monotonic() - started < 5.0
+        log = read_log(bag)
+        assert log.truncated and len(log.on('/full/pose')) > 100
+        _missed(_stamps(log, '/full/pose'), NS // 1000)
+    finally:
+        subprocess.run(['umount', '-l', str(mount)], capture_output=True)
+
+
+# --- clock jumps and stalls ----------------------------------------------------------------------
+
+class SimClock:
+    """Publish /clock from this process: 2 ms of sim time every 2 ms of wall time."""
+
+    def __init__(self, probe, start_ns):
+        """Publish on /clock from ``start_ns``."""
+        self.publisher = probe.node.create_publisher(Clock, '/clock', 10)
+        assert wait_until(lambda: self.publisher.get_subscription_count() > 0)
+        self.now = start_ns
+
+    def run(self, seconds, step_ns=2_000_000):
+        """Advance for ``seconds`` of sim (and wall) time."""
+        for _ in range(round(seconds * NS / step_ns)):
+            self.publisher.publish(Clock(clock=messages.to_stamp(self.now)))
+            self.now += step_ns
+            time.sleep(step_ns / NS)
+
+    def jump(self, seconds):
+        """Move the clock by ``seconds`` (negative: back)."""
+        self.now += round(seconds * NS)
+
+
+def _sim_planner(ros, namespace):
+    planner = ros.planner(namespace, rate_hz=100.0, use_sim_time=True, initial_pose=HOLD,
+                          segment_duration=2.0)
+    probe = ros.probe(namespace)
+    poses = probe.listen(PoseStamped, 'pose')
+    clock = SimClock(probe, 1000 * NS)
+    clock.run(0.2)
+    probe.publish('waypoints', _pose_array())
+    clock.run(0.6)
+    assert planner._counts['inputs_accepted'] == 1
+    return planner, poses, clock
+
+
+def test_a_small_clock_jump_back_pauses_the_output(ros):
+    # Back by less than a second (JUMP_NS): stamps never repeat or go back; the node publishes
+    # again once the clock passes the last stamp it published.
+    planner, poses, clock = _sim_planner(ros, '/sim_small')
+    before = len(poses)
+    last = header_stamps(poses)[-1]
+    clock.jump(-0.3)
+    clock.run(0.6)
+    stamps = np.array(header_stamps(poses))
+    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % (NS // 100) == 0)
+    assert len(poses) - before >= 15 and stamps[-1] > last
+
+
+def test_a_large_clock_jump_back_restarts_the_grid_and_keeps_the_pose(ros):
+    # Back by 500 s (a simulator reset, a looped bag): the tick grid restarts at the new time
+    # and the node keeps publishing; the commanded pose must not jump.
+    planner, poses, clock = _sim_planner(ros, '/sim_large')
+    before = len(poses)
+    clock.jump(-500.0)
+    clock.run(0.5)
+    stamps = np.array(header_stamps(poses))
+    after = stamps[before:]
+    assert len(after) >= 30
+    assert np.all(np.abs(after - clock.now) < 2 * NS)           # on the new timeline
+    assert np.all(np.diff(after) % (NS // 100) == 0)
+    x = np.array([m.pose.position.x for _, m in poses])
+    step = abs(x[before] - x[before - 1])
+    assert step < 0.01, (f'the commanded pose jumped {step:.3f} m across the clock jump (x '
+                         f'{x[before - 1]:.3f} -> {x[before]:.3f}): the plan is sampled at '
+                         f'{(after[0] - _plan_start(planner)) / NS:.0f} s')
+
+
+def _plan_start(planner):
+    return planner._plan.start_ns
+
+
+def test_a_stall_of_the_executor_is_counted_as_missed_ticks(ros):
+    # A callback in the same executor blocks for 1.5 s. Outcome: the node resumes at once; the
+    # ticks it could not publish must show in ticks_missed (the grid restarts after > 1 s).
+    planner = ros.planner('/stall', rate_hz=100.0, initial_pose=HOLD)
+    probe = ros.probe('/stall')
+    poses = probe.listen(PoseStamped, 'pose')
+    assert wait_until(lambda: len(poses) >= 10)
+    timer = None
+
+    def block():
+        timer.cancel()
+        time.sleep(1.5)
+    timer = probe.node.create_timer(0.01, block)
+    time.sleep(2.0)
+    assert poses[-1][0] > time.monotonic_ns() - NS // 10          # publishing again
+    stamps = np.array(header_stamps(poses))
+    assert np.all(np.diff(stamps) > 0)
+    gap = np.diff(stamps).max() / NS
+    assert gap >= 1.4
+    assert planner._counts['ticks_missed'] >= 0.9 * gap * 100, (
+        f'{planner._counts["ticks_missed"]} ticks counted missed over a {gap:.2f} s stall')
+
+
+# --- load ----------------------------------------------------------------------------------------
+
+def _continuity(log, namespace, period):
+    """Largest pose, orientation, velocity and omega steps over what one tick of motion allows."""
+    rows = {}
+    for topic in ('pose', 'twist', 'accel'):
+        for message in log.on(f'{namespace}/{topic}'):
+            rows.setdefault(message.publish_time, {})[topic] = decode(message)
+    stamps = np.array(sorted(s for s, r in rows.items() if len(r) == 3), dtype=np.int64)
+    pose = [rows[s]['pose'].pose for s in stamps]
+    twist = [rows[s]['twist'].twist for s in stamps]
+    accel = [rows[s]['accel'].accel for s in stamps]
+
+    def vectors(items):
+        return np.array([[v.x, v.y, v.z] for v in items])
+    p = vectors(m.position for m in pose)
+    q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z]
+                  for m in pose])
+    v, omega = vectors(t.linear for t in twist), vectors(t.angular for t in twist)
+    a, alpha = vectors(t.linear for t in accel), vectors(t.angular for t in accel)
+    dt = np.diff(stamps) / NS
+
+    def ratio(step, rate):
+        speed = np.linalg.norm(rate, axis=1)
+        return float(np.max(step / (1.5 * np.maximum(speed[1:], speed[:-1]) * dt + 1e-6)))
+    relative = quat.multiply(quat.conjugate(q[:-1]), q[1:])
+    turn = 2 * np.arctan2(np.linalg.norm(relative[:, 1:], axis=1), np.abs(relative[:, 0]))
+    return {'position': ratio(np.linalg.norm(np.diff(p, axis=0), axis=1), v),
+            'orientation': ratio(turn, omega),
+            'velocity': ratio(np.linalg.norm(np.diff(v, axis=0), axis=1), a),
+            'omega': ratio(np.linalg.norm(np.diff(omega, axis=0), axis=1), alpha)}, stamps
+
+
+def test_replans_at_200_hz_while_serving_1_khz_with_recording(
+        ros, tmp_path, processes, record_property):
+    # 3 s here; bench/soak.py runs the same for 30 s. Every 25th input has a NaN.
+    node = NodeProcess(tmp_path, '/load', rate_hz=1000.0, record=True,
+                       record_dir=str(tmp_path / 'bags'), initial_pose=str(HOLD),
+                       segment_duration=0.5)
+    processes.append(node)
+    probe = ros.probe('/load')
+    node.wait_serving(probe)
+    rng = np.random.default_rng(7)
+    probe.publish('waypoints', _pose_array())
+    time.sleep(0.5)
+    sent, period, deadline = 0, 1.0 / 200.0, time.perf_counter() + 3.0
+    due = time.perf_counter()
+    while due < deadline:
+        probe.publish('waypoints', _pose_array(rng, 0.01, nan=sent % 25 == 24))
+        sent += 1
+        due += period
+        time.sleep(max(0.0, due - time.perf_counter()))
+    time.sleep(0.5)
+    assert node.stop(signal.SIGINT) == 0, node.output()
+    log = read_log(_bag(tmp_path / 'bags'))
+    assert not log.truncated
+    inputs = [decode(m) for m in log.on('/load/waypoints')]
+    bad = sum(not np.all(np.isfinite([p.position.z for p in msg.poses])) for msg in inputs)
+    last = decode(log.on('/diagnostics')[-1]).status[0]
+    values = {kv.key: kv.value for kv in last.values}
+    accepted, rejected = int(values['inputs_accepted']), int(values['inputs_rejected'])
+    missed = int(values['ticks_missed'])
+    ticks = int(values['ticks_published'])
+    continuity, stamps = _continuity(log, '/load', NS // 1000)
+    for key, value in (('sent', sent + 1), ('received', len(inputs)), ('accepted', accepted),
+                       ('rejected', rejected), ('ticks', ticks), ('missed', missed),
+                       *(('continuity_' + k, v) for k, v in continuity.items())):
+        record_property(key, value)
+    print(f'load: sent {sent + 1}, received {len(inputs)}, accepted {accepted}, rejected '
+          f'{rejected}, ticks {ticks}, missed {missed}, continuity {continuity}')
+    assert len(inputs) >= 0.5 * (sent + 1)         # the rest coalesced at the reader (by design)
+    assert accepted + rejected == len(inputs)       # every input received: applied or refused
+    assert rejected == bad and 'must be finite' in values['last_rejected']
+    assert missed == _missed(stamps, NS // 1000)    # the counter and the log agree
+    assert missed <= MISSED_SHARE * ticks, (missed, ticks)
+    assert max(continuity.values()) <= 1.0, continuity
+
+
+class _Named:
+    """Stands for a planner in another process, for ``diagnostics_of``."""
+
+    def __init__(self, name):
+        self._name = name
+
+    def get_fully_qualified_name(self):
+        return self._name
+
+
+SUBSCRIBER = """
+import rclpy
+from geometry_msgs.msg import PoseStamped
+rclpy.init()
+node = rclpy.create_node('doomed', namespace='{namespace}')
+node.create_subscription(PoseStamped, 'pose', lambda msg: None, 10)
+rclpy.spin(node)
+"""
+
+
+def test_slow_and_vanishing_subscribers_do_not_stall_the_node(ros, tmp_path, processes):
+    namespace = '/subscribers'
+    # 500 Hz: what is measured is blocking, not this shared machine's CPU (the load test is 1 kHz)
+    node = NodeProcess(tmp_path, namespace, rate_hz=500.0, initial_pose=str(HOLD))
+    processes.append(node)
+    probe = ros.probe(namespace)
+    node.wait_serving(probe)
+    slow_ros = Ros()
+    try:
+        slow = rclpy.create_node('slow', namespace=namespace, context=slow_ros.context)
+        slow_ros.add(slow)
+        slow_count = []
+
+        def crawl(_):
+            slow_count.append(1)
+            time.sleep(0.02)            # 50 messages a second of 500
+        slow.create_subscription(PoseStamped, 'pose', crawl, 10)
+        poses = probe.listen(PoseStamped, 'pose')
+        diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+        doomed = subprocess.Popen([sys.executable, '-c', SUBSCRIBER.format(namespace=namespace)],
+                                  env=dict(os.environ), stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        try:
+            assert wait_until(lambda: probe.node.count_subscribers(f'{namespace}/pose') >= 3,
+                              timeout=20.0)
+            probe.publish('waypoints', _pose_array())
+            time.sleep(1.0)
+            doomed.kill()                   # gone without a goodbye: DDS still matches it
+            doomed.wait(10)
+            begin = len(poses)
+            time.sleep(2.0)
+        finally:
+            if doomed.poll() is None:
+                doomed.kill()
+        received = np.array([t for t, _ in poses[begin:]])
+        assert len(received) >= 0.8 * 2.0 * 500
+        assert np.diff(received).max() < 0.1 * NS
+        assert len(slow_count) >= 50
+        values = diagnostics_of(diagnostics, _Named(f'{namespace}/orientation_planner'))
+        ticks, missed = int(values['ticks_published']), int(values['ticks_missed'])
+        assert missed <= MISSED_SHARE * ticks, (missed, ticks)
+    finally:
+        slow_ros.close()
