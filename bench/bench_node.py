@@ -2,7 +2,8 @@
 Benchmark of planner_node at 1 kHz: tick regularity and replan latency, over real DDS.
 
 The node runs as its own process (``python -m orientation_planner.node``), as in a robot graph,
-with this process subscribed to its ``pose``. Two phases:
+with this process subscribed to its ``pose`` and its tick thread under SCHED_FIFO
+(``tick_priority`` 10, ``--tick-priority``; 0 for normal scheduling). Three phases:
 
 1. steady: a 99-s plan of 100 waypoints is served for ``--duration`` s (60 by default). Ticks
    missed (gaps in the stamps) and the period error |t_k+1 - t_k - 1/rate|, p50/p99/max, of
@@ -45,6 +46,7 @@ NS = messages.NS
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 WAYPOINTS = 100
 MARK = 1000.0               # replan i starts at x = MARK + i
+TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread, as a robot would run it
 TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 2.0}
 
 
@@ -178,7 +180,8 @@ def run(args):
     record_dir = getattr(args, 'record_dir', None)
     node_cmd = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
                 '__ns:=/bench', '-p', f'rate_hz:={args.rate}', '-p', 'replan:=restart',
-                '-p', 'segment_duration:=1.0', '-p', f'record:={record_dir is not None}']
+                '-p', 'segment_duration:=1.0', '-p', f'record:={record_dir is not None}',
+                '-p', f'tick_priority:={args.tick_priority}']
     if record_dir is not None:
         node_cmd += ['-p', f'record_dir:={record_dir}']
     planner = subprocess.Popen(node_cmd, env=env, stderr=subprocess.DEVNULL)
@@ -241,6 +244,7 @@ def run(args):
              for key in ('p50_ms', 'p99_ms')}
     results = {
         'rate_hz': args.rate, 'duration_s': args.duration, 'replans': args.replans,
+        'tick_priority': args.tick_priority,
         'machine': {'python': platform.python_version(), 'cpus': os.cpu_count(),
                     'load_average': os.getloadavg(), 'platform': platform.platform()},
         'steady': steady, 'replan': replan, 'baseline_bare_rclpy_timer': baseline,
@@ -274,7 +278,9 @@ def markdown(results):
         f'# planner_node at {results["rate_hz"]:g} Hz',
         '',
         f'{results["duration_s"]:g} s steady, then {results["replans"]} replans of '
-        f'{WAYPOINTS}-waypoint PoseArrays; one subscriber (this bench, another process). '
+        f'{WAYPOINTS}-waypoint PoseArrays (`replan: restart`); one subscriber (this bench, '
+        f'another process); the node\'s tick_priority {results["tick_priority"]} '
+        f'({"SCHED_FIFO" if results["tick_priority"] else "normal scheduling"}). '
         f'Machine: {results["machine"]["cpus"]} CPUs, load average '
         f'{results["machine"]["load_average"][0]:.2f} at the end, Python '
         f'{results["machine"]["python"]}. During the steady phase all CPUs were '
@@ -313,11 +319,13 @@ def markdown(results):
                                        for k, v in results['met'].items()) + '.',
         '',
         'Reading the numbers: stamps are exact (grid times, whatever the jitter); the period '
-        'error of the publish times is the rclpy executor waking the timer late. The baseline '
-        'row is the same executor with nothing but a timer and one publish per tick, measured '
-        'in the same run: the node cannot be more regular than that. Replan latency above the '
-        'floor is the planning itself (validate_request, build_trajectory and the first '
-        'sample: about 1.3 ms for 100 waypoints) plus one executor wake.',
+        'error of the publish times is the node\'s tick thread waking late (the OS, or the '
+        'GIL held by the executor thread). The baseline row is a bare rclpy timer publishing '
+        'one PoseStamped per tick, measured in the same run: the regularity an executor-timer '
+        'node gets. Replan latency above the floor is the planning itself (parse, check, plan, '
+        'sample the first ticks: about 1.1 ms for 100 waypoints alone, 1.3 to 2 ms beside the '
+        'bench on 2 CPUs) plus the wait for the next tick (0 to 1 period: ticks stay on the '
+        'grid, and the tick at the plan\'s start has usually gone out while it was planned).',
         '',
     ]
     return '\n'.join(lines)
@@ -332,6 +340,8 @@ def main():
     parser.add_argument('--domain', type=int, default=63, help='ROS_DOMAIN_ID if unset')
     parser.add_argument('--baseline', type=float, default=30.0,
                         help='bare rclpy timer phase, s')
+    parser.add_argument('--tick-priority', type=int, default=TICK_PRIORITY,
+                        help='tick_priority of the node (SCHED_FIFO; 0: normal scheduling)')
     parser.add_argument('--helper', choices=('echo', 'ticker'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.helper:

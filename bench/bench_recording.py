@@ -35,6 +35,7 @@ def main():
         for mode in ('off', 'on'):
             options = argparse.Namespace(duration=args.duration, replans=10, rate=args.rate,
                                          domain=64, baseline=0.0,
+                                         tick_priority=bench_node.TICK_PRIORITY,
                                          record_dir=scratch if mode == 'on' else None)
             runs[mode] = _figures(bench_node.run(options))
         size = sum(p.stat().st_size for p in Path(scratch).rglob('*.mcap'))

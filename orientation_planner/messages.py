@@ -266,6 +266,36 @@ def path_message(frame_id, stamp_ns, poses):
     return msg
 
 
+def path_cdr(frame_id, stamp_ns, stamps_ns, positions, orientations):
+    """
+    Pack a nav_msgs/Path stamped ``stamp_ns``, all poses in ``frame_id``, as CDR bytes.
+
+    stamps_ns (n,) int, positions (n, 3), orientations (n, 4) wxyz. Packed directly: rclpy
+    would hold the GIL ~0.6 ms to convert a 100-pose Path (and again to record it), long
+    enough to delay the tick thread.
+    """
+    frame = frame_id.encode('utf-8') + b'\x00'
+    out = bytearray(CDR_LE)
+
+    def align(size):                    # CDR aligns from the start of the payload
+        out.extend(bytes(-(len(out) - len(CDR_LE)) % size))
+
+    def header(ns):
+        align(4)
+        out.extend(struct.pack('<iII', *divmod(int(ns), NS), len(frame)))
+        out.extend(frame)
+
+    header(stamp_ns)
+    align(4)
+    out.extend(struct.pack('<I', len(stamps_ns)))
+    for stamp, xyz, xyzw in zip(np.asarray(stamps_ns).tolist(), np.asarray(positions).tolist(),
+                                np.asarray(orientations)[:, _XYZW].tolist()):
+        header(stamp)
+        align(8)
+        out.extend(struct.pack('<7d', *xyz, *xyzw))
+    return bytes(out)
+
+
 def pose_array_message(frame_id, positions, orientations, stamp_ns=0):
     """Positions (n, 3), orientations (n, 4) wxyz -> geometry_msgs/PoseArray."""
     msg = PoseArray(poses=[_set_pose(Pose(), p, q) for p, q in zip(

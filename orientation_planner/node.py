@@ -1,30 +1,41 @@
 """
 The planner node ``orientation_planner``: timed waypoints in, pose, twist and accel out.
 
-Stamps. The node keeps a tick grid on its clock, stamp_j = epoch + j * period, with the epoch
-read off its timer. Each timer call publishes the tick that fell due (and up to
-CATCH_UP_TICKS - 1 earlier ones it was too late for; older ones are skipped and counted as
-missed), stamped with the grid time and sampled from the trajectory at exactly that time, so
-stamps are 1/rate_hz apart whatever the callback's jitter. With use_sim_time it all runs on
-/clock.
+Two threads. The tick thread publishes pose, twist and accel: it sleeps to each tick's
+deadline on the system clock (``tick_priority``: under SCHED_FIFO) and does little else, so
+its rate does not depend on what the executor is doing. The executor thread runs the
+subscriptions (planning), the parameter callbacks and the 1 Hz diagnostics. With use_sim_time
+there is no tick thread: an executor timer on /clock publishes the ticks, between the other
+callbacks. ``main`` lowers the interpreter's switch interval so that the tick thread gets the
+GIL within 0.1 ms of its deadline.
 
-Replanning. An input is parsed, checked and planned in its subscription callback, which overlaps
-planning with the wait for the next tick. The plan starts at instant S (the next tick, or a
-later header stamp) from the commanded state at S (``replan: continuous``) or at its first
-waypoint (``restart``); the first tick at or after S switches to it (published at the end of
-the callback if planning took past it). A newer input replaces a plan that has not started
-yet, and the subscriptions keep only the newest unread message, so a flood of inputs is
-coalesced at the reader and the timer runs between any two plans.
+Stamps. The node keeps a tick grid on its clock, stamp_j = epoch + j * period. Each tick call
+publishes the tick that fell due (and up to CATCH_UP_TICKS - 1 earlier ones it was too late
+for; older ones are skipped and counted as missed), stamped with the grid time and sampled
+from the trajectory at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. A
+clock more than JUMP_NS off the grid restarts it (a jump back moves the plans with it).
+
+Replanning. An input is parsed, checked and planned in its subscription callback while the
+ticks go on. The plan starts at instant S from the commanded state at S (``replan:
+continuous``) or at its first waypoint (``restart``): S is the next tick, or a later header
+stamp; a continuing plan with the tick thread starts a planning lead later (about 1.5 times
+the last planning), where the served plan will be when planning is done, so that it takes over
+exactly at S and velocity and omega carry on. It becomes the pending plan under ``_lock`` (if
+the served plan or the grid changed meanwhile it is planned again), and the first tick at or
+after S switches to it; a plan with nothing to continue that missed S starts at the next tick
+instead. A newer input replaces a pending plan, and the subscriptions keep only the newest
+unread message, so a flood of inputs is coalesced at the reader. After a plan is accepted the
+executor thread publishes its planned_path and markers and works out its figures.
 
 Work per tick. Samples come from rows computed ahead in blocks of ticks; pose, twist and accel
 are packed as CDR bytes, published raw and recorded as they are (no message objects, no
-serialisation). After publishing, a tick spends at most half a period on deferred work:
-sampling the next block and, a step at a time, the display job of a new plan (planned_path,
-markers, the plan's figures).
+serialisation). After publishing, the tick thread samples the next block when due and
+publishes diagnostics after a switch.
 
 Every input passes through ``_on_input`` and every output through ``_publish``: the recorder
-(``record``) hooks in there. All callbacks are in the node's default, mutually exclusive
-callback group: any executor runs them one at a time, so the node needs no locks.
+(``record``) hooks in there; it takes messages from both threads. Shared between the threads:
+the served and pending plans and the grid, handed over under ``_lock``; a plan's sample block,
+replaced whole; counters, each written by one thread.
 """
 
 from dataclasses import dataclass
@@ -34,6 +45,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 import traceback
 
@@ -76,15 +88,17 @@ CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due 
 FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan latency)
 BLOCK = 256                 # ticks sampled at a time afterwards
 REFILL = 32                 # sample the next block when fewer rows than this are left
-HOUSEKEEPING_SHARE = 0.5    # of a period, for deferred work after a tick's publish
 DISPLAY_SAMPLES = 1000      # plan samples for planned_path, markers and max |omega|
-DISPLAY_CHUNKS = 4          # display sampling steps
 PATH_POSES = 100            # poses in planned_path
-PATH_CHUNK = 25             # poses built per display step
 FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
 AXIS_MIN = 0.05             # ... but at least this, m
 STOP_POLL = 0.1             # s: main() looks for a stop signal at least this often
+PLAN_ATTEMPTS = 3           # plannings of one input when the state it started from went stale
+LEAD_FACTOR = 1.5           # planning lead: this times the last planning's duration...
+LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is longer
+INITIAL_LEAD = 0.002        # s, before the first planning
+SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -139,6 +153,10 @@ PARAMETERS = (
      'are rejected', _range(0.001, 1e7)),
     ('max_start_delay', 60.0, 'inputs stamped to start further than this in the future, s, '
      'are rejected', _range(0.0, 1e7)),
+    ('tick_priority', 0, 'SCHED_FIFO priority (1-99) of the thread that publishes the ticks, '
+     'as ros2_control\'s thread_priority; needs CAP_SYS_NICE or an rtprio limit (refused: a '
+     'warning and normal scheduling); 0: normal scheduling. Not used with use_sim_time',
+     {'integer_range': [IntegerRange(from_value=0, to_value=99)], **_READ_ONLY}),
     ('record', True, 'record inputs and outputs to a rosbag2 MCAP bag under record_dir',
      _READ_ONLY),
     ('record_dir', '~/.ros/orientation_planner', 'parent directory of the bags', _READ_ONLY),
@@ -162,6 +180,7 @@ class Config:
     max_start_delay: float
     record: bool
     record_dir: str
+    tick_priority: int
 
 
 def _choice(name, value, allowed):
@@ -205,7 +224,7 @@ def make_config(values):
     return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
-                  values['record'], values['record_dir'])
+                  values['record'], values['record_dir'], values['tick_priority'])
 
 
 @dataclass(frozen=True)
@@ -259,7 +278,9 @@ class _Plan:
         self.max_omega = None               # figures, filled in by the display job
         self.continuity = {}
         self.done = False                   # its end sample went out (hold_after_end false)
-        self._grid, self._first, self._rows = None, 0, []
+        # (grid, first tick, rows): one tuple, replaced whole, since the input thread reads it
+        # (state) while the tick thread samples the next block.
+        self._block = (None, 0, [])
         self._end_row = None
 
     @property
@@ -274,20 +295,21 @@ class _Plan:
         """Sample row of tick j (see messages.sample_rows), sampling a block from j if needed."""
         row = self._cached(grid, j)
         if row is None:
-            self._sample(grid, j, FIRST_BLOCK)
-            row = self._rows[0]
+            row = self._sample(grid, j, FIRST_BLOCK)[0]
         return row
 
     def _cached(self, grid, j):
         if grid.stamp(j) > self.end_ns:
             return self.end_row
-        k = j - self._first
-        return self._rows[k] if grid is self._grid and 0 <= k < len(self._rows) else None
+        sampled, first, rows = self._block
+        k = j - first
+        return rows[k] if grid is sampled and 0 <= k < len(rows) else None
 
     def refill(self, grid, j):
         """Sample a block from tick j when fewer than REFILL rows are left; tell if it did."""
-        end = self._first + len(self._rows)
-        if grid is self._grid and (end - j >= REFILL or grid.stamp(end) > self.end_ns):
+        sampled, first, rows = self._block
+        end = first + len(rows)
+        if grid is sampled and (end - j >= REFILL or grid.stamp(end) > self.end_ns):
             return False
         self._sample(grid, j, BLOCK)
         return True
@@ -304,13 +326,15 @@ class _Plan:
         """Move the plan by ``ns`` on the node clock (after the clock jumped back)."""
         self.start_ns += ns
         self.end_ns += ns
-        self._grid, self._rows = None, []
+        self._block = (None, 0, [])
 
     def _sample(self, grid, j, count):
+        """Sample ``count`` ticks from tick j (fewer near the end); return the rows."""
         count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
         times = (grid.stamps(j, count) - self.start_ns) / NS
-        self._grid, self._first = grid, j
-        self._rows = messages.sample_rows(self.trajectory.sample(times))
+        rows = messages.sample_rows(self.trajectory.sample(times))
+        self._block = (grid, j, rows)
+        return rows
 
 
 def _continuity(before, after):
@@ -390,6 +414,7 @@ class PlannerNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(
                 name=name, description=description, **extra))
         self._config = make_config(self._values())
+        self._sim_time = self.get_parameter('use_sim_time').value
         frame = self._config.frame_id
         self._state_cdr = messages.StateCdr(frame)
         # The periodic outputs go without rclpy's default QoS-event handlers: every handler is a
@@ -399,6 +424,7 @@ class PlannerNode(Node):
         self._twist_pub = self.create_publisher(TwistStamped, 'twist', 10, event_callbacks=quiet)
         self._accel_pub = self.create_publisher(AccelStamped, 'accel', 10, event_callbacks=quiet)
         self._state_pubs = (self._pose_pub, self._twist_pub, self._accel_pub)
+        self._state_topics = tuple(publisher.topic_name for publisher in self._state_pubs)
         self._path_pub = self.create_publisher(Path, 'planned_path', LATCHED)
         self._markers_pub = self.create_publisher(MarkerArray, 'markers', LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
@@ -424,17 +450,28 @@ class PlannerNode(Node):
         self._rejection = None              # (reason, stamp) of the last rejected input
         self._switches = 0                  # plans that took over, numbered in the log
         self._error = False                 # the last input was rejected
-        self._diagnostics_due = False       # publish diagnostics after the next tick
-        self._display = None                # display job (generator) in progress
-        self._displayed = None              # the plan whose display job last started
-        self._timer = self.create_timer(1.0 / self._config.rate_hz, self._on_tick)
+        self._diagnostics_due = False       # a plan took over: the tick thread publishes them
+        self._lock = threading.Lock()       # plan hand-over between input and tick threads
+        self._grid_stale = False            # rate_hz changed: the tick thread restarts the grid
+        self._stopping = False              # destroy_node: the tick thread ends
+        self._lead = INITIAL_LEAD           # s, see _served
+        self._timer = (self.create_timer(1.0 / self._config.rate_hz, self._on_tick)
+                       if self._sim_time else None)
         self._start_grid()
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        if self._plan is not None:
+            self._display(self._plan)
+        self._ticker = None
+        if not self._sim_time:
+            self._ticker = threading.Thread(target=self._run_ticks, daemon=True,
+                                            name='orientation_planner-ticks')
+            self._ticker.start()
         self.get_logger().info(
             f'serving {self.get_namespace().rstrip("/")}/pose at {self._config.rate_hz:g} Hz in '
-            f'frame {frame!r}, replan {self._config.replan}')
+            f'frame {frame!r}, replan {self._config.replan}, ticks from '
+            f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
 
     # --- parameters ----------------------------------------------------------------------------
 
@@ -445,6 +482,9 @@ class PlannerNode(Node):
         return values
 
     def _check_parameters(self, parameters):
+        if any(p.name == 'use_sim_time' for p in parameters):
+            return SetParametersResult(successful=False, reason='use_sim_time: fixed at start-up '
+                                       '(it chooses where the ticks come from)')
         try:
             make_config(self._values(parameters))
         except PlanningError as error:
@@ -454,17 +494,59 @@ class PlannerNode(Node):
     def _apply_parameters(self, parameters):
         self._config = make_config(self._values())
         if any(p.name == 'rate_hz' for p in parameters):
-            self._start_grid()
+            if self._ticker is None:
+                self._start_grid()
+            else:
+                self._grid_stale = True
             self.get_logger().info(f'rate_hz now {self._config.rate_hz:g}')
 
-    def _start_grid(self):
-        """(Re)start the timer at rate_hz and align the tick grid to it: tick 0 is now."""
+    def _start_grid(self, keep_place=False):
+        """
+        (Re)start the tick grid at rate_hz: tick 0 is now (the timer's last call with one).
+
+        ``keep_place`` (the clock jumped back): the plans move with the clock, so the next tick
+        samples them where the next tick of the old grid would have.
+        """
         period = round(NS / self._config.rate_hz)
-        self._timer.timer_period_ns = period
-        self._timer.reset()
         now = self._now_ns()
-        self._grid = _Grid(now + self._timer.time_until_next_call() - period, period)
-        self._tick = 0                      # the last tick published (or skipped)
+        with self._lock:
+            if self._timer is None:
+                grid = _Grid(now, period)
+            else:
+                self._timer.timer_period_ns = period
+                self._timer.reset()
+                grid = _Grid(now + self._timer.time_until_next_call() - period, period)
+            if keep_place:
+                shift = grid.stamp(1) - self._grid.stamp(self._tick + 1)
+                for plan in (self._plan, self._pending):
+                    if plan is not None:
+                        plan.shift(shift)
+            self._grid = grid
+            self._tick = 0                  # the last tick published (or skipped)
+
+    def _run_ticks(self):
+        """Tick thread (no use_sim_time): sleep to each tick's deadline, then publish it."""
+        priority = self._config.tick_priority
+        if priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError as error:
+                self.get_logger().warning(f'tick_priority {priority}: SCHED_FIFO refused '
+                                          f'({error}); the ticks run at normal priority')
+        while not self._stopping:
+            if self._grid_stale:
+                self._grid_stale = False
+                self._start_grid()
+            grid = self._grid
+            wait = grid.stamp(self._tick + 1) - self._now_ns()
+            if wait > 0:        # at most a period at a time: a clock stepped back is seen
+                time.sleep(min(wait, grid.period_ns) / NS)
+            try:
+                self._on_tick()
+            except Exception:   # noqa: B902 - the output must go on
+                if not self.context.ok():
+                    return
+                self.get_logger().error(traceback.format_exc(), throttle_duration_sec=10.0)
 
     # --- inputs --------------------------------------------------------------------------------
 
@@ -474,7 +556,7 @@ class PlannerNode(Node):
         if self._recorder is not None:
             self._recorder.write(self._inputs[topic][0].topic_name, data, now)
         try:
-            plan, note = self._plan_input(topic, data, now)
+            plan, note = self._accept(topic, data, now)
         except PlanningError as error:
             self._reject(topic, str(error), now)
             return
@@ -482,30 +564,84 @@ class PlannerNode(Node):
             self.get_logger().error(traceback.format_exc())
             self._reject(topic, f'internal error: {error!r}', now)
             return
-        self._pending = plan
         self._counts['inputs_accepted'] += 1
         self._error = False
-        self._diagnostics_due = True
-        if self._grid.index(self._now_ns()) > self._tick:    # planning overran a tick
-            self._on_tick()
+        if self._ticker is None and self._grid.index(self._now_ns()) > self._tick:
+            self._on_tick()                 # planning overran a tick of the timer
         self.get_logger().info(
             f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} s '
             f'from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
             f'{self._config.replan}{note}')
+        self._display(plan)
+        self._publish_diagnostics()
 
-    def _plan_input(self, topic, data, now):
-        """Parse, check and plan one input -> (_Plan, log note); PlanningError if bad."""
+    def _served(self):
+        """
+        Return (served plan, grid, first tick a new plan may start at, switches so far).
+
+        With the tick thread, a plan that continues the served one starts where that plan will
+        be when planning is done (the planning lead, from the durations of recent plannings):
+        it takes over at its start, so velocity and omega carry on without a step.
+        """
+        with self._lock:
+            served, grid, switches = self._plan, self._grid, self._switches
+            next_tick = grid.stamp(self._tick + 1)
+        if (served is not None and self._ticker is not None and
+                self._config.replan == 'continuous'):
+            lead = grid.stamp(grid.first_at(self._now_ns() + round(self._lead * NS)))
+            next_tick = max(next_tick, lead)
+        return served, grid, next_tick, switches
+
+    def _accept(self, topic, data, now):
+        """
+        Plan one input and make it the pending plan -> (_Plan, log note); PlanningError if bad.
+
+        Planning runs beside the tick thread. If a pending plan took over or the grid restarted
+        meanwhile (the state planned from is stale), or a continuing plan's start went out
+        before planning was done, it plans again from the new state. A plan with nothing to
+        continue (none served, or ``replan: restart``) that missed its start starts at the
+        first tick still to go out.
+        """
+        for attempt in range(1, PLAN_ATTEMPTS + 1):
+            basis = served, grid, _, switches = self._served()
+            began = time.perf_counter()
+            plan, note = self._plan_input(topic, data, now, basis)
+            self._lead = max(LEAD_FACTOR * (time.perf_counter() - began),
+                             LEAD_DECAY * self._lead)
+            with self._lock:
+                if (self._plan, self._grid, self._switches) != (served, grid, switches):
+                    continue
+                first_free = grid.stamp(self._tick + 1)
+                if plan.start_ns < first_free:
+                    if served is None or self._config.replan == 'restart':
+                        plan.shift(first_free - plan.start_ns)
+                        plan.next_tick_ns = first_free
+                        plan.previous = (None if served is None
+                                         else served.state(grid, first_free))
+                    elif attempt < PLAN_ATTEMPTS:
+                        continue            # again, with the longer lead
+                self._pending = plan
+                return plan, note
+        raise PlanningError(f'the served plan changed {PLAN_ATTEMPTS} times while this input '
+                            'was planned; send it again')
+
+    def _plan_input(self, topic, data, now, basis=None):
+        """
+        Parse, check and plan one input (CDR bytes) from ``basis`` (see _served) -> (_Plan, note).
+
+        The plan is not offered to the tick thread (see _accept). PlanningError if bad.
+        """
+        served, grid, next_tick, switches = self._served() if basis is None else basis
         waypoints = self._inputs[topic][1](data)
-        served, next_tick = self._plan, self._grid.stamp(self._tick + 1)
         trajectory, start, note = plan_input(
             self._config, waypoints, now, next_tick,
-            None if served is None else (lambda stamp: served.state(self._grid, stamp)))
+            None if served is None else (lambda stamp: served.state(grid, stamp)))
         # The commanded state at the switch, in either replan mode: continuity is reported.
-        previous = None if served is None else served.state(self._grid, start)
+        previous = None if served is None else served.state(grid, start)
         plan = _Plan(trajectory, start, topic, len(waypoints), previous)
-        plan.row(self._grid, self._grid.first_at(start))    # sample its first ticks now
+        plan.row(grid, grid.first_at(start))    # sample its first ticks now
         plan.received_ns, plan.next_tick_ns = now, next_tick
-        plan.continues = self._switches if served is not None else None
+        plan.continues = switches if served is not None else None
         return plan, note
 
     def _reject(self, topic, reason, now):
@@ -513,7 +649,7 @@ class PlannerNode(Node):
         self._rejection = (f'rejected input on {topic}: {reason}', now)
         self._error = True
         self.get_logger().error(f'{self._rejection[0]}; the running trajectory goes on')
-        self._diagnostics_due = True
+        self._publish_diagnostics()
 
     # --- output --------------------------------------------------------------------------------
 
@@ -528,28 +664,26 @@ class PlannerNode(Node):
                 'grid' + ('; the plans move back with the clock' if jump < 0 else ''))
             if due > self._tick:        # forward: the ticks in between were not published
                 self._counts['ticks_missed'] += due - self._tick - 1
-            last = self._tick
-            self._start_grid()
-            if due < last:              # back: the plans move with the clock, the pose holds
-                shift = self._grid.stamp(1) - grid.stamp(last + 1)
-                for plan in (self._plan, self._pending):
-                    if plan is not None:
-                        plan.shift(shift)
+            self._start_grid(keep_place=due < self._tick)
             return
         first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)
         self._counts['ticks_missed'] += max(0, first - self._tick - 1)
         for j in range(first, due + 1):
             self._publish_tick(grid, j)
         self._tick = max(self._tick, due)
-        self._housekeeping(time.perf_counter() + HOUSEKEEPING_SHARE * grid.period_ns / NS)
+        self._housekeeping()
 
     def _publish_tick(self, grid, j):
         stamp = grid.stamp(j)
-        if self._pending is not None and stamp >= self._pending.start_ns:
-            self._plan, self._pending = self._pending, None
-            self._counts['replans'] += self._plan.previous is not None
-            if self._recorder is not None:
-                self._record_switch(self._plan, stamp)
+        with self._lock:                    # a new plan can take over from tick j + 1 on
+            self._tick = j
+            pending = self._pending
+            if pending is not None and stamp >= pending.start_ns:
+                self._plan, self._pending = pending, None
+                self._counts['replans'] += pending.previous is not None
+                self._diagnostics_due = True
+                if self._recorder is not None:
+                    self._record_switch(pending, stamp)
         plan = self._plan
         if plan is None:
             return
@@ -564,7 +698,11 @@ class PlannerNode(Node):
             plan.done = True
         packed = self._state_cdr.pack(stamp, plan.row(grid, j))
         for publisher, data in zip(self._state_pubs, packed):
-            self._publish(publisher, data, stamp)
+            publisher.publish(data)
+        if self._recorder is not None:      # one log time for the three
+            now = self._now_ns()
+            for topic, data in zip(self._state_topics, packed):
+                self._recorder.write(topic, data, now, stamp)
         self._counts['ticks_published'] += 1
 
     def _publish(self, publisher, msg, stamp_ns=None):
@@ -573,53 +711,34 @@ class PlannerNode(Node):
         if self._recorder is not None:
             self._recorder.write(publisher.topic_name, msg, self._now_ns(), stamp_ns)
 
-    def _housekeeping(self, deadline):
-        """Deferred work after a tick, until ``deadline`` (time.perf_counter) or none is left."""
+    def _housekeeping(self):
+        """After a tick: sample the next block of the served plan, publish diagnostics if due."""
         plan = self._plan
         if plan is not None and plan.refill(self._grid, self._tick + 1):
             return
         if self._diagnostics_due:
             self._publish_diagnostics()
-            if time.perf_counter() > deadline:
-                return
-        if self._display is None and plan is not self._displayed and plan is not None:
-            self._display, self._displayed = self._display_steps(plan), plan
-        while self._display is not None:
-            if next(self._display, StopIteration) is StopIteration:
-                self._display = None
-            elif time.perf_counter() > deadline:
-                return
 
-    def _display_steps(self, plan):
-        """Publish planned_path and markers of ``plan`` and work out its figures, in steps."""
+    def _display(self, plan):
+        """Publish planned_path and markers of ``plan`` and work out its figures."""
         trajectory, frame = plan.trajectory, self._config.frame_id
         times = np.linspace(0.0, trajectory.duration, DISPLAY_SAMPLES)
-        parts = []
-        for chunk in np.array_split(times, DISPLAY_CHUNKS):
-            parts.append(trajectory.sample(chunk))
-            yield
-        p, q, omega = (np.concatenate([getattr(s, name) for s in parts])
-                       for name in ('p', 'q', 'omega'))
-        plan.max_omega = float(np.linalg.norm(omega, axis=1).max())
+        sample = trajectory.sample(times)
+        p, q = sample.p, sample.q
+        plan.max_omega = float(np.linalg.norm(sample.omega, axis=1).max())
         if plan.previous is not None:
-            plan.continuity = _continuity(plan.previous, parts[0].state(0))
+            plan.continuity = _continuity(plan.previous, sample.state(0))
         stamps = plan.start_ns + np.round(times * NS).astype(np.int64)
         pick = np.linspace(0, DISPLAY_SAMPLES - 1, PATH_POSES).round().astype(int)
-        poses = []
-        for low in range(0, PATH_POSES, PATH_CHUNK):
-            rows = pick[low:low + PATH_CHUNK]
-            poses += messages.stamped_poses(frame, stamps[rows], p[rows], q[rows])
-            yield
         now = self._now_ns()
-        self._publish(self._path_pub, messages.path_message(frame, now, poses))
-        yield
+        self._publish(self._path_pub, messages.path_cdr(frame, now, stamps[pick], p[pick],
+                                                        q[pick]), now)
         frames = np.linspace(0, DISPLAY_SAMPLES - 1, FRAMES).round().astype(int)
         knots = (None if trajectory.knot_times is None
                  else trajectory.sample(trajectory.knot_times).p)
         axis = max(AXIS_MIN, AXIS_SHARE * float(np.ptp(p, axis=0).max()))
         self._publish(self._markers_pub, messages.frame_markers(
             frame, now, p[frames], q[frames], axis, knots))
-        self._diagnostics_due = True
 
     def _publish_diagnostics(self):
         self._diagnostics_due = False
@@ -683,13 +802,17 @@ class PlannerNode(Node):
             'continues': '' if plan.continues is None else str(plan.continues)})
 
     def destroy_node(self):
-        """Close the bag (if recording), then destroy the node."""
+        """Stop the tick thread (its tick in progress completes), close the bag, destroy."""
+        self._stopping = True
+        if self._ticker is not None and self._ticker is not threading.current_thread():
+            self._ticker.join()
         if self._recorder is not None:
             self._recorder.close()
         super().destroy_node()
 
     def _now_ns(self):
-        return self.get_clock().now().nanoseconds
+        """Return the node clock's time, ns (the system clock read directly without sim time)."""
+        return self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
 
 
 def send_waypoint_file(path, topic='waypoints', timeout=10.0):
@@ -746,6 +869,9 @@ def main(args=None):
     once, and a tick then lost its last messages.
     """
     ensure_ament_prefix()   # the recorder reads message definitions from the ament index
+    # A thread waiting for the GIL gets it after at most this long (default 5 ms): the tick
+    # thread, woken at its deadline while the executor thread plans, must not wait that long.
+    sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
     for signum in (signal.SIGINT, signal.SIGTERM):

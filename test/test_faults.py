@@ -370,19 +370,44 @@ def _plan_start(planner):
     return planner._plan.start_ns
 
 
-def test_a_stall_of_the_executor_is_counted_as_missed_ticks(ros):
-    # A callback in the same executor blocks for 1.5 s. Outcome: the node resumes at once; the
-    # ticks it could not publish must show in ticks_missed (the grid restarts after > 1 s).
+def test_a_stall_of_the_executor_does_not_stop_the_output(ros):
+    # A callback in the node's executor blocks for 1.5 s (the inputs wait). Outcome: the tick
+    # thread publishes on, on the grid; the test's subscriber, in the same executor, catches up.
     planner = ros.planner('/stall', rate_hz=100.0, initial_pose=HOLD)
     probe = ros.probe('/stall')
     poses = probe.listen(PoseStamped, 'pose')
     assert wait_until(lambda: len(poses) >= 10)
-    timer = None
+    timer, during = None, []
 
     def block():
         timer.cancel()
+        before = planner._counts['ticks_published']
         time.sleep(1.5)
+        during.append(planner._counts['ticks_published'] - before)
     timer = probe.node.create_timer(0.01, block)
+    assert wait_until(lambda: during, timeout=5.0)
+    assert during[0] >= 0.9 * 150, f'{during[0]} ticks published during a 1.5 s stall at 100 Hz'
+    assert planner._counts['ticks_missed'] <= 2
+    assert wait_until(lambda: poses[-1][0] > time.monotonic_ns() - NS // 10)   # caught up
+    stamps = np.array(header_stamps(poses))
+    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % (NS // 100) == 0)
+
+
+def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
+    # One tick takes 1.5 s (the process stopped, the machine swapping). Outcome: the node
+    # resumes at once, on a new grid; the ticks it could not publish are in ticks_missed.
+    planner = ros.planner('/stall_ticks', rate_hz=100.0, initial_pose=HOLD)
+    probe = ros.probe('/stall_ticks')
+    poses = probe.listen(PoseStamped, 'pose')
+    assert wait_until(lambda: len(poses) >= 10)
+    pack, stalls = planner._state_cdr.pack, []
+
+    def slow_pack(stamp_ns, row):
+        if not stalls:
+            stalls.append(stamp_ns)
+            time.sleep(1.5)
+        return pack(stamp_ns, row)
+    planner._state_cdr.pack = slow_pack
     time.sleep(2.0)
     assert poses[-1][0] > time.monotonic_ns() - NS // 10          # publishing again
     stamps = np.array(header_stamps(poses))

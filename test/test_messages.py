@@ -15,6 +15,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker
 
 RNG = np.random.default_rng(7)
+NS = messages.NS
 
 
 def _random_poses(n):
@@ -119,6 +120,18 @@ def test_sample_rows_give_the_start_state():
     for name, expected in (('position', sample.p), ('velocity', sample.v),
                            ('orientation', sample.q), ('omega', sample.omega)):
         np.testing.assert_array_equal(getattr(state, name), expected[1])
+
+
+@pytest.mark.parametrize('frame_id', ['', 'w', 'map', 'world', 'odom/base_link_long'])
+@pytest.mark.parametrize('n', [0, 1, 3])
+def test_path_cdr_deserialises_to_the_message_rclpy_would_send(frame_id, n):
+    positions, quats = _random_poses(n)
+    stamps = 1_700_000_000 * NS + np.arange(n) * 250_000_003
+    data = messages.path_cdr(frame_id, 42 * NS + 7, stamps, positions, quats)
+    expected = messages.path_message(frame_id, 42 * NS + 7, messages.stamped_poses(
+        frame_id, stamps, positions, quats))
+    assert deserialize_message(data, Path) == expected
+    assert len(data) == len(serialize_message(expected))
 
 
 def test_path_message_round_trip():

@@ -7,6 +7,7 @@ from pathlib import Path as FilePath
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -273,14 +274,20 @@ def test_continuous_replanning_has_no_jump(ros):
 def test_restart_replanning_starts_at_the_first_waypoint(ros):
     values, switch, (poses, twists, _, _) = _switch_run(ros, '/restart', replan='restart')
     stamps, p, q = _poses(poses)
-    after = stamps >= switch                                   # plan B, from its first waypoint
-    sample = _trajectory(OTHER_POSITIONS, OTHER_ORIENTATIONS, 0.4).sample(
-        (stamps[after] - switch) / NS)
+    # Plan B's clock starts at the switch instant, from its first waypoint. Its first tick is
+    # the first one at or after the instant not yet published: planning runs beside the tick
+    # thread, so the tick at the instant itself may have gone out with plan A.
+    after = stamps > switch
+    plan_a = _trajectory(segment=0.4).sample([(switch - stamps[0]) / NS])
+    plan_b = _trajectory(OTHER_POSITIONS, OTHER_ORIENTATIONS, 0.4)
+    sample = plan_b.sample((stamps[after] - switch) / NS)
     np.testing.assert_allclose(p[after], sample.p, atol=1e-12)
     np.testing.assert_allclose(q[after], sample.q, atol=1e-12)
-    i = int(np.argmax(after))
+    at_switch = p[stamps == switch]
+    assert len(at_switch) == 1 and (np.allclose(at_switch[0], plan_a.p[0], atol=1e-12) or
+                                    np.allclose(at_switch[0], OTHER_POSITIONS[0], atol=1e-12))
     assert float(values['continuity_position']) == pytest.approx(
-        np.linalg.norm(OTHER_POSITIONS[0] - p[i - 1]), rel=0.1)
+        np.linalg.norm(OTHER_POSITIONS[0] - plan_a.p[0]), rel=1e-6)
     assert values['replan'] == 'restart'
 
 
@@ -301,7 +308,8 @@ def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
                ('timing_law', 'linear'), ('position_path', 'teleport'),
                ('position_path', 'arc'), ('arc__via', [0.0, float('nan'), 0.0]),
                ('waypoint_times', [0.0, 0.5, 0.4]), ('helix__center', [1.0, 2.0]),
-               ('limits__max_angular_velocity', -1.0), ('max_waypoints', 1), ('frame_id', 'map')]
+               ('limits__max_angular_velocity', -1.0), ('max_waypoints', 1), ('frame_id', 'map'),
+               ('use_sim_time', True), ('tick_priority', 5)]
     for name, value in refused:
         result, = probe.set_parameters(planner, **{name: value})
         assert not result.successful and result.reason, name
@@ -316,11 +324,43 @@ def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
     assert all(result.successful for result in probe.set_parameters(
         planner, orientation_method='point_to_point', limits__max_angular_velocity=0.5))
     probe.publish('waypoints', _pose_array())                  # the next plan uses them
-    values = _diagnostics(diagnostics, planner, inputs_accepted='2', max_omega=lambda _: True)
+    values = _diagnostics(diagnostics, planner, inputs_accepted='2', replans='2',
+                          max_omega=lambda _: True)
     assert float(values['time_scale']) > 1.0 and float(values['max_omega']) <= 0.5
     scaled = _trajectory(segment=0.5, orientation_method='point_to_point')
     assert float(values['plan_duration']) == pytest.approx(
         scaled.duration * float(values['time_scale']))
+
+
+def _fifo_allowed():
+    """Whether this process may put a thread under SCHED_FIFO (root, CAP_SYS_NICE, rtprio)."""
+    allowed = []
+
+    def probe():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            allowed.append(True)
+        except OSError:
+            pass
+    thread = threading.Thread(target=probe)
+    thread.start()
+    thread.join()
+    return bool(allowed)
+
+
+def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
+    planner = ros.planner('/fifo', tick_priority=7, initial_pose=[0.0] * 6 + [1.0])
+    assert wait_until(lambda: planner._counts['ticks_published'] >= 5)
+    thread = planner._ticker.native_id
+    if _fifo_allowed():
+        assert os.sched_getscheduler(thread) == os.SCHED_FIFO
+        assert os.sched_getparam(thread).sched_priority == 7
+    else:       # refused: a warning, normal scheduling, and the ticks go on
+        assert os.sched_getscheduler(thread) == os.SCHED_OTHER
+    assert os.sched_getscheduler(threading.get_native_id()) == os.SCHED_OTHER
+    default = ros.planner('/not_fifo', initial_pose=[0.0] * 6 + [1.0])
+    assert wait_until(lambda: default._counts['ticks_published'] >= 5)
+    assert os.sched_getscheduler(default._ticker.native_id) == os.SCHED_OTHER
 
 
 def test_bad_parameters_at_start_up_are_errors(ros):
