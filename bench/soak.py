@@ -39,6 +39,7 @@ RESULTS = REPOSITORY / 'bench' / 'results'
 NS = 1_000_000_000
 HOLD = '[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]'
 TARGETS = {'rss_growth_mb': 5.0, 'missed_ticks': 0}
+TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread, as in bench_node
 SCAN_RATES = (500.0, 250.0, 100.0)
 
 
@@ -52,7 +53,7 @@ def _environment(domain):
 class Node:
     """planner_node as a process, recording into a bag directory of its own."""
 
-    def __init__(self, namespace, rate_hz, record_dir, env):
+    def __init__(self, namespace, rate_hz, record_dir, env, tick_priority):
         """Start the node; its output goes to ``record_dir/node.out``."""
         self.namespace = namespace
         self.record_dir = Path(record_dir)
@@ -61,7 +62,8 @@ class Node:
         command = [sys.executable, '-m', 'orientation_planner.node', '--ros-args',
                    '-r', f'__ns:={namespace}', '-p', f'rate_hz:={rate_hz}',
                    '-p', 'record:=true', '-p', f'record_dir:={self.record_dir / "bags"}',
-                   '-p', f'initial_pose:={HOLD}', '-p', 'segment_duration:=0.5']
+                   '-p', f'initial_pose:={HOLD}', '-p', 'segment_duration:=0.5',
+                   '-p', f'tick_priority:={tick_priority}']
         self.process = subprocess.Popen(command, stdout=self._out, stderr=subprocess.STDOUT,
                                         env=env, cwd=REPOSITORY)
 
@@ -231,8 +233,8 @@ def tick_figures(stamps, period):
 
 
 def continuity(rows, twists):
-    """Largest pose step / (1.5 |rate| dt), over consecutive logged ticks (1.0: one tick)."""
-    from orientation_planner import quaternion as quat
+    """Largest pose step over one tick of motion (logs.step_ratios), over the logged ticks."""
+    from orientation_planner.logs import step_ratios
     stamps = np.array(sorted(set(rows) & set(twists)), dtype=np.int64)
     if len(stamps) < 3:
         return {}
@@ -241,23 +243,16 @@ def continuity(rows, twists):
     v = np.array([[twists[s].linear.x, twists[s].linear.y, twists[s].linear.z] for s in stamps])
     w = np.array([[twists[s].angular.x, twists[s].angular.y, twists[s].angular.z]
                   for s in stamps])
-    dt = np.diff(stamps) / NS
-
-    def ratio(step, rate):
-        speed = np.linalg.norm(rate, axis=1)
-        return float(np.max(step / (1.5 * np.maximum(speed[1:], speed[:-1]) * dt + 1e-6)))
-    relative = quat.multiply(quat.conjugate(q[:-1]), q[1:])
-    turn = 2.0 * np.arctan2(np.linalg.norm(relative[:, 1:], axis=1), np.abs(relative[:, 0]))
-    return {'position': ratio(np.linalg.norm(np.diff(p, axis=0), axis=1), v),
-            'orientation': ratio(turn, w)}
+    return step_ratios((stamps - stamps[0]) / NS, p, q, v, w)
 
 
 # --- phases --------------------------------------------------------------------------------------
 
-def run_phase(name, rate_hz, duration, feed, env, work, decode_outputs=False, rss_every=1.0):
+def run_phase(name, rate_hz, duration, feed, env, work, tick_priority, decode_outputs=False,
+              rss_every=1.0):
     """Start a node, run ``feed(driver, deadline, samples)``, stop it, read its log."""
     namespace = f'/soak_{name}_{os.getpid()}'    # no cross-talk with a concurrent run
-    node = Node(namespace, rate_hz, work / name, env)
+    node = Node(namespace, rate_hz, work / name, env, tick_priority)
     driver = Driver(namespace)
     rss = []
     try:
@@ -428,6 +423,8 @@ def main(argv=None):
     parser.add_argument('--load-rate', type=float, default=200.0, help='replans/s under load')
     parser.add_argument('--scan-duration', type=float, default=60.0, help='0: no rate scan')
     parser.add_argument('--domain', type=int, default=77, help='ROS_DOMAIN_ID if unset')
+    parser.add_argument('--tick-priority', type=int, default=TICK_PRIORITY,
+                        help='tick_priority of the node (SCHED_FIFO; 0: normal scheduling)')
     parser.add_argument('--out', type=Path, default=RESULTS)
     parser.add_argument('--rejudge', type=Path, metavar='SOAK_JSON',
                         help='re-judge the figures of an earlier run; run nothing')
@@ -437,7 +434,8 @@ def main(argv=None):
     env = _environment(args.domain)
     warmup = min(args.warmup, args.duration / 4)
     report = {'date': time.strftime('%Y-%m-%d %H:%M:%S'), 'load_rate': args.load_rate,
-              'replan_period': args.replan_period, 'targets': TARGETS, 'phases': {}}
+              'replan_period': args.replan_period, 'tick_priority': args.tick_priority,
+              'targets': TARGETS, 'phases': {}}
     work = Path(tempfile.mkdtemp(prefix='orientation_planner_soak_'))
     try:
         if args.load_duration > 0:
@@ -445,18 +443,19 @@ def main(argv=None):
                   f'{args.load_rate:g} Hz', flush=True)
             report['phases']['load'] = run_phase('load', args.rate, args.load_duration,
                                                  _feed_load(args.load_rate), env, work,
-                                                 decode_outputs=True)
+                                                 args.tick_priority, decode_outputs=True)
         print(f'soak: {args.duration:g} s at {args.rate:g} Hz, a replan every '
               f'{args.replan_period:g} s', flush=True)
         soak = run_phase('soak', args.rate, args.duration, _feed_soak(args.replan_period),
-                         env, work)
+                         env, work, args.tick_priority)
         soak['memory'] = memory_figures(soak['rss_kb'], warmup)
         report['phases']['soak'] = soak
         if soak['missed_ticks'] and args.scan_duration > 0:
             for rate in (r for r in SCAN_RATES if r < args.rate):
                 print(f'scan: {args.scan_duration:g} s at {rate:g} Hz', flush=True)
                 scan = run_phase(f'scan_{rate:g}', rate, args.scan_duration,
-                                 _feed_soak(args.replan_period), env, work)
+                                 _feed_soak(args.replan_period), env, work,
+                                 args.tick_priority)
                 report['phases'][f'scan_{rate:g}'] = scan
                 if scan['missed_ticks'] == 0:
                     break

@@ -187,6 +187,35 @@ def logged_sample(log):
                             vector_arrays(ac.angular for ac in accels))
 
 
+def step_ratios(t, p, q, v, omega, a=None, alpha=None):
+    """
+    Largest step between consecutive samples over what one sample of motion explains.
+
+    t (n,) s; p, v, omega, a, alpha (n, 3); q (n, 4) wxyz. A ratio is the largest
+    |x_k+1 - x_k| / (1.5 max(|x'_k|, |x'_k+1|) (t_k+1 - t_k) + 1e-6) (the orientation step as the
+    angle turned): 1.0 is one sample of motion at the faster end's rate, with 50 % slack, so a
+    log whose replans do not jump stays at or below 1. Returns a dict: position, orientation,
+    and velocity and omega when a and alpha are given.
+    """
+    import numpy as np
+
+    from . import quaternion as quat
+    dt = np.diff(t)
+
+    def ratio(step, rate):
+        speed = np.linalg.norm(rate, axis=1)
+        return float(np.max(step / (1.5 * np.maximum(speed[1:], speed[:-1]) * dt + 1e-6)))
+
+    def steps(x):
+        return np.linalg.norm(np.diff(x, axis=0), axis=1)
+    relative = quat.multiply(quat.conjugate(q[:-1]), q[1:])
+    turn = 2.0 * np.arctan2(np.linalg.norm(relative[:, 1:], axis=1), np.abs(relative[:, 0]))
+    ratios = {'position': ratio(steps(p), v), 'orientation': ratio(turn, omega)}
+    if a is not None and alpha is not None:
+        ratios.update(velocity=ratio(steps(v), a), omega=ratio(steps(omega), alpha))
+    return ratios
+
+
 #: Input topics of the planner node (their messages are plan requests).
 INPUT_TOPICS = ('waypoints', 'waypoint_path')
 

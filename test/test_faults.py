@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from orientation_planner import messages, quaternion as quat
-from orientation_planner.logs import decode, read_log
+from orientation_planner.logs import decode, logged_sample, read_log, step_ratios
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
@@ -420,35 +420,12 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
 
 # --- load ----------------------------------------------------------------------------------------
 
-def _continuity(log, namespace, period):
-    """Largest pose, orientation, velocity and omega steps over what one tick of motion allows."""
-    rows = {}
-    for topic in ('pose', 'twist', 'accel'):
-        for message in log.on(f'{namespace}/{topic}'):
-            rows.setdefault(message.publish_time, {})[topic] = decode(message)
-    stamps = np.array(sorted(s for s, r in rows.items() if len(r) == 3), dtype=np.int64)
-    pose = [rows[s]['pose'].pose for s in stamps]
-    twist = [rows[s]['twist'].twist for s in stamps]
-    accel = [rows[s]['accel'].accel for s in stamps]
-
-    def vectors(items):
-        return np.array([[v.x, v.y, v.z] for v in items])
-    p = vectors(m.position for m in pose)
-    q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z]
-                  for m in pose])
-    v, omega = vectors(t.linear for t in twist), vectors(t.angular for t in twist)
-    a, alpha = vectors(t.linear for t in accel), vectors(t.angular for t in accel)
-    dt = np.diff(stamps) / NS
-
-    def ratio(step, rate):
-        speed = np.linalg.norm(rate, axis=1)
-        return float(np.max(step / (1.5 * np.maximum(speed[1:], speed[:-1]) * dt + 1e-6)))
-    relative = quat.multiply(quat.conjugate(q[:-1]), q[1:])
-    turn = 2 * np.arctan2(np.linalg.norm(relative[:, 1:], axis=1), np.abs(relative[:, 0]))
-    return {'position': ratio(np.linalg.norm(np.diff(p, axis=0), axis=1), v),
-            'orientation': ratio(turn, omega),
-            'velocity': ratio(np.linalg.norm(np.diff(v, axis=0), axis=1), a),
-            'omega': ratio(np.linalg.norm(np.diff(omega, axis=0), axis=1), alpha)}, stamps
+def _continuity(log):
+    """Largest pose, orientation, velocity and omega steps over one tick of motion; stamps."""
+    sample = logged_sample(log)
+    ratios = step_ratios(sample.t, sample.p, sample.q, sample.v, sample.omega, sample.a,
+                         sample.alpha)
+    return ratios, _stamps(log, '/load/pose')
 
 
 def test_replans_at_200_hz_while_serving_1_khz_with_recording(
@@ -481,7 +458,7 @@ def test_replans_at_200_hz_while_serving_1_khz_with_recording(
     accepted, rejected = int(values['inputs_accepted']), int(values['inputs_rejected'])
     missed = int(values['ticks_missed'])
     ticks = int(values['ticks_published'])
-    continuity, stamps = _continuity(log, '/load', NS // 1000)
+    continuity, stamps = _continuity(log)
     for key, value in (('sent', sent + 1), ('received', len(inputs)), ('accepted', accepted),
                        ('rejected', rejected), ('ticks', ticks), ('missed', missed),
                        *(('continuity_' + k, v) for k, v in continuity.items())):

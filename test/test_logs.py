@@ -9,6 +9,7 @@ import sys
 import numpy as np
 from orientation_planner import logs
 from orientation_planner.offline_log import PLAN_METADATA
+from orientation_planner.waypoints import build_trajectory, load_waypoint_file
 import pytest
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -141,3 +142,16 @@ def test_logged_sample_is_what_was_planned(helix_mcap):
     for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
         np.testing.assert_allclose(getattr(sample, name), getattr(expected, name), atol=1e-9,
                                    err_msg=name)
+
+
+def test_step_ratios_pass_a_smooth_plan_and_catch_a_jump():
+    trajectory = build_trajectory(load_waypoint_file(HELIX))
+    s = trajectory.sample(np.arange(0.0, trajectory.duration, 0.001))
+    smooth = logs.step_ratios(s.t, s.p, s.q, s.v, s.omega, s.a, s.alpha)
+    assert set(smooth) == {'position', 'orientation', 'velocity', 'omega'}
+    assert max(smooth.values()) <= 1.0
+    p = s.p.copy()
+    p[500:] += [0.01, 0.0, 0.0]           # a 1 cm jump at 0.5 s, where it moves ~2 mm a tick
+    jumped = logs.step_ratios(s.t, p, s.q, s.v, s.omega)
+    assert set(jumped) == {'position', 'orientation'} and jumped['position'] > 3.0
+    assert jumped['orientation'] == pytest.approx(smooth['orientation'])
