@@ -271,6 +271,17 @@ def _row(name, figures):
             f'{figures["max_ms"]:.3f} | {figures["n"]} |')
 
 
+def _machine_text(steady, cpus):
+    """Describe the machine's busy share in the steady phase (unless /proc/stat is wrong)."""
+    share = steady['machine_cpu_share']
+    own = (steady['planner_cpu_share'] + steady['bench_cpu_share']) / cpus
+    if share['busy'] < own:         # seen in sandboxes whose /proc/stat is synthetic
+        return (f'/proc/stat gave all CPUs {100 * share["busy"]:.0f} % busy in the steady phase, '
+                f'less than the planner and this bench used ({100 * own:.0f} %): not trusted.')
+    return (f'During the steady phase all CPUs were {100 * share["busy"]:.0f} % busy (this '
+            f'bench included), {100 * share["steal"]:.1f} % stolen by the hypervisor.')
+
+
 def markdown(results):
     """Format the results as a Markdown report."""
     steady, replan = results['steady'], results['replan']
@@ -283,9 +294,7 @@ def markdown(results):
         f'({"SCHED_FIFO" if results["tick_priority"] else "normal scheduling"}). '
         f'Machine: {results["machine"]["cpus"]} CPUs, load average '
         f'{results["machine"]["load_average"][0]:.2f} at the end, Python '
-        f'{results["machine"]["python"]}. During the steady phase all CPUs were '
-        f'{100 * steady["machine_cpu_share"]["busy"]:.0f} % busy (this bench included), '
-        f'{100 * steady["machine_cpu_share"]["steal"]:.1f} % stolen by the hypervisor.',
+        f'{results["machine"]["python"]}. ' + _machine_text(steady, results['machine']['cpus']),
         '',
         '| phase | samples | missed ticks | stamp steps != 1 period | planner CPU | bench CPU |',
         '| --- | --- | --- | --- | --- | --- |',

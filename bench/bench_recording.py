@@ -43,7 +43,9 @@ def main():
     runs['on']['mcap_bytes_per_s'] = size / seconds
     ratio = runs['on']['planner_cpu_share'] / runs['off']['planner_cpu_share']
     results = {'rate_hz': args.rate, 'duration_s': args.duration, 'runs': runs,
-               'cpu_ratio_on_off': ratio}
+               'cpu_ratio_on_off': ratio,
+               'recording_cpu_share': runs['on']['planner_cpu_share']
+               - runs['off']['planner_cpu_share']}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / 'recording.json').write_text(json.dumps(results, indent=2) + '\n')
     lines = [f'# Recording on vs off at {args.rate:g} Hz ({args.duration:g} s steady each)', '',
@@ -53,7 +55,9 @@ def main():
         r = runs[mode]
         lines.append(f'| {mode} | {100 * r["planner_cpu_share"]:.1f} % | {r["missed_ticks"]} | '
                      f'{r["period_error_p99_ms"]:.3f} |')
-    lines += ['', f'CPU with recording / without: {ratio:.3f} (target < 1.10). MCAP written: '
+    cost = runs['on']['planner_cpu_share'] - runs['off']['planner_cpu_share']
+    lines += ['', f'CPU with recording / without: {ratio:.3f} (target < 1.10); recording costs '
+              f'{100 * cost:.1f} % of one core. MCAP written: '
               f'{runs["on"]["mcap_bytes_per_s"] / 1024:.1f} KiB per second of trajectory '
               '(pose, twist, accel at the rate; zstd chunks).']
     (RESULTS / 'recording.md').write_text('\n'.join(lines) + '\n')
