@@ -94,6 +94,7 @@ FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
 AXIS_MIN = 0.05             # ... but at least this, m
 STOP_POLL = 0.1             # s: main() looks for a stop signal at least this often
+STOP_TIMEOUT = 5.0          # s: destroy_node waits this long for the tick thread
 PLAN_ATTEMPTS = 3           # plannings of one input when the state it started from went stale
 LEAD_FACTOR = 1.5           # planning lead: this times the last planning's duration...
 LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is longer
@@ -452,10 +453,12 @@ class PlannerNode(Node):
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
         self._lock = threading.Lock()       # plan hand-over between input and tick threads
+        self._grid, self._tick = None, 0    # set by _start_grid
         self._grid_stale = False            # rate_hz changed: the tick thread restarts the grid
         self._stopping = False              # destroy_node: the tick thread ends
         self._lead = INITIAL_LEAD           # s, see _served
-        self._timer = (self.create_timer(1.0 / self._config.rate_hz, self._on_tick)
+        self._timer = (self.create_timer(1.0 / self._config.rate_hz,
+                                         lambda: self._tick_safely(self._on_tick))
                        if self._sim_time else None)
         self._start_grid()
         self.create_timer(1.0, self._publish_diagnostics)
@@ -500,12 +503,12 @@ class PlannerNode(Node):
                 self._grid_stale = True
             self.get_logger().info(f'rate_hz now {self._config.rate_hz:g}')
 
-    def _start_grid(self, keep_place=False):
+    def _start_grid(self):
         """
         (Re)start the tick grid at rate_hz: tick 0 is now (the timer's last call with one).
 
-        ``keep_place`` (the clock jumped back): the plans move with the clock, so the next tick
-        samples them where the next tick of the old grid would have.
+        If the clock is more than JUMP_NS behind the old grid's next tick (it jumped back), the
+        plans move with the clock, so the next tick samples them where the old grid's would have.
         """
         period = round(NS / self._config.rate_hz)
         now = self._now_ns()
@@ -516,8 +519,9 @@ class PlannerNode(Node):
                 self._timer.timer_period_ns = period
                 self._timer.reset()
                 grid = _Grid(now + self._timer.time_until_next_call() - period, period)
-            if keep_place:
-                shift = grid.stamp(1) - self._grid.stamp(self._tick + 1)
+            old = self._grid
+            if old is not None and old.stamp(self._tick + 1) - now > JUMP_NS:
+                shift = grid.stamp(1) - old.stamp(self._tick + 1)
                 for plan in (self._plan, self._pending):
                     if plan is not None:
                         plan.shift(shift)
@@ -533,20 +537,29 @@ class PlannerNode(Node):
             except OSError as error:
                 self.get_logger().warning(f'tick_priority {priority}: SCHED_FIFO refused '
                                           f'({error}); the ticks run at normal priority')
-        while not self._stopping:
-            if self._grid_stale:
-                self._grid_stale = False
-                self._start_grid()
-            grid = self._grid
-            wait = grid.stamp(self._tick + 1) - self._now_ns()
-            if wait > 0:        # at most a period at a time: a clock stepped back is seen
-                time.sleep(min(wait, grid.period_ns) / NS)
-            try:
-                self._on_tick()
-            except Exception:   # noqa: B902 - the output must go on
-                if not self.context.ok():
-                    return
-                self.get_logger().error(traceback.format_exc(), throttle_duration_sec=10.0)
+        while not self._stopping and self._tick_safely(self._next_tick):
+            pass
+
+    def _next_tick(self):
+        """Tick thread: sleep to the next tick's deadline (a period at most), then publish."""
+        if self._grid_stale:
+            self._grid_stale = False
+            self._start_grid()
+        grid = self._grid
+        wait = grid.stamp(self._tick + 1) - self._now_ns()
+        if wait > 0:            # at most a period at a time: a clock stepped back is seen
+            time.sleep(min(wait, grid.period_ns) / NS)
+        self._on_tick()
+
+    def _tick_safely(self, tick):
+        """Run ``tick``; log a bug instead of raising (the output must go on); False: shut down."""
+        try:
+            tick()
+        except Exception:       # noqa: B902
+            if not self.context.ok():
+                return False
+            self.get_logger().error(traceback.format_exc(), throttle_duration_sec=10.0)
+        return True
 
     # --- inputs --------------------------------------------------------------------------------
 
@@ -567,13 +580,16 @@ class PlannerNode(Node):
         self._counts['inputs_accepted'] += 1
         self._error = False
         if self._ticker is None and self._grid.index(self._now_ns()) > self._tick:
-            self._on_tick()                 # planning overran a tick of the timer
-        self.get_logger().info(
-            f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} s '
-            f'from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
-            f'{self._config.replan}{note}')
-        self._display(plan)
-        self._publish_diagnostics()
+            self._tick_safely(self._on_tick)    # planning overran a tick of the timer
+        try:
+            self.get_logger().info(
+                f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} '
+                f's from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
+                f'{self._config.replan}{note}')
+            self._display(plan)
+            self._publish_diagnostics()
+        except Exception:                   # noqa: B902 - the plan is taken; report the bug
+            self.get_logger().error(traceback.format_exc())
 
     def _served(self):
         """
@@ -613,13 +629,16 @@ class PlannerNode(Node):
                     continue
                 first_free = grid.stamp(self._tick + 1)
                 if plan.start_ns < first_free:
-                    if served is None or self._config.replan == 'restart':
-                        plan.shift(first_free - plan.start_ns)
-                        plan.next_tick_ns = first_free
-                        plan.previous = (None if served is None
-                                         else served.state(grid, first_free))
-                    elif attempt < PLAN_ATTEMPTS:
+                    continuing = served is not None and self._config.replan == 'continuous'
+                    if continuing and attempt < PLAN_ATTEMPTS:
                         continue            # again, with the longer lead
+                    # It starts at the first tick still to go out; a continuing plan does so
+                    # from a state that is no longer the served one: the jump is reported.
+                    if continuing:
+                        note += (f'; planned past its start {PLAN_ATTEMPTS} times: starts '
+                                 f'{(first_free - plan.start_ns) / NS:.4f} s late, with a jump')
+                    plan.shift(first_free - plan.start_ns)
+                    plan.previous = None if served is None else served.state(grid, first_free)
                 self._pending = plan
                 return plan, note
         raise PlanningError(f'the served plan changed {PLAN_ATTEMPTS} times while this input '
@@ -664,7 +683,7 @@ class PlannerNode(Node):
                 'grid' + ('; the plans move back with the clock' if jump < 0 else ''))
             if due > self._tick:        # forward: the ticks in between were not published
                 self._counts['ticks_missed'] += due - self._tick - 1
-            self._start_grid(keep_place=due < self._tick)
+            self._start_grid()
             return
         first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)
         self._counts['ticks_missed'] += max(0, first - self._tick - 1)
@@ -757,8 +776,9 @@ class PlannerNode(Node):
                 values['switch_instant'] = messages.seconds_text(plan.start_ns)
                 values.update((f'continuity_{key}', value)
                               for key, value in plan.continuity.items())
-        if self._pending is not None:
-            values['pending_start'] = messages.seconds_text(self._pending.start_ns)
+        pending = self._pending             # the tick thread may take it meanwhile
+        if pending is not None:
+            values['pending_start'] = messages.seconds_text(pending.start_ns)
         if self._rejection is not None:
             values['last_rejected'], rejected_at = self._rejection
             values['last_rejected_at'] = messages.seconds_text(rejected_at)
@@ -805,7 +825,9 @@ class PlannerNode(Node):
         """Stop the tick thread (its tick in progress completes), close the bag, destroy."""
         self._stopping = True
         if self._ticker is not None and self._ticker is not threading.current_thread():
-            self._ticker.join()
+            self._ticker.join(STOP_TIMEOUT)
+            if self._ticker.is_alive():
+                self.get_logger().error(f'the tick thread did not stop within {STOP_TIMEOUT:g} s')
         if self._recorder is not None:
             self._recorder.close()
         super().destroy_node()
@@ -866,7 +888,7 @@ def main(args=None):
     The node handles both signals itself instead of rclpy: a signal only asks the spin loop to
     stop, so the tick being published completes (pose, twist and accel all go out and into the
     log) before the node and its bag are closed. rclpy's handlers shut the context down at
-    once, and a tick then lost its last messages.
+    once, and a tick then lost its last messages. A second signal stops at once (status 1).
     """
     ensure_ament_prefix()   # the recorder reads message definitions from the ament index
     # A thread waiting for the GIL gets it after at most this long (default 5 ms): the tick
@@ -874,9 +896,14 @@ def main(args=None):
     sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
+
+    def on_signal(number, _):
+        if stop:                # a second signal: stop waiting for a clean finish
+            raise KeyboardInterrupt
+        stop.append(number)
     for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda number, _: stop.append(number))
-    node = None
+        signal.signal(signum, on_signal)
+    node = executor = None
     try:
         node = PlannerNode()
         gc.freeze()     # full collections skip start-up objects: shorter pauses of the timer
@@ -887,10 +914,16 @@ def main(args=None):
     except (PlanningError, ParameterException) as error:
         rclpy.logging.get_logger('orientation_planner').fatal(f'bad parameters: {error}')
         return 1
+    except KeyboardInterrupt:
+        return 1
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+        finally:
+            rclpy.try_shutdown()
     return 0
 
 

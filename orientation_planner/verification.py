@@ -62,8 +62,11 @@ def replan_node(log):
         origin = plans.get(int(record['continues'])) if record['continues'] else None
         commanded = None if origin is None else (
             lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
-        trajectory, start, _ = plan_input(config, reader(inputs[key].data), key[1],
-                                          int(record['next_tick_ns']), commanded)
+        trajectory, _, _ = plan_input(config, reader(inputs[key].data), key[1],
+                                      int(record['next_tick_ns']), commanded)
+        # The node may have moved a plan's start to a later tick (it missed its start while
+        # it was planned): its clock starts at the logged start_ns.
+        start = int(record['start_ns'])
         plans[number] = (start, trajectory)
         served.append((int(record['switch_ns']), start, trajectory))
     stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)

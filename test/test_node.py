@@ -271,6 +271,32 @@ def test_continuous_replanning_has_no_jump(ros):
     np.testing.assert_allclose(p[-1], OTHER_POSITIONS[-1], atol=1e-9)
 
 
+def test_a_continuing_plan_that_keeps_missing_its_start_starts_late_and_says_so(ros):
+    # Planning that outgrows its lead three times (30, 90, 300 ms here): the plan is taken,
+    # starts at the first tick still to go out, and its continuity reports the jump.
+    planner = ros.planner('/late', rate_hz=200.0, segment_duration=0.4)
+    probe = ros.probe('/late')
+    poses, _, _, diagnostics = _listen_outputs(probe)
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 20)
+    plan_input, delays = planner._plan_input, iter([0.03, 0.09, 0.3])
+
+    def slow(*args):
+        time.sleep(next(delays))
+        return plan_input(*args)
+    planner._plan_input = slow
+    before, began = planner._counts['ticks_published'], time.monotonic()
+    probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
+    values = _diagnostics(diagnostics, planner, replans='1', continuity_position=lambda _: True)
+    published = planner._counts['ticks_published'] - before
+    assert published >= 0.8 * 200 * (time.monotonic() - began)   # the ticks went on meanwhile
+    assert next(delays, None) is None                         # planned three times
+    late = planner._plan
+    assert late.start_ns % planner._grid.period_ns == planner._grid.epoch_ns % (
+        planner._grid.period_ns)                              # on the grid
+    assert float(values['continuity_position']) > 0.01       # the jump is reported, not hidden
+
+
 def test_restart_replanning_starts_at_the_first_waypoint(ros):
     values, switch, (poses, twists, _, _) = _switch_run(ros, '/restart', replan='restart')
     stamps, p, q = _poses(poses)
