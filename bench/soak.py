@@ -469,19 +469,21 @@ def main(argv=None):
 def finish(report, out):
     """Judge the targets, write the results; exit status 0 if every target is met."""
     soak = report['phases']['soak']
-    load = report['phases'].get('load', {})
     report['met'] = {
         'rss_growth_under_5_mb': soak['memory'].get('rss_growth_mb', 1e9)
         < TARGETS['rss_growth_mb'],
         'no_missed_ticks_in_the_soak': soak['missed_ticks'] == 0,
         'soak_log_complete': soak['log_complete'],
-        'load_every_input_accounted': bool(load) and int(load['diagnostics'].get(
-            'inputs_accepted', -1)) + int(load['diagnostics'].get('inputs_rejected', -1))
-        == load['inputs_logged'] and int(load['diagnostics'].get('inputs_rejected', -1))
-        == load['inputs_with_nan'],
-        'load_log_complete': bool(load) and load['log_complete'],
-        'load_continuity': bool(load) and max(load['continuity'].values()) <= 1.0,
         'clean_exit_on_sigint': all(phase['clean_exit'] for phase in report['phases'].values())}
+    load = report['phases'].get('load')
+    if load is not None:                # not judged when the load phase was not run
+        accepted, rejected = (int(load['diagnostics'].get(f'inputs_{key}', -1))
+                              for key in ('accepted', 'rejected'))
+        report['met'].update(
+            load_every_input_accounted=accepted + rejected == load['inputs_logged']
+            and rejected == load['inputs_with_nan'],
+            load_log_complete=load['log_complete'],
+            load_continuity=max(load['continuity'].values()) <= 1.0)
     write_report(report, out)
     print((out / 'soak.md').read_text())
     return 0 if all(report['met'].values()) else 1

@@ -161,6 +161,11 @@ PARAMETERS = (
     ('record', True, 'record inputs and outputs to a rosbag2 MCAP bag under record_dir',
      _READ_ONLY),
     ('record_dir', '~/.ros/orientation_planner', 'parent directory of the bags', _READ_ONLY),
+    ('record_max_bytes', 0, 'start the next file of the bag once a file holds this many bytes, '
+     'as rosbag2 splits bags (max_bagfile_size); 0: no limit',
+     {'integer_range': [IntegerRange(from_value=0, to_value=2 ** 62)], **_READ_ONLY}),
+    ('record_max_duration', 0.0, 'start the next file of the bag once a file spans this many '
+     'seconds (max_bagfile_duration); 0: no limit', {**_range(0.0, 1e7), **_READ_ONLY}),
 )
 
 
@@ -182,6 +187,8 @@ class Config:
     record: bool
     record_dir: str
     tick_priority: int
+    record_max_bytes: int
+    record_max_duration: float
 
 
 def _choice(name, value, allowed):
@@ -225,7 +232,8 @@ def make_config(values):
     return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
-                  values['record'], values['record_dir'], values['tick_priority'])
+                  values['record'], values['record_dir'], values['tick_priority'],
+                  values['record_max_bytes'], values['record_max_duration'])
 
 
 @dataclass(frozen=True)
@@ -794,7 +802,10 @@ class PlannerNode(Node):
     # --- recording -----------------------------------------------------------------------------
 
     def _open_recorder(self):
-        recorder = BagRecorder(os.path.expanduser(self._config.record_dir), self.get_name())
+        config = self._config
+        recorder = BagRecorder(os.path.expanduser(config.record_dir), self.get_name(),
+                               max_bytes=config.record_max_bytes,
+                               max_duration=config.record_max_duration)
         if recorder.error:
             self.get_logger().error(f'record: {recorder.error}')
             return recorder
@@ -819,7 +830,7 @@ class PlannerNode(Node):
             'topic': self._inputs[plan.source][0].topic_name, 'received_ns': str(plan.received_ns),
             'start_ns': str(plan.start_ns), 'switch_ns': str(stamp),
             'next_tick_ns': str(plan.next_tick_ns),
-            'continues': '' if plan.continues is None else str(plan.continues)})
+            'continues': '' if plan.continues is None else str(plan.continues)}, repeat=False)
 
     def destroy_node(self):
         """Stop the tick thread (its tick in progress completes), close the bag, destroy."""

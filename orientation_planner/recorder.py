@@ -670,9 +670,9 @@ class BagRecorder:
         # comes after it sets _sealed, so an item it has not taken by then is lost.
         return not self._sealed or item[5]
 
-    def add_metadata(self, name, data):
+    def add_metadata(self, name, data, repeat=True):
         """
-        Queue an MCAP metadata record (e.g. the planner's parameters), repeated in each file.
+        Queue an MCAP metadata record (e.g. the planner's parameters).
 
         Parameters
         ----------
@@ -680,6 +680,10 @@ class BagRecorder:
             Record name, e.g. ``'orientation_planner/parameters'``.
         data : dict of str to str
             Keys and values must be strings (MCAP metadata is a string map).
+        repeat : bool
+            Write it again at the start of every later file of the bag (a record about the
+            whole run, such as the parameters), which keeps it in memory until :meth:`close`.
+            False for records about a moment (a plan switch): written once, then forgotten.
 
         Returns
         -------
@@ -692,7 +696,7 @@ class BagRecorder:
             raise TypeError('add_metadata: name and every key and value must be str')
         if self._closed or self._error is not None:
             return False
-        self._queue.append((name, dict(data)))
+        self._queue.append((name, dict(data), repeat))
         return not self._sealed
 
     def close(self, timeout=10.0):
@@ -784,9 +788,11 @@ class BagRecorder:
             self._close_file_quietly()
 
     def _handle(self, item):
-        if isinstance(item, tuple):     # (name, data): a metadata record
-            self._metadata.append(item)
-            self._guard(self._write_metadata, *item)
+        if isinstance(item, tuple):     # (name, data, repeat): a metadata record
+            name, data, repeat = item
+            if repeat:
+                self._metadata.append((name, data))
+            self._guard(self._write_metadata, name, data)
             return
         entry, data, log_time, publish_time, sequence, _ = item
         self._queued_out += 1

@@ -60,6 +60,7 @@ class NodeProcess:
     def __init__(self, tmp_path, namespace, **parameters):
         """Start ``python -m orientation_planner.node`` in ``namespace`` with ``parameters``."""
         self.namespace = namespace
+        parameters.setdefault('record_dir', str(tmp_path / 'bags'))     # not in ~/.ros
         command = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
                    f'__ns:={namespace}']
         for name, value in parameters.items():

@@ -414,7 +414,7 @@ def still_node():
     rclpy.init(context=context)
     node = PlannerNode(namespace='/fuzz_still', context=context, parameter_overrides=[
         Parameter('max_waypoints', value=MAX_WAYPOINTS),
-        Parameter('segment_duration', value=0.2)])
+        Parameter('segment_duration', value=0.2), Parameter('record', value=False)])
     topic, msg = 'waypoints', messages.pose_array_message(
         '', np.array([[0.0, 0, 0], [0.3, 0.1, 0], [0.5, 0.4, 0.2]]),
         quat.from_rotvec([[0.0, 0, 0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]]))

@@ -17,6 +17,7 @@ from nav_msgs.msg import Path
 import numpy as np
 from orientation_planner import messages, quaternion as quat
 from orientation_planner.errors import PlanningError
+from orientation_planner.logs import read_log
 from orientation_planner.node import (FRAMES, LATCHED, PARAMETERS, PATH_POSES, PlannerNode,
                                       send_waypoint_file)
 from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
@@ -568,7 +569,6 @@ def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
     assert process.returncode == 0, err
     assert 'Traceback' not in err and 'waypoints accepted' in err
     # The params file records by default: the signal leaves a complete log.
-    from orientation_planner.logs import read_log
     bags = list(tmp_path.iterdir())
     assert len(bags) == 1 and (bags[0] / 'metadata.yaml').is_file()
     log = read_log(bags[0])
@@ -593,6 +593,26 @@ def test_recording_holds_inputs_and_outputs(ros, tmp_path):
     assert counts['/rec/waypoints'] == 1
     assert counts['/rec/pose'] >= 30 and counts['/rec/twist'] == counts['/rec/pose']
     assert counts['/rec/planned_path'] == 1 and counts['/rec/markers'] == 1
+
+
+def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
+    planner = ros.planner('/split', rate_hz=100.0, segment_duration=0.5, record=True,
+                          record_dir=str(tmp_path), record_max_duration=0.5)
+    probe = ros.probe('/split')
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', _pose_array())
+    assert wait_until(lambda: len(poses) >= 160)
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    names = [f'{bag.name}_{i}.mcap' for i in range(len(info['relative_file_paths']))]
+    assert len(names) >= 3 and info['relative_file_paths'] == names
+    for entry in info['files']:
+        assert entry['duration']['nanoseconds'] <= 0.5 * NS
+    log = read_log(bag)
+    assert not log.truncated and len(log.on('pose')) >= 160
+    stamps = np.array(sorted(m.publish_time for m in log.on('pose')))
+    assert np.all(np.diff(stamps) == NS // 100)             # nothing lost at the splits
 
 
 def test_params_file_sets_every_parameter():
@@ -634,7 +654,6 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
     assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
     # The same run claimed with other parameters no longer matches.
-    from orientation_planner.logs import read_log
     from orientation_planner.node import PARAMETERS_METADATA
     from orientation_planner.verification import verify
     log = read_log(bag)

@@ -26,6 +26,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Path as PathMsg
 from orientation_planner import recorder as recorder_module
+from orientation_planner.logs import read_log
 from orientation_planner.recorder import BagRecorder, qos_yaml, schema_text, type_hash
 import pytest
 from rclpy.duration import Duration
@@ -435,6 +436,8 @@ def test_rotation_by_size(tmp_path):
     rec.add_metadata('orientation_planner/parameters', PARAMETERS)
     for i in range(count):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
+        if i == 0:                                  # a record about a moment: written once
+            assert rec.add_metadata('switch/1', {'k': 'v'}, repeat=False)
     assert rec.close() and rec.error is None
     names = [p.name for p in rec.files]
     assert len(names) >= 3
@@ -454,7 +457,8 @@ def test_rotation_by_size(tmp_path):
         assert summary.statistics.message_start_time == (
             entry['starting_time']['nanoseconds_since_epoch'])
         assert {m.name for m in summary.metadata_indexes} == {
-            'orientation_planner/parameters', 'rosbag2'}
+            'orientation_planner/parameters', 'rosbag2'} | (
+                {'switch/1'} if path == rec.files[0] else set())
         assert path.stat().st_size < 2 * 20_000
         total += entry['message_count']
     assert total == info['message_count'] == count
@@ -462,6 +466,7 @@ def test_rotation_by_size(tmp_path):
         xs = [reader.deserialize(raw, c.msgtype).pose.position.x
               for c, _, raw in reader.messages()]
     assert xs == list(range(count))
+    assert read_log(rec.path).metadata['switch/1'] == {'k': 'v'}
 
 
 def test_rotation_by_duration(tmp_path):
