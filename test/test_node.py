@@ -576,15 +576,21 @@ def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
     assert len(log.on('pose')) >= 20 and len(log.on('waypoints')) == 1
 
 
-def test_recording_holds_inputs_and_outputs(ros, tmp_path):
-    planner = ros.planner('/rec', rate_hz=100.0, segment_duration=0.2, record=True,
-                          record_dir=str(tmp_path))
-    probe = ros.probe('/rec')
+def _recorded_run(ros, tmp_path, namespace, poses_needed, **parameters):
+    """Run a recording node at 100 Hz until a subscriber got ``poses_needed``; its bag."""
+    planner = ros.planner(namespace, rate_hz=100.0, record=True, record_dir=str(tmp_path),
+                          **parameters)
+    probe = ros.probe(namespace)
     poses = probe.listen(PoseStamped, 'pose')
     probe.publish('waypoints', _pose_array())
-    assert wait_until(lambda: len(poses) >= 30)
+    assert wait_until(lambda: len(poses) >= poses_needed)
     ros.remove(planner)
     bag, = tmp_path.iterdir()
+    return bag
+
+
+def test_recording_holds_inputs_and_outputs(ros, tmp_path):
+    bag = _recorded_run(ros, tmp_path, '/rec', 30, segment_duration=0.2)
     assert (bag / 'metadata.yaml').exists()
     counts = {}
     with open(next(bag.glob('*.mcap')), 'rb') as stream:
@@ -596,14 +602,8 @@ def test_recording_holds_inputs_and_outputs(ros, tmp_path):
 
 
 def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
-    planner = ros.planner('/split', rate_hz=100.0, segment_duration=0.5, record=True,
-                          record_dir=str(tmp_path), record_max_duration=0.5)
-    probe = ros.probe('/split')
-    poses = probe.listen(PoseStamped, 'pose')
-    probe.publish('waypoints', _pose_array())
-    assert wait_until(lambda: len(poses) >= 160)
-    ros.remove(planner)
-    bag, = tmp_path.iterdir()
+    bag = _recorded_run(ros, tmp_path, '/split', 160, segment_duration=0.5,
+                        record_max_duration=0.5)
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     names = [f'{bag.name}_{i}.mcap' for i in range(len(info['relative_file_paths']))]
     assert len(names) >= 3 and info['relative_file_paths'] == names
