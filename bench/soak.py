@@ -298,37 +298,25 @@ def run_phase(name, rate_hz, duration, feed, env, work, tick_priority, decode_ou
     return figures
 
 
-def _feed_load(load_rate):
-    def feed(driver, deadline, sample, rss_every):
-        rng = np.random.default_rng(1)
-        sent, due, next_rss = 0, time.monotonic(), time.monotonic()
-        while time.monotonic() < deadline:
-            driver.publisher.publish(_waypoints(rng, 3, nan=sent % 25 == 24))
-            sent += 1
-            now = time.monotonic()
-            if now >= next_rss:
-                sample()
-                next_rss += rss_every
-            due += 1.0 / load_rate
-            time.sleep(max(0.0, due - time.monotonic()))
-        return {'inputs_sent': sent}
-    return feed
+def _feed(period, count, seed, nan_every=0):
+    """
+    Feed for run_phase: a ``count``-waypoint PoseArray every ``period`` s, RSS sampled as due.
 
-
-def _feed_soak(replan_period):
+    Every ``nan_every``-th input has a NaN (0: none), to be rejected.
+    """
     def feed(driver, deadline, sample, rss_every):
-        rng = np.random.default_rng(2)
-        sent, next_replan, next_rss = 0, time.monotonic(), time.monotonic()
-        while time.monotonic() < deadline:
-            now = time.monotonic()
-            if now >= next_replan:
-                driver.publisher.publish(_waypoints(rng, 5))
+        rng = np.random.default_rng(seed)
+        sent, next_input, next_rss = 0, time.monotonic(), time.monotonic()
+        while (now := time.monotonic()) < deadline:
+            if now >= next_input:
+                nan = nan_every > 0 and sent % nan_every == nan_every - 1
+                driver.publisher.publish(_waypoints(rng, count, nan=nan))
                 sent += 1
-                next_replan += replan_period
+                next_input += period
             if now >= next_rss:
                 sample()
                 next_rss += rss_every
-            time.sleep(0.05)
+            time.sleep(max(0.0, min(next_input, next_rss, deadline) - time.monotonic()))
         return {'inputs_sent': sent}
     return feed
 
@@ -441,12 +429,13 @@ def main(argv=None):
         if args.load_duration > 0:
             print(f'load: {args.load_duration:g} s at {args.rate:g} Hz, replans at '
                   f'{args.load_rate:g} Hz', flush=True)
+            load_feed = _feed(1.0 / args.load_rate, 3, seed=1, nan_every=25)
             report['phases']['load'] = run_phase('load', args.rate, args.load_duration,
-                                                 _feed_load(args.load_rate), env, work,
-                                                 args.tick_priority, decode_outputs=True)
+                                                 load_feed, env, work, args.tick_priority,
+                                                 decode_outputs=True)
         print(f'soak: {args.duration:g} s at {args.rate:g} Hz, a replan every '
               f'{args.replan_period:g} s', flush=True)
-        soak = run_phase('soak', args.rate, args.duration, _feed_soak(args.replan_period),
+        soak = run_phase('soak', args.rate, args.duration, _feed(args.replan_period, 5, seed=2),
                          env, work, args.tick_priority)
         soak['memory'] = memory_figures(soak['rss_kb'], warmup)
         report['phases']['soak'] = soak
@@ -454,7 +443,7 @@ def main(argv=None):
             for rate in (r for r in SCAN_RATES if r < args.rate):
                 print(f'scan: {args.scan_duration:g} s at {rate:g} Hz', flush=True)
                 scan = run_phase(f'scan_{rate:g}', rate, args.scan_duration,
-                                 _feed_soak(args.replan_period), env, work,
+                                 _feed(args.replan_period, 5, seed=2), env, work,
                                  args.tick_priority)
                 report['phases'][f'scan_{rate:g}'] = scan
                 if scan['missed_ticks'] == 0:
