@@ -446,6 +446,8 @@ class PlannerNode(Node):
                 NEWEST, raw=True)
             self._inputs[topic] = (sub, read)
         self._recorder = self._open_recorder() if self._config.record else None
+        self._state_group = (None if self._recorder is None else
+                             self._recorder.group(self._state_topics))   # one item per tick
 
         self._plan = None                   # the plan being served
         self._pending = None                # the plan that takes over at its start_ns
@@ -726,10 +728,8 @@ class PlannerNode(Node):
         packed = self._state_cdr.pack(stamp, plan.row(grid, j))
         for publisher, data in zip(self._state_pubs, packed):
             publisher.publish(data)
-        if self._recorder is not None:      # one log time for the three
-            now = self._now_ns()
-            for topic, data in zip(self._state_topics, packed):
-                self._recorder.write(topic, data, now, stamp)
+        if self._recorder is not None:      # one item, one log time for the three
+            self._recorder.write_group(self._state_group, packed, self._now_ns(), stamp)
         self._counts['ticks_published'] += 1
 
     def _publish(self, publisher, msg, stamp_ns=None):
@@ -806,9 +806,8 @@ class PlannerNode(Node):
         recorder = BagRecorder(os.path.expanduser(config.record_dir), self.get_name(),
                                max_bytes=config.record_max_bytes,
                                max_duration=config.record_max_duration)
-        if recorder.error:
+        if recorder.error:      # it declares the topics all the same, and writes nothing
             self.get_logger().error(f'record: {recorder.error}')
-            return recorder
         for publisher, msg_type in ((self._pose_pub, PoseStamped),
                                     (self._twist_pub, TwistStamped),
                                     (self._accel_pub, AccelStamped), (self._path_pub, Path),
@@ -820,7 +819,8 @@ class PlannerNode(Node):
             recorder.add_topic(sub.topic_name, msg_type_of(sub.msg_type))
         recorder.add_metadata(PARAMETERS_METADATA, {
             name: json.dumps(value, default=list) for name, value in self._values().items()})
-        self.get_logger().info(f'recording to {recorder.path}')
+        if not recorder.error:
+            self.get_logger().info(f'recording to {recorder.path}')
         return recorder
 
     def _record_switch(self, plan, stamp):

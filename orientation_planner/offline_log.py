@@ -22,6 +22,8 @@ from .recorder import BagRecorder
 PLAN_METADATA = 'orientation_planner.plan'
 #: Poses of planned_path.
 PATH_POSES = 100
+#: Ticks (3 messages each) queued before waiting for the recorder (its queue holds 10 000).
+DRAIN_TICKS = 1000
 
 
 def write_plan_mcap(output, source_file, request, trajectory, sample):
@@ -46,10 +48,12 @@ def write_plan_mcap(output, source_file, request, trajectory, sample):
         topics = ('pose', 'twist', 'accel')
         for topic, msg_type in zip(topics, messages.STATE_TYPES):
             recorder.add_topic(topic, msg_type)
+        state_group = recorder.group(topics)
         state = messages.StateCdr(frame)
-        for stamp, row in zip(stamps.tolist(), messages.sample_rows(sample)):
-            for topic, data in zip(topics, state.pack(stamp, row)):
-                recorder.write(topic, data, stamp, stamp)
+        for tick, (stamp, row) in enumerate(zip(stamps.tolist(), messages.sample_rows(sample))):
+            recorder.write_group(state_group, state.pack(stamp, row), stamp, stamp)
+            if tick % DRAIN_TICKS == DRAIN_TICKS - 1:
+                recorder.drain()    # faster than the disk: wait, never drop
         recorder.close()
         if recorder.error or recorder.dropped:
             raise PlanningError(f'{output}: recording failed: '

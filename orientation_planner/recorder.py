@@ -19,13 +19,16 @@ play``/``info``, Foxglove, ``rosbags`` and ``mcap``'s readers all read it:
 - messages in CDR from ``rclpy.serialization.serialize_message``; ``log_time`` is when the node
   received or published the message and ``publish_time`` its header stamp (both ns since the
   epoch; rosbag2 Jazzy puts the DDS source timestamp in ``publish_time``, this project the stamp);
-- zstd-compressed chunks with message indexes, then a summary with statistics and chunk indexes;
+- zstd-compressed chunks with message indexes, then a summary with statistics and chunk indexes
+  (:class:`~orientation_planner.mcap_writer.McapWriter`, this package's own lean writer);
 - a metadata record ``rosbag2`` holding the bag's metadata (as rosbag2 writes at the end of every
   file), plus any records added with :meth:`BagRecorder.add_metadata`.
 
 Writing never blocks the caller: :meth:`BagRecorder.write` serialises in the caller's thread (or
-takes CDR bytes as they are) and pushes them onto a bounded queue; one writer thread, looking at
-the queue every POLL_PERIOD, builds, compresses and writes the chunks.
+takes CDR bytes as they are) and pushes them onto a bounded queue (:meth:`BagRecorder.write_group`
+pushes the messages of one instant on a :class:`TopicGroup`, such as a tick's pose, twist and
+accel, as one item); one writer thread, looking at the queue every POLL_PERIOD, builds,
+compresses and writes the chunks.
 """
 
 import atexit
@@ -43,13 +46,14 @@ import time
 import weakref
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
-from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.serialization import serialize_message
 
-__all__ = ['BagRecorder', 'METADATA_VERSION', 'msg_type_of', 'qos_yaml', 'schema_text',
-           'type_hash']
+from .mcap_writer import McapWriter
+
+__all__ = ['BagRecorder', 'METADATA_VERSION', 'TopicGroup', 'msg_type_of', 'qos_yaml',
+           'schema_text', 'type_hash']
 
 _LOG = logging.getLogger(__name__)
 
@@ -60,8 +64,8 @@ ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 
 DEFAULT_CHUNK_SIZE = 768 * 1024
 """Uncompressed bytes a chunk may hold before it is closed: libmcap's default, as rosbag2 uses."""
-POLL_PERIOD = 0.02
-"""Seconds between the writer thread's looks at its queue."""
+POLL_PERIOD = 0.1
+"""Seconds between the writer thread's looks at its queue (100 ticks of a 1 kHz node)."""
 
 _INT64_MAX = 2 ** 63 - 1
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE, as rmw reports it
@@ -78,16 +82,15 @@ _SEPARATOR = '=' * 80 + '\n'
 
 
 def _library():
-    """Header library string: this package and the MCAP writer under it."""
+    """Header library string: this package, whose own writer wrote the file."""
     try:
-        ours = importlib.metadata.version('orientation_planner')
+        return f"orientation_planner {importlib.metadata.version('orientation_planner')}"
     except importlib.metadata.PackageNotFoundError:
-        ours = '0.0.0'
-    return f'orientation_planner {ours}; {LIBRARY_IDENTIFIER}'
+        return 'orientation_planner 0.0.0'
 
 
 LIBRARY = _library()
-"""The MCAP header's library field, e.g. ``orientation_planner 0.1.0; mcap-python/1.6.0``."""
+"""The MCAP header's library field, e.g. ``orientation_planner 0.1.0``."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -359,9 +362,9 @@ def _unlinked(stream):
 
 
 class _Topic:
-    """One recorded topic: what its channel carries and how many messages went to disk."""
+    """One recorded topic: what its channel carries, and the group it is written through."""
 
-    __slots__ = ('name', 'msg_type', 'qos', 'qos_text', 'hash', 'schema', 'sequence', 'count')
+    __slots__ = ('name', 'msg_type', 'qos', 'qos_text', 'hash', 'schema', 'group')
 
     def __init__(self, name, msg_type, qos, hash_, schema):
         self.name = name
@@ -370,8 +373,34 @@ class _Topic:
         self.qos_text = _yaml(self.qos, 0)  # for the channel metadata
         self.hash = hash_
         self.schema = schema
-        self.sequence = 0       # write() calls on the topic (caller thread): gaps show drops
-        self.count = 0          # messages written to the bag (writer thread)
+        self.group = TopicGroup((self,))    # alone, until BagRecorder.group() puts it in one
+
+    @property
+    def count(self):
+        """Messages of the topic written to the bag."""
+        return self.group.count
+
+
+class TopicGroup:
+    """
+    Topics whose messages are queued together (:meth:`BagRecorder.write_group`), one each.
+
+    Made by :meth:`BagRecorder.group`. Its messages share their times and a sequence number,
+    which counts the group's writes (a gap shows drops).
+    """
+
+    __slots__ = ('entries', 'sequence', 'count')
+
+    def __init__(self, entries):
+        """Group ``entries`` (_Topic objects)."""
+        self.entries = tuple(entries)
+        self.sequence = 0       # writes so far (caller thread, under the recorder's write lock)
+        self.count = 0          # of them written to the bag (writer thread)
+
+    @property
+    def topics(self):
+        """Return the grouped topic names, in the order write_group takes their messages."""
+        return tuple(entry.name for entry in self.entries)
 
 
 class _File:
@@ -383,6 +412,7 @@ class _File:
         self.writer = None
         self.schemas = {}       # msg_type -> schema id
         self.channels = {}      # topic -> channel id
+        self.group_channels = {}    # TopicGroup -> its channel ids
         self.start = None       # first and last log_time in the file, ns
         self.end = None
         self.count = 0
@@ -487,12 +517,12 @@ class BagRecorder:
         self._sealed = False            # set by the writer thread: it takes no more items
         self._close_lock = threading.Lock()
         self._error = None
+        self._wake = threading.Event()  # set by drain(): look at the queue now
 
         # Writer side (the writer thread alone, after __init__).
         self._queued_out = 0
         self._queued_out_bytes = 0
         self._written = 0
-        self._bytes_on_disk = 0
         self._files = []
         self._file = None
         self._metadata = []             # (name, data) records, repeated in every file
@@ -564,7 +594,7 @@ class BagRecorder:
             'dropped': self._dropped,
             'queued': max(0, self._queued_in - self._queued_out),
             'files': len(self._files),
-            'bytes': self._bytes_on_disk,
+            'bytes': sum(file.writer.size for file in list(self._files) if file.writer),
             'error': self._error,
         }
 
@@ -650,25 +680,75 @@ class BagRecorder:
                 stamp = getattr(getattr(message, 'header', None), 'stamp', None)
                 if stamp is not None:
                     publish_time_ns = stamp.sec * 10 ** 9 + stamp.nanosec
+        if len(entry.group.entries) > 1:
+            raise ValueError(f'topic {topic!r}: in a group, written with write_group()')
         if log_time_ns is None:
             log_time_ns = self._clock()
-        if publish_time_ns is None:
-            publish_time_ns = log_time_ns
+        return self._enqueue(entry.group, (data,), len(data), int(log_time_ns),
+                             int(log_time_ns if publish_time_ns is None else publish_time_ns))
+
+    def group(self, topics):
+        """
+        Group declared topics, not written yet, for :meth:`write_group` (and no more write()).
+
+        Returns
+        -------
+        TopicGroup
+
+        """
+        entries = []
+        for topic in topics:
+            entry = self._topics.get(topic)
+            if entry is None:
+                raise ValueError(f'topic {topic!r}: call add_topic() before group()')
+            if len(entry.group.entries) > 1 or entry.group.sequence:
+                raise ValueError(f'topic {topic!r}: already grouped or written')
+            entries.append(entry)
+        group = TopicGroup(entries)
+        for entry in entries:
+            entry.group = group
+        return group
+
+    def write_group(self, group, datas, log_time_ns, publish_time_ns):
+        """
+        Queue one message on each topic of ``group`` as one item: the cheap way for a tick.
+
+        Parameters
+        ----------
+        group : TopicGroup
+            From :meth:`group`.
+        datas : sequence of bytes
+            CDR bytes, one per topic, in the group's order (not copied: pass ``bytes``).
+        log_time_ns, publish_time_ns : int
+            Shared by the messages, ns since the epoch.
+
+        Returns
+        -------
+        bool
+            As :meth:`write`, for them all (they are dropped together when the queue is full).
+
+        """
+        if self._closed or self._error is not None:
+            return False
+        return self._enqueue(group, datas, sum(map(len, datas)), log_time_ns, publish_time_ns)
+
+    def _enqueue(self, group, datas, size, log_time_ns, publish_time_ns):
+        """Give the write its sequence number; queue it unless the queue is full."""
         with self._write_lock:
-            sequence = entry.sequence
-            entry.sequence = (sequence + 1) & 0xFFFFFFFF
-            if (self._queued_in - self._queued_out >= self._queue_size or
-                    self._queued_in_bytes - self._queued_out_bytes + len(data)
+            sequence = group.sequence
+            group.sequence = (sequence + 1) & 0xFFFFFFFF
+            if (self._queued_in - self._queued_out + len(datas) > self._queue_size or
+                    self._queued_in_bytes - self._queued_out_bytes + size
                     > self._max_queue_bytes):
-                self._dropped += 1
+                self._dropped += len(datas)
                 return False
-            self._queued_in += 1
-            self._queued_in_bytes += len(data)
-            item = [entry, data, int(log_time_ns), int(publish_time_ns), sequence, False]
+            self._queued_in += len(datas)
+            self._queued_in_bytes += size
+            item = [group, datas, size, log_time_ns, publish_time_ns, sequence, False]
             self._queue.append(item)
         # close() may have run meanwhile (a signal handler): the writer's last look at the queue
         # comes after it sets _sealed, so an item it has not taken by then is lost.
-        return not self._sealed or item[5]
+        return not self._sealed or item[6]
 
     def add_metadata(self, name, data, repeat=True):
         """
@@ -698,6 +778,29 @@ class BagRecorder:
             return False
         self._queue.append((name, dict(data), repeat))
         return not self._sealed
+
+    def drain(self, timeout=None):
+        """
+        Wait until the writer thread has taken every message queued before this call.
+
+        For producers faster than the disk that must not drop (an offline plan). Not for a
+        signal handler (it takes a lock the writer thread may hold).
+
+        Returns
+        -------
+        bool
+            True if done within ``timeout`` seconds (None: no limit), or recording has stopped.
+
+        """
+        target = self._queued_in
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while (self._queued_out < target and self._error is None and self._thread is not None
+               and self._thread.is_alive()):
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            self._wake.set()
+            time.sleep(0.001)
+        return True
 
     def close(self, timeout=10.0):
         """
@@ -755,7 +858,8 @@ class BagRecorder:
                 self._guard(self._flush_chunk)
             if stop:
                 break
-            time.sleep(POLL_PERIOD)
+            self._wake.wait(POLL_PERIOD)
+            self._wake.clear()
         self._sealed = True
         self._drain()                   # what write() calls queued before _sealed was set
         self._guard(self._finish_file)
@@ -794,37 +898,39 @@ class BagRecorder:
                 self._metadata.append((name, data))
             self._guard(self._write_metadata, name, data)
             return
-        entry, data, log_time, publish_time, sequence, _ = item
-        self._queued_out += 1
-        self._queued_out_bytes += len(data)
-        self._guard(self._write_message, entry, data, log_time, publish_time, sequence)
-        item[5] = True                  # taken (see write())
+        group, datas, size, log_time, publish_time, sequence, _ = item
+        self._queued_out += len(datas)
+        self._queued_out_bytes += size
+        self._guard(self._write_group, group, datas, log_time, publish_time, sequence)
+        item[6] = True                  # taken (see _enqueue())
 
-    def _write_message(self, entry, data, log_time, publish_time, sequence):
+    def _write_group(self, group, datas, log_time, publish_time, sequence):
         file = self._file
         if file.count and (
-                (self._max_bytes and file.stream.tell() >= self._max_bytes) or
+                (self._max_bytes and file.writer.size >= self._max_bytes) or
                 (self._max_duration_ns and log_time - file.start > self._max_duration_ns)):
             self._split()
             file = self._file
         self._register_topics()
-        before = file.stream.tell()
-        file.writer.add_message(channel_id=file.channels[entry.name], log_time=log_time,
-                                data=data, publish_time=publish_time, sequence=sequence)
-        self._bytes_on_disk += file.stream.tell() - before     # a full chunk was closed
         if file.dirty_since is None:
             file.dirty_since = time.monotonic()
-        file.start = log_time if file.start is None else min(file.start, log_time)
-        file.end = log_time if file.end is None else max(file.end, log_time)
-        file.count += 1
-        entry.count += 1
-        self._written += 1
+        if file.start is None:
+            file.start = file.end = log_time
+        else:
+            file.start = min(file.start, log_time)
+            file.end = max(file.end, log_time)
+        group.count += 1
+        file.count += len(datas)
+        self._written += len(datas)     # counted first: the chunk takes them even if closing fails
+        channels = file.group_channels.get(group)
+        if channels is None:
+            channels = file.group_channels[group] = tuple(
+                file.channels[entry.name] for entry in group.entries)
+        file.writer.add_messages(log_time, publish_time, sequence, channels, datas)
 
     def _write_metadata(self, name, data):
         file = self._file
-        before = file.stream.tell()
         file.writer.add_metadata(name, data)
-        self._bytes_on_disk += file.stream.tell() - before
         if file.dirty_since is None:
             file.dirty_since = time.monotonic()
 
@@ -836,9 +942,8 @@ class BagRecorder:
         file is not fsynced here, only when it is finished.
         """
         file = self._file
-        before = file.stream.tell()
         file.writer.flush()
-        self._bytes_on_disk += file.stream.tell() - before
+        file.stream.flush()
         file.dirty_since = None
         if _unlinked(file.stream):
             raise OSError('the file was deleted (its bag directory removed?): what it held and '
@@ -851,13 +956,11 @@ class BagRecorder:
             entry = self._topic_list[self._registered]
             schema_id = file.schemas.get(entry.msg_type)
             if schema_id is None:
-                schema_id = file.writer.register_schema(name=entry.msg_type, encoding='ros2msg',
-                                                        data=entry.schema)
+                schema_id = file.writer.add_schema(entry.msg_type, 'ros2msg', entry.schema)
                 file.schemas[entry.msg_type] = schema_id
-            file.channels[entry.name] = file.writer.register_channel(
-                topic=entry.name, message_encoding='cdr', schema_id=schema_id,
-                metadata={'offered_qos_profiles': entry.qos_text,
-                          'topic_type_hash': entry.hash})
+            file.channels[entry.name] = file.writer.add_channel(
+                entry.name, 'cdr', schema_id, {'offered_qos_profiles': entry.qos_text,
+                                               'topic_type_hash': entry.hash})
             self._registered += 1
 
     def _open_file(self):
@@ -865,26 +968,22 @@ class BagRecorder:
         file = _File(path)
         self._files.append(file)
         file.stream = _open_output(path)
-        file.writer = Writer(file.stream, chunk_size=self._chunk_size,
-                             compression=CompressionType.ZSTD, enable_data_crcs=True)
-        file.writer.start(profile='ros2', library=LIBRARY)
+        file.writer = McapWriter(file.stream, profile='ros2', library=LIBRARY,
+                                 chunk_size=self._chunk_size)
         self._file = file
         self._registered = 0
         self._register_topics()
         for name, data in self._metadata:
             file.writer.add_metadata(name, data)
-        self._bytes_on_disk += file.stream.tell()
 
     def _finish_file(self):
         """rosbag2's last records of a file (its metadata record), summary, footer, close."""
         file = self._file
         self._register_topics()
-        before = file.stream.tell()
         file.writer.add_metadata('rosbag2', {
             'serialized_metadata': _yaml(self._bag_metadata(), 0) + '\n',
             'ROS_DISTRO': ROS_DISTRO})
         file.writer.finish()
-        self._bytes_on_disk += file.stream.tell() - before
         file.dirty_since = None
         stream, file.stream = file.stream, None
         stream.flush()

@@ -6,6 +6,7 @@ import shutil
 import subprocess
 import sys
 
+from mcap.reader import SeekingReader
 import numpy as np
 from orientation_planner import logs
 from orientation_planner.offline_log import PLAN_METADATA
@@ -76,6 +77,16 @@ def test_info_of_an_offline_plan(helix_mcap, tmp_path):
     assert float(rate.split()[-1]) == pytest.approx(100.0, rel=1e-6)
     omega = next(line for line in run.stdout.splitlines() if line.startswith('max |omega|'))
     assert float(omega.split()[2]) == pytest.approx(2.976, abs=2e-3)
+
+
+def test_a_dense_offline_plan_loses_nothing(tmp_path):
+    """20 001 ticks (60 003 messages) outrun the recorder's 10 000-message queue: it waits."""
+    out = tmp_path / 'dense.mcap'
+    run = _run('plan', HELIX, '--rate', 10000, '-o', out, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    with open(out, 'rb') as stream:
+        stats = SeekingReader(stream).get_summary().statistics
+    assert sorted(stats.channel_message_counts.values()) == [1, 1, 20001, 20001, 20001]
 
 
 def test_a_truncated_file_is_read_up_to_the_cut(helix_mcap, tmp_path):

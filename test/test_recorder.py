@@ -251,7 +251,6 @@ def test_mcap_records(bag):
         header = reader.get_header()
         assert header.profile == 'ros2'
         assert header.library.startswith('orientation_planner ')
-        assert 'mcap-python/' in header.library
         summary = reader.get_summary()
         schemas = {s.name: s for s in summary.schemas.values()}
         assert set(schemas) == set(TOPICS.values())            # one schema per type
@@ -597,7 +596,7 @@ def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):
     while not files[0].stalled.is_set():          # until the writer thread waits on the disk
         assert rec.write('/pose', data, T0 + sent * PERIOD)
         sent += 1
-        time.sleep(0.001)
+        assert wait_for(lambda: files[0].stalled.is_set() or rec.stats()['queued'] == 0)
     started = time.monotonic()
     results = [rec.write('/pose', data, T0 + (sent + i) * PERIOD) for i in range(1000)]
     assert time.monotonic() - started < 0.5           # never waited for the disk
@@ -739,3 +738,42 @@ def test_sigkill_loses_at_most_a_flush_period(tmp_path):
     assert got == list(range(len(recovered)))      # a prefix of what was written, none torn
     lost_s = (last_stamp - recovered[-1][2]) / 1e9
     assert lost_s <= 1.2, f'{lost_s:.3f} s of {count} messages lost'
+
+
+def test_a_group_is_written_as_one_item(tmp_path):
+    rec = BagRecorder(tmp_path, queue_size=2, clock=lambda: T0)
+    for topic, msg_type in (('/pose', 'geometry_msgs/msg/PoseStamped'),
+                            ('/twist', 'geometry_msgs/msg/TwistStamped'),
+                            ('/accel', 'geometry_msgs/msg/AccelStamped')):
+        rec.add_topic(topic, msg_type)
+    with pytest.raises(ValueError, match='add_topic'):
+        rec.group(['/pose', '/undeclared'])
+    accel = serialize_message(AccelStamped())
+    assert rec.write('/accel', accel, T0)
+    assert rec.drain(timeout=5.0)
+    with pytest.raises(ValueError, match='already grouped or written'):
+        rec.group(['/pose', '/accel'])
+    group = rec.group(['/pose', '/twist'])
+    assert group.topics == ('/pose', '/twist')
+    with pytest.raises(ValueError, match='already grouped'):
+        rec.group(['/twist'])
+    with pytest.raises(ValueError, match='write_group'):
+        rec.write('/pose', pose_stamped(T0), T0)
+    tick = (serialize_message(pose_stamped(T0)), serialize_message(TwistStamped()))
+    assert not rec.write_group(group, tick * 2, T0, T0)         # 4 > queue_size: all dropped
+    assert rec.dropped == 4
+    for i in range(1, 4):
+        assert rec.write_group(group, tick, T0 + i * PERIOD, T0 + i * PERIOD + 5)
+        assert wait_for(lambda: rec.stats()['queued'] == 0)
+    assert rec.close() and rec.error is None and rec.written == 7
+    with open(rec.files[0], 'rb') as stream:
+        read = [(channel.topic, m.sequence, m.log_time - T0, m.publish_time - T0, m.data)
+                for _, channel, m in make_reader(stream).iter_messages()]
+    # one sequence number per write_group call, the dropped one too (the gap shows it)
+    assert read == [('/accel', 0, 0, 0, accel)] + [
+        (topic, i, i * PERIOD, i * PERIOD + 5, data)
+        for i in range(1, 4) for topic, data in zip(group.topics, tick)]
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in yaml.safe_load(
+        (rec.path / 'metadata.yaml').read_text())['rosbag2_bagfile_information'][
+            'topics_with_message_count']}
+    assert counts == {'/pose': 3, '/twist': 3, '/accel': 1}

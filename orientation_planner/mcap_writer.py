@@ -1,0 +1,234 @@
+"""
+A chunked MCAP writer (format version 0, https://mcap.dev/spec) lean enough for a 1 kHz node.
+
+Writes what the recorder needs and nothing else: header, schemas and channels, messages in
+zstd-compressed chunks each followed by its message indexes, metadata records, and at the end the
+data-end record (with the data section's CRC), a summary (schemas, channels, statistics, chunk
+indexes, metadata indexes), summary offsets, and the footer (with the summary's CRC).
+
+Why not ``mcap.writer.Writer``: it costs about 11 us per message (some fifteen Python calls),
+3.4 % of a core at 1 kHz with three messages a tick, more than the node's whole tick loop. Here
+a message is one ``struct.pack``, two ``bytearray`` appends and two list appends, and
+:meth:`McapWriter.add_messages` takes the messages of a tick together since they share their
+times. Schemas and channels go into the open chunk, as libmcap (rosbag2's writer) puts them, and
+again into the summary.
+"""
+
+import struct
+import zlib
+
+import numpy as np
+import zstandard
+
+__all__ = ['MAGIC', 'McapWriter']
+
+MAGIC = b'\x89MCAP0\r\n'
+"""First and last eight bytes of an MCAP file (major version 0)."""
+
+# Record opcodes (spec, "Records").
+_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _CHUNK_INDEX = range(1, 9)
+_STATISTICS, _METADATA, _METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = range(11, 16)
+
+_RECORD = struct.Struct('<BQ')                  # opcode, content length
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')        # + channel, sequence, log_time, publish_time
+_MESSAGE_FIELDS = _MESSAGE_HEAD.size - _RECORD.size
+_U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
+
+
+def _string(text):
+    """MCAP string: uint32 byte length, then UTF-8."""
+    data = text.encode('utf-8')
+    return _U32.pack(len(data)) + data
+
+
+def _prefixed(data):
+    """Bytes or a map body behind their uint32 byte length."""
+    return _U32.pack(len(data)) + data
+
+
+def _string_map(mapping):
+    """MCAP ``Map<string, string>``, keys sorted (the file is then reproducible)."""
+    return _prefixed(b''.join(_string(key) + _string(mapping[key]) for key in sorted(mapping)))
+
+
+def _record(opcode, content):
+    return _RECORD.pack(opcode, len(content)) + content
+
+
+class McapWriter:
+    """
+    Write one MCAP file to a binary stream: chunked, zstd-compressed, indexed, with a summary.
+
+    Parameters
+    ----------
+    stream : binary file object
+        Written sequentially (never sought or told).
+    profile, library : str
+        The header's fields (``'ros2'`` for rosbag2 files).
+    chunk_size : int
+        Uncompressed bytes of messages after which a chunk is closed.
+    compression_level : int
+        zstd level of the chunks.
+
+    Notes
+    -----
+    Not thread-safe: one thread writes. Nothing reaches ``stream`` before a record is whole;
+    :meth:`flush` closes the open chunk, :meth:`finish` ends the file. :attr:`size` counts the
+    bytes handed to ``stream``.
+
+    """
+
+    def __init__(self, stream, *, profile, library, chunk_size, compression_level=1):
+        """Write the magic and the header record."""
+        self._stream = stream
+        self._chunk_size = int(chunk_size)
+        self._compressor = zstandard.ZstdCompressor(level=compression_level)
+        self._size = 0
+        self._data_crc = 0
+        self._schemas = []              # records, repeated in the summary
+        self._channels = []
+        self._chunk_indexes = []
+        self._metadata_indexes = []
+        self._metadata_count = 0
+        self._channel_counts = {}       # channel id -> messages in the file
+        self._start = self._end = None  # log_time range of the file, ns
+        self._chunk = bytearray()       # the open chunk's records, uncompressed
+        self._chunk_index = {}          # channel id -> [log_time, offset, log_time, ...]
+        self._chunk_start = self._chunk_end = None
+        self._write(MAGIC + _record(_HEADER, _string(profile) + _string(library)))
+
+    @property
+    def size(self):
+        """Bytes written to the stream so far."""
+        return self._size
+
+    @property
+    def pending(self):
+        """Whether the open chunk holds records not yet written to the stream."""
+        return bool(self._chunk)
+
+    def add_schema(self, name, encoding, data):
+        """Write a schema record; return its id (1, 2, ...)."""
+        schema_id = len(self._schemas) + 1
+        record = _record(_SCHEMA, _U16.pack(schema_id) + _string(name) + _string(encoding)
+                         + _prefixed(bytes(data)))
+        self._schemas.append(record)
+        self._chunk += record
+        return schema_id
+
+    def add_channel(self, topic, message_encoding, schema_id, metadata):
+        """Write a channel record (``metadata``: dict of str to str); return its id (1, ...)."""
+        channel_id = len(self._channels) + 1
+        record = _record(_CHANNEL, _U16.pack(channel_id) + _U16.pack(schema_id) + _string(topic)
+                         + _string(message_encoding) + _string_map(metadata))
+        self._channels.append(record)
+        self._channel_counts[channel_id] = 0
+        self._chunk += record
+        return channel_id
+
+    def add_messages(self, log_time, publish_time, sequence, channel_ids, datas):
+        """
+        Add messages sharing their times and sequence to the open chunk; close it once full.
+
+        Parameters
+        ----------
+        log_time, publish_time : int
+            ns since the epoch.
+        sequence : int
+            uint32.
+        channel_ids : sequence of int
+            One per message.
+        datas : sequence of bytes
+            The messages, in that order.
+
+        """
+        chunk = self._chunk
+        index = self._chunk_index
+        counts = self._channel_counts
+        for channel_id, data in zip(channel_ids, datas):
+            entries = index.get(channel_id)
+            if entries is None:
+                entries = index[channel_id] = []
+            entries.append(log_time)
+            entries.append(len(chunk))
+            chunk += _MESSAGE_HEAD.pack(_MESSAGE, _MESSAGE_FIELDS + len(data), channel_id,
+                                        sequence, log_time, publish_time)
+            chunk += data
+            counts[channel_id] += 1
+        if self._chunk_start is None:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
+        if len(chunk) >= self._chunk_size:
+            self.flush()
+
+    def add_metadata(self, name, metadata):
+        """Write a metadata record (``metadata``: dict of str to str) and index it."""
+        offset = self._size
+        record = _record(_METADATA, _string(name) + _string_map(metadata))
+        self._write(record)
+        self._metadata_count += 1
+        self._metadata_indexes.append(_record(
+            _METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(record)) + _string(name)))
+
+    def flush(self):
+        """Close the open chunk, if not empty: chunk record, then its message indexes."""
+        chunk = self._chunk
+        if not chunk:
+            return
+        start, end = self._chunk_start or 0, self._chunk_end or 0    # 0: no messages (spec)
+        compressed = self._compressor.compress(chunk)
+        chunk_offset = self._size
+        self._write(_record(_CHUNK, struct.pack('<QQQI', start, end, len(chunk), zlib.crc32(chunk))
+                            + _string('zstd') + _U64.pack(len(compressed)) + compressed))
+        chunk_length = self._size - chunk_offset
+        index_offsets = []
+        for channel_id in sorted(self._chunk_index):
+            pairs = np.array(self._chunk_index[channel_id], dtype='<u8').reshape(-1, 2)
+            pairs = pairs[np.argsort(pairs[:, 0], kind='stable')]   # by log_time (spec)
+            index_offsets.append(_U16.pack(channel_id) + _U64.pack(self._size))
+            self._write(_record(_MESSAGE_INDEX, _U16.pack(channel_id)
+                                + _prefixed(pairs.tobytes())))
+        self._chunk_indexes.append(_record(_CHUNK_INDEX, struct.pack(
+            '<QQQQ', start, end, chunk_offset, chunk_length) + _prefixed(b''.join(index_offsets))
+            + _U64.pack(self._size - chunk_offset - chunk_length) + _string('zstd')
+            + _U64.pack(len(compressed)) + _U64.pack(len(chunk))))
+        if self._chunk_start is not None:
+            self._start = start if self._start is None else min(self._start, start)
+            self._end = end if self._end is None else max(self._end, end)
+        self._chunk = bytearray()
+        self._chunk_index = {}
+        self._chunk_start = self._chunk_end = None
+
+    def finish(self):
+        """Close the open chunk, write data end, summary, summary offsets, footer and magic."""
+        self.flush()
+        self._write(_record(_DATA_END, _U32.pack(self._data_crc)))
+        summary_start = self._size
+        counts = self._channel_counts
+        statistics = _record(_STATISTICS, struct.pack(
+            '<QHIIIIQQ', sum(counts.values()), len(self._schemas), len(self._channels), 0,
+            self._metadata_count, len(self._chunk_indexes), self._start or 0, self._end or 0)
+            + _prefixed(b''.join(_U16.pack(channel_id) + _U64.pack(count)
+                                 for channel_id, count in counts.items())))
+        groups = [(_SCHEMA, self._schemas), (_CHANNEL, self._channels),
+                  (_STATISTICS, [statistics]), (_CHUNK_INDEX, self._chunk_indexes),
+                  (_METADATA_INDEX, self._metadata_indexes)]
+        summary, offsets = bytearray(), bytearray()
+        for opcode, records in groups:
+            if records:
+                group = b''.join(records)
+                offsets += _record(_SUMMARY_OFFSET, struct.pack(
+                    '<BQQ', opcode, summary_start + len(summary), len(group)))
+                summary += group
+        footer = _RECORD.pack(_FOOTER, 20) + struct.pack(     # its CRC covers up to here
+            '<QQ', summary_start, summary_start + len(summary))
+        tail = bytes(summary + offsets + footer)
+        self._write(tail + _U32.pack(zlib.crc32(tail)) + MAGIC)
+
+    def _write(self, data):
+        self._stream.write(data)
+        self._size += len(data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
