@@ -73,6 +73,7 @@ from .recorder import BagRecorder, msg_type_of
 from .timing import LAWS
 from .trajectory import Limits, TrajectorySample
 from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
+                        require_finite_at_knots,
                         ORIENTATION_METHODS, PlanOptions, POSITION_PATHS, validate_request,
                         WaypointRequest)
 
@@ -99,6 +100,7 @@ PLAN_ATTEMPTS = 3           # plannings of one input when the state it started f
 LEAD_FACTOR = 1.5           # planning lead: this times the last planning's duration...
 LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is longer
 INITIAL_LEAD = 0.002        # s, before the first planning
+TAKE_OVER_WAIT = 0.01       # s: the input thread waits for a plan starting sooner to take over
 SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -332,16 +334,34 @@ class _Plan:
         return self.trajectory.sample([(stamp_ns - self.start_ns) / NS]).state(0)
 
     def shift(self, ns):
-        """Move the plan by ``ns`` on the node clock (after the clock jumped back)."""
+        """
+        Move the plan by ``ns`` on the node clock: to a later tick, or with a clock jump.
+
+        By whole periods of its sampled block's grid the rows stay valid, one tick on per period
+        (a plan started late keeps the first block sampled while it was planned).
+        """
         self.start_ns += ns
         self.end_ns += ns
-        self._block = (None, 0, [])
+        grid, first, rows = self._block
+        ticks, rest = divmod(ns, grid.period_ns) if grid is not None else (0, 1)
+        self._block = (grid, first + ticks, rows) if rest == 0 else (None, 0, [])
 
-    def _sample(self, grid, j, count):
+    def first_block(self, grid, j):
+        """Sample the first ticks from tick j and check the plan finite at its knots, together."""
+        self._sample(grid, j, FIRST_BLOCK, check_knots=True)
+
+    def _sample(self, grid, j, count, check_knots=False):
         """Sample ``count`` ticks from tick j (fewer near the end); return the rows."""
         count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
         times = (grid.stamps(j, count) - self.start_ns) / NS
-        rows = messages.sample_rows(self.trajectory.sample(times))
+        if check_knots:         # one sampling pass for both: its fixed cost is ~0.1 ms
+            knots = self.trajectory.knot_times
+            sample = self.trajectory.sample(np.concatenate([knots, times]))
+            require_finite_at_knots(sample.part(slice(len(knots))))
+            sample = sample.part(slice(len(knots), None))
+        else:
+            sample = self.trajectory.sample(times)
+        rows = messages.sample_rows(sample)
         self._block = (grid, j, rows)
         return rows
 
@@ -364,7 +384,7 @@ def _duplicate(waypoints, times):
     return int(np.argmax(same)) + 1 if np.any(same) else None
 
 
-def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state):
+def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state, check_knots=True):
     """
     Check and plan one input as the node does -> (PoseTrajectory, start_ns, log note).
 
@@ -372,7 +392,7 @@ def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state):
     ``next_tick_ns`` or at a later requested stamp. ``commanded_state(start_ns)`` gives the
     state of the plan being served (None: nothing served); with ``replan: continuous`` the new
     plan starts from it. Shared with ``orientation-planner verify``, which plans a log again.
-    PlanningError names what is wrong with a bad input.
+    PlanningError names what is wrong with a bad input. ``check_knots``: see build_trajectory.
     """
     frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
     if frames:
@@ -407,7 +427,7 @@ def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state):
         note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
     previous = (commanded_state(start) if commanded_state is not None
                 and config.replan == 'continuous' else None)
-    trajectory = build_trajectory(request, previous)
+    trajectory = build_trajectory(request, previous, check_knots)
     for warning in request.warnings:
         note += f'; {warning}'
     return trajectory, start, note
@@ -451,6 +471,7 @@ class PlannerNode(Node):
 
         self._plan = None                   # the plan being served
         self._pending = None                # the plan that takes over at its start_ns
+        self._retired = None                # the plan it replaced, for the input thread to free
         if self._config.initial_pose:
             pose = np.asarray(self._config.initial_pose)
             hold = _Hold(pose[:3], quat.normalize(quat.from_xyzw(pose[3:])))
@@ -463,6 +484,7 @@ class PlannerNode(Node):
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
         self._lock = threading.Lock()       # plan hand-over between input and tick threads
+        self._took_over = threading.Event()  # set by the tick thread when the pending plan starts
         self._grid, self._tick = None, 0    # set by _start_grid
         self._grid_stale = False            # rate_hz changed: the tick thread restarts the grid
         self._stopping = False              # destroy_node: the tick thread ends
@@ -591,6 +613,13 @@ class PlannerNode(Node):
         self._error = False
         if self._ticker is None and self._grid.index(self._now_ns()) > self._tick:
             self._tick_safely(self._on_tick)    # planning overran a tick of the timer
+        elif self._ticker is not None:
+            # Leave the GIL to the tick thread until the plan's first tick is out (the display
+            # work below held it and made that tick 0.1 ms late); not for a plan starting later.
+            wait = (plan.start_ns - self._now_ns()) / NS + 2 * self._grid.period_ns / NS
+            if wait < TAKE_OVER_WAIT:
+                self._took_over.wait(wait)
+        self._retired = None
         try:
             self.get_logger().info(
                 f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} '
@@ -650,6 +679,7 @@ class PlannerNode(Node):
                     plan.shift(first_free - plan.start_ns)
                     plan.previous = None if served is None else served.state(grid, first_free)
                 self._pending = plan
+                self._took_over.clear()
                 return plan, note
         raise PlanningError(f'the served plan changed {PLAN_ATTEMPTS} times while this input '
                             'was planned; send it again')
@@ -664,11 +694,12 @@ class PlannerNode(Node):
         waypoints = self._inputs[topic][1](data)
         trajectory, start, note = plan_input(
             self._config, waypoints, now, next_tick,
-            None if served is None else (lambda stamp: served.state(grid, stamp)))
+            None if served is None else (lambda stamp: served.state(grid, stamp)),
+            check_knots=False)      # done with its first block, below
         # The commanded state at the switch, in either replan mode: continuity is reported.
         previous = None if served is None else served.state(grid, start)
         plan = _Plan(trajectory, start, topic, len(waypoints), previous)
-        plan.row(grid, grid.first_at(start))    # sample its first ticks now
+        plan.first_block(grid, grid.first_at(start))    # sample its first ticks now
         plan.received_ns, plan.next_tick_ns = now, next_tick
         plan.continues = switches if served is not None else None
         return plan, note
@@ -707,12 +738,18 @@ class PlannerNode(Node):
         with self._lock:                    # a new plan can take over from tick j + 1 on
             self._tick = j
             pending = self._pending
-            if pending is not None and stamp >= pending.start_ns:
-                self._plan, self._pending = pending, None
+            switched = pending is not None and stamp >= pending.start_ns
+            if switched:    # the replaced plan is freed by the input thread (~0.1 ms: its rows)
+                self._retired, self._plan, self._pending = self._plan, pending, None
                 self._counts['replans'] += pending.previous is not None
                 self._diagnostics_due = True
                 if self._recorder is not None:
                     self._record_switch(pending, stamp)
+        self._publish_state(grid, j, stamp)
+        if switched:    # after the tick: waking the waiting input thread costs the GIL
+            self._took_over.set()
+
+    def _publish_state(self, grid, j, stamp):
         plan = self._plan
         if plan is None:
             return

@@ -135,9 +135,10 @@ class PointToPoint:
 def _times_e(w, x, y, z, a):
     """E(z) a (eq. 8) for component rows w, x, y, z (m,) and a (4, m); returns (3, m)."""
     a0, a1, a2, a3 = a
-    return np.stack([w * a1 - x * a0 + y * a3 - z * a2,
-                     w * a2 - y * a0 + z * a1 - x * a3,
-                     w * a3 - z * a0 + x * a2 - y * a1])
+    out = np.empty((3, len(w)))
+    out[0], out[1], out[2] = (w * a1 - x * a0 + y * a3 - z * a2, w * a2 - y * a0 + z * a1 - x * a3,
+                              w * a3 - z * a0 + x * a2 - y * a1)
+    return out
 
 
 def _normalised_kinematics(z, z_dot, z_ddot, out):
@@ -243,10 +244,9 @@ def _squared_norm_rows(spline, segments=slice(None)):
     """|z(tau)|^2 per segment, tau = (t - t_k) / h_k: coefficient rows of degree 0..6, (7, m)."""
     h = np.diff(spline.times)[segments]
     columns = spline._columns[:, :, segments]                  # (4, d, m)
-    power = [columns[0], columns[1] * h, columns[2] * (h * h), columns[3] * (h * h * h)]
+    power = columns * h ** np.arange(4.0)[:, None, None]         # (4, d, m), powers of tau
     # Coefficient k of |z(tau)|^2 = sum over i + j = k of p_i . p_j (p_i: (d, m) rows).
-    dot = {(i, j): np.einsum('dm,dm->m', power[i], power[j])
-           for i in range(4) for j in range(i, 4)}
+    dot = np.einsum('idm,jdm->ijm', power, power)
     rows = np.empty((7, len(h)))
     rows[0] = dot[0, 0]
     rows[1] = 2.0 * dot[0, 1]
@@ -277,6 +277,8 @@ def _segment_min_norms(spline, segments):
     companion matrices (what ``np.polynomial`` does one segment at a time); a derivative of
     lower degree (a zero leading coefficient) takes the one-at-a-time path.
     """
+    if len(segments) == 0:
+        return np.empty(0)
     squared = _segment_polynomials(spline, segments)            # (m, 7), degree 0..6
     m = len(squared)
     derivative = squared[:, 1:] * np.arange(1.0, 7.0)            # (m, 6), degree 0..5

@@ -112,7 +112,7 @@ class _Path:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if t.ndim != 1:
             raise PlanningError(f't: must be a float or of shape (n,), got shape {t.shape}')
-        p, v, a = self._evaluate(np.clip(t, self._start, self.duration))
+        p, v, a = self._evaluate(np.minimum(np.maximum(t, self._start), self.duration))
         outside = (t < self._start) | (t > self.duration)
         v[outside] = 0.0
         a[outside] = 0.0

@@ -6,7 +6,7 @@ each sample's segment once and returns the value and its derivatives in one Horn
 """
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgtsv
 
 from .errors import PlanningError
 
@@ -15,18 +15,16 @@ from .errors import PlanningError
 CHUNK = 8192
 
 
-def _knot_slope_rows(times, y, start_slope, end_slope):
+def _knot_slope_rows(h, delta, start_slope, end_slope):
     """
-    Knot slopes, component-major: y (d, n) -> m (d, n), with m[:, 0] and m[:, -1] given.
+    Knot slopes, component-major (d, n), with m[:, 0] and m[:, -1] given.
 
+    ``h`` (n - 1,): knot steps h_k = t_{k+1} - t_k; ``delta`` (d, n - 1): secant slopes.
     Interior rows: h_k m_{k-1} + 2 (h_{k-1} + h_k) m_k + h_{k-1} m_{k+1}
-    = 3 (h_k delta_{k-1} + h_{k-1} delta_k), h_k = t_{k+1} - t_k, delta_k the secant slope.
+    = 3 (h_k delta_{k-1} + h_{k-1} delta_k).
     """
-    h = np.diff(times)
-    delta = np.diff(y, axis=1)
-    delta /= h
-    n = len(times)
-    slopes = np.empty_like(y)
+    n = len(h) + 1
+    slopes = np.empty((delta.shape[0], n))
     slopes[:, 0], slopes[:, -1] = start_slope, end_slope
     if n > 2:
         rhs = h[1:] * delta[:, :-1]
@@ -34,20 +32,18 @@ def _knot_slope_rows(times, y, start_slope, end_slope):
         rhs *= 3.0
         rhs[:, 0] -= h[1] * slopes[:, 0]
         rhs[:, -1] -= h[-2] * slopes[:, -1]
-        bands = np.zeros((3, n - 2))
-        bands[0, 1:] = h[:-2]          # super-diagonal: coefficient h_{k-1} of m_{k+1}
-        bands[1] = 2.0 * (h[:-1] + h[1:])
-        bands[2, :-1] = h[2:]          # sub-diagonal: coefficient h_k of m_{k-1}
-        # rhs.T is Fortran-ordered (n - 2, d): LAPACK takes it without a copy.
-        slopes[:, 1:-1] = solve_banded((1, 1), bands, rhs.T, check_finite=False,
-                                       overwrite_ab=True, overwrite_b=True).T
+        # LAPACK's tridiagonal solver straight (scipy's solve_banded wrapper costs 4x the
+        # solve at n = 100); the matrix is diagonally dominant. Sub-diagonal: coefficient h_k
+        # of m_{k-1}; super-diagonal: h_{k-1} of m_{k+1}. rhs.T is Fortran-ordered (n - 2, d).
+        diagonal = 2.0 * (h[:-1] + h[1:])
+        if n == 3:                      # one unknown (dgtsv refuses empty off-diagonals)
+            slopes[:, 1] = rhs[:, 0] / diagonal[0]
+            return slopes
+        *_, solution, info = dgtsv(h[2:], diagonal, h[:-2], rhs.T, overwrite_b=True)
+        if info != 0:
+            raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
+        slopes[:, 1:-1] = solution.T
     return slopes
-
-
-def _knot_slopes(times, values, start_slope, end_slope):
-    """Knot slopes m_k, shape (n, d), of the C2 cubic spline with m_0 and m_{n-1} given."""
-    y = np.ascontiguousarray(np.asarray(values, dtype=float).T)
-    return _knot_slope_rows(times, y, start_slope, end_slope).T
 
 
 class ClampedCubicSpline:
@@ -72,8 +68,8 @@ class ClampedCubicSpline:
             raise PlanningError(
                 f'spline: need n >= 2 times and values of shape (n, d), got times {times.shape} '
                 f'and values {values.shape}')
-        steps = np.diff(times)
-        if not np.all(steps > 0):
+        steps = times[1:] - times[:-1]
+        if not (steps > 0).all():
             k = int(np.argmax(steps <= 0)) + 1
             raise PlanningError(f'waypoint {k}: t must increase, got {times[k]!r} after '
                                 f'{times[k - 1]!r}')
@@ -84,12 +80,12 @@ class ClampedCubicSpline:
         # gathers one (4, d) block per sample batch and works on contiguous rows.
         h = steps
         y = np.ascontiguousarray(values.T)
-        m = _knot_slope_rows(times, y, start, end)
+        delta = y[:, 1:] - y[:, :-1]
+        delta /= h
+        m = _knot_slope_rows(h, delta, start, end)
         columns = np.empty((4, d, len(h)))
         columns[0] = y[:, :-1]
         columns[1] = m[:, :-1]
-        delta = np.diff(y, axis=1)
-        delta /= h
         columns[2] = (3.0 * delta - 2.0 * m[:, :-1] - m[:, 1:]) / h
         columns[3] = (m[:, :-1] + m[:, 1:] - 2.0 * delta) / (h * h)
         self.times = times
@@ -112,9 +108,9 @@ class ClampedCubicSpline:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         times = self.times
         t0, tn = times[0], times[-1]
-        clamped = np.clip(t, t0, tn)
+        clamped = np.minimum(np.maximum(t, t0), tn)     # np.clip costs twice as much on few t
         segment = np.searchsorted(times, clamped, side='right') - 1
-        np.clip(segment, 0, len(times) - 2, out=segment)
+        np.minimum(segment, len(times) - 2, out=segment)
         out = np.empty((order + 1, self._columns.shape[1], len(t)))
         for start in range(0, len(t), CHUNK):
             part = slice(start, start + CHUNK)

@@ -98,6 +98,11 @@ class TrajectorySample:
         """Return the number of samples n."""
         return len(self.t)
 
+    def part(self, index):
+        """Return the samples at ``index`` (a slice or index array) as a TrajectorySample."""
+        return TrajectorySample(self.t[index], self.p[index], self.v[index], self.a[index],
+                                self.q[index], self.omega[index], self.alpha[index])
+
     def state(self, i):
         """Return the StartState of sample i (for replanning from it)."""
         return StartState(self.p[i].copy(), self.v[i].copy(), self.q[i].copy(),

@@ -421,9 +421,12 @@ def _position(options, times, positions, start_state):
                                            options.timing_law)])
 
 
-def build_trajectory(request, start_state=None):
+def build_trajectory(request, start_state=None, check_knots=True):
     """
     Plan a PoseTrajectory through a (validated) request.
+
+    ``check_knots`` False leaves :func:`require_finite_at_knots` to the caller (the node runs
+    it on a sample it takes anyway, the knot check costs a whole sampling pass).
 
     With ``start_state`` (replanning) the plan starts from that commanded state instead of the
     first waypoint: its position and orientation replace waypoint 0, its velocity and omega
@@ -444,11 +447,16 @@ def build_trajectory(request, start_state=None):
     position = _position(request.options, times, positions, start_state)
     trajectory = PoseTrajectory(position, orientation, limits=request.options.limits,
                                 knot_times=times)
-    at_knots = trajectory.sample(trajectory.knot_times)
+    if check_knots:
+        require_finite_at_knots(trajectory.sample(trajectory.knot_times))
+    return trajectory
+
+
+def require_finite_at_knots(at_knots):
+    """Raise PlanningError naming the first waypoint where a sample at the knots is not finite."""
     for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
         values = getattr(at_knots, name)
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():
             k = int(np.argmax(~np.all(np.isfinite(values), axis=1)))
             raise PlanningError(f'waypoint {k}: the plan is not finite there ({name} = '
                                 f'{_format(values[k])}); the numbers are too extreme')
-    return trajectory

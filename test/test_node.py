@@ -661,3 +661,22 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     log.metadata[PARAMETERS_METADATA]['segment_duration'] = '0.31'
     tampered = verify(log, bag)
     assert tampered.position_error > 1e-3 or tampered.orientation_error > 1e-3
+
+
+def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
+    """A plan that missed its tick starts later without sampling its first block again."""
+    from orientation_planner.node import _Grid, _Plan
+    trajectory = build_trajectory(load_waypoint_file(HELIX))
+    grid = _Grid(epoch_ns=1_000_000_000, period_ns=1_000_000)
+    moved = _Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)
+    moved.first_block(grid, 10)
+    rows = moved._block[2]
+    moved.shift(3 * grid.period_ns)
+    assert moved._block == (grid, 13, rows)
+    fresh = _Plan(trajectory, grid.stamp(13), 'waypoints', 5, None)
+    fresh.first_block(grid, 13)
+    assert [moved.row(grid, j) for j in range(13, 29)] == fresh._block[2]
+    moved.shift(1)                                  # not a whole period: sampled again
+    assert moved._block[0] is None
+    expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
+    assert moved.row(grid, 14) == expected[0]

@@ -7,7 +7,8 @@ import numpy as np
 from orientation_planner.errors import PlanningError
 from orientation_planner.trajectory import StartState
 from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, parse_waypoints,
-                                           validate_request, WaypointRequest)
+                                           require_finite_at_knots, validate_request,
+                                           WaypointRequest)
 import pytest
 from scipy.spatial.transform import Rotation
 import yaml
@@ -427,3 +428,14 @@ def test_document_is_not_modified():
     before = copy.deepcopy(doc)
     parse_waypoints(doc)
     assert doc == before
+
+
+def test_a_sample_not_finite_at_a_knot_names_the_waypoint():
+    trajectory = build_trajectory(validate_request(WaypointRequest(
+        np.array([0.0, 1.0, 2.0]), np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)),
+        np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]))))
+    at_knots = trajectory.sample(trajectory.knot_times)
+    require_finite_at_knots(at_knots)
+    at_knots.omega[2, 1] = np.inf
+    with pytest.raises(PlanningError, match=r'waypoint 2: the plan is not finite there \(omega'):
+        require_finite_at_knots(at_knots)
