@@ -224,6 +224,10 @@ def run(args):
         floor = [pong - ping for ping, pong in zip(pings, bench.pongs)]
         replan['latency'] = _percentiles(latency)
         replan['floor_round_trip'] = _percentiles(floor)
+        # each replan next to the ping sent just before it (pairs of one moment of the machine)
+        replan['latency_minus_its_floor'] = _percentiles(
+            [first[i] - sent[i] - floor[i] for i in range(min(args.replans, len(floor)))
+             if i in first])
         replan['replans_seen'] = len(latency)
         _stop(planner, echo_process)
         ticker = subprocess.Popen([sys.executable, __file__, '--helper', 'ticker', '--rate',
@@ -242,6 +246,8 @@ def run(args):
         rclpy.try_shutdown()
     above = {key: replan['latency'][key] - replan['floor_round_trip'][key]
              for key in ('p50_ms', 'p99_ms')}
+    above['p99_minus_floor_p50_ms'] = (replan['latency']['p99_ms']
+                                       - replan['floor_round_trip']['p50_ms'])
     results = {
         'rate_hz': args.rate, 'duration_s': args.duration, 'replans': args.replans,
         'tick_priority': args.tick_priority,
@@ -253,7 +259,9 @@ def run(args):
         'met': {'missed_ticks': steady['missed_ticks'] <= TARGETS['missed_ticks'],
                 'period_error_p99': steady['period_error_published']['p99_ms']
                 < TARGETS['period_error_p99_ms'],
-                'replan_latency_p99': above['p99_ms'] < TARGETS['replan_above_floor_p99_ms']},
+                'replan_latency_p99': above['p99_ms'] < TARGETS['replan_above_floor_p99_ms'],
+                'replan_latency_p99_strict': above['p99_minus_floor_p50_ms']
+                < TARGETS['replan_above_floor_p99_ms']},
     }
     return results
 
@@ -316,12 +324,17 @@ def markdown(results):
              replan['period_error_published']),
         _row('replan latency (publish to first new pose)', replan['latency']),
         _row('floor: rclpy round trip to another process', replan['floor_round_trip']),
+        _row('replan latency minus the floor of its own ping', replan['latency_minus_its_floor']),
         _row(f'baseline: period error of a bare rclpy timer '
              f'({results["baseline_bare_rclpy_timer"]["late_ticks"]} ticks > 1.5 periods)',
              results['baseline_bare_rclpy_timer']['period_error_published']),
         '',
         f'Replan latency above the floor: p50 {results["replan_above_floor_ms"]["p50_ms"]:.3f} '
-        f'ms, p99 {results["replan_above_floor_ms"]["p99_ms"]:.3f} ms.',
+        f'ms, p99 {results["replan_above_floor_ms"]["p99_ms"]:.3f} ms (p99 of the latency minus '
+        f'p99 of the floor, the target\'s figure). Stricter readings of the same run: p99 of '
+        f'the latency minus the floor\'s p50, '
+        f'{results["replan_above_floor_ms"]["p99_minus_floor_p50_ms"]:.3f} ms; p99 of each '
+        f'replan minus its own ping, {replan["latency_minus_its_floor"]["p99_ms"]:.3f} ms.',
         '',
         'Targets: no missed ticks, p99 period error < 0.25 ms, replan latency p99 < 2 ms above '
         'the floor. Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}'
@@ -332,9 +345,10 @@ def markdown(results):
         'GIL held by the executor thread). The baseline row is a bare rclpy timer publishing '
         'one PoseStamped per tick, measured in the same run: the regularity an executor-timer '
         'node gets. Replan latency above the floor is the planning itself (parse, check, plan, '
-        'sample the first ticks: about 1.1 ms for 100 waypoints alone, 1.3 to 2 ms beside the '
+        'sample the first ticks: about 0.6 ms for 100 waypoints alone, about 1 ms beside the '
         'bench on 2 CPUs) plus the wait for the next tick (0 to 1 period: ticks stay on the '
-        'grid, and the tick at the plan\'s start has usually gone out while it was planned).',
+        'grid; the plan starts at the first tick after it is handed over). The floor (one '
+        'ping before each replan) varies from run to run; its tail moves the target\'s figure.',
         '',
     ]
     return '\n'.join(lines)

@@ -23,9 +23,12 @@ the last planning), where the served plan will be when planning is done, so that
 exactly at S and velocity and omega carry on. It becomes the pending plan under ``_lock`` (if
 the served plan or the grid changed meanwhile it is planned again), and the first tick at or
 after S switches to it; a plan with nothing to continue that missed S starts at the next tick
-instead. A newer input replaces a pending plan, and the subscriptions keep only the newest
-unread message, so a flood of inputs is coalesced at the reader. After a plan is accepted the
-executor thread publishes its planned_path and markers and works out its figures.
+instead (its sampled first block moves with it). A newer input replaces a pending plan, and the
+subscriptions keep only the newest unread message, so a flood of inputs is coalesced at the
+reader. After a plan is accepted the executor thread waits for its first tick to go out (at
+most TAKE_OVER_WAIT; holding the GIL it made that tick late), frees the plan it replaced (the
+tick thread leaves that to it: ~0.1 ms), then publishes its planned_path and markers and works
+out its figures.
 
 Work per tick. Samples come from rows computed ahead in blocks of ticks; pose, twist and accel
 are packed as CDR bytes, published raw and recorded as they are (no message objects, no
