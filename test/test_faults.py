@@ -496,8 +496,11 @@ rclpy.spin(node)
 
 def test_slow_and_vanishing_subscribers_do_not_stall_the_node(ros, tmp_path, processes):
     namespace = '/subscribers'
-    # 500 Hz: what is measured is blocking, not this shared machine's CPU (the load test is 1 kHz)
-    node = NodeProcess(tmp_path, namespace, rate_hz=500.0, initial_pose=str(HOLD))
+    # 500 Hz and the tick thread under SCHED_FIFO (as a robot runs it; normal priority if
+    # refused): what is measured is blocking, not this shared machine's CPU. At normal priority
+    # 1 run in about 8 saw one 0.33 s stop while four processes started (the load test is 1 kHz).
+    node = NodeProcess(tmp_path, namespace, rate_hz=500.0, initial_pose=str(HOLD),
+                       tick_priority=10)
     processes.append(node)
     probe = ros.probe(namespace)
     node.wait_serving(probe)
@@ -534,6 +537,6 @@ def test_slow_and_vanishing_subscribers_do_not_stall_the_node(ros, tmp_path, pro
         assert len(slow_count) >= 50
         values = diagnostics_of(diagnostics, _Named(f'{namespace}/orientation_planner'))
         ticks, missed = int(values['ticks_published']), int(values['ticks_missed'])
-        assert missed <= MISSED_SHARE * ticks, (missed, ticks)
+        assert missed <= MISSED_SHARE * ticks, (missed, ticks, node.output()[-3000:])
     finally:
         slow_ros.close()
