@@ -4,8 +4,12 @@ Recording on vs off: the node at 1 kHz with ``record`` false, then true, alterna
 Runs ``bench_node.run`` ``--pairs`` times each way (off, on, off, on, ...; the machine's drift
 falls on both alike) with the same phases and compares the planner's CPU share (medians of the
 runs), missed ticks and the p99 period error of its publish times, and measures the MCAP bytes
-written per second of trajectory. Writes bench/results/recording.json and recording.md. Target
-(issue 4): recording costs under 10 % more CPU and no missed ticks.
+written per second of trajectory. The node's CPU share varies by 1 to 2 % of a core from run to
+run on a shared machine, more than recording costs; so the recorder is also timed alone, in this
+process, paced at the node's rate with a tick's pose, twist and accel: CPU time of the writer
+thread (``/proc/self/task``) and of the calls that queue the messages (``time.thread_time``).
+Writes bench/results/recording.json and recording.md. Target (issue 4): recording costs under
+10 % more CPU and no missed ticks.
 """
 
 import argparse
@@ -13,8 +17,11 @@ import json
 from pathlib import Path
 import statistics
 import tempfile
+import time
 
 from bench import bench_node
+from orientation_planner import messages
+from orientation_planner.recorder import BagRecorder
 
 RESULTS = Path(__file__).resolve().parent / 'results'
 MODES = ('off', 'on')
@@ -34,13 +41,48 @@ def _run(args, record_dir):
     return _figures(bench_node.run(options))
 
 
+def recorder_alone(seconds, rate):
+    """Feed a BagRecorder a tick's three messages at ``rate`` for ``seconds``; CPU shares."""
+    period = 1.0 / rate
+    topics = ('/pose', '/twist', '/accel')
+    state = messages.StateCdr('world')
+    row = [0.1] * 19
+    with tempfile.TemporaryDirectory() as scratch:
+        recorder = BagRecorder(scratch, 'alone')
+        for topic, msg_type in zip(topics, messages.STATE_TYPES):
+            recorder.add_topic(topic, msg_type)
+        group = recorder.group(topics)
+        writer = time.pthread_getcpuclockid(recorder._thread.ident)     # its CPU time, ns
+        queueing = 0.0
+        writer_before = time.clock_gettime(writer)
+        start = time.monotonic()
+        for k in range(int(seconds * rate)):
+            stamp = time.time_ns()
+            packed = state.pack(stamp, row)
+            before = time.thread_time()
+            recorder.write_group(group, packed, stamp, stamp)
+            queueing += time.thread_time() - before
+            time.sleep(max(0.0, start + (k + 1) * period - time.monotonic()))
+        wall = time.monotonic() - start
+        writer_cpu = time.clock_gettime(writer) - writer_before
+        recorder.close()
+        written = recorder.written
+    return {'seconds': wall, 'ticks': int(seconds * rate), 'messages_written': written,
+            'writer_thread_cpu_share': writer_cpu / wall,
+            'queueing_cpu_share': queueing / wall,
+            'queueing_us_per_tick': 1e6 * queueing / (seconds * rate),
+            'total_cpu_share': (writer_cpu + queueing) / wall}
+
+
 def main():
     """Run off and on alternately, write the comparison."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--duration', type=float, default=20.0, help='steady phase of a run, s')
     parser.add_argument('--pairs', type=int, default=3, help='runs each way')
     parser.add_argument('--rate', type=float, default=1000.0)
+    parser.add_argument('--alone', type=float, default=20.0, help='recorder alone, s')
     args = parser.parse_args()
+    alone = recorder_alone(args.alone, args.rate)
     runs = {mode: [] for mode in MODES}
     sizes = []
     for _ in range(args.pairs):
@@ -56,7 +98,7 @@ def main():
     cost = median['on']['planner_cpu_share'] - median['off']['planner_cpu_share']
     results = {'rate_hz': args.rate, 'duration_s': args.duration, 'pairs': args.pairs,
                'runs': runs, 'median': median, 'cpu_ratio_on_off': ratio,
-               'recording_cpu_share': cost,
+               'recording_cpu_share': cost, 'recorder_alone': alone,
                'missed_ticks_total': {mode: sum(r['missed_ticks'] for r in runs[mode])
                                       for mode in MODES}}
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -73,7 +115,12 @@ def main():
     lines += ['', f'CPU with recording / without (medians): {ratio:.3f} (target < 1.10); '
               f'recording costs {100 * cost:.2f} % of one core. MCAP written: '
               f'{median["on"]["mcap_bytes_per_s"] / 1024:.1f} KiB per second of trajectory '
-              '(pose, twist, accel at the rate; zstd chunks).']
+              '(pose, twist, accel at the rate; zstd chunks).', '',
+              f'The recorder alone ({args.alone:g} s at {args.rate:g} Hz in this process, '
+              f'{alone["messages_written"]} messages written): writer thread '
+              f'{100 * alone["writer_thread_cpu_share"]:.2f} % of a core, queueing the messages '
+              f'{100 * alone["queueing_cpu_share"]:.2f} % ({alone["queueing_us_per_tick"]:.1f} us '
+              f'a tick): {100 * alone["total_cpu_share"]:.2f} % of a core in all.']
     (RESULTS / 'recording.md').write_text('\n'.join(lines) + '\n')
     print('\n'.join(lines))
 

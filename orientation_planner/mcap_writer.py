@@ -10,8 +10,11 @@ Why not ``mcap.writer.Writer``: it costs about 11 us per message (some fifteen P
 3.4 % of a core at 1 kHz with three messages a tick, more than the node's whole tick loop. Here
 a message is one ``struct.pack``, two ``bytearray`` appends and two list appends, and
 :meth:`McapWriter.add_messages` takes the messages of a tick together since they share their
-times. Schemas and channels go into the open chunk, as libmcap (rosbag2's writer) puts them, and
-again into the summary.
+times. :meth:`McapWriter.add_runs` takes many such instants of the same channels (a writer
+thread's queue of ticks) and builds their records with numpy in one pass when the messages
+have the same sizes each time (fixed-size CDR): about 0.5 us a tick instead of 2. Schemas and
+channels go into the open chunk, as libmcap (rosbag2's writer) puts them, and again into the
+summary.
 """
 
 import struct
@@ -33,6 +36,8 @@ _RECORD = struct.Struct('<BQ')                  # opcode, content length
 _MESSAGE_HEAD = struct.Struct('<BQHIQQ')        # + channel, sequence, log_time, publish_time
 _MESSAGE_FIELDS = _MESSAGE_HEAD.size - _RECORD.size
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
+#: Instants below which add_runs writes message by message (numpy's set-up costs more).
+RUN_MIN = 8
 
 
 def _string(text):
@@ -94,6 +99,8 @@ class McapWriter:
         self._start = self._end = None  # log_time range of the file, ns
         self._chunk = bytearray()       # the open chunk's records, uncompressed
         self._chunk_index = {}          # channel id -> [log_time, offset, log_time, ...]
+        self._chunk_runs = {}           # channel id -> [(m, 2) uint64 (log_time, offset)]
+        self._run_dtypes = {}           # (channel ids, sizes) -> record dtype of one instant
         self._chunk_start = self._chunk_end = None
         self._write(MAGIC + _record(_HEADER, _string(profile) + _string(library)))
 
@@ -101,6 +108,11 @@ class McapWriter:
     def size(self):
         """Bytes written to the stream so far."""
         return self._size
+
+    @property
+    def message_count(self):
+        """Messages added so far (the open chunk's included)."""
+        return sum(self._channel_counts.values())
 
     @property
     def pending(self):
@@ -164,6 +176,71 @@ class McapWriter:
         if len(chunk) >= self._chunk_size:
             self.flush()
 
+    def add_runs(self, channel_ids, sequences, log_times, publish_times, datas):
+        """
+        Add m instants of messages on the same channels (each as :meth:`add_messages`).
+
+        Parameters
+        ----------
+        channel_ids : tuple of int
+            k channels: message j of every instant goes to channel_ids[j].
+        sequences : sequence of int, length m
+            uint32, one per instant.
+        log_times : sequence of int, length m
+            ns since the epoch.
+        publish_times : sequence of int, length m
+            ns since the epoch.
+        datas : sequence of m sequences of k bytes
+            The messages of each instant.
+
+        """
+        sizes = tuple(map(len, datas[0]))
+        if len(datas) < RUN_MIN or any(tuple(map(len, d)) != sizes for d in datas):
+            for sequence, log_time, publish_time, messages in zip(
+                    sequences, log_times, publish_times, datas):
+                self.add_messages(log_time, publish_time, sequence, channel_ids, messages)
+            return
+        instant = len(sizes) * _MESSAGE_HEAD.size + sum(sizes)
+        done = 0
+        while done < len(datas):    # close chunks where message by message would
+            take = max(1, -(-(self._chunk_size - len(self._chunk)) // instant))
+            part = slice(done, done + take)
+            self._add_run(channel_ids, sizes, sequences[part], log_times[part],
+                          publish_times[part], datas[part])
+            done += take
+
+    def _add_run(self, channel_ids, sizes, sequences, log_times, publish_times, datas):
+        """add_runs for instants of equal message sizes that fill the chunk at most once."""
+        dtype = self._run_dtypes.get((channel_ids, sizes))
+        if dtype is None:
+            dtype = self._run_dtypes[channel_ids, sizes] = np.dtype([
+                (f'{field}{j}', kind) for j, size in enumerate(sizes)
+                for field, kind in (('op', 'u1'), ('len', '<u8'), ('ch', '<u2'), ('seq', '<u4'),
+                                    ('log', '<u8'), ('pub', '<u8'), ('data', f'V{size}'))])
+        log_times = np.asarray(log_times, dtype=np.uint64)
+        records = np.empty(len(datas), dtype)
+        base = len(self._chunk)
+        for j, (channel_id, size) in enumerate(zip(channel_ids, sizes)):
+            records[f'op{j}'] = _MESSAGE
+            records[f'len{j}'] = _MESSAGE_FIELDS + size
+            records[f'ch{j}'] = channel_id
+            records[f'seq{j}'] = sequences
+            records[f'log{j}'] = log_times
+            records[f'pub{j}'] = publish_times
+            records[f'data{j}'] = np.frombuffer(b''.join(d[j] for d in datas), f'V{size}')
+            pairs = np.empty((len(datas), 2), np.uint64)
+            pairs[:, 0] = log_times
+            pairs[:, 1] = base + dtype.fields[f'op{j}'][1] + dtype.itemsize * np.arange(
+                len(datas), dtype=np.uint64)
+            self._chunk_runs.setdefault(channel_id, []).append(pairs)
+            self._channel_counts[channel_id] += len(datas)
+        self._chunk += records.tobytes()
+        first, last = int(log_times.min()), int(log_times.max())
+        self._chunk_start = first if self._chunk_start is None else min(self._chunk_start, first)
+        self._chunk_end = last if self._chunk_end is None else max(self._chunk_end, last)
+        if len(self._chunk) >= self._chunk_size:
+            self.flush()
+
     def add_metadata(self, name, metadata):
         """Write a metadata record (``metadata``: dict of str to str) and index it."""
         offset = self._size
@@ -185,9 +262,10 @@ class McapWriter:
                             + _string('zstd') + _U64.pack(len(compressed)) + compressed))
         chunk_length = self._size - chunk_offset
         index_offsets = []
-        for channel_id in sorted(self._chunk_index):
-            pairs = np.array(self._chunk_index[channel_id], dtype='<u8').reshape(-1, 2)
-            pairs = pairs[np.argsort(pairs[:, 0], kind='stable')]   # by log_time (spec)
+        for channel_id in sorted(self._chunk_index.keys() | self._chunk_runs.keys()):
+            pairs = np.concatenate([np.array(self._chunk_index.get(channel_id, ()), dtype='<u8')
+                                    .reshape(-1, 2), *self._chunk_runs.get(channel_id, ())])
+            pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]   # by log_time (spec), offset
             index_offsets.append(_U16.pack(channel_id) + _U64.pack(self._size))
             self._write(_record(_MESSAGE_INDEX, _U16.pack(channel_id)
                                 + _prefixed(pairs.tobytes())))
@@ -199,7 +277,7 @@ class McapWriter:
             self._start = start if self._start is None else min(self._start, start)
             self._end = end if self._end is None else max(self._end, end)
         self._chunk = bytearray()
-        self._chunk_index = {}
+        self._chunk_index, self._chunk_runs = {}, {}
         self._chunk_start = self._chunk_end = None
 
     def finish(self):

@@ -103,7 +103,7 @@ PLAN_ATTEMPTS = 3           # plannings of one input when the state it started f
 LEAD_FACTOR = 1.5           # planning lead: this times the last planning's duration...
 LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is longer
 INITIAL_LEAD = 0.002        # s, before the first planning
-TAKE_OVER_WAIT = 0.01       # s: the input thread waits for a plan starting sooner to take over
+TAKE_OVER_WAIT = 0.05       # s: most the input thread waits for a new plan's first tick
 SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -474,7 +474,7 @@ class PlannerNode(Node):
 
         self._plan = None                   # the plan being served
         self._pending = None                # the plan that takes over at its start_ns
-        self._retired = None                # the plan it replaced, for the input thread to free
+        self._retired = []                  # replaced plans, freed by the executor thread
         if self._config.initial_pose:
             pose = np.asarray(self._config.initial_pose)
             hold = _Hold(pose[:3], quat.normalize(quat.from_xyzw(pose[3:])))
@@ -496,7 +496,7 @@ class PlannerNode(Node):
                                          lambda: self._tick_safely(self._on_tick))
                        if self._sim_time else None)
         self._start_grid()
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(1.0, self._every_second)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         if self._plan is not None:
@@ -619,10 +619,11 @@ class PlannerNode(Node):
         elif self._ticker is not None:
             # Leave the GIL to the tick thread until the plan's first tick is out (the display
             # work below held it and made that tick 0.1 ms late); not for a plan starting later.
-            wait = (plan.start_ns - self._now_ns()) / NS + 2 * self._grid.period_ns / NS
-            if wait < TAKE_OVER_WAIT:
-                self._took_over.wait(wait)
-        self._retired = None
+            period = self._grid.period_ns
+            ahead = plan.start_ns - self._now_ns()
+            if ahead <= 2 * period:
+                self._took_over.wait(min(TAKE_OVER_WAIT, (ahead + period) / NS))
+        self._retired.clear()
         try:
             self.get_logger().info(
                 f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} '
@@ -707,6 +708,11 @@ class PlannerNode(Node):
         plan.continues = switches if served is not None else None
         return plan, note
 
+    def _every_second(self):
+        """Executor thread, 1 Hz: free replaced plans no input freed, publish diagnostics."""
+        self._retired.clear()
+        self._publish_diagnostics()
+
     def _reject(self, topic, reason, now):
         self._counts['inputs_rejected'] += 1
         self._rejection = (f'rejected input on {topic}: {reason}', now)
@@ -742,15 +748,18 @@ class PlannerNode(Node):
             self._tick = j
             pending = self._pending
             switched = pending is not None and stamp >= pending.start_ns
-            if switched:    # the replaced plan is freed by the input thread (~0.1 ms: its rows)
-                self._retired, self._plan, self._pending = self._plan, pending, None
+            if switched:    # the replaced plan is freed by the executor (~0.1 ms: its rows)
+                self._retired.append(self._plan)
+                self._plan, self._pending = pending, None
                 self._counts['replans'] += pending.previous is not None
                 self._diagnostics_due = True
                 if self._recorder is not None:
                     self._record_switch(pending, stamp)
-        self._publish_state(grid, j, stamp)
-        if switched:    # after the tick: waking the waiting input thread costs the GIL
-            self._took_over.set()
+        try:
+            self._publish_state(grid, j, stamp)
+        finally:
+            if switched:    # after the tick: waking the waiting input thread costs the GIL
+                self._took_over.set()
 
     def _publish_state(self, grid, j, stamp):
         plan = self._plan

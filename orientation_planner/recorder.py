@@ -389,11 +389,12 @@ class TopicGroup:
     which counts the group's writes (a gap shows drops).
     """
 
-    __slots__ = ('entries', 'sequence', 'count')
+    __slots__ = ('entries', 'grouped', 'sequence', 'count')
 
-    def __init__(self, entries):
-        """Group ``entries`` (_Topic objects)."""
+    def __init__(self, entries, grouped=False):
+        """Group ``entries`` (_Topic objects); ``grouped``: made by BagRecorder.group()."""
         self.entries = tuple(entries)
+        self.grouped = grouped
         self.sequence = 0       # writes so far (caller thread, under the recorder's write lock)
         self.count = 0          # of them written to the bag (writer thread)
 
@@ -680,7 +681,7 @@ class BagRecorder:
                 stamp = getattr(getattr(message, 'header', None), 'stamp', None)
                 if stamp is not None:
                     publish_time_ns = stamp.sec * 10 ** 9 + stamp.nanosec
-        if len(entry.group.entries) > 1:
+        if entry.group.grouped:
             raise ValueError(f'topic {topic!r}: in a group, written with write_group()')
         if log_time_ns is None:
             log_time_ns = self._clock()
@@ -701,10 +702,12 @@ class BagRecorder:
             entry = self._topics.get(topic)
             if entry is None:
                 raise ValueError(f'topic {topic!r}: call add_topic() before group()')
-            if len(entry.group.entries) > 1 or entry.group.sequence:
+            if entry.group.grouped or entry.group.sequence or entry in entries:
                 raise ValueError(f'topic {topic!r}: already grouped or written')
             entries.append(entry)
-        group = TopicGroup(entries)
+        if not entries:
+            raise ValueError('group(): no topics')
+        group = TopicGroup(entries, grouped=True)
         for entry in entries:
             entry.group = group
         return group
@@ -730,7 +733,10 @@ class BagRecorder:
         """
         if self._closed or self._error is not None:
             return False
-        return self._enqueue(group, datas, sum(map(len, datas)), log_time_ns, publish_time_ns)
+        if len(datas) != len(group.entries):
+            raise ValueError(f'write_group: {len(datas)} messages for {len(group.entries)} topics')
+        return self._enqueue(group, datas, sum(map(len, datas)), int(log_time_ns),
+                             int(publish_time_ns))
 
     def _enqueue(self, group, datas, size, log_time_ns, publish_time_ns):
         """Give the write its sequence number; queue it unless the queue is full."""
@@ -869,15 +875,20 @@ class BagRecorder:
             self._fail(f'writing {self._path / "metadata.yaml"}: {err}')
 
     def _drain(self):
-        """Write every queued item; tell whether the stop mark was among them."""
-        stop = False
-        pending = self._queue
+        """Write the queued items in one guarded pass; tell whether the stop mark came."""
+        pending, items, stop = self._queue, [], False
         while pending:
             item = pending.popleft()
             if item is _STOP:
                 stop = True
-            else:
-                self._handle(item)
+                continue
+            if isinstance(item, list):  # messages: [group, datas, size, log, publish, seq, taken]
+                item[6] = True          # taken (see _enqueue())
+                self._queued_out += len(item[1])
+                self._queued_out_bytes += item[2]
+            items.append(item)
+        if items:
+            self._guard(self._write_items, items)
         return stop
 
     def _guard(self, action, *args):
@@ -891,42 +902,62 @@ class BagRecorder:
             self._fail(f'writing {name}: {err}')
             self._close_file_quietly()
 
-    def _handle(self, item):
-        if isinstance(item, tuple):     # (name, data, repeat): a metadata record
-            name, data, repeat = item
+    def _write_items(self, items):
+        run = []                        # consecutive writes of one group
+        for item in items:
+            if isinstance(item, list):
+                if run and item[0] is not run[0][0]:
+                    self._write_run(run)
+                    run = []
+                run.append(item)
+                continue
+            self._write_run(run)
+            run = []
+            name, data, repeat = item   # a metadata record
             if repeat:
                 self._metadata.append((name, data))
-            self._guard(self._write_metadata, name, data)
-            return
-        group, datas, size, log_time, publish_time, sequence, _ = item
-        self._queued_out += len(datas)
-        self._queued_out_bytes += size
-        self._guard(self._write_group, group, datas, log_time, publish_time, sequence)
-        item[6] = True                  # taken (see _enqueue())
+            self._write_metadata(name, data)
+        self._write_run(run)
 
-    def _write_group(self, group, datas, log_time, publish_time, sequence):
-        file = self._file
-        if file.count and (
-                (self._max_bytes and file.writer.size >= self._max_bytes) or
-                (self._max_duration_ns and log_time - file.start > self._max_duration_ns)):
-            self._split()
+    def _write_run(self, run):
+        """Write queued writes of one group: in one pass, or one by one if the bag splits."""
+        if not run:
+            return
+        if not (self._max_bytes or self._max_duration_ns):
+            self._add_run(run)
+            return
+        for item in run:                # rosbag2's rule: split before the message that is due
             file = self._file
+            if file.count and (
+                    (self._max_bytes and file.writer.size >= self._max_bytes) or
+                    (self._max_duration_ns and item[3] - file.start > self._max_duration_ns)):
+                self._split()
+            self._add_run([item])
+
+    def _add_run(self, run):
+        """Add ``run`` (queue items of one group) to the open file."""
+        file = self._file
         self._register_topics()
+        group = run[0][0]
+        log_times = [item[3] for item in run]
+        first, last = min(log_times), max(log_times)
         if file.dirty_since is None:
             file.dirty_since = time.monotonic()
-        if file.start is None:
-            file.start = file.end = log_time
-        else:
-            file.start = min(file.start, log_time)
-            file.end = max(file.end, log_time)
-        group.count += 1
-        file.count += len(datas)
-        self._written += len(datas)     # counted first: the chunk takes them even if closing fails
+        file.start = first if file.start is None else min(file.start, first)
+        file.end = last if file.end is None else max(file.end, last)
         channels = file.group_channels.get(group)
         if channels is None:
             channels = file.group_channels[group] = tuple(
                 file.channels[entry.name] for entry in group.entries)
-        file.writer.add_messages(log_time, publish_time, sequence, channels, datas)
+        before = file.writer.message_count
+        try:
+            file.writer.add_runs(channels, [item[5] for item in run], log_times,
+                                 [item[4] for item in run], [item[1] for item in run])
+        finally:    # what the chunks took, even if closing one failed (a full disk)
+            added = file.writer.message_count - before
+            group.count += added // len(group.entries)
+            file.count += added
+            self._written += added
 
     def _write_metadata(self, name, data):
         file = self._file

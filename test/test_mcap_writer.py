@@ -146,3 +146,38 @@ def test_schema_and_channels_in_the_first_chunk():
     records = list(StreamReader(io.BytesIO(_write(_ticks(3))), validate_crcs=True).records)
     kinds = [type(r).__name__ for r in records]
     assert kinds[:5] == ['Header', 'Schema', 'Channel', 'Channel', 'Message']
+
+
+def _bytes_of(chunk_size, add):
+    stream = io.BytesIO()
+    writer = McapWriter(stream, profile='ros2', library='tests', chunk_size=chunk_size)
+    schema = writer.add_schema('std_msgs/msg/String', 'ros2msg', b'string data\n')
+    channels = (writer.add_channel('/a', 'cdr', schema, {}),
+                writer.add_channel('/b', 'cdr', schema, {}))
+    add(writer, channels)
+    writer.finish()
+    return stream.getvalue()
+
+
+@pytest.mark.parametrize('chunk_size', [2000, 1 << 20])
+@pytest.mark.parametrize('uniform', [True, False])
+def test_runs_write_the_same_bytes_as_messages_one_by_one(chunk_size, uniform):
+    """add_runs (numpy records) and add_messages give byte-identical files, chunks included."""
+    ticks = [(1_000 + 10 * i, 2_000 + 10 * i, (b'p%04d' % i, b'tw' * (3 if uniform else i % 4)))
+             for i in range(500)]
+    ticks[100], ticks[101] = ticks[101], ticks[100]         # log times not in order
+
+    def one_by_one(writer, channels):
+        for sequence, (log_time, publish_time, datas) in enumerate(ticks):
+            writer.add_messages(log_time, publish_time, sequence, channels, datas)
+
+    def in_runs(writer, channels):
+        for start in (0, 3, 250):                           # a run below RUN_MIN, then two
+            part = ticks[start:{0: 3, 3: 250, 250: 500}[start]]
+            writer.add_runs(channels, list(range(start, start + len(part))),
+                            [t[0] for t in part], [t[1] for t in part], [t[2] for t in part])
+
+    expected = _bytes_of(chunk_size, one_by_one)
+    assert _bytes_of(chunk_size, in_runs) == expected
+    assert SeekingReader(io.BytesIO(expected), validate_crcs=True).get_summary() \
+        .statistics.message_count == 1000

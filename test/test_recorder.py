@@ -741,7 +741,7 @@ def test_sigkill_loses_at_most_a_flush_period(tmp_path):
 
 
 def test_a_group_is_written_as_one_item(tmp_path):
-    rec = BagRecorder(tmp_path, queue_size=2, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0)
     for topic, msg_type in (('/pose', 'geometry_msgs/msg/PoseStamped'),
                             ('/twist', 'geometry_msgs/msg/TwistStamped'),
                             ('/accel', 'geometry_msgs/msg/AccelStamped')):
@@ -757,11 +757,15 @@ def test_a_group_is_written_as_one_item(tmp_path):
     assert group.topics == ('/pose', '/twist')
     with pytest.raises(ValueError, match='already grouped'):
         rec.group(['/twist'])
+    with pytest.raises(ValueError, match='already grouped'):
+        rec.group(['/accel', '/accel'])
+    with pytest.raises(ValueError, match='no topics'):
+        rec.group([])
     with pytest.raises(ValueError, match='write_group'):
         rec.write('/pose', pose_stamped(T0), T0)
     tick = (serialize_message(pose_stamped(T0)), serialize_message(TwistStamped()))
-    assert not rec.write_group(group, tick * 2, T0, T0)         # 4 > queue_size: all dropped
-    assert rec.dropped == 4
+    with pytest.raises(ValueError, match='1 messages for 2 topics'):
+        rec.write_group(group, tick[:1], T0, T0)
     for i in range(1, 4):
         assert rec.write_group(group, tick, T0 + i * PERIOD, T0 + i * PERIOD + 5)
         assert wait_for(lambda: rec.stats()['queued'] == 0)
@@ -769,11 +773,22 @@ def test_a_group_is_written_as_one_item(tmp_path):
     with open(rec.files[0], 'rb') as stream:
         read = [(channel.topic, m.sequence, m.log_time - T0, m.publish_time - T0, m.data)
                 for _, channel, m in make_reader(stream).iter_messages()]
-    # one sequence number per write_group call, the dropped one too (the gap shows it)
+    # one sequence number per write_group call
     assert read == [('/accel', 0, 0, 0, accel)] + [
-        (topic, i, i * PERIOD, i * PERIOD + 5, data)
+        (topic, i - 1, i * PERIOD, i * PERIOD + 5, data)
         for i in range(1, 4) for topic, data in zip(group.topics, tick)]
     counts = {t['topic_metadata']['name']: t['message_count'] for t in yaml.safe_load(
         (rec.path / 'metadata.yaml').read_text())['rosbag2_bagfile_information'][
             'topics_with_message_count']}
     assert counts == {'/pose': 3, '/twist': 3, '/accel': 1}
+
+
+def test_a_group_is_dropped_whole(tmp_path):
+    rec = BagRecorder(tmp_path, queue_size=1, clock=lambda: T0)
+    rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
+    rec.add_topic('/twist', 'geometry_msgs/msg/TwistStamped')
+    group = rec.group(['/pose', '/twist'])
+    tick = (serialize_message(pose_stamped(T0)), serialize_message(TwistStamped()))
+    assert not rec.write_group(group, tick, T0, T0)             # 2 messages > queue_size 1
+    assert rec.dropped == 2 and group.sequence == 1             # the gap will show it
+    assert rec.close() and rec.written == 0
