@@ -42,7 +42,12 @@ def _run(args, record_dir):
 
 
 def recorder_alone(seconds, rate):
-    """Feed a BagRecorder a tick's three messages at ``rate`` for ``seconds``; CPU shares."""
+    """
+    Time a BagRecorder fed a tick's three messages at ``rate`` for ``seconds``, in this process.
+
+    The queueing calls are timed with this thread's CPU clock, less an empty timed region
+    beside each (the clock's own cost); the writer thread's CPU clock gives the rest.
+    """
     period = 1.0 / rate
     topics = ('/pose', '/twist', '/accel')
     state = messages.StateCdr('world')
@@ -52,25 +57,30 @@ def recorder_alone(seconds, rate):
         for topic, msg_type in zip(topics, messages.STATE_TYPES):
             recorder.add_topic(topic, msg_type)
         group = recorder.group(topics)
-        writer = time.pthread_getcpuclockid(recorder._thread.ident)     # its CPU time, ns
-        queueing = 0.0
+        writer = time.pthread_getcpuclockid(recorder._thread.ident)     # its CPU time, s
+        queueing = clock_cost = 0.0
         writer_before = time.clock_gettime(writer)
         start = time.monotonic()
         for k in range(int(seconds * rate)):
             stamp = time.time_ns()
             packed = state.pack(stamp, row)
             before = time.thread_time()
+            between = time.thread_time()
             recorder.write_group(group, packed, stamp, stamp)
-            queueing += time.thread_time() - before
+            after = time.thread_time()
+            clock_cost += between - before
+            queueing += after - between
             time.sleep(max(0.0, start + (k + 1) * period - time.monotonic()))
         wall = time.monotonic() - start
         writer_cpu = time.clock_gettime(writer) - writer_before
         recorder.close()
         written = recorder.written
+    queueing -= clock_cost
     return {'seconds': wall, 'ticks': int(seconds * rate), 'messages_written': written,
             'writer_thread_cpu_share': writer_cpu / wall,
             'queueing_cpu_share': queueing / wall,
             'queueing_us_per_tick': 1e6 * queueing / (seconds * rate),
+            'clock_us_per_read': 1e6 * clock_cost / (seconds * rate),
             'total_cpu_share': (writer_cpu + queueing) / wall}
 
 
