@@ -498,6 +498,10 @@ class BagRecorder:
         self._queue_size = int(queue_size)
         self._max_queue_bytes = int(max_queue_bytes)
         self._flush_period = float(flush_period)
+        self._poll_period = min(POLL_PERIOD, self._flush_period / 4)
+        # A chunk's first message waited up to a poll in the queue, and the look that closes the
+        # chunk comes up to a poll late: closed at this age, it is on disk within flush_period.
+        self._flush_age = self._flush_period - 2 * self._poll_period
         self._clock = clock
         self._chunk_size = int(chunk_size)
         if self._max_bytes:
@@ -860,11 +864,11 @@ class BagRecorder:
             stop = self._drain()
             file = self._file
             if (file is not None and file.dirty_since is not None and
-                    time.monotonic() - file.dirty_since >= self._flush_period):
+                    time.monotonic() - file.dirty_since >= self._flush_age):
                 self._guard(self._flush_chunk)
             if stop:
                 break
-            self._wake.wait(POLL_PERIOD)
+            self._wake.wait(self._poll_period)
             self._wake.clear()
         self._sealed = True
         self._drain()                   # what write() calls queued before _sealed was set
