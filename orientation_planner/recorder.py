@@ -463,9 +463,9 @@ class BagRecorder:
     max_queue_bytes : int
         Serialised bytes that may wait; past it :meth:`write` drops and counts.
     flush_period : float
-        Seconds: the writer thread closes the open chunk and hands it to the OS once its first
-        message is this old, with or without further messages, so a killed process loses at
-        most about this much data.
+        Seconds: the writer thread closes the open chunk and hands it to the OS at the latest
+        this long after its first message was queued, with or without further messages, so a
+        killed process loses at most this much data.
     clock : callable
         Returns ns since the epoch; names the bag and is the default ``log_time``.
     chunk_size : int
