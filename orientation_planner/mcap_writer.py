@@ -96,6 +96,7 @@ class McapWriter:
         self._metadata_indexes = []
         self._metadata_count = 0
         self._channel_counts = {}       # channel id -> messages in the file
+        self._message_count = 0         # their sum (read by other threads: no dict walk)
         self._start = self._end = None  # log_time range of the file, ns
         self._chunk = bytearray()       # the open chunk's records, uncompressed
         self._chunk_index = {}          # channel id -> [log_time, offset, log_time, ...]
@@ -112,12 +113,7 @@ class McapWriter:
     @property
     def message_count(self):
         """Messages added so far (the open chunk's included)."""
-        return sum(self._channel_counts.values())
-
-    @property
-    def pending(self):
-        """Whether the open chunk holds records not yet written to the stream."""
-        return bool(self._chunk)
+        return self._message_count
 
     def add_schema(self, name, encoding, data):
         """Write a schema record; return its id (1, 2, ...)."""
@@ -167,14 +163,8 @@ class McapWriter:
                                         sequence, log_time, publish_time)
             chunk += data
             counts[channel_id] += 1
-        if self._chunk_start is None:
-            self._chunk_start = self._chunk_end = log_time
-        elif log_time < self._chunk_start:
-            self._chunk_start = log_time
-        elif log_time > self._chunk_end:
-            self._chunk_end = log_time
-        if len(chunk) >= self._chunk_size:
-            self.flush()
+        self._message_count += len(datas)
+        self._took(log_time, log_time)
 
     def add_runs(self, channel_ids, sequences, log_times, publish_times, datas):
         """
@@ -235,7 +225,11 @@ class McapWriter:
             self._chunk_runs.setdefault(channel_id, []).append(pairs)
             self._channel_counts[channel_id] += len(datas)
         self._chunk += records.tobytes()
-        first, last = int(log_times.min()), int(log_times.max())
+        self._message_count += len(datas) * len(sizes)
+        self._took(int(log_times.min()), int(log_times.max()))
+
+    def _took(self, first, last):
+        """Widen the open chunk's log_time range to [first, last]; close the chunk if full."""
         self._chunk_start = first if self._chunk_start is None else min(self._chunk_start, first)
         self._chunk_end = last if self._chunk_end is None else max(self._chunk_end, last)
         if len(self._chunk) >= self._chunk_size:

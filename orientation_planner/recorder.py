@@ -416,8 +416,12 @@ class _File:
         self.group_channels = {}    # TopicGroup -> its channel ids
         self.start = None       # first and last log_time in the file, ns
         self.end = None
-        self.count = 0
         self.dirty_since = None  # time.monotonic() of the oldest record not yet flushed
+
+    @property
+    def count(self):
+        """Messages in the file (its open chunk included)."""
+        return 0 if self.writer is None else self.writer.message_count
 
     def info(self):
         """Return the file's entry in metadata.yaml ``files``."""
@@ -527,7 +531,6 @@ class BagRecorder:
         # Writer side (the writer thread alone, after __init__).
         self._queued_out = 0
         self._queued_out_bytes = 0
-        self._written = 0
         self._files = []
         self._file = None
         self._metadata = []             # (name, data) records, repeated in every file
@@ -580,7 +583,7 @@ class BagRecorder:
     @property
     def written(self):
         """Messages the writer thread has put into the bag (the open chunk included)."""
-        return self._written
+        return sum(file.count for file in list(self._files))
 
     @property
     def files(self):
@@ -595,7 +598,7 @@ class BagRecorder:
     def stats(self):
         """Counters as a dict: written, dropped, queued, files, bytes (on disk), error."""
         return {
-            'written': self._written,
+            'written': self.written,
             'dropped': self._dropped,
             'queued': max(0, self._queued_in - self._queued_out),
             'files': len(self._files),
@@ -958,10 +961,7 @@ class BagRecorder:
             file.writer.add_runs(channels, [item[5] for item in run], log_times,
                                  [item[4] for item in run], [item[1] for item in run])
         finally:    # what the chunks took, even if closing one failed (a full disk)
-            added = file.writer.message_count - before
-            group.count += added // len(group.entries)
-            file.count += added
-            self._written += added
+            group.count += (file.writer.message_count - before) // len(group.entries)
 
     def _write_metadata(self, name, data):
         file = self._file

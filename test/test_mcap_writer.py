@@ -12,20 +12,27 @@ import pytest
 import zstandard
 
 
-def _write(messages, chunk_size=2000, metadata=()):
-    """One file: two channels of one schema; ``messages``: (log, publish, [data /a, data /b])."""
+def _file(chunk_size, add):
+    """One file: two channels of one schema, filled by ``add(writer, channel ids)``."""
     stream = io.BytesIO()
     writer = McapWriter(stream, profile='ros2', library='tests', chunk_size=chunk_size)
     schema = writer.add_schema('std_msgs/msg/String', 'ros2msg', b'string data\n')
     channels = (writer.add_channel('/a', 'cdr', schema, {'b': '2', 'a': '1'}),
                 writer.add_channel('/b', 'cdr', schema, {}))
-    for name, data in metadata:
-        writer.add_metadata(name, data)
-    for sequence, (log_time, publish_time, datas) in enumerate(messages):
-        writer.add_messages(log_time, publish_time, sequence, channels, datas)
+    add(writer, channels)
     writer.finish()
     assert writer.size == len(stream.getvalue())
     return stream.getvalue()
+
+
+def _write(messages, chunk_size=2000, metadata=()):
+    """``messages``: (log, publish, [data /a, data /b]) each, message by message."""
+    def add(writer, channels):
+        for name, data in metadata:
+            writer.add_metadata(name, data)
+        for sequence, (log_time, publish_time, datas) in enumerate(messages):
+            writer.add_messages(log_time, publish_time, sequence, channels, datas)
+    return _file(chunk_size, add)
 
 
 def _ticks(count, start=1_000_000):
@@ -148,17 +155,6 @@ def test_schema_and_channels_in_the_first_chunk():
     assert kinds[:5] == ['Header', 'Schema', 'Channel', 'Channel', 'Message']
 
 
-def _bytes_of(chunk_size, add):
-    stream = io.BytesIO()
-    writer = McapWriter(stream, profile='ros2', library='tests', chunk_size=chunk_size)
-    schema = writer.add_schema('std_msgs/msg/String', 'ros2msg', b'string data\n')
-    channels = (writer.add_channel('/a', 'cdr', schema, {}),
-                writer.add_channel('/b', 'cdr', schema, {}))
-    add(writer, channels)
-    writer.finish()
-    return stream.getvalue()
-
-
 @pytest.mark.parametrize('chunk_size', [2000, 1 << 20])
 @pytest.mark.parametrize('uniform', [True, False])
 def test_runs_write_the_same_bytes_as_messages_one_by_one(chunk_size, uniform):
@@ -167,17 +163,13 @@ def test_runs_write_the_same_bytes_as_messages_one_by_one(chunk_size, uniform):
              for i in range(500)]
     ticks[100], ticks[101] = ticks[101], ticks[100]         # log times not in order
 
-    def one_by_one(writer, channels):
-        for sequence, (log_time, publish_time, datas) in enumerate(ticks):
-            writer.add_messages(log_time, publish_time, sequence, channels, datas)
-
     def in_runs(writer, channels):
         for start in (0, 3, 250):                           # a run below RUN_MIN, then two
             part = ticks[start:{0: 3, 3: 250, 250: 500}[start]]
             writer.add_runs(channels, list(range(start, start + len(part))),
                             [t[0] for t in part], [t[1] for t in part], [t[2] for t in part])
 
-    expected = _bytes_of(chunk_size, one_by_one)
-    assert _bytes_of(chunk_size, in_runs) == expected
+    expected = _write(ticks, chunk_size)
+    assert _file(chunk_size, in_runs) == expected
     assert SeekingReader(io.BytesIO(expected), validate_crcs=True).get_summary() \
         .statistics.message_count == 1000
