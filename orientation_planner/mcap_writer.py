@@ -10,11 +10,10 @@ Why not ``mcap.writer.Writer``: it costs about 11 us per message (some fifteen P
 3.4 % of a core at 1 kHz with three messages a tick, more than the node's whole tick loop. Here
 a message is one ``struct.pack``, two ``bytearray`` appends and two list appends, and
 :meth:`McapWriter.add_messages` takes the messages of a tick together since they share their
-times. :meth:`McapWriter.add_runs` takes many such instants of the same channels (a writer
-thread's queue of ticks) and builds their records with numpy in one pass when the messages
-have the same sizes each time (fixed-size CDR): about 0.5 us a tick instead of 2. Schemas and
-channels go into the open chunk, as libmcap (rosbag2's writer) puts them, and again into the
-summary.
+times. :meth:`McapWriter.add_columns` takes many such instants of the same channels as numpy
+columns of fixed-size messages (a node's ticks, packed together) and builds their records in
+one pass: about 0.1 us a tick. Schemas and channels go into the open chunk, as libmcap
+(rosbag2's writer) puts them, and again into the summary.
 """
 
 import struct
@@ -36,8 +35,6 @@ _RECORD = struct.Struct('<BQ')                  # opcode, content length
 _MESSAGE_HEAD = struct.Struct('<BQHIQQ')        # + channel, sequence, log_time, publish_time
 _MESSAGE_FIELDS = _MESSAGE_HEAD.size - _RECORD.size
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
-#: Instants below which add_runs writes message by message (numpy's set-up costs more).
-RUN_MIN = 8
 
 
 def _string(text):
@@ -58,6 +55,29 @@ def _string_map(mapping):
 
 def _record(opcode, content):
     return _RECORD.pack(opcode, len(content)) + content
+
+
+#: A message record's sequence, log_time and publish_time, as they follow its channel id.
+_RUN_TIMES = np.dtype([('seq', '<u4'), ('log', '<u8'), ('pub', '<u8')])
+
+
+class _RunLayout:
+    """
+    The message records of one instant on k channels, as one numpy record of k parts.
+
+    Part j: ``head{j}`` (opcode, record length, channel id: ``heads[j]``, the same every
+    instant), ``times{j}`` (sequence, log_time, publish_time: 20 bytes), ``data{j}`` (the
+    message). ``offsets`` (k,) uint64: where each part starts in the record.
+    """
+
+    def __init__(self, channel_ids, sizes):
+        self.dtype = np.dtype([field for j, size in enumerate(sizes) for field in (
+            (f'head{j}', 'V11'), (f'times{j}', 'V20'), (f'data{j}', f'V{size}'))])
+        self.instant_size = self.dtype.itemsize
+        self.heads = [np.void(struct.pack('<BQH', _MESSAGE, _MESSAGE_FIELDS + size, channel_id))
+                      for channel_id, size in zip(channel_ids, sizes)]
+        self.offsets = np.array([self.dtype.fields[f'head{j}'][1] for j in range(len(sizes))],
+                                dtype=np.uint64)
 
 
 class McapWriter:
@@ -101,7 +121,7 @@ class McapWriter:
         self._chunk = bytearray()       # the open chunk's records, uncompressed
         self._chunk_index = {}          # channel id -> [log_time, offset, log_time, ...]
         self._chunk_runs = {}           # channel id -> [(m, 2) uint64 (log_time, offset)]
-        self._run_dtypes = {}           # (channel ids, sizes) -> record dtype of one instant
+        self._run_layouts = {}          # (channel ids, column dtypes) -> _RunLayout
         self._chunk_start = self._chunk_end = None
         self._write(MAGIC + _record(_HEADER, _string(profile) + _string(library)))
 
@@ -166,67 +186,52 @@ class McapWriter:
         self._message_count += len(datas)
         self._took(log_time, log_time)
 
-    def add_runs(self, channel_ids, sequences, log_times, publish_times, datas):
+    def add_columns(self, channel_ids, sequences, log_times, publish_times, columns):
         """
-        Add m instants of messages on the same channels (each as :meth:`add_messages`).
+        Add m instants of messages on the same channels, each as :meth:`add_messages` would.
+
+        Stops where the chunk closes (as message by message would), so that a caller may look
+        between chunks (a bag that splits by size); returns how many instants it took (>= 1).
+        About 20 numpy calls whatever m is.
 
         Parameters
         ----------
         channel_ids : tuple of int
-            k channels: message j of every instant goes to channel_ids[j].
-        sequences : sequence of int, length m
-            uint32, one per instant.
-        log_times : sequence of int, length m
+            k channels: ``columns[j]`` goes to channel_ids[j].
+        sequences : (m,) uint32 array
+            One per instant.
+        log_times, publish_times : (m,) int64 or uint64 arrays
             ns since the epoch.
-        publish_times : sequence of int, length m
-            ns since the epoch.
-        datas : sequence of m sequences of k bytes
-            The messages of each instant.
+        columns : sequence of k (m,) numpy arrays of a void dtype
+            The messages: each element is one message's bytes (fixed size per channel).
 
         """
-        sizes = tuple(map(len, datas[0]))
-        if len(datas) < RUN_MIN or any(tuple(map(len, d)) != sizes for d in datas):
-            for sequence, log_time, publish_time, messages in zip(
-                    sequences, log_times, publish_times, datas):
-                self.add_messages(log_time, publish_time, sequence, channel_ids, messages)
-            return
-        instant = len(sizes) * _MESSAGE_HEAD.size + sum(sizes)
-        done = 0
-        while done < len(datas):    # close chunks where message by message would
-            take = max(1, -(-(self._chunk_size - len(self._chunk)) // instant))
-            part = slice(done, done + take)
-            self._add_run(channel_ids, sizes, sequences[part], log_times[part],
-                          publish_times[part], datas[part])
-            done += take
-
-    def _add_run(self, channel_ids, sizes, sequences, log_times, publish_times, datas):
-        """add_runs for instants of equal message sizes that fill the chunk at most once."""
-        dtype = self._run_dtypes.get((channel_ids, sizes))
-        if dtype is None:
-            dtype = self._run_dtypes[channel_ids, sizes] = np.dtype([
-                (f'{field}{j}', kind) for j, size in enumerate(sizes)
-                for field, kind in (('op', 'u1'), ('len', '<u8'), ('ch', '<u2'), ('seq', '<u4'),
-                                    ('log', '<u8'), ('pub', '<u8'), ('data', f'V{size}'))])
-        log_times = np.asarray(log_times, dtype=np.uint64)
-        records = np.empty(len(datas), dtype)
-        base = len(self._chunk)
-        for j, (channel_id, size) in enumerate(zip(channel_ids, sizes)):
-            records[f'op{j}'] = _MESSAGE
-            records[f'len{j}'] = _MESSAGE_FIELDS + size
-            records[f'ch{j}'] = channel_id
-            records[f'seq{j}'] = sequences
-            records[f'log{j}'] = log_times
-            records[f'pub{j}'] = publish_times
-            records[f'data{j}'] = np.frombuffer(b''.join(d[j] for d in datas), f'V{size}')
-            pairs = np.empty((len(datas), 2), np.uint64)
-            pairs[:, 0] = log_times
-            pairs[:, 1] = base + dtype.fields[f'op{j}'][1] + dtype.itemsize * np.arange(
-                len(datas), dtype=np.uint64)
-            self._chunk_runs.setdefault(channel_id, []).append(pairs)
-            self._channel_counts[channel_id] += len(datas)
+        key = (channel_ids, tuple(c.dtype for c in columns))
+        layout = self._run_layouts.get(key)
+        if layout is None:
+            layout = self._run_layouts[key] = _RunLayout(channel_ids, [d.itemsize for d in key[1]])
+        room = self._chunk_size - len(self._chunk)      # the instants that fill the chunk
+        m = min(len(log_times), max(1, -(-room // layout.instant_size)))
+        log_times = np.asarray(log_times[:m], dtype=np.uint64)
+        times = np.empty(m, _RUN_TIMES)
+        times['seq'], times['log'], times['pub'] = sequences[:m], log_times, publish_times[:m]
+        times = times.view('V20')
+        records = np.empty(m, layout.dtype)
+        for j, (head, column) in enumerate(zip(layout.heads, columns)):
+            records[f'head{j}'] = head
+            records[f'times{j}'] = times
+            records[f'data{j}'] = column[:m]
+        pairs = np.empty((len(columns), m, 2), np.uint64)
+        pairs[:, :, 0] = log_times
+        pairs[:, :, 1] = (len(self._chunk) + layout.offsets[:, None]
+                          + layout.dtype.itemsize * np.arange(m, dtype=np.uint64))
+        for channel_id, channel_pairs in zip(channel_ids, pairs):
+            self._chunk_runs.setdefault(channel_id, []).append(channel_pairs)
+            self._channel_counts[channel_id] += m
         self._chunk += records.tobytes()
-        self._message_count += len(datas) * len(sizes)
+        self._message_count += m * len(columns)
         self._took(int(log_times.min()), int(log_times.max()))
+        return m
 
     def _took(self, first, last):
         """Widen the open chunk's log_time range to [first, last]; close the chunk if full."""

@@ -29,6 +29,7 @@ NS = 1_000_000_000
 ROW_FIELDS = ('px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'wx', 'wy', 'wz',
               'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
 _XYZW = [1, 2, 3, 0]        # wxyz -> xyzw columns
+_POSE_VALUES = [0, 1, 2, 4, 5, 6, 3]     # sample row -> Pose: position, orientation xyzw
 _WXYZ = [3, 0, 1, 2]        # xyzw -> wxyz columns
 _AXIS_COLORS = ((1.0, 0.0, 0.0), (0.0, 0.8, 0.0), (0.0, 0.3, 1.0))   # x red, y green, z blue
 
@@ -188,10 +189,25 @@ def read_path(data):
 
 # --- outputs -----------------------------------------------------------------------------------
 
+class SampleRows(list):
+    """
+    n sample rows: lists of 19 floats, columns ROW_FIELDS (q is wxyz), for ``struct`` packing.
+
+    ``array`` is the (n, 19) float64 array they were made from, for packing many at once.
+    """
+
+    __slots__ = ('array',)
+
+    def __init__(self, array):
+        """Make the rows of ``array`` (n, 19)."""
+        super().__init__(array.tolist())
+        self.array = array
+
+
 def sample_rows(sample):
-    """Turn a TrajectorySample into n rows of floats, columns ROW_FIELDS (q is wxyz)."""
-    return np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a,
-                      sample.alpha]).tolist()
+    """Turn a TrajectorySample into its SampleRows."""
+    return SampleRows(np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a,
+                                 sample.alpha]))
 
 
 def row_state(row):
@@ -226,6 +242,10 @@ class StateCdr:
         self._header = header
         self._pose = struct.Struct(f'<4siI{len(header)}s7d')
         self._vectors = struct.Struct(f'<4siI{len(header)}s6d')
+        self._head, self._frame = np.void(CDR_LE), np.void(header)
+        self._pose_columns, self._vector_columns = (np.dtype([
+            ('head', 'V4'), ('sec', '<i4'), ('nanosec', '<u4'), ('frame', f'V{len(header)}'),
+            ('values', '<f8', (count,))]) for count in (7, 6))
 
     def pack(self, stamp_ns, row):
         """One sample row (see :func:`sample_rows`) stamped ``stamp_ns`` -> 3 bytes objects."""
@@ -235,6 +255,25 @@ class StateCdr:
                                 row[5], row[6], row[3]),
                 self._vectors.pack(CDR_LE, sec, nanosec, header, *row[7:13]),
                 self._vectors.pack(CDR_LE, sec, nanosec, header, *row[13:19]))
+
+    def pack_columns(self, stamps_ns, rows):
+        """
+        Pack many ticks at once, byte for byte as :meth:`pack` packs each (for recording).
+
+        stamps_ns (m,) int64, rows (m, 19) float64 (see :func:`sample_rows`) -> three (m,)
+        numpy arrays of a void dtype, one message's bytes each: poses, twists, accels.
+        """
+        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS)
+        rows = np.asarray(rows, dtype=np.float64)
+        columns = []
+        for dtype, values in ((self._pose_columns, rows[:, _POSE_VALUES]),
+                              (self._vector_columns, rows[:, 7:13]),
+                              (self._vector_columns, rows[:, 13:19])):
+            packed = np.empty(len(sec), dtype)
+            packed['head'], packed['frame'] = self._head, self._frame
+            packed['sec'], packed['nanosec'], packed['values'] = sec, nanosec, values
+            columns.append(packed.view(f'V{dtype.itemsize}'))
+        return tuple(columns)
 
 
 def _set_pose(pose, position, xyzw):

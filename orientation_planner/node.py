@@ -31,12 +31,13 @@ tick thread leaves that to it: ~0.1 ms), then publishes its planned_path and mar
 out its figures.
 
 Work per tick. Samples come from rows computed ahead in blocks of ticks; pose, twist and accel
-are packed as CDR bytes, published raw and recorded as they are (no message objects, no
-serialisation). After publishing, the tick thread samples the next block when due and
-publishes diagnostics after a switch.
+are packed as CDR bytes and published raw (no message objects, no serialisation). The recorder
+(``record``) gets the ticks in runs (tick_log.TickLog: the writer thread packs them again, all
+at once). After publishing, the tick thread samples the next block when due and publishes
+diagnostics after a switch.
 
-Every input passes through ``_on_input`` and every output through ``_publish``: the recorder
-(``record``) hooks in there; it takes messages from both threads. Shared between the threads:
+Every input passes through ``_on_input`` and every other output through ``_publish``: the
+recorder hooks in there; it takes messages from both threads. Shared between the threads:
 the served and pending plans and the grid, handed over under ``_lock``; a plan's sample block,
 replaced whole; counters, each written by one thread.
 """
@@ -73,6 +74,7 @@ from . import messages, quaternion as quat
 from .environment import ensure_ament_prefix
 from .errors import PlanningError
 from .recorder import BagRecorder, msg_type_of
+from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from .timing import LAWS
 from .trajectory import Limits, TrajectorySample
 from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
@@ -295,29 +297,38 @@ class _Plan:
         # (grid, first tick, rows): one tuple, replaced whole, since the input thread reads it
         # (state) while the tick thread samples the next block.
         self._block = (None, 0, [])
-        self._end_row = None
+        self._end_rows = None
 
     @property
     def end_row(self):
         """Return the row of the final pose at rest."""
-        if self._end_row is None:
-            self._end_row = messages.sample_rows(
-                self.trajectory.sample([self.trajectory.duration + 1.0]))[0]
-        return self._end_row
+        return self._end()[0]
+
+    def _end(self):
+        """Return the final pose at rest, as SampleRows of one row."""
+        if self._end_rows is None:
+            self._end_rows = messages.sample_rows(
+                self.trajectory.sample([self.trajectory.duration + 1.0]))
+        return self._end_rows
 
     def row(self, grid, j):
         """Sample row of tick j (see messages.sample_rows), sampling a block from j if needed."""
-        row = self._cached(grid, j)
-        if row is None:
-            row = self._sample(grid, j, FIRST_BLOCK)[0]
-        return row
+        rows, k = self.rows_at(grid, j)
+        return rows[k]
+
+    def rows_at(self, grid, j):
+        """(SampleRows, k): tick j's row is rows[k]; a block is sampled from j if needed."""
+        rows, k = self._cached(grid, j)
+        if rows is None:
+            rows, k = self._sample(grid, j, FIRST_BLOCK), 0
+        return rows, k
 
     def _cached(self, grid, j):
         if grid.stamp(j) > self.end_ns:
-            return self.end_row
+            return self._end(), 0
         sampled, first, rows = self._block
         k = j - first
-        return rows[k] if grid is sampled and 0 <= k < len(rows) else None
+        return (rows, k) if grid is sampled and 0 <= k < len(rows) else (None, 0)
 
     def refill(self, grid, j):
         """Sample a block from tick j when fewer than REFILL rows are left; tell if it did."""
@@ -331,9 +342,9 @@ class _Plan:
     def state(self, grid, stamp_ns):
         """Return the commanded StartState at ``stamp_ns``."""
         j = grid.index(stamp_ns)
-        row = self._cached(grid, j) if grid.stamp(j) == stamp_ns else None
-        if row is not None:
-            return messages.row_state(row)
+        rows, k = self._cached(grid, j) if grid.stamp(j) == stamp_ns else (None, 0)
+        if rows is not None:
+            return messages.row_state(rows[k])
         return self.trajectory.sample([(stamp_ns - self.start_ns) / NS]).state(0)
 
     def shift(self, ns):
@@ -469,8 +480,8 @@ class PlannerNode(Node):
                 NEWEST, raw=True)
             self._inputs[topic] = (sub, read)
         self._recorder = self._open_recorder() if self._config.record else None
-        self._state_group = (None if self._recorder is None else
-                             self._recorder.group(self._state_topics))   # one item per tick
+        self._tick_log = (None if self._recorder is None else
+                          TickLog(self._recorder, self._state_topics, frame))
 
         self._plan = None                   # the plan being served
         self._pending = None                # the plan that takes over at its start_ns
@@ -770,15 +781,17 @@ class PlannerNode(Node):
         elif self._config.hold_after_end or plan.source == 'initial_pose':
             self._state = 'holding'
         elif plan.done:
+            if self._tick_log is not None:  # no more ticks: queue the last run now
+                self._tick_log.hand_over()
             self._state = 'idle'
             return
         else:
             plan.done = True
-        packed = self._state_cdr.pack(stamp, plan.row(grid, j))
-        for publisher, data in zip(self._state_pubs, packed):
+        rows, k = plan.rows_at(grid, j)
+        for publisher, data in zip(self._state_pubs, self._state_cdr.pack(stamp, rows[k])):
             publisher.publish(data)
-        if self._recorder is not None:      # one item, one log time for the three
-            self._recorder.write_group(self._state_group, packed, self._now_ns(), stamp)
+        if self._tick_log is not None:      # the writer thread packs them again, in runs
+            self._tick_log.add(rows, k, stamp, self._now_ns())
         self._counts['ticks_published'] += 1
 
     def _publish(self, publisher, msg, stamp_ns=None):
@@ -854,7 +867,8 @@ class PlannerNode(Node):
         config = self._config
         recorder = BagRecorder(os.path.expanduser(config.record_dir), self.get_name(),
                                max_bytes=config.record_max_bytes,
-                               max_duration=config.record_max_duration)
+                               max_duration=config.record_max_duration,
+                               flush_period=BAG_FLUSH_PERIOD)
         if recorder.error:      # it declares the topics all the same, and writes nothing
             self.get_logger().error(f'record: {recorder.error}')
         for publisher, msg_type in ((self._pose_pub, PoseStamped),
@@ -889,6 +903,8 @@ class PlannerNode(Node):
             if self._ticker.is_alive():
                 self.get_logger().error(f'the tick thread did not stop within {STOP_TIMEOUT:g} s')
         if self._recorder is not None:
+            if self._ticker is None or not self._ticker.is_alive():    # it alone adds ticks
+                self._tick_log.hand_over()
             self._recorder.close()
         super().destroy_node()
 

@@ -7,6 +7,7 @@ the plan was made. A metadata record ``orientation_planner.plan`` keeps the wayp
 ``verify`` can plan it again and compare.
 """
 
+import functools
 from pathlib import Path
 import shutil
 import tempfile
@@ -22,8 +23,8 @@ from .recorder import BagRecorder
 PLAN_METADATA = 'orientation_planner.plan'
 #: Poses of planned_path.
 PATH_POSES = 100
-#: Ticks (3 messages each) queued before waiting for the recorder (its queue holds 10 000).
-DRAIN_TICKS = 1000
+#: Ticks (3 messages each) queued at a time (the recorder's lane holds 3 333).
+RUN_TICKS = 1000
 
 
 def write_plan_mcap(output, source_file, request, trajectory, sample):
@@ -50,15 +51,22 @@ def write_plan_mcap(output, source_file, request, trajectory, sample):
             recorder.add_topic(topic, msg_type)
         state_group = recorder.group(topics)
         state = messages.StateCdr(frame)
-        for tick, (stamp, row) in enumerate(zip(stamps.tolist(), messages.sample_rows(sample))):
-            recorder.write_group(state_group, state.pack(stamp, row), stamp, stamp)
-            if tick % DRAIN_TICKS == DRAIN_TICKS - 1:
-                recorder.drain()    # faster than the disk: wait, never drop
+        rows = messages.sample_rows(sample).array
+        for first in range(0, len(stamps), RUN_TICKS):
+            run = slice(first, first + RUN_TICKS)
+            recorder.write_columns(state_group, len(stamps[run]), functools.partial(
+                _pack, state, stamps[run], rows[run]))
+            recorder.drain()        # faster than the disk: wait, never drop
         recorder.close()
         if recorder.error or recorder.dropped:
             raise PlanningError(f'{output}: recording failed: '
                                 f'{recorder.error or f"{recorder.dropped} messages dropped"}')
         shutil.move(recorder.files[0], output)
+
+
+def _pack(state, stamps, rows):
+    """Writer thread: ticks stamped ``stamps`` (m,) with ``rows`` (m, 19) -> write_columns."""
+    return stamps, stamps, state.pack_columns(stamps, rows)
 
 
 def replan_offline(log):

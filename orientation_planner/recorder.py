@@ -25,10 +25,12 @@ play``/``info``, Foxglove, ``rosbags`` and ``mcap``'s readers all read it:
   file), plus any records added with :meth:`BagRecorder.add_metadata`.
 
 Writing never blocks the caller: :meth:`BagRecorder.write` serialises in the caller's thread (or
-takes CDR bytes as they are) and pushes them onto a bounded queue (:meth:`BagRecorder.write_group`
-pushes the messages of one instant on a :class:`TopicGroup`, such as a tick's pose, twist and
-accel, as one item); one writer thread, looking at the queue every POLL_PERIOD, builds,
-compresses and writes the chunks.
+takes CDR bytes as they are) and pushes them onto a bounded queue. For many instants of a
+:class:`TopicGroup`, such as a node's ticks of pose, twist and accel,
+:meth:`BagRecorder.write_columns` appends to that group's own bounded lane, without a lock, a
+function that packs them all at once. One writer thread, looking at the queue and the lanes every
+POLL_PERIOD, packs, builds, compresses and writes the chunks. Within one look the grouped topics
+come after the others in the file; readers order by ``log_time`` through the message indexes.
 """
 
 import atexit
@@ -46,6 +48,7 @@ import time
 import weakref
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+import numpy as np
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.serialization import serialize_message
@@ -383,24 +386,37 @@ class _Topic:
 
 class TopicGroup:
     """
-    Topics whose messages are queued together (:meth:`BagRecorder.write_group`), one each.
+    Topics whose messages are written together, one each per write, sharing times and sequence.
 
-    Made by :meth:`BagRecorder.group`. Its messages share their times and a sequence number,
-    which counts the group's writes (a gap shows drops).
+    The sequence number counts the group's writes (a gap shows drops). A topic alone is a group
+    of one, written with :meth:`BagRecorder.write` through the recorder's shared queue.
+    :meth:`BagRecorder.group` makes a group with a lane of its own: a deque of writes that
+    :meth:`BagRecorder.write_columns` appends to without a lock, so one thread at a time may
+    write a group (the node's tick thread).
     """
 
-    __slots__ = ('entries', 'grouped', 'sequence', 'count')
+    __slots__ = ('entries', 'lane', 'capacity', 'sequence', 'queued', 'dropped', 'taken',
+                 'count')
 
-    def __init__(self, entries, grouped=False):
-        """Group ``entries`` (_Topic objects); ``grouped``: made by BagRecorder.group()."""
+    def __init__(self, entries, capacity=None):
+        """Group ``entries`` (_Topic objects); ``capacity``: a lane of that many instants."""
         self.entries = tuple(entries)
-        self.grouped = grouped
-        self.sequence = 0       # writes so far (caller thread, under the recorder's write lock)
-        self.count = 0          # of them written to the bag (writer thread)
+        self.lane = None if capacity is None else collections.deque()   # (build, seq, count)
+        self.capacity = capacity
+        self.sequence = 0       # instants written so far, dropped included (the writing thread)
+        self.queued = 0         # instants appended to the lane (the writing thread)
+        self.dropped = 0        # messages write_columns dropped (the writing thread)
+        self.taken = 0          # instants the writer thread took from the lane
+        self.count = 0          # instants in the bag (writer thread)
+
+    @property
+    def grouped(self):
+        """Whether BagRecorder.group() made it (it is written with write_columns())."""
+        return self.lane is not None
 
     @property
     def topics(self):
-        """Return the grouped topic names, in the order write_group takes their messages."""
+        """Return the grouped topic names, in the order write_columns takes their columns."""
         return tuple(entry.name for entry in self.entries)
 
 
@@ -518,6 +534,7 @@ class BagRecorder:
         self._queue = collections.deque()
         self._topics = {}
         self._topic_list = []           # append-only; the writer registers new entries
+        self._lanes = []                # groups with a lane (append-only)
         self._write_lock = threading.Lock()
         self._queued_in = 0             # messages / bytes enqueued (under _write_lock)
         self._queued_in_bytes = 0
@@ -577,8 +594,8 @@ class BagRecorder:
 
     @property
     def dropped(self):
-        """Messages :meth:`write` dropped because the queue was full."""
-        return self._dropped
+        """Messages :meth:`write` and :meth:`write_columns` dropped: their queue was full."""
+        return self._dropped + sum(group.dropped for group in list(self._lanes))
 
     @property
     def written(self):
@@ -599,8 +616,9 @@ class BagRecorder:
         """Counters as a dict: written, dropped, queued, files, bytes (on disk), error."""
         return {
             'written': self.written,
-            'dropped': self._dropped,
-            'queued': max(0, self._queued_in - self._queued_out),
+            'dropped': self.dropped,
+            'queued': max(0, self._queued_in - self._queued_out) + sum(
+                (group.queued - group.taken) * len(group.entries) for group in list(self._lanes)),
             'files': len(self._files),
             'bytes': sum(file.writer.size for file in list(self._files) if file.writer),
             'error': self._error,
@@ -689,15 +707,18 @@ class BagRecorder:
                 if stamp is not None:
                     publish_time_ns = stamp.sec * 10 ** 9 + stamp.nanosec
         if entry.group.grouped:
-            raise ValueError(f'topic {topic!r}: in a group, written with write_group()')
+            raise ValueError(f'topic {topic!r}: in a group, written with write_columns()')
         if log_time_ns is None:
             log_time_ns = self._clock()
-        return self._enqueue(entry.group, (data,), len(data), int(log_time_ns),
+        return self._enqueue(entry.group, data, int(log_time_ns),
                              int(log_time_ns if publish_time_ns is None else publish_time_ns))
 
     def group(self, topics):
         """
-        Group declared topics, not written yet, for :meth:`write_group` (and no more write()).
+        Group declared topics, not written yet, for :meth:`write_columns` (no more write()).
+
+        The group's lane holds up to ``queue_size`` messages of its own, beside the shared
+        queue's, counted as instants; what waits is what ``build`` functions hold.
 
         Returns
         -------
@@ -714,54 +735,70 @@ class BagRecorder:
             entries.append(entry)
         if not entries:
             raise ValueError('group(): no topics')
-        group = TopicGroup(entries, grouped=True)
+        group = TopicGroup(entries, capacity=self._queue_size // len(entries))
         for entry in entries:
             entry.group = group
+        self._lanes.append(group)
         return group
 
-    def write_group(self, group, datas, log_time_ns, publish_time_ns):
+    def write_columns(self, group, count, build):
         """
-        Queue one message on each topic of ``group`` as one item: the cheap way for a tick.
+        Queue ``count`` instants of ``group``, their messages made by ``build()`` later.
+
+        The cheap way for a node's ticks: the caller hands over what it published (its sampled
+        rows, stamps and times) and the writer thread packs them all at once. No lock (about
+        0.5 us): call it for a group from one thread at a time.
 
         Parameters
         ----------
         group : TopicGroup
             From :meth:`group`.
-        datas : sequence of bytes
-            CDR bytes, one per topic, in the group's order (not copied: pass ``bytes``).
-        log_time_ns, publish_time_ns : int
-            Shared by the messages, ns since the epoch.
+        count : int
+            Instants (m); they take the group's next m sequence numbers.
+        build : callable
+            ``build()`` -> (log_times, publish_times, columns): log_times and publish_times
+            (m,) int64 ns since the epoch; columns one (m,) numpy array of a void dtype per
+            topic of the group, in its order, each element a message's CDR bytes (as
+            ``messages.StateCdr.pack_columns`` makes them). What it returns is checked.
 
         Returns
         -------
         bool
-            As :meth:`write`, for them all (they are dropped together when the queue is full).
+            As :meth:`write`, for them all (they are dropped together when the lane is full).
 
         """
         if self._closed or self._error is not None:
             return False
-        if len(datas) != len(group.entries):
-            raise ValueError(f'write_group: {len(datas)} messages for {len(group.entries)} topics')
-        return self._enqueue(group, datas, sum(map(len, datas)), int(log_time_ns),
-                             int(publish_time_ns))
+        if group.lane is None:
+            raise ValueError('write_columns: the group is not from group()')
+        sequence = group.sequence
+        group.sequence = (sequence + count) & 0xFFFFFFFF
+        if group.queued - group.taken + count > group.capacity:
+            group.dropped += count * len(group.entries)
+            return False
+        group.queued += count
+        group.lane.append((build, sequence, count))
+        # close() may have run meanwhile (a signal handler): the writer thread takes the lanes
+        # once more after it sets _sealed, so a write appended before that is written.
+        return not self._sealed
 
-    def _enqueue(self, group, datas, size, log_time_ns, publish_time_ns):
-        """Give the write its sequence number; queue it unless the queue is full."""
+    def _enqueue(self, group, data, log_time_ns, publish_time_ns):
+        """Give a write() its sequence number; queue it unless the queue is full."""
         with self._write_lock:
             sequence = group.sequence
             group.sequence = (sequence + 1) & 0xFFFFFFFF
-            if (self._queued_in - self._queued_out + len(datas) > self._queue_size or
-                    self._queued_in_bytes - self._queued_out_bytes + size
+            if (self._queued_in - self._queued_out >= self._queue_size or
+                    self._queued_in_bytes - self._queued_out_bytes + len(data)
                     > self._max_queue_bytes):
-                self._dropped += len(datas)
+                self._dropped += 1
                 return False
-            self._queued_in += len(datas)
-            self._queued_in_bytes += size
-            item = [group, datas, size, log_time_ns, publish_time_ns, sequence, False]
+            self._queued_in += 1
+            self._queued_in_bytes += len(data)
+            item = [group, (data, log_time_ns, publish_time_ns, sequence, len(data)), False]
             self._queue.append(item)
         # close() may have run meanwhile (a signal handler): the writer's last look at the queue
         # comes after it sets _sealed, so an item it has not taken by then is lost.
-        return not self._sealed or item[6]
+        return not self._sealed or item[2]
 
     def add_metadata(self, name, data, repeat=True):
         """
@@ -806,8 +843,10 @@ class BagRecorder:
 
         """
         target = self._queued_in
+        lanes = [(group, group.queued) for group in list(self._lanes)]
         deadline = None if timeout is None else time.monotonic() + timeout
-        while (self._queued_out < target and self._error is None and self._thread is not None
+        while ((self._queued_out < target or any(group.taken < queued for group, queued in lanes))
+               and self._error is None and self._thread is not None
                and self._thread.is_alive()):
             if deadline is not None and time.monotonic() >= deadline:
                 return False
@@ -882,20 +921,38 @@ class BagRecorder:
             self._fail(f'writing {self._path / "metadata.yaml"}: {err}')
 
     def _drain(self):
-        """Write the queued items in one guarded pass; tell whether the stop mark came."""
-        pending, items, stop = self._queue, [], False
+        """
+        Write what waits in one guarded pass: the shared queue, then each lane.
+
+        Returns whether the stop mark came. The pass is a list of writing steps, in order:
+        a run of write() calls of one group, a metadata record, or one lane item.
+        """
+        pending, steps, stop = self._queue, [], False
         while pending:
             item = pending.popleft()
             if item is _STOP:
                 stop = True
                 continue
-            if isinstance(item, list):  # messages: [group, datas, size, log, publish, seq, taken]
-                item[6] = True          # taken (see _enqueue())
-                self._queued_out += len(item[1])
-                self._queued_out_bytes += item[2]
-            items.append(item)
-        if items:
-            self._guard(self._write_items, items)
+            if isinstance(item, list):  # write(): [group, (data, log, publish, seq, size), taken]
+                group, write, _ = item
+                item[2] = True          # taken (see _enqueue())
+                self._queued_out += 1
+                self._queued_out_bytes += write[4]
+                if steps and steps[-1].args[0] is group:
+                    steps[-1].args[1].append(write)
+                else:
+                    steps.append(functools.partial(self._write_run, group, [write]))
+            else:
+                steps.append(functools.partial(self._write_metadata_record, *item))
+        for group in list(self._lanes):
+            lane = group.lane
+            for _ in range(len(lane)):
+                build, sequence, count = lane.popleft()
+                group.taken += count
+                steps.append(functools.partial(self._write_columns, group, build, sequence,
+                                               count))
+        if steps:
+            self._guard(self._write_steps, steps)
         return stop
 
     def _guard(self, action, *args):
@@ -909,45 +966,67 @@ class BagRecorder:
             self._fail(f'writing {name}: {err}')
             self._close_file_quietly()
 
-    def _write_items(self, items):
-        run = []                        # consecutive writes of one group
-        for item in items:
-            if isinstance(item, list):
-                if run and item[0] is not run[0][0]:
-                    self._write_run(run)
-                    run = []
-                run.append(item)
-                continue
-            self._write_run(run)
-            run = []
-            name, data, repeat = item   # a metadata record
-            if repeat:
-                self._metadata.append((name, data))
-            self._write_metadata(name, data)
-        self._write_run(run)
+    @staticmethod
+    def _write_steps(steps):
+        for step in steps:
+            step()
 
-    def _write_run(self, run):
-        """Write queued writes of one group: in one pass, or one by one if the bag splits."""
-        if not run:
-            return
-        if not (self._max_bytes or self._max_duration_ns):
-            self._add_run(run)
-            return
-        for item in run:                # rosbag2's rule: split before the message that is due
-            file = self._file
-            if file.count and (
-                    (self._max_bytes and file.writer.size >= self._max_bytes) or
-                    (self._max_duration_ns and item[3] - file.start > self._max_duration_ns)):
-                self._split()
-            self._add_run([item])
+    def _write_metadata_record(self, name, data, repeat):
+        if repeat:
+            self._metadata.append((name, data))
+        self._write_metadata(name, data)
 
-    def _add_run(self, run):
-        """Add ``run`` (queue items of one group) to the open file."""
+    def _write_run(self, group, writes):
+        """Write write() calls of one group, each (data, log_time, publish_time, seq, size)."""
+        for data, log_time, publish_time, sequence, _ in writes:
+            self._split_if_due(log_time)
+            channels = self._take(group, log_time, log_time)
+            self._file.writer.add_messages(log_time, publish_time, sequence, channels, (data,))
+            group.count += 1
+
+    def _write_columns(self, group, build, sequence, count):
+        """Write a lane item: the ``count`` instants ``build()`` makes (see write_columns)."""
+        log_times, publish_times, columns = build()
+        log_times = np.asarray(log_times, dtype=np.int64)
+        publish_times = np.asarray(publish_times, dtype=np.int64)
+        if (len(columns) != len(group.entries) or log_times.shape != (count,) or
+                publish_times.shape != (count,) or
+                any(c.shape != (count,) or c.dtype.kind != 'V' for c in columns)):
+            raise ValueError(f'write_columns: build() gave {len(columns)} columns of shapes '
+                             f'{[c.shape for c in columns]} for {len(group.entries)} topics and '
+                             f'{count} instants')
+        sequences = ((sequence + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF).astype(np.uint32)
+        done = 0
+        while done < count:
+            self._split_if_due(int(log_times[done]))
+            end = count
+            if self._max_duration_ns:   # the piece ends before the first message due
+                start = self._file.start
+                start = log_times[done] if start is None else min(start, log_times[done])
+                due = np.flatnonzero(log_times[done:] - start > self._max_duration_ns)
+                end = done + int(due[0]) if len(due) and due[0] > 0 else end
+            part = slice(done, end)
+            channels = self._take(group, int(log_times[part].min()), int(log_times[part].max()))
+            writer = self._file.writer
+            before = writer.message_count
+            try:    # it stops where a chunk closes: the size rule is looked at again
+                done += writer.add_columns(channels, sequences[part], log_times[part],
+                                           publish_times[part], [c[part] for c in columns])
+            finally:    # what the chunks took, even if closing one failed (a full disk)
+                group.count += (writer.message_count - before) // len(group.entries)
+
+    def _split_if_due(self, log_time):
+        """rosbag2's rule: a new file before the message that is due (by size or duration)."""
+        file = self._file
+        if file.count and (
+                (self._max_bytes and file.writer.size >= self._max_bytes) or
+                (self._max_duration_ns and log_time - file.start > self._max_duration_ns)):
+            self._split()
+
+    def _take(self, group, first, last):
+        """Ready the open file for messages of ``group`` logged in [first, last]: channel ids."""
         file = self._file
         self._register_topics()
-        group = run[0][0]
-        log_times = [item[3] for item in run]
-        first, last = min(log_times), max(log_times)
         if file.dirty_since is None:
             file.dirty_since = time.monotonic()
         file.start = first if file.start is None else min(file.start, first)
@@ -956,12 +1035,7 @@ class BagRecorder:
         if channels is None:
             channels = file.group_channels[group] = tuple(
                 file.channels[entry.name] for entry in group.entries)
-        before = file.writer.message_count
-        try:
-            file.writer.add_runs(channels, [item[5] for item in run], log_times,
-                                 [item[4] for item in run], [item[1] for item in run])
-        finally:    # what the chunks took, even if closing one failed (a full disk)
-            group.count += (file.writer.message_count - before) // len(group.entries)
+        return channels
 
     def _write_metadata(self, name, data):
         file = self._file

@@ -190,7 +190,7 @@ def _recording_planner(ros, namespace, record_dir, rate_hz=200.0):
     poses = probe.listen(PoseStamped, 'pose')
     diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
     probe.publish('waypoints', _pose_array())
-    # a chunk on disk: the recorder closes one a second (flush_period)
+    # a chunk on disk: the node's recorder closes one within tick_log.BAG_FLUSH_PERIOD
     assert wait_until(lambda: planner._recorder.stats()['bytes'] > 20_000, timeout=5.0)
     return planner, probe, poses, diagnostics
 
@@ -260,7 +260,7 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
     log = read_log(bag)
     assert log.truncated
     stamps = _stamps(log, '/read_only/pose')
-    assert len(stamps) > 100 and stamps[-1] <= frozen + int(1.5 * NS)
+    assert len(stamps) > 50 and stamps[-1] <= frozen + int(1.5 * NS)   # 0.25 s at 200 Hz
 
 
 def _mount_tmpfs(path, size):

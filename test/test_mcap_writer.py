@@ -7,6 +7,7 @@ import zlib
 from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Chunk, ChunkIndex, Footer, MessageIndex, Metadata, MetadataIndex
 from mcap.stream_reader import StreamReader
+import numpy as np
 from orientation_planner.mcap_writer import MAGIC, McapWriter
 import pytest
 import zstandard
@@ -155,21 +156,26 @@ def test_schema_and_channels_in_the_first_chunk():
     assert kinds[:5] == ['Header', 'Schema', 'Channel', 'Channel', 'Message']
 
 
-@pytest.mark.parametrize('chunk_size', [2000, 1 << 20])
-@pytest.mark.parametrize('uniform', [True, False])
-def test_runs_write_the_same_bytes_as_messages_one_by_one(chunk_size, uniform):
-    """add_runs (numpy records) and add_messages give byte-identical files, chunks included."""
-    ticks = [(1_000 + 10 * i, 2_000 + 10 * i, (b'p%04d' % i, b'tw' * (3 if uniform else i % 4)))
+@pytest.mark.parametrize('chunk_size', [1, 2000, 1 << 20])
+def test_columns_write_the_same_bytes_as_messages_one_by_one(chunk_size):
+    """add_columns (numpy records) and add_messages give byte-identical files, chunks included."""
+    ticks = [(1_000 + 10 * i, 2_000 + 10 * i, (b'p%04d' % i, b'tw%03d' % (i % 7)))
              for i in range(500)]
     ticks[100], ticks[101] = ticks[101], ticks[100]         # log times not in order
 
-    def in_runs(writer, channels):
-        for start in (0, 3, 250):                           # a run below RUN_MIN, then two
-            part = ticks[start:{0: 3, 3: 250, 250: 500}[start]]
-            writer.add_runs(channels, list(range(start, start + len(part))),
-                            [t[0] for t in part], [t[1] for t in part], [t[2] for t in part])
+    def in_columns(writer, channels):
+        for start, end in ((0, 1), (1, 250), (250, 500)):
+            part = ticks[start:end]
+            columns = [np.frombuffer(b''.join(t[2][j] for t in part), 'V5') for j in range(2)]
+            sequences = np.arange(start, end, dtype=np.uint32)
+            logs = np.array([t[0] for t in part], np.int64)
+            pubs = np.array([t[1] for t in part], np.int64)
+            done = 0
+            while done < len(part):     # it stops where a chunk closes
+                done += writer.add_columns(channels, sequences[done:], logs[done:], pubs[done:],
+                                           [column[done:] for column in columns])
 
     expected = _write(ticks, chunk_size)
-    assert _file(chunk_size, in_runs) == expected
+    assert _file(chunk_size, in_columns) == expected
     assert SeekingReader(io.BytesIO(expected), validate_crcs=True).get_summary() \
         .statistics.message_count == 1000

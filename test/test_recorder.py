@@ -25,8 +25,10 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Path as PathMsg
+import numpy as np
 from orientation_planner import recorder as recorder_module
 from orientation_planner.logs import read_log
+from orientation_planner.messages import ROW_FIELDS, STATE_TYPES, StateCdr
 from orientation_planner.recorder import BagRecorder, qos_yaml, schema_text, type_hash
 import pytest
 from rclpy.duration import Duration
@@ -740,12 +742,20 @@ def test_sigkill_loses_at_most_a_flush_period(tmp_path):
     assert lost_s <= 1.2, f'{lost_s:.3f} s of {count} messages lost'
 
 
-def test_a_group_is_written_as_one_item(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
-    for topic, msg_type in (('/pose', 'geometry_msgs/msg/PoseStamped'),
-                            ('/twist', 'geometry_msgs/msg/TwistStamped'),
-                            ('/accel', 'geometry_msgs/msg/AccelStamped')):
+def _state_topics(rec):
+    for topic, msg_type in zip(('/pose', '/twist', '/accel'), STATE_TYPES):
         rec.add_topic(topic, msg_type)
+
+
+def _ticks(count, first=0):
+    """``count`` ticks from tick ``first`` at PERIOD: (stamps (m,), rows (m, 19))."""
+    rows = np.random.default_rng(first).normal(size=(count, len(ROW_FIELDS)))
+    return T0 + (first + np.arange(count)) * PERIOD, rows
+
+
+def test_a_group_is_written_in_columns(tmp_path):
+    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    _state_topics(rec)
     with pytest.raises(ValueError, match='add_topic'):
         rec.group(['/pose', '/undeclared'])
     accel = serialize_message(AccelStamped())
@@ -753,6 +763,8 @@ def test_a_group_is_written_as_one_item(tmp_path):
     assert rec.drain(timeout=5.0)
     with pytest.raises(ValueError, match='already grouped or written'):
         rec.group(['/pose', '/accel'])
+    with pytest.raises(ValueError, match='not from group'):
+        rec.write_columns(rec._topics['/pose'].group, 1, None)
     group = rec.group(['/pose', '/twist'])
     assert group.topics == ('/pose', '/twist')
     with pytest.raises(ValueError, match='already grouped'):
@@ -761,34 +773,83 @@ def test_a_group_is_written_as_one_item(tmp_path):
         rec.group(['/accel', '/accel'])
     with pytest.raises(ValueError, match='no topics'):
         rec.group([])
-    with pytest.raises(ValueError, match='write_group'):
+    with pytest.raises(ValueError, match='write_columns'):
         rec.write('/pose', pose_stamped(T0), T0)
-    tick = (serialize_message(pose_stamped(T0)), serialize_message(TwistStamped()))
-    with pytest.raises(ValueError, match='1 messages for 2 topics'):
-        rec.write_group(group, tick[:1], T0, T0)
-    for i in range(1, 4):
-        assert rec.write_group(group, tick, T0 + i * PERIOD, T0 + i * PERIOD + 5)
-        assert wait_for(lambda: rec.stats()['queued'] == 0)
-    assert rec.close() and rec.error is None and rec.written == 7
+    state = StateCdr('world')
+    runs = [_ticks(3), _ticks(40, 3)]
+    for stamps, rows in runs:
+        assert rec.write_columns(group, len(stamps), lambda s=stamps, r=rows: (
+            s + 7, s, state.pack_columns(s, r)[:2]))
+    assert wait_for(lambda: rec.stats()['queued'] == 0)
+    assert rec.close() and rec.error is None and rec.written == 1 + 2 * 43
     with open(rec.files[0], 'rb') as stream:
-        read = [(channel.topic, m.sequence, m.log_time - T0, m.publish_time - T0, m.data)
-                for _, channel, m in make_reader(stream).iter_messages()]
-    # one sequence number per write_group call
-    assert read == [('/accel', 0, 0, 0, accel)] + [
-        (topic, i - 1, i * PERIOD, i * PERIOD + 5, data)
-        for i in range(1, 4) for topic, data in zip(group.topics, tick)]
+        read = [(channel.topic, m.sequence, m.log_time, m.publish_time, m.data)
+                for _, channel, m in make_reader(stream).iter_messages(log_time_order=False)]
+    expected = [('/accel', 0, T0, T0, accel)]
+    for stamps, rows in runs:   # one sequence number per instant, counting on across runs
+        for stamp_ns, row in zip(stamps.tolist(), rows.tolist()):
+            sequence = len(expected) // 2
+            expected += [(topic, sequence, stamp_ns + 7, stamp_ns, data) for topic, data in
+                         zip(group.topics, state.pack(stamp_ns, row))]
+    assert read == expected
     counts = {t['topic_metadata']['name']: t['message_count'] for t in yaml.safe_load(
         (rec.path / 'metadata.yaml').read_text())['rosbag2_bagfile_information'][
             'topics_with_message_count']}
-    assert counts == {'/pose': 3, '/twist': 3, '/accel': 1}
+    assert counts == {'/pose': 43, '/twist': 43, '/accel': 1}
 
 
 def test_a_group_is_dropped_whole(tmp_path):
-    rec = BagRecorder(tmp_path, queue_size=1, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, queue_size=5, clock=lambda: T0)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     rec.add_topic('/twist', 'geometry_msgs/msg/TwistStamped')
     group = rec.group(['/pose', '/twist'])
-    tick = (serialize_message(pose_stamped(T0)), serialize_message(TwistStamped()))
-    assert not rec.write_group(group, tick, T0, T0)             # 2 messages > queue_size 1
-    assert rec.dropped == 2 and group.sequence == 1             # the gap will show it
+    assert not rec.write_columns(group, 3, None)        # 6 messages > queue_size 5
+    assert rec.dropped == 6 and group.sequence == 3     # the gap will show it
     assert rec.close() and rec.written == 0
+
+
+def test_a_bad_build_stops_recording_with_a_reason(tmp_path, caplog):
+    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    _state_topics(rec)
+    group = rec.group(['/pose', '/twist', '/accel'])
+    stamps, rows = _ticks(4)
+    columns = StateCdr('').pack_columns(stamps, rows)
+    assert rec.write_columns(group, 5, lambda: (stamps, stamps, columns))    # 4, not 5
+    rec.close()
+    assert 'write_columns: build() gave 3 columns of shapes [(4,), (4,), (4,)]' in rec.error
+    assert not rec.write_columns(group, 4, lambda: (stamps, stamps, columns))
+
+
+@pytest.mark.parametrize('limit', [{'max_bytes': 30_000}, {'max_duration': 0.25}])
+def test_columns_rotate_as_rosbag2_splits(tmp_path, limit):
+    """Split before the instant that is due, also inside a run; every instant kept once."""
+    rec = BagRecorder(tmp_path, clock=lambda: T0, **limit)
+    _state_topics(rec)
+    group = rec.group(['/pose', '/twist', '/accel'])
+    state = StateCdr('world')
+    count, run = 2000, 150                  # 100 Hz: 20 s, runs of 1.5 s
+    for first in range(0, count, run):
+        stamps, rows = _ticks(min(run, count - first), first)
+        assert rec.write_columns(group, len(stamps), lambda s=stamps, r=rows: (
+            s, s, state.pack_columns(s, r)))
+        assert rec.drain(timeout=5.0)
+    assert rec.close() and rec.error is None
+    info = yaml.safe_load((rec.path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert len(rec.files) >= 4 and info['message_count'] == 3 * count
+    starts = []
+    for path in rec.files:
+        with open(path, 'rb') as stream:
+            logs = [m.log_time for _, _, m in make_reader(stream).iter_messages()]
+        assert len(logs) % 3 == 0 and logs[::3] == logs[1::3] == logs[2::3]   # whole instants
+        starts.append(logs[0])
+        if 'max_duration' in limit:
+            assert logs[-1] - logs[0] <= 0.25e9     # the next instant was due
+            assert path == rec.files[-1] or logs[-1] + PERIOD - logs[0] > 0.25e9
+        elif path != rec.files[-1]:
+            assert 30_000 <= path.stat().st_size < 2 * 30_000
+    assert starts == sorted(starts)
+    with AnyReader([rec.path]) as reader:
+        stamps = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in
+                  reader.messages() if c.topic == '/pose']
+    expected = T0 + np.arange(count) * PERIOD
+    assert [s.sec * 10 ** 9 + s.nanosec for s in stamps] == expected.tolist()
