@@ -299,11 +299,6 @@ class _Plan:
         self._block = (None, 0, [])
         self._end_rows = None
 
-    @property
-    def end_row(self):
-        """Return the row of the final pose at rest."""
-        return self._end()[0]
-
     def _end(self):
         """Return the final pose at rest, as SampleRows of one row."""
         if self._end_rows is None:
@@ -311,13 +306,12 @@ class _Plan:
                 self.trajectory.sample([self.trajectory.duration + 1.0]))
         return self._end_rows
 
-    def row(self, grid, j):
-        """Sample row of tick j (see messages.sample_rows), sampling a block from j if needed."""
-        rows, k = self.rows_at(grid, j)
-        return rows[k]
-
     def rows_at(self, grid, j):
-        """(SampleRows, k): tick j's row is rows[k]; a block is sampled from j if needed."""
+        """
+        Return (SampleRows, k): tick j's sample row is rows[k] (the final pose after the end).
+
+        A block is sampled from tick j if it is not in the sampled block.
+        """
         rows, k = self._cached(grid, j)
         if rows is None:
             rows, k = self._sample(grid, j, FIRST_BLOCK), 0

@@ -746,8 +746,8 @@ class BagRecorder:
         Queue ``count`` instants of ``group``, their messages made by ``build()`` later.
 
         The cheap way for a node's ticks: the caller hands over what it published (its sampled
-        rows, stamps and times) and the writer thread packs them all at once. No lock (about
-        0.5 us): call it for a group from one thread at a time.
+        rows, stamps and times) and the writer thread packs them all at once. No lock: call it
+        for a group from one thread at a time.
 
         Parameters
         ----------
@@ -981,8 +981,8 @@ class BagRecorder:
         for data, log_time, publish_time, sequence, _ in writes:
             self._split_if_due(log_time)
             channels = self._take(group, log_time, log_time)
-            self._file.writer.add_messages(log_time, publish_time, sequence, channels, (data,))
-            group.count += 1
+            self._add(group, self._file.writer.add_messages, log_time, publish_time, sequence,
+                      channels, (data,))
 
     def _write_columns(self, group, build, sequence, count):
         """Write a lane item: the ``count`` instants ``build()`` makes (see write_columns)."""
@@ -1007,13 +1007,18 @@ class BagRecorder:
                 end = done + int(due[0]) if len(due) and due[0] > 0 else end
             part = slice(done, end)
             channels = self._take(group, int(log_times[part].min()), int(log_times[part].max()))
-            writer = self._file.writer
-            before = writer.message_count
-            try:    # it stops where a chunk closes: the size rule is looked at again
-                done += writer.add_columns(channels, sequences[part], log_times[part],
-                                           publish_times[part], [c[part] for c in columns])
-            finally:    # what the chunks took, even if closing one failed (a full disk)
-                group.count += (writer.message_count - before) // len(group.entries)
+            # It stops where a chunk closes: the size rule is looked at again.
+            done += self._add(group, self._file.writer.add_columns, channels, sequences[part],
+                              log_times[part], publish_times[part], [c[part] for c in columns])
+
+    def _add(self, group, add, *args):
+        """Call the open file's writer method ``add``; count the instants of ``group`` it took."""
+        writer = self._file.writer
+        before = writer.message_count
+        try:
+            return add(*args)
+        finally:    # what the chunks took, even if closing one failed (a full disk)
+            group.count += (writer.message_count - before) // len(group.entries)
 
     def _split_if_due(self, log_time):
         """rosbag2's rule: a new file before the message that is due (by size or duration)."""

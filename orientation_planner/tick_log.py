@@ -2,16 +2,16 @@
 The node's published ticks into its bag, in runs: the tick thread only notes what it published.
 
 Per tick the tick thread appends the row index, the stamp and the log time of what it just
-published to three lists (about 0.3 us). A run of ticks whose rows come from one sampled block
+published to three lists (about 0.5 us). A run of ticks whose rows come from one sampled block
 (messages.SampleRows) goes to :meth:`BagRecorder.write_columns` as one item when the rows change
 (the next block, a new plan, the final pose), when it holds RUN_TICKS ticks or spans RUN_SPAN_NS
 of stamps, and when the plan goes idle or the node stops (:meth:`TickLog.hand_over`). The
 writer thread then packs the run's pose, twist and accel with StateCdr.pack_columns, the same
 bytes the tick thread published, in some 30 numpy calls for the whole run.
 
-A run waits at most RUN_SPAN_NS (and a period) before it is queued, so the node gives its
-recorder a flush period shorter by that much (BAG_FLUSH_PERIOD): ticks are on disk within a
-second of being published.
+A run waits at most RUN_SPAN_NS and a period before it is queued, so the node gives its recorder
+a flush period shorter than a second by twice RUN_SPAN_NS (BAG_FLUSH_PERIOD, 0.6 s): ticks are
+on disk within a second of being published.
 """
 
 import functools
@@ -26,7 +26,7 @@ __all__ = ['BAG_FLUSH_PERIOD', 'RUN_SPAN_NS', 'RUN_TICKS', 'TickLog']
 RUN_TICKS = 256
 #: Stamps a run spans at most, ns.
 RUN_SPAN_NS = 200_000_000
-#: The recorder's flush_period for a node, s: a second less what a run waits, and a margin.
+#: The recorder's flush_period for a node, s: a second less what a run waits and as much again.
 BAG_FLUSH_PERIOD = 1.0 - 2 * RUN_SPAN_NS / messages.NS
 
 

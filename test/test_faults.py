@@ -41,9 +41,10 @@ HOLD = [0.0] * 6 + [1.0]
 #: machine the test process (publishing at 200 Hz) runs beside the node, and other test
 #: sessions beside both. bench/soak.py measures the figures (docs/reliability.md).
 MISSED_SHARE = 0.10
-#: After a SIGKILL at most this much of the end of the log may be missing: the recorder's
-#: flush period (1 s) and the writer thread's wake-up.
-KILL_LOSS_S = 1.25
+#: After a SIGKILL at most this much of the end of the log may be missing (issue 4: the last
+#: second). By design 0.8 s: a run of ticks waits up to 0.2 s in the node (tick_log), then up
+#: to a poll (0.1 s) in the recorder's lane; its chunk closes 0.4 s after, seen a poll late.
+KILL_LOSS_S = 1.0
 
 
 def _pose_array(rng=None, noise=0.0, nan=False):

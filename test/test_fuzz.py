@@ -432,7 +432,9 @@ def check_node_plan(node, topic, data):
         with bounded_sampling():
             plan, note = node._plan_input(topic, data, node._now_ns())
             j = node._grid.first_at(plan.start_ns)
-            rows = np.array([plan.row(node._grid, j + k) for k in range(3)] + [plan.end_row])
+            after = node._grid.first_at(plan.end_ns) + 1
+            rows = np.array([block[k] for block, k in (plan.rows_at(node._grid, i)
+                                                       for i in (j, j + 1, j + 2, after))])
             assert_valid_plan(plan.trajectory)
     except PlanningError as error:
         assert str(error)

@@ -675,8 +675,10 @@ def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
     assert moved._block == (grid, 13, rows)
     fresh = _Plan(trajectory, grid.stamp(13), 'waypoints', 5, None)
     fresh.first_block(grid, 13)
-    assert [moved.row(grid, j) for j in range(13, 29)] == fresh._block[2]
+    assert [moved.rows_at(grid, j) for j in range(13, 29)] == [(rows, k) for k in range(16)]
+    assert rows == fresh._block[2]
     moved.shift(1)                                  # not a whole period: sampled again
     assert moved._block[0] is None
     expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
-    assert moved.row(grid, 14) == expected[0]
+    rows, k = moved.rows_at(grid, 14)
+    assert rows[k] == expected[0]
