@@ -980,9 +980,9 @@ class BagRecorder:
         """Write write() calls of one group, each (data, log_time, publish_time, seq, size)."""
         for data, log_time, publish_time, sequence, _ in writes:
             self._split_if_due(log_time)
-            channels = self._take(group, log_time, log_time)
             self._add(group, self._file.writer.add_messages, log_time, publish_time, sequence,
-                      channels, (data,))
+                      self._channels(group), (data,))
+            self._logged(log_time, log_time)
 
     def _write_columns(self, group, build, sequence, count):
         """Write a lane item: the ``count`` instants ``build()`` makes (see write_columns)."""
@@ -1006,10 +1006,13 @@ class BagRecorder:
                 due = np.flatnonzero(log_times[done:] - start > self._max_duration_ns)
                 end = done + int(due[0]) if len(due) and due[0] > 0 else end
             part = slice(done, end)
-            channels = self._take(group, int(log_times[part].min()), int(log_times[part].max()))
             # It stops where a chunk closes: the size rule is looked at again.
-            done += self._add(group, self._file.writer.add_columns, channels, sequences[part],
-                              log_times[part], publish_times[part], [c[part] for c in columns])
+            taken = self._add(group, self._file.writer.add_columns, self._channels(group),
+                              sequences[part], log_times[part], publish_times[part],
+                              [c[part] for c in columns])
+            logged = log_times[done:done + taken]
+            self._logged(int(logged.min()), int(logged.max()))
+            done += taken
 
     def _add(self, group, add, *args):
         """Call the open file's writer method ``add``; count the instants of ``group`` it took."""
@@ -1028,14 +1031,18 @@ class BagRecorder:
                 (self._max_duration_ns and log_time - file.start > self._max_duration_ns)):
             self._split()
 
-    def _take(self, group, first, last):
-        """Ready the open file for messages of ``group`` logged in [first, last]: channel ids."""
+    def _logged(self, first, last):
+        """Widen the open file's log_time range to [first, last] (messages it took)."""
+        file = self._file
+        file.start = first if file.start is None else min(file.start, first)
+        file.end = last if file.end is None else max(file.end, last)
+
+    def _channels(self, group):
+        """Ready the open file for messages of ``group`` (topics, dirty time): channel ids."""
         file = self._file
         self._register_topics()
         if file.dirty_since is None:
             file.dirty_since = time.monotonic()
-        file.start = first if file.start is None else min(file.start, first)
-        file.end = last if file.end is None else max(file.end, last)
         channels = file.group_channels.get(group)
         if channels is None:
             channels = file.group_channels[group] = tuple(

@@ -837,10 +837,12 @@ def test_columns_rotate_as_rosbag2_splits(tmp_path, limit):
     info = yaml.safe_load((rec.path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert len(rec.files) >= 4 and info['message_count'] == 3 * count
     starts = []
-    for path in rec.files:
+    for path, entry in zip(rec.files, info['files']):
         with open(path, 'rb') as stream:
             logs = [m.log_time for _, _, m in make_reader(stream).iter_messages()]
         assert len(logs) % 3 == 0 and logs[::3] == logs[1::3] == logs[2::3]   # whole instants
+        assert entry['starting_time']['nanoseconds_since_epoch'] == logs[0]     # what it holds
+        assert entry['duration']['nanoseconds'] == logs[-1] - logs[0]
         starts.append(logs[0])
         if 'max_duration' in limit:
             assert logs[-1] - logs[0] <= 0.25e9     # the next instant was due
