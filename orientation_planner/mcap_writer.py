@@ -73,7 +73,6 @@ class _RunLayout:
     def __init__(self, channel_ids, sizes):
         self.dtype = np.dtype([field for j, size in enumerate(sizes) for field in (
             (f'head{j}', 'V11'), (f'times{j}', 'V20'), (f'data{j}', f'V{size}'))])
-        self.instant_size = self.dtype.itemsize
         self.heads = [np.void(struct.pack('<BQH', _MESSAGE, _MESSAGE_FIELDS + size, channel_id))
                       for channel_id, size in zip(channel_ids, sizes)]
         self.offsets = np.array([self.dtype.fields[f'head{j}'][1] for j in range(len(sizes))],
@@ -211,7 +210,7 @@ class McapWriter:
         if layout is None:
             layout = self._run_layouts[key] = _RunLayout(channel_ids, [d.itemsize for d in key[1]])
         room = self._chunk_size - len(self._chunk)      # the instants that fill the chunk
-        m = min(len(log_times), max(1, -(-room // layout.instant_size)))
+        m = min(len(log_times), max(1, -(-room // layout.dtype.itemsize)))
         log_times = np.asarray(log_times[:m], dtype=np.uint64)
         times = np.empty(m, _RUN_TIMES)
         times['seq'], times['log'], times['pub'] = sequences[:m], log_times, publish_times[:m]

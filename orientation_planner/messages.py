@@ -204,10 +204,14 @@ class SampleRows(list):
         self.array = array
 
 
+def sample_array(sample):
+    """Turn a TrajectorySample into an (n, 19) float64 array, columns ROW_FIELDS (q is wxyz)."""
+    return np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a, sample.alpha])
+
+
 def sample_rows(sample):
     """Turn a TrajectorySample into its SampleRows."""
-    return SampleRows(np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a,
-                                 sample.alpha]))
+    return SampleRows(sample_array(sample))
 
 
 def row_state(row):
@@ -260,7 +264,7 @@ class StateCdr:
         """
         Pack many ticks at once, byte for byte as :meth:`pack` packs each (for recording).
 
-        stamps_ns (m,) int64, rows (m, 19) float64 (see :func:`sample_rows`) -> three (m,)
+        stamps_ns (m,) int64, rows (m, 19) float64 (see :func:`sample_array`) -> three (m,)
         numpy arrays of a void dtype, one message's bytes each: poses, twists, accels.
         """
         sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS)

@@ -51,7 +51,7 @@ def write_plan_mcap(output, source_file, request, trajectory, sample):
             recorder.add_topic(topic, msg_type)
         state_group = recorder.group(topics)
         state = messages.StateCdr(frame)
-        rows = messages.sample_rows(sample).array
+        rows = messages.sample_array(sample)
         for first in range(0, len(stamps), RUN_TICKS):
             run = slice(first, first + RUN_TICKS)
             recorder.write_columns(state_group, len(stamps[run]), functools.partial(
