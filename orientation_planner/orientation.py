@@ -238,34 +238,32 @@ class QuaternionSpline:
 # Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
 _TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in range(7)]
                           for j in range(7)])
+_POWERS = np.arange(4.0)[:, None, None]           # tau^i of coefficient i
+#: |z(tau)|^2 = sum over k of tau^k sum over i + j = k of p_i . p_j: row k picks those pairs.
+_PAIRS_TO_POWERS = np.array([[float(i + j == k) for i in range(4) for j in range(4)]
+                             for k in range(7)])
+_PAIRS_TO_BERNSTEIN = _TO_BERNSTEIN @ _PAIRS_TO_POWERS
 
 
-def _squared_norm_rows(spline, segments=slice(None)):
-    """|z(tau)|^2 per segment, tau = (t - t_k) / h_k: coefficient rows of degree 0..6, (7, m)."""
+def _pair_products(spline, segments=slice(None)):
+    """
+    Dot products p_i . p_j per segment, shape (16, m), row 4 i + j.
+
+    p_i (d,) is the coefficient of tau^i of the segment's spline, tau = (t - t_k) / h_k.
+    """
     h = np.diff(spline.times)[segments]
-    columns = spline._columns[:, :, segments]                  # (4, d, m)
-    power = columns * h ** np.arange(4.0)[:, None, None]         # (4, d, m), powers of tau
-    # Coefficient k of |z(tau)|^2 = sum over i + j = k of p_i . p_j (p_i: (d, m) rows).
-    dot = np.einsum('idm,jdm->ijm', power, power)
-    rows = np.empty((7, len(h)))
-    rows[0] = dot[0, 0]
-    rows[1] = 2.0 * dot[0, 1]
-    rows[2] = 2.0 * dot[0, 2] + dot[1, 1]
-    rows[3] = 2.0 * (dot[0, 3] + dot[1, 2])
-    rows[4] = 2.0 * dot[1, 3] + dot[2, 2]
-    rows[5] = 2.0 * dot[2, 3]
-    rows[6] = dot[3, 3]
-    return rows
+    power = spline._columns[:, :, segments] * h ** _POWERS        # (4, d, m), powers of tau
+    return np.einsum('idm,jdm->ijm', power, power).reshape(16, -1)
 
 
 def _segment_polynomials(spline, segments=slice(None)):
     """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
-    return _squared_norm_rows(spline, segments).T
+    return (_PAIRS_TO_POWERS @ _pair_products(spline, segments)).T
 
 
 def _segments_below(spline, min_norm):
     """Find the segments whose raw norm may fall below min_norm (Bernstein lower bound)."""
-    lower = np.min(_TO_BERNSTEIN @ _squared_norm_rows(spline), axis=0)
+    lower = np.min(_PAIRS_TO_BERNSTEIN @ _pair_products(spline), axis=0)
     return np.flatnonzero(lower < min_norm ** 2)
 
 
