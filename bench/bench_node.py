@@ -2,9 +2,8 @@
 Benchmark of planner_node at 1 kHz: tick regularity and replan latency, over real DDS.
 
 The node runs as its own process (``python -m orientation_planner.node``), as in a robot graph,
-with this process subscribed to its ``pose``, its tick thread under SCHED_FIFO (``tick_priority``
-10, ``--tick-priority``; 0 for normal scheduling) and its planning thread below it
-(``planning_priority`` 5, ``--planning-priority``). Three phases:
+with this process subscribed to its ``pose`` and its tick thread under SCHED_FIFO
+(``tick_priority`` 10, ``--tick-priority``; 0 for normal scheduling). Three phases:
 
 1. steady: a 99-s plan of 100 waypoints is served for ``--duration`` s (60 by default). Ticks
    missed (gaps in the stamps) and the period error |t_k+1 - t_k - 1/rate|, p50/p99/max, of
@@ -48,7 +47,6 @@ QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 WAYPOINTS = 100
 MARK = 1000.0               # replan i starts at x = MARK + i
 TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread, as a robot would run it
-PLANNING_PRIORITY = 5       # and for its planning (executor) thread, below the ticks
 TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 2.0}
 
 
@@ -183,8 +181,7 @@ def run(args):
     node_cmd = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
                 '__ns:=/bench', '-p', f'rate_hz:={args.rate}', '-p', 'replan:=restart',
                 '-p', 'segment_duration:=1.0', '-p', f'record:={record_dir is not None}',
-                '-p', f'tick_priority:={args.tick_priority}',
-                '-p', f'planning_priority:={args.planning_priority}']
+                '-p', f'tick_priority:={args.tick_priority}']
     if record_dir is not None:
         node_cmd += ['-p', f'record_dir:={record_dir}']
     planner = subprocess.Popen(node_cmd, env=env, stderr=subprocess.DEVNULL)
@@ -253,7 +250,7 @@ def run(args):
                                        - replan['floor_round_trip']['p50_ms'])
     results = {
         'rate_hz': args.rate, 'duration_s': args.duration, 'replans': args.replans,
-        'tick_priority': args.tick_priority, 'planning_priority': args.planning_priority,
+        'tick_priority': args.tick_priority,
         'machine': {'python': platform.python_version(), 'cpus': os.cpu_count(),
                     'load_average': os.getloadavg(), 'platform': platform.platform()},
         'steady': steady, 'replan': replan, 'baseline_bare_rclpy_timer': baseline,
@@ -301,9 +298,8 @@ def markdown(results):
         '',
         f'{results["duration_s"]:g} s steady, then {results["replans"]} replans of '
         f'{WAYPOINTS}-waypoint PoseArrays (`replan: restart`); one subscriber (this bench, '
-        f'another process); the node\'s tick_priority {results["tick_priority"]} and '
-        f'planning_priority {results["planning_priority"]} (SCHED_FIFO; 0: normal '
-        f'scheduling). '
+        f'another process); the node\'s tick_priority {results["tick_priority"]} '
+        f'({"SCHED_FIFO" if results["tick_priority"] else "normal scheduling"}). '
         f'Machine: {results["machine"]["cpus"]} CPUs, load average '
         f'{results["machine"]["load_average"][0]:.2f} at the end, Python '
         f'{results["machine"]["python"]}. ' + _machine_text(steady, results['machine']['cpus']),
@@ -369,8 +365,6 @@ def main():
                         help='bare rclpy timer phase, s')
     parser.add_argument('--tick-priority', type=int, default=TICK_PRIORITY,
                         help='tick_priority of the node (SCHED_FIFO; 0: normal scheduling)')
-    parser.add_argument('--planning-priority', type=int, default=PLANNING_PRIORITY,
-                        help='planning_priority of the node (below --tick-priority; 0: normal)')
     parser.add_argument('--helper', choices=('echo', 'ticker'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.helper:

@@ -41,7 +41,6 @@ def _figures(results):
 def _run(args, record_dir):
     options = argparse.Namespace(duration=args.duration, replans=10, rate=args.rate, domain=64,
                                  baseline=0.0, tick_priority=bench_node.TICK_PRIORITY,
-                                 planning_priority=bench_node.PLANNING_PRIORITY,
                                  record_dir=record_dir)
     return _figures(bench_node.run(options))
 

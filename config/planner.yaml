@@ -1,8 +1,7 @@
 # Parameters of planner_node (node name orientation_planner); every one it declares.
 #   ros2 run orientation_planner planner_node --ros-args --params-file config/planner.yaml
-# Read-only parameters (frame_id, initial_pose, tick_priority, planning_priority, record*) are
-# fixed at start-up; the others can change at run time (ros2 param set) and take effect at the
-# next tick or plan.
+# Read-only parameters (frame_id, initial_pose, tick_priority, record*) are fixed at start-up;
+# the others can change at run time (ros2 param set) and take effect at the next tick or plan.
 orientation_planner:
   ros__parameters:
     rate_hz: 100.0                  # output rate of pose, twist and accel, Hz (1 to 2000)
@@ -36,8 +35,6 @@ orientation_planner:
     max_start_delay: 60.0           # s: inputs stamped to start later than this are rejected
     tick_priority: 0                # SCHED_FIFO priority 1-99 of the tick thread (needs
                                     #   CAP_SYS_NICE or an rtprio limit); 0: normal scheduling
-    planning_priority: 0            # SCHED_FIFO priority of the thread that plans inputs,
-                                    #   below tick_priority; 0: normal scheduling
     record: true                    # record inputs and outputs to a rosbag2 MCAP bag
     record_dir: ~/.ros/orientation_planner   # parent directory of the bags
     record_max_bytes: 0             # next file of the bag after this many bytes; 0: no limit

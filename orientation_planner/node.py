@@ -4,9 +4,7 @@ The planner node ``orientation_planner``: timed waypoints in, pose, twist and ac
 Two threads. The tick thread publishes pose, twist and accel: it sleeps to each tick's
 deadline on the system clock (``tick_priority``: under SCHED_FIFO) and does little else, so
 its rate does not depend on what the executor is doing. The executor thread runs the
-subscriptions (planning), the parameter callbacks and the 1 Hz diagnostics
-(``planning_priority``: under SCHED_FIFO below the tick thread, as ``main`` sets it, so that
-other processes do not stretch a replan). With use_sim_time
+subscriptions (planning), the parameter callbacks and the 1 Hz diagnostics. With use_sim_time
 there is no tick thread: an executor timer on /clock publishes the ticks, between the other
 callbacks. ``main`` lowers the interpreter's switch interval so that the tick thread gets the
 GIL within 0.1 ms of its deadline.
@@ -167,11 +165,6 @@ PARAMETERS = (
      'as ros2_control\'s thread_priority; needs CAP_SYS_NICE or an rtprio limit (refused: a '
      'warning and normal scheduling); 0: normal scheduling. Not used with use_sim_time',
      {'integer_range': [IntegerRange(from_value=0, to_value=99)], **_READ_ONLY}),
-    ('planning_priority', 0, 'SCHED_FIFO priority (1-98) of the thread that spins the node '
-     '(planning inputs, then parameters, diagnostics, planned_path and markers), below '
-     'tick_priority so that the ticks preempt it; other processes no longer delay a replan. '
-     'Set by planner_node\'s main (refused: a warning and normal scheduling); 0: normal '
-     'scheduling', {'integer_range': [IntegerRange(from_value=0, to_value=98)], **_READ_ONLY}),
     ('record', True, 'record inputs and outputs to a rosbag2 MCAP bag under record_dir',
      _READ_ONLY),
     ('record_dir', '~/.ros/orientation_planner', 'parent directory of the bags', _READ_ONLY),
@@ -201,7 +194,6 @@ class Config:
     record: bool
     record_dir: str
     tick_priority: int
-    planning_priority: int
     record_max_bytes: int
     record_max_duration: float
 
@@ -234,10 +226,6 @@ def make_config(values):
     if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
         raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
                             f' got {list(pose)}')
-    if values['planning_priority'] and values['planning_priority'] >= values['tick_priority']:
-        raise PlanningError(f'planning_priority: must be below tick_priority '
-                            f'({values["tick_priority"]}) so that the ticks preempt planning, '
-                            f'got {values["planning_priority"]}')
     for name, allowed in (('orientation_method', ORIENTATION_METHODS), ('timing_law', LAWS),
                           ('position_path', POSITION_PATHS), ('replan', REPLAN_MODES)):
         _choice(name, values[name], allowed)
@@ -252,8 +240,7 @@ def make_config(values):
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
                   values['record'], values['record_dir'], values['tick_priority'],
-                  values['planning_priority'], values['record_max_bytes'],
-                  values['record_max_duration'])
+                  values['record_max_bytes'], values['record_max_duration'])
 
 
 @dataclass(frozen=True)
@@ -584,23 +571,15 @@ class PlannerNode(Node):
 
     def _run_ticks(self):
         """Tick thread (no use_sim_time): sleep to each tick's deadline, then publish it."""
-        self._use_fifo('tick_priority', 'the ticks run')
-        while not self._stopping and self._tick_safely(self._next_tick):
-            pass
-
-    def prioritise_planning(self):
-        """Put the calling thread, the one that spins this node, under planning_priority."""
-        self._use_fifo('planning_priority', 'planning runs')
-
-    def _use_fifo(self, parameter, what):
-        """Run the calling thread under SCHED_FIFO at ``parameter`` if set; warn if refused."""
-        priority = getattr(self._config, parameter)
+        priority = self._config.tick_priority
         if priority:
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
             except OSError as error:
-                self.get_logger().warning(f'{parameter} {priority}: SCHED_FIFO refused '
-                                          f'({error}); {what} at normal priority')
+                self.get_logger().warning(f'tick_priority {priority}: SCHED_FIFO refused '
+                                          f'({error}); the ticks run at normal priority')
+        while not self._stopping and self._tick_safely(self._next_tick):
+            pass
 
     def _next_tick(self):
         """Tick thread: sleep to the next tick's deadline (a period at most), then publish."""
@@ -998,7 +977,6 @@ def main(args=None):
     node = executor = None
     try:
         node = PlannerNode()
-        node.prioritise_planning()      # after the node's other threads started: only this one
         gc.freeze()     # full collections skip start-up objects: shorter pauses of the timer
         executor = SingleThreadedExecutor()
         executor.add_node(node)

@@ -336,7 +336,7 @@ def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
                ('position_path', 'arc'), ('arc__via', [0.0, float('nan'), 0.0]),
                ('waypoint_times', [0.0, 0.5, 0.4]), ('helix__center', [1.0, 2.0]),
                ('limits__max_angular_velocity', -1.0), ('max_waypoints', 1), ('frame_id', 'map'),
-               ('use_sim_time', True), ('tick_priority', 5), ('planning_priority', 1)]
+               ('use_sim_time', True), ('tick_priority', 5)]
     for name, value in refused:
         result, = probe.set_parameters(planner, **{name: value})
         assert not result.successful and result.reason, name
@@ -375,30 +375,16 @@ def _fifo_allowed():
     return bool(allowed)
 
 
-def _policy_of(thread_id):
-    return os.sched_getscheduler(thread_id), os.sched_getparam(thread_id).sched_priority
-
-
-def test_tick_and_planning_priorities_put_their_threads_under_sched_fifo(ros):
-    planner = ros.planner('/fifo', tick_priority=7, planning_priority=4,
-                          initial_pose=[0.0] * 6 + [1.0])
+def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
+    planner = ros.planner('/fifo', tick_priority=7, initial_pose=[0.0] * 6 + [1.0])
     assert wait_until(lambda: planner._counts['ticks_published'] >= 5)
-    spinner = []        # what main() does on the thread that spins the node
-    thread = threading.Thread(target=lambda: (
-        planner.prioritise_planning(), spinner.append(_policy_of(threading.get_native_id()))))
-    thread.start()
-    thread.join()
-    ticks = _policy_of(planner._ticker.native_id)
+    thread = planner._ticker.native_id
     if _fifo_allowed():
-        assert ticks == (os.SCHED_FIFO, 7) and spinner == [(os.SCHED_FIFO, 4)]
+        assert os.sched_getscheduler(thread) == os.SCHED_FIFO
+        assert os.sched_getparam(thread).sched_priority == 7
     else:       # refused: a warning, normal scheduling, and the ticks go on
-        assert ticks[0] == spinner[0][0] == os.SCHED_OTHER
+        assert os.sched_getscheduler(thread) == os.SCHED_OTHER
     assert os.sched_getscheduler(threading.get_native_id()) == os.SCHED_OTHER
-    for ticks, planning in ((7, 7), (0, 3)):    # planning must not preempt the ticks
-        with pytest.raises(PlanningError, match='planning_priority: must be below tick_prio'):
-            PlannerNode(namespace='/fifo_bad', context=ros.context, parameter_overrides=[
-                Parameter('tick_priority', value=ticks),
-                Parameter('planning_priority', value=planning)])
     default = ros.planner('/not_fifo', initial_pose=[0.0] * 6 + [1.0])
     assert wait_until(lambda: default._counts['ticks_published'] >= 5)
     assert os.sched_getscheduler(default._ticker.native_id) == os.SCHED_OTHER
@@ -567,8 +553,7 @@ def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
     process = subprocess.Popen(
         _executable() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
                          f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
-                         f'record_dir:={tmp_path}', '-p', 'tick_priority:=3', '-p',
-                         'planning_priority:=2'],
+                         f'record_dir:={tmp_path}'],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         probe = ros.probe(namespace)
@@ -576,9 +561,6 @@ def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
         poses = probe.listen(PoseStamped, 'pose')
         probe.publish('waypoints', _pose_array())
         assert wait_until(lambda: len(poses) >= 20)
-        # main() spins the node on its first thread, under planning_priority
-        assert _policy_of(process.pid) == ((os.SCHED_FIFO, 2) if _fifo_allowed() else
-                                           (os.SCHED_OTHER, 0))
         process.send_signal(signum)
         _, err = process.communicate(timeout=10.0)
     finally:
