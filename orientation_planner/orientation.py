@@ -141,7 +141,7 @@ def _times_e(w, x, y, z, a):
     return out
 
 
-def _normalised_kinematics(z, z_dot, z_ddot, out):
+def normalised_kinematics(z, z_dot, z_ddot, out):
     """
     Write (q, omega, alpha) of xi = z / |z| from the raw spline rows z, z', z'' (each (4, m)).
 
@@ -188,6 +188,19 @@ class QuaternionSpline:
 
     def __init__(self, times, quats_wxyz, start_omega=None, end_omega=None,
                  shortest_path=True, min_norm=DEFAULT_MIN_NORM):
+        times, quats, start_slope, end_slope = self.knots(times, quats_wxyz, start_omega,
+                                                          end_omega, shortest_path)
+        spline = ClampedCubicSpline(times - times[0], quats, start_slope, end_slope)
+        self._attach(times, quats, spline, min_norm)
+
+    @staticmethod
+    def knots(times, quats_wxyz, start_omega=None, end_omega=None, shortest_path=True):
+        """
+        Validate the constructor's arguments -> (times, quats, start and end slopes).
+
+        The quaternions are unit and sign-aligned if ``shortest_path``; the slopes are
+        xi_dot (4,) of the end omegas (eq. 10), zero for None.
+        """
         times = np.asarray(times, dtype=float)
         quats = _unit_quaternions(quats_wxyz)
         if times.shape != (len(quats),) or len(quats) < 2:
@@ -195,13 +208,24 @@ class QuaternionSpline:
                                 f'{times.shape} and quaternions {quats.shape}')
         if shortest_path:
             quats = align_signs(quats)
-        slopes = [None if w is None else quat.rate_from_omega(q, np.asarray(w, dtype=float))
-                  for q, w in ((quats[0], start_omega), (quats[-1], end_omega))]
+        slopes = (np.zeros(4) if w is None else quat.rate_from_omega(q, np.asarray(w, dtype=float))
+                  for q, w in ((quats[0], start_omega), (quats[-1], end_omega)))
+        return times, quats, *slopes
+
+    @classmethod
+    def on_spline(cls, spline, times, quats, min_norm=DEFAULT_MIN_NORM):
+        """Return the orientation of a spline built already from ``knots(...)``, from 0."""
+        orientation = cls.__new__(cls)
+        orientation._attach(times, quats, spline, min_norm)
+        return orientation
+
+    def _attach(self, times, quats, spline, min_norm):
+        """Take the spline through (times, quats); PlanningError where its norm is too small."""
         self.start_time = times[0]
         self.times = times - times[0]
         self.duration = float(self.times[-1])
         self.quats = quats
-        self._spline = ClampedCubicSpline(self.times, quats, *slopes)
+        self._spline = spline
         suspect = _segments_below(self._spline, min_norm)
         found = _segment_min_norms(self._spline, suspect)
         if np.any(found < min_norm):
@@ -229,8 +253,8 @@ class QuaternionSpline:
         out = np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3))
         for start in range(0, m, CHUNK):
             part = slice(start, start + CHUNK)
-            _normalised_kinematics(*self._spline.columns(t[part], 2),
-                                   out=[x[part] for x in out])
+            normalised_kinematics(*self._spline.columns(t[part], 2),
+                                  out=[x[part] for x in out])
         return out
 
 

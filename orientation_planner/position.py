@@ -340,15 +340,31 @@ class SplinePath(_Path):
 
     def __init__(self, times, points, start_velocity=None, end_velocity=None):
         """Validate the waypoints and end velocities and solve for the spline."""
-        self.times, self.points = _waypoints(times, points)
-        self.start_velocity = (np.zeros(3) if start_velocity is None
-                               else _vector(start_velocity, 'start_velocity'))
-        self.end_velocity = (np.zeros(3) if end_velocity is None
-                             else _vector(end_velocity, 'end_velocity'))
-        self.duration = float(self.times[-1])
-        self._start = float(self.times[0])
-        self._spline = ClampedCubicSpline(self.times, self.points, self.start_velocity,
-                                          self.end_velocity)
+        times, points, start_velocity, end_velocity = self.knots(times, points, start_velocity,
+                                                                 end_velocity)
+        self._attach(times, points, start_velocity, end_velocity,
+                     ClampedCubicSpline(times, points, start_velocity, end_velocity))
+
+    @staticmethod
+    def knots(times, points, start_velocity=None, end_velocity=None):
+        """Validate the arguments of the constructor; return them as float arrays."""
+        times, points = _waypoints(times, points)
+        return times, points, *(np.zeros(3) if v is None else _vector(v, name) for v, name in (
+            (start_velocity, 'start_velocity'), (end_velocity, 'end_velocity')))
+
+    @classmethod
+    def on_spline(cls, spline, times, points, start_velocity, end_velocity):
+        """Return the path of a spline built already through ``knots(...)`` (a PoseSpline's)."""
+        path = cls.__new__(cls)
+        path._attach(times, points, start_velocity, end_velocity, spline)
+        return path
+
+    def _attach(self, times, points, start_velocity, end_velocity, spline):
+        self.times, self.points = times, points
+        self.start_velocity, self.end_velocity = start_velocity, end_velocity
+        self.duration = float(times[-1])
+        self._start = float(times[0])
+        self._spline = spline
 
     def _evaluate(self, t):
         p, v, a = self._spline.columns(t, 2).transpose(0, 2, 1)

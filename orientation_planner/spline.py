@@ -71,8 +71,8 @@ class ClampedCubicSpline:
         steps = times[1:] - times[:-1]
         if not (steps > 0).all():
             k = int(np.argmax(steps <= 0)) + 1
-            raise PlanningError(f'waypoint {k}: t must increase, got {times[k]!r} after '
-                                f'{times[k - 1]!r}')
+            raise PlanningError(f'waypoint {k}: t must increase, got {float(times[k])!r} after '
+                                f'{float(times[k - 1])!r}')
         d = values.shape[1]
         start = np.zeros(d) if start_slope is None else np.asarray(start_slope, dtype=float)
         end = np.zeros(d) if end_slope is None else np.asarray(end_slope, dtype=float)
@@ -91,6 +91,14 @@ class ClampedCubicSpline:
         self.times = times
         self._columns = columns
         self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
+
+    def components(self, rows):
+        """Return the spline of components ``rows`` (a slice): a view of these coefficients."""
+        part = object.__new__(ClampedCubicSpline)
+        part.times = self.times
+        part._columns = self._columns[:, rows]
+        part._coefficients = part._columns.transpose(2, 0, 1)
+        return part
 
     @property
     def dimension(self):

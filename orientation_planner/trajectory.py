@@ -123,12 +123,16 @@ class PoseTrajectory:
         Met by uniform time scaling.
     knot_times : array_like, shape (n,), optional
         The waypoint times on the unscaled clock, for reports.
+    joint : optional
+        An object whose ``evaluate(t)`` gives ((p, v, a), (q, omega, alpha)) of these two at
+        once (a :class:`~orientation_planner.pose_spline.PoseSpline`): sampling uses it.
 
     """
 
-    def __init__(self, position, orientation, limits=None, knot_times=None):
+    def __init__(self, position, orientation, limits=None, knot_times=None, joint=None):
         self.position = position
         self.orientation = orientation
+        self._joint = joint
         self.nominal_duration = max(position.duration, orientation.duration)
         self.duration = self.nominal_duration
         self.time_scale = 1.0
@@ -160,8 +164,11 @@ class PoseTrajectory:
         t = np.atleast_1d(np.asarray(times, dtype=float))
         k = self.time_scale
         nominal = t / k
-        p, v, a = self.position.evaluate(nominal)
-        q, omega, alpha = self.orientation.evaluate(nominal)
+        if self._joint is not None:
+            (p, v, a), (q, omega, alpha) = self._joint.evaluate(nominal)
+        else:
+            p, v, a = self.position.evaluate(nominal)
+            q, omega, alpha = self.orientation.evaluate(nominal)
         if k != 1.0:
             v, a, omega, alpha = v / k, a / k ** 2, omega / k, alpha / k ** 2
         return TrajectorySample(t, p, v, a, q, omega, alpha)

@@ -16,6 +16,7 @@ from . import quaternion as quat
 from .chain import Chain
 from .errors import PlanningError
 from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
+from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
 from .timing import check_law
 from .trajectory import Limits, PoseTrajectory
@@ -443,10 +444,18 @@ def build_trajectory(request, start_state=None, check_knots=True):
         start_omega = start_state.omega
         if positions is not None:
             positions[0] = start_state.position
-    orientation = _orientation(request.options, times, quats, start_omega)
-    position = _position(request.options, times, positions, start_state)
-    trajectory = PoseTrajectory(position, orientation, limits=request.options.limits,
-                                knot_times=times)
+    options, joint = request.options, None
+    if (options.position_path, options.orientation_method) == ('spline', 'spline') and (
+            positions is not None):         # the default: both on one spline
+        joint = PoseSpline(times, positions, quats,
+                           None if start_state is None else start_state.velocity, start_omega,
+                           options.shortest_path)
+        position, orientation = joint.position, joint.orientation
+    else:
+        orientation = _orientation(options, times, quats, start_omega)
+        position = _position(options, times, positions, start_state)
+    trajectory = PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
+                                joint=joint)
     if check_knots:
         require_finite_at_knots(trajectory.sample(trajectory.knot_times))
     return trajectory
