@@ -61,12 +61,11 @@ class PoseSpline:
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         m = len(t)
-        position = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        position = np.empty((3, 3, m))                              # as SplinePath gives it
         orientation = np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3))
         for start in range(0, m, CHUNK):
             part = slice(start, start + CHUNK)
             columns = self._spline.columns(t[part], 2)              # (3, 7, chunk)
-            for out, rows in zip(position, columns[:, :3]):
-                out[part] = rows.T
+            position[:, :, part] = columns[:, :3]
             normalised_kinematics(*columns[:, 3:], out=[x[part] for x in orientation])
-        return position, orientation
+        return tuple(position.transpose(0, 2, 1)), orientation
