@@ -131,8 +131,28 @@ def validate_request(request, max_waypoints=None):
         raise PlanningError(f'waypoints: need at least 2 waypoints with orientations, got {n}')
     if max_waypoints is not None and n > max_waypoints:
         raise PlanningError(f'waypoints: {n} waypoints exceed max_waypoints = {max_waypoints}')
-    # Vectorised checks; the loops below run only from the first offending waypoint on, so
-    # the messages (and the waypoint they name) are those of a waypoint-by-waypoint scan.
+    positions = None if request.positions is None else np.asarray(request.positions, float)
+    norms = np.linalg.norm(quats, axis=1)
+    warnings = tuple(request.warnings)
+    if not ((np.abs(times) <= MAX_TIME).all()
+            and (times[1:] - times[:-1] >= MIN_KNOT_INTERVAL).all()
+            and (np.abs(norms - 1.0) <= SILENT_NORM_DEVIATION).all()
+            and (positions is None or positions.shape == (n, 3)
+                 and (np.abs(positions) <= MAX_COORDINATE).all())):
+        warnings += tuple(_scan(times, quats, norms, positions))
+    return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
+                   warnings=warnings)
+
+
+def _scan(times, quats, norms, positions):
+    """
+    Find what is wrong with a request that failed validate_request's one-pass check.
+
+    Vectorised; the loops run only from the first offending waypoint on, so the message (and the
+    waypoint it names) is that of a waypoint-by-waypoint scan. Returns the warnings of norms
+    that are off by more than SILENT_NORM_DEVIATION but acceptable.
+    """
+    n = len(times)
     bad_time = ~(np.abs(times) <= MAX_TIME)
     bad_time[1:] |= ~(times[1:] - times[:-1] >= MIN_KNOT_INTERVAL)
     for k in np.flatnonzero(bad_time)[:1]:
@@ -144,8 +164,7 @@ def validate_request(request, max_waypoints=None):
                                 f'{times[k - 1]:g}')
         raise PlanningError(f'waypoint {k}: t = {times[k]!r} is only {times[k] - times[k - 1]:.3g}'
                             f' s after the previous waypoint (at least {MIN_KNOT_INTERVAL:g} s)')
-    norms = np.linalg.norm(quats, axis=1)
-    warnings = list(request.warnings)
+    warnings = []
     deviations = np.abs(norms - 1.0)
     suspect = (~np.all(np.isfinite(quats), axis=1) | (norms == 0)
                | ~(deviations <= SILENT_NORM_DEVIATION))
@@ -161,9 +180,7 @@ def validate_request(request, max_waypoints=None):
                                 f'{_format(quats[k])}); give a unit quaternion')
         if deviation > SILENT_NORM_DEVIATION:
             warnings.append(f'waypoint {k}: orientation norm {norms[k]:.6g} normalised to 1')
-    positions = request.positions
     if positions is not None:
-        positions = np.asarray(positions, dtype=float)
         if positions.shape != (n, 3):
             raise PlanningError(f'waypoints: positions must have shape ({n}, 3), got '
                                 f'{positions.shape}')
@@ -172,8 +189,7 @@ def validate_request(request, max_waypoints=None):
             k = int(np.argmax(bad))
             raise PlanningError(f'waypoint {k}: position must be finite and within '
                                 f'+-{MAX_COORDINATE:g} m, got {_format(positions[k])}')
-    return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
-                   warnings=tuple(warnings))
+    return warnings
 
 
 # --- files -----------------------------------------------------------------------------------
