@@ -32,6 +32,7 @@ import subprocess
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 import numpy as np
 import rclpy
@@ -97,6 +98,7 @@ class Bench:
         self.poses = []                 # (callback ns, source ns, DDS receipt ns, CDR bytes)
         self.pongs = []                 # DDS receipt ns
         self.ticks = []                 # source ns of the baseline ticker
+        self.planning = {}              # the node's planning_ms of each plan, by plan_start
         self.node.create_subscription(PoseStamped, 'pose', self._on_pose, QOS, raw=True)
         self.node.create_subscription(
             PoseStamped, '/bench_ticker/pose',
@@ -104,6 +106,7 @@ class Bench:
         self.node.create_subscription(
             PoseStamped, '/bench_echo/pong',
             lambda _, info: self.pongs.append(info['received_timestamp']), QOS, raw=True)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, QOS)
         self.waypoints = self.node.create_publisher(PoseArray, 'waypoints', QOS)
         self.ping = self.node.create_publisher(PoseArray, '/bench_echo/ping', QOS)
         self.executor = SingleThreadedExecutor()
@@ -112,6 +115,12 @@ class Bench:
     def _on_pose(self, data, info):
         self.poses.append((time.time_ns(), info['source_timestamp'], info['received_timestamp'],
                            data))
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'planning_ms' in values:
+                self.planning[values['plan_start']] = float(values['planning_ms'])
 
     def spin_for(self, seconds):
         """Spin for ``seconds``."""
@@ -204,6 +213,7 @@ def run(args):
         steady['machine_cpu_share'] = _machine_share(machine)
 
         bench.poses.clear()
+        steady_plans = set(bench.planning)
         sent, pings = [], []
         inputs = [_waypoints(rng, MARK + i) for i in range(args.replans)]
         for i, msg in enumerate(inputs):
@@ -229,6 +239,8 @@ def run(args):
             [first[i] - sent[i] - floor[i] for i in range(min(args.replans, len(floor)))
              if i in first])
         replan['replans_seen'] = len(latency)
+        replan['node_planning'] = _percentiles([1e6 * ms for start, ms in bench.planning.items()
+                                                if start not in steady_plans])
         _stop(planner, echo_process)
         ticker = subprocess.Popen([sys.executable, __file__, '--helper', 'ticker', '--rate',
                                    str(args.rate)], env=env)
@@ -324,6 +336,7 @@ def markdown(results):
              replan['period_error_published']),
         _row('replan latency (publish to first new pose)', replan['latency']),
         _row('floor: rclpy round trip to another process', replan['floor_round_trip']),
+        _row('node: planning, receipt to hand-over (its diagnostics)', replan['node_planning']),
         _row('replan latency minus the floor of its own ping', replan['latency_minus_its_floor']),
         _row(f'baseline: period error of a bare rclpy timer '
              f'({results["baseline_bare_rclpy_timer"]["late_ticks"]} ticks > 1.5 periods)',
@@ -345,9 +358,10 @@ def markdown(results):
         'GIL held by the executor thread). The baseline row is a bare rclpy timer publishing '
         'one PoseStamped per tick, measured in the same run: the regularity an executor-timer '
         'node gets. Replan latency above the floor is the planning itself (parse, check, plan, '
-        'sample the first ticks: about 0.6 ms for 100 waypoints alone, about 1 ms beside the '
-        'bench on 2 CPUs) plus the wait for the next tick (0 to 1 period: ticks stay on the '
-        'grid; the plan starts at the first tick after it is handed over). The floor (one '
+        'sample the first ticks: about 0.55 ms for 100 waypoints alone; the node: planning row '
+        'is what it took here, beside this bench on the same CPUs) plus the wait for the next '
+        'tick (0 to 1 period: ticks stay on the grid; the plan starts at the first tick after '
+        'it is handed over). The floor (one '
         'ping before each replan) varies from run to run; its tail moves the target\'s figure.',
         '',
     ]

@@ -292,6 +292,7 @@ class _Plan:
         self.waypoints = waypoints
         self.previous = previous            # commanded state of the replaced plan at start_ns
         self.max_omega = None               # figures, filled in by the display job
+        self.planning_s = None              # receipt to hand-over, s (an input's plan)
         self.continuity = {}
         self.done = False                   # its end sample went out (hold_after_end false)
         # (grid, first tick, rows): one tuple, replaced whole, since the input thread reads it
@@ -606,6 +607,7 @@ class PlannerNode(Node):
 
     def _on_input(self, topic, data):
         """Take one waypoint message (CDR bytes); never raises."""
+        began = time.perf_counter()
         now = self._now_ns()
         if self._recorder is not None:
             self._recorder.write(self._inputs[topic][0].topic_name, data, now)
@@ -618,6 +620,7 @@ class PlannerNode(Node):
             self.get_logger().error(traceback.format_exc())
             self._reject(topic, f'internal error: {error!r}', now)
             return
+        plan.planning_s = time.perf_counter() - began
         self._counts['inputs_accepted'] += 1
         self._error = False
         if self._ticker is None and self._grid.index(self._now_ns()) > self._tick:
@@ -837,6 +840,8 @@ class PlannerNode(Node):
                           time_scale=plan.trajectory.time_scale)
             if plan.max_omega is not None:
                 values['max_omega'] = plan.max_omega
+            if plan.planning_s is not None:
+                values['planning_ms'] = 1e3 * plan.planning_s
             if plan.previous is not None:
                 values['switch_instant'] = messages.seconds_text(plan.start_ns)
                 values.update((f'continuity_{key}', value)
