@@ -214,7 +214,7 @@ class QuaternionSpline:
 
     @classmethod
     def on_spline(cls, spline, times, quats, min_norm=DEFAULT_MIN_NORM):
-        """Return the orientation of a spline built already from ``knots(...)``, from 0."""
+        """Return the orientation of ``spline``, built on times - times[0] from ``knots()``."""
         orientation = cls.__new__(cls)
         orientation._attach(times, quats, spline, min_norm)
         return orientation

@@ -354,7 +354,7 @@ class SplinePath(_Path):
 
     @classmethod
     def on_spline(cls, spline, times, points, start_velocity, end_velocity):
-        """Return the path of a spline built already through ``knots(...)`` (a PoseSpline's)."""
+        """Return the path of ``spline``, built already from ``knots()`` (a PoseSpline's)."""
         path = cls.__new__(cls)
         path._attach(times, points, start_velocity, end_velocity, spline)
         return path
