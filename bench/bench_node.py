@@ -19,7 +19,7 @@ with this process subscribed to its ``pose`` and its tick thread under SCHED_FIF
    publishes one PoseStamped per tick: the regularity that rclpy itself gives on this machine.
 
 Writes bench/results/node.json and node.md. Run from the repository root:
-``.venv/bin/python bench/bench_node.py [--duration 60] [--replans 200]``.
+``.venv/bin/python bench/bench_node.py [--duration 60] [--replans 1000]``.
 """
 
 import argparse
@@ -47,6 +47,7 @@ NS = messages.NS
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 WAYPOINTS = 100
 MARK = 1000.0               # replan i starts at x = MARK + i
+REPLANS = 1000              # a p99 of 1000 is the 10th largest (of 200, the 2nd: noisy)
 TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread, as a robot would run it
 TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 2.0}
 
@@ -372,7 +373,7 @@ def main():
     """Parse arguments, run, write bench/results/node.json and node.md."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--duration', type=float, default=60.0, help='steady phase, s')
-    parser.add_argument('--replans', type=int, default=200, help='replans to time')
+    parser.add_argument('--replans', type=int, default=REPLANS, help='replans to time')
     parser.add_argument('--rate', type=float, default=1000.0, help='rate_hz of the node')
     parser.add_argument('--domain', type=int, default=63, help='ROS_DOMAIN_ID if unset')
     parser.add_argument('--baseline', type=float, default=30.0,
