@@ -14,7 +14,9 @@ with this process subscribed to its ``pose`` and its tick thread under SCHED_FIF
    ``publish`` to the DDS receipt of the new plan's first pose (``replan: restart``, so that
    pose is recognisable: it is the new first waypoint, x = 1000 + i). Interleaved with them,
    the floor: the round trip of the same PoseArray to an echo process (a raw rclpy
-   subscription that answers with a PoseStamped) and back, to its DDS receipt here.
+   subscription that answers with a PoseStamped) and back, to its DDS receipt here. From the
+   node's diagnostics (``plan_received``, ``planning_ms``): its planning, and its own part of
+   the latency (receipt to the first new pose's DDS source time).
 3. baseline: with the planner stopped, ``--baseline`` s of a bare rclpy timer process that
    publishes one PoseStamped per tick: the regularity that rclpy itself gives on this machine.
 
@@ -99,7 +101,7 @@ class Bench:
         self.poses = []                 # (callback ns, source ns, DDS receipt ns, CDR bytes)
         self.pongs = []                 # DDS receipt ns
         self.ticks = []                 # source ns of the baseline ticker
-        self.planning = {}              # the node's planning_ms of each plan, by plan_start
+        self.plans = {}                 # the node's (received ns, planning ms), by plan_start
         self.node.create_subscription(PoseStamped, 'pose', self._on_pose, QOS, raw=True)
         self.node.create_subscription(
             PoseStamped, '/bench_ticker/pose',
@@ -121,7 +123,8 @@ class Bench:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if 'planning_ms' in values:
-                self.planning[values['plan_start']] = float(values['planning_ms'])
+                self.plans[_ns(values['plan_start'])] = (_ns(values['plan_received']),
+                                                         float(values['planning_ms']))
 
     def spin_for(self, seconds):
         """Spin for ``seconds``."""
@@ -137,6 +140,12 @@ class Bench:
             if time.monotonic() > end:
                 raise TimeoutError('planner_node or the echo did not come up')
             self.spin_for(0.05)
+
+
+def _ns(seconds_text):
+    """'12.000500000' (diagnostics) -> ns."""
+    sec, _, nanosec = seconds_text.partition('.')
+    return int(sec) * NS + int(nanosec)
 
 
 def _cpu_seconds(pid):
@@ -214,7 +223,7 @@ def run(args):
         steady['machine_cpu_share'] = _machine_share(machine)
 
         bench.poses.clear()
-        steady_plans = set(bench.planning)
+        steady_plans = set(bench.plans)
         sent, pings = [], []
         inputs = [_waypoints(rng, MARK + i) for i in range(args.replans)]
         for i, msg in enumerate(inputs):
@@ -226,11 +235,14 @@ def run(args):
             bench.spin_for(0.05)
         bench.spin_for(0.2)
         replan = _ticks(bench.poses, period)
-        first = {}
-        for _, _, received, data in bench.poses:
-            x = round(messages.read_pose_stamped(data)[1][0] - MARK)
+        first, inside = {}, []      # DDS receipt here; the node's receipt to its first pose
+        for _, source, received, data in bench.poses:
+            stamp, position, _ = messages.read_pose_stamped(data)
+            x = round(position[0] - MARK)
             if 0 <= x < args.replans and x not in first:
                 first[x] = received
+                if stamp in bench.plans:
+                    inside.append(source - bench.plans[stamp][0])
         latency = [first[i] - sent[i] for i in range(args.replans) if i in first]
         floor = [pong - ping for ping, pong in zip(pings, bench.pongs)]
         replan['latency'] = _percentiles(latency)
@@ -240,8 +252,9 @@ def run(args):
             [first[i] - sent[i] - floor[i] for i in range(min(args.replans, len(floor)))
              if i in first])
         replan['replans_seen'] = len(latency)
-        replan['node_planning'] = _percentiles([1e6 * ms for start, ms in bench.planning.items()
+        replan['node_planning'] = _percentiles([1e6 * ms for start, (_, ms) in bench.plans.items()
                                                 if start not in steady_plans])
+        replan['node_receipt_to_first_pose'] = _percentiles(inside)
         _stop(planner, echo_process)
         ticker = subprocess.Popen([sys.executable, __file__, '--helper', 'ticker', '--rate',
                                    str(args.rate)], env=env)
@@ -338,6 +351,8 @@ def markdown(results):
         _row('replan latency (publish to first new pose)', replan['latency']),
         _row('floor: rclpy round trip to another process', replan['floor_round_trip']),
         _row('node: planning, receipt to hand-over (its diagnostics)', replan['node_planning']),
+        _row('node: receipt to the first new pose sent (diagnostics, DDS source time)',
+             replan['node_receipt_to_first_pose']),
         _row('replan latency minus the floor of its own ping', replan['latency_minus_its_floor']),
         _row(f'baseline: period error of a bare rclpy timer '
              f'({results["baseline_bare_rclpy_timer"]["late_ticks"]} ticks > 1.5 periods)',
@@ -348,7 +363,10 @@ def markdown(results):
         f'p99 of the floor, the target\'s figure). Stricter readings of the same run: p99 of '
         f'the latency minus the floor\'s p50, '
         f'{results["replan_above_floor_ms"]["p99_minus_floor_p50_ms"]:.3f} ms; p99 of each '
-        f'replan minus its own ping, {replan["latency_minus_its_floor"]["p99_ms"]:.3f} ms.',
+        f'replan minus its own ping, {replan["latency_minus_its_floor"]["p99_ms"]:.3f} ms. '
+        f'The node\'s own part (its receipt to the first new pose sent): p50 '
+        f'{replan["node_receipt_to_first_pose"]["p50_ms"]:.3f} ms, p99 '
+        f'{replan["node_receipt_to_first_pose"]["p99_ms"]:.3f} ms.',
         '',
         'Targets: no missed ticks, p99 period error < 0.25 ms, replan latency p99 < 2 ms above '
         'the floor. Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}'
@@ -362,8 +380,11 @@ def markdown(results):
         'sample the first ticks: about 0.55 ms for 100 waypoints alone; the node: planning row '
         'is what it took here, beside this bench on the same CPUs) plus the wait for the next '
         'tick (0 to 1 period: ticks stay on the grid; the plan starts at the first tick after '
-        'it is handed over). The floor (one '
-        'ping before each replan) varies from run to run; its tail moves the target\'s figure.',
+        'it is handed over). The node\'s own part is the receipt-to-first-pose row: from its '
+        'subscription callback (its executor\'s wake-up, which the echo of the floor pays too, '
+        'is not in it) to the first new pose handed to DDS, on the one clock of this machine; '
+        'the latency minus it is DDS and rclpy both ways. The floor (one ping before each '
+        'replan) varies from run to run; its tail moves the target\'s figure.',
         '',
     ]
     return '\n'.join(lines)

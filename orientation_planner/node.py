@@ -840,7 +840,8 @@ class PlannerNode(Node):
                           time_scale=plan.trajectory.time_scale)
             if plan.max_omega is not None:
                 values['max_omega'] = plan.max_omega
-            if plan.planning_s is not None:
+            if plan.planning_s is not None:     # an input's plan: when it came, how long it took
+                values['plan_received'] = messages.seconds_text(plan.received_ns)
                 values['planning_ms'] = 1e3 * plan.planning_s
             if plan.previous is not None:
                 values['switch_instant'] = messages.seconds_text(plan.start_ns)

@@ -163,6 +163,7 @@ def test_paper_helix_end_to_end(ros):
     assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
     assert values['plan_waypoints'] == '5' and values['plan_source'] == 'waypoint_path'
     assert 0.0 < float(values['planning_ms']) < 1000.0     # receipt to hand-over
+    assert _ns(values['plan_received']) <= start            # it starts at a tick after that
 
     late = ros.probe('/helix')              # transient local: a late subscriber gets the plan
     paths, markers = late.listen(Path, 'planned_path', LATCHED), late.listen(
