@@ -123,8 +123,8 @@ class Bench:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if 'planning_ms' in values:
-                self.plans[_ns(values['plan_start'])] = (_ns(values['plan_received']),
-                                                         float(values['planning_ms']))
+                self.plans[messages.seconds_ns(values['plan_start'])] = (
+                    messages.seconds_ns(values['plan_received']), float(values['planning_ms']))
 
     def spin_for(self, seconds):
         """Spin for ``seconds``."""
@@ -140,12 +140,6 @@ class Bench:
             if time.monotonic() > end:
                 raise TimeoutError('planner_node or the echo did not come up')
             self.spin_for(0.05)
-
-
-def _ns(seconds_text):
-    """'12.000500000' (diagnostics) -> ns."""
-    sec, _, nanosec = seconds_text.partition('.')
-    return int(sec) * NS + int(nanosec)
 
 
 def _cpu_seconds(pid):

@@ -58,6 +58,13 @@ def seconds_text(ns):
     return f'{sign}{ns // NS}.{ns % NS:09d}'
 
 
+def seconds_ns(text):
+    """Exact decimal seconds as seconds_text writes them (diagnostics times) -> int ns."""
+    sign, text = (-1, text[1:]) if text.startswith('-') else (1, text)
+    seconds, _, fraction = text.partition('.')
+    return sign * (int(seconds) * NS + int(fraction.ljust(9, '0')))
+
+
 # --- inputs ------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)

@@ -364,8 +364,9 @@ class _Plan:
         count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
         times = (grid.stamps(j, count) - self.start_ns) / NS
         if check_knots:         # one sampling pass for both: its fixed cost is ~0.1 ms
-            knots = len(self.trajectory.knot_times)
-            sample = self.trajectory.sample(np.concatenate([self.trajectory.knot_times, times]))
+            knot_times = self.trajectory.knot_times
+            knots = len(knot_times)
+            sample = self.trajectory.sample(np.concatenate([knot_times, times]))
             array = messages.sample_array(sample)
             if not np.isfinite(array[:knots]).all():        # name the waypoint and the value
                 require_finite_at_knots(sample.part(slice(knots)))

@@ -180,6 +180,8 @@ def test_time_conversions(ns):
     assert messages.to_seconds(stamp) == pytest.approx(ns / 1e9)
     assert int(messages.seconds_text(ns).replace('.', '')) == ns
     assert messages.seconds_text(-1_500_000_000) == '-1.500000000'
+    assert messages.seconds_ns(messages.seconds_text(ns)) == ns
+    assert messages.seconds_ns('-1.500000000') == -1_500_000_000
 
 
 def test_pose_stamped_cdr():

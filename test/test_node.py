@@ -40,6 +40,7 @@ POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
 ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
 OTHER_POSITIONS = np.array([[0.2, -0.1, 0.1], [0.0, -0.4, 0.3], [-0.3, -0.2, 0.0]])
 OTHER_ORIENTATIONS = quat.from_rotvec([[0.4, 0.1, -0.3], [-0.5, 0.2, 0.2], [0.0, -0.7, 0.4]])
+_ns = messages.seconds_ns                   # a diagnostics time -> exact ns
 
 
 def _pose_array(positions=POSITIONS, orientations=ORIENTATIONS, frame='', stamp_ns=0):
@@ -68,12 +69,6 @@ def _angle(a, b):
     """Rotation angles between orientations a and b (..., 4) wxyz, rad."""
     relative = quat.multiply(quat.conjugate(a), b)
     return 2.0 * np.arctan2(np.linalg.norm(relative[..., 1:], axis=-1), np.abs(relative[..., 0]))
-
-
-def _ns(text):
-    """Exact ns of a diagnostics time like '12.000500000'."""
-    seconds, fraction = text.split('.')
-    return int(seconds) * NS + int(fraction)
 
 
 def _diagnostics(log, planner, **expected):
