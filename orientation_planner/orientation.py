@@ -222,7 +222,7 @@ class QuaternionSpline:
     def _attach(self, times, quats, spline, min_norm):
         """Take the spline through (times, quats); PlanningError where its norm is too small."""
         self.start_time = times[0]
-        self.times = times - times[0]
+        self.times = spline.times                   # times - times[0]
         self.duration = float(self.times[-1])
         self.quats = quats
         self._spline = spline
