@@ -60,7 +60,6 @@ import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
-from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
@@ -71,6 +70,7 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages, quaternion as quat
+from .delivery import wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
 from .errors import PlanningError
 from .recorder import BagRecorder, msg_type_of
@@ -915,48 +915,81 @@ class PlannerNode(Node):
         return self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
 
 
-def send_waypoint_file(path, topic='waypoints', timeout=10.0):
+class WaypointSender:
     """
-    Publish a waypoint file to a running planner node; return the number of waypoints sent.
+    Publishes waypoint files to running planner nodes from an rclpy context of its own.
 
-    On ``waypoints`` (or any topic not ending in ``waypoint_path``) a PoseArray stamped zero:
-    the node starts it on receipt and times it by its own ``waypoint_times`` or
-    ``segment_duration``. On ``waypoint_path`` a Path whose stamps are the file's knot times
-    from zero (relative: the node starts it on receipt). The file's planning options are not
-    sent: the node plans with its parameters. Waits up to ``timeout`` s for a subscriber and
-    for the delivery to be acknowledged. Raises PlanningError for a bad file and TimeoutError.
+    One sender serves any number of sends (its publishers stay matched, so a second send to
+    the same topic is delivered at once); close it, or use it as a context manager. Its waits
+    release the interpreter lock, so the other threads of the process (a user's own executor
+    and its subscriptions) keep running while it waits for a subscriber or an acknowledgement.
     """
-    request = load_waypoint_file(path)
-    positions = (np.zeros((len(request.times), 3)) if request.positions is None
-                 else request.positions)
-    if topic.rstrip('/').endswith('waypoint_path'):
-        stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
-        msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
-            '', stamps, positions, request.orientations))
-    else:
-        msg = messages.pose_array_message(request.frame_id, positions, request.orientations)
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    node = None
-    try:
-        node = rclpy.create_node('orientation_planner_send', context=context,
-                                 start_parameter_services=False)
-        publisher = node.create_publisher(type(msg), topic, NEWEST)
+
+    def __init__(self) -> None:
+        """Initialise a context and a node of its own."""
+        self._context = rclpy.Context()
+        rclpy.init(args=[], context=self._context)
+        try:
+            self._node = rclpy.create_node('orientation_planner_send', context=self._context,
+                                           start_parameter_services=False)
+        except BaseException:
+            rclpy.try_shutdown(context=self._context)
+            raise
+        self._publishers = {}
+
+    def send(self, path, topic: str = 'waypoints', timeout: float = 10.0) -> int:
+        """
+        Publish the waypoint file at ``path`` on ``topic``; return the number of waypoints.
+
+        On ``waypoints`` (or any topic not ending in ``waypoint_path``) a PoseArray stamped zero:
+        the node starts it on receipt and times it by its own ``waypoint_times`` or
+        ``segment_duration``. On ``waypoint_path`` a Path whose stamps are the file's knot times
+        from zero (relative: the node starts it on receipt). The file's planning options are not
+        sent: the node plans with its parameters. Waits up to ``timeout`` s for a subscriber and
+        for the delivery to be acknowledged. Raises PlanningError for a bad file and TimeoutError.
+        """
+        request = load_waypoint_file(path)
+        positions = (np.zeros((len(request.times), 3)) if request.positions is None
+                     else request.positions)
+        if topic.rstrip('/').endswith('waypoint_path'):
+            stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
+            msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
+                '', stamps, positions, request.orientations))
+        else:
+            msg = messages.pose_array_message(request.frame_id, positions, request.orientations)
+        key = (type(msg), topic)
+        if key not in self._publishers:
+            self._publishers[key] = self._node.create_publisher(type(msg), topic, NEWEST)
+        publisher = self._publishers[key]
         deadline = time.monotonic() + timeout
-        while publisher.get_subscription_count() == 0:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'no subscriber on {publisher.topic_name} within {timeout:g} s')
-            time.sleep(0.01)
+        if not wait_for_subscribers([publisher], deadline):
+            raise TimeoutError(f'no subscriber on {publisher.topic_name} within {timeout:g} s')
         publisher.publish(msg)
-        left = max(0.1, deadline - time.monotonic())
-        if not publisher.wait_for_all_acked(Duration(nanoseconds=round(left * NS))):
+        if not wait_for_acknowledgement(publisher, max(deadline, time.monotonic() + 0.1)):
             raise TimeoutError(f'{publisher.topic_name}: delivery not acknowledged within '
                                f'{timeout:g} s')
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return len(request.times)
+        return len(request.times)
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down (idempotent)."""
+        if self._node is not None:
+            self._node.destroy_node()
+            self._node = None
+        rclpy.try_shutdown(context=self._context)
+
+    def __enter__(self) -> 'WaypointSender':
+        """Return the sender itself."""
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        """Close the sender."""
+        self.close()
+
+
+def send_waypoint_file(path, topic: str = 'waypoints', timeout: float = 10.0) -> int:
+    """Publish a waypoint file once from a sender of its own (see WaypointSender.send)."""
+    with WaypointSender() as sender:
+        return sender.send(path, topic, timeout)
 
 
 def main(args=None):

@@ -76,7 +76,8 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
     ``context``: an initialised rclpy context (tests), else its own.
     """
     import rclpy
-    from rclpy.duration import Duration
+
+    from .delivery import wait_for_acknowledgement, wait_for_subscribers
     if not rate > 0:
         raise PlanningError(f'--rate: must be > 0, got {rate!r}')
     log = read_log(path)
@@ -102,14 +103,12 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
             publishers[topic] = node.create_publisher(
                 cls, remap.get(topic, topic), _qos(log.channel_metadata.get(topic, {})))
         chosen = [m for m in chosen if m.topic in publishers]
-        deadline = time.monotonic() + max(delay, 0.0)
-        while (time.monotonic() < deadline
-               and not all(p.get_subscription_count() for p in publishers.values())):
-            time.sleep(0.01)
+        wait_for_subscribers(list(publishers.values()), time.monotonic() + max(delay, 0.0))
         time.sleep(SETTLE)
         sent = _play(chosen, publishers, rate, loop, progress)
+        deadline = time.monotonic() + ACK_TIMEOUT
         for publisher in publishers.values():     # deliver the last messages before leaving
-            publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+            wait_for_acknowledgement(publisher, deadline)
         return sent
     finally:
         node.destroy_node()
