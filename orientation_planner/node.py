@@ -473,7 +473,8 @@ class PlannerNode(Node):
         for msg_type, topic, read in ((PoseArray, 'waypoints', messages.read_pose_array),
                                       (Path, 'waypoint_path', messages.read_path)):
             sub = self.create_subscription(
-                msg_type, topic, lambda data, topic=topic: self._on_input(topic, data),
+                msg_type, topic,
+                lambda data, info, topic=topic: self._on_input(topic, data, info),
                 NEWEST, raw=True)
             self._inputs[topic] = (sub, read)
         self._recorder = self._open_recorder() if self._config.record else None
@@ -489,7 +490,8 @@ class PlannerNode(Node):
             self._plan = _Plan(hold, 0, 'initial_pose', 1, None)
         self._state = 'idle'
         self._counts = dict.fromkeys(('ticks_published', 'ticks_missed', 'inputs_accepted',
-                                      'inputs_rejected', 'replans'), 0)
+                                      'inputs_rejected', 'inputs_coalesced', 'replans'), 0)
+        self._sequences = {}                # topic -> the last input's publication sequence
         self._rejection = None              # (reason, stamp) of the last rejected input
         self._switches = 0                  # plans that took over, numbered in the log
         self._error = False                 # the last input was rejected
@@ -606,10 +608,11 @@ class PlannerNode(Node):
 
     # --- inputs --------------------------------------------------------------------------------
 
-    def _on_input(self, topic, data):
-        """Take one waypoint message (CDR bytes); never raises."""
+    def _on_input(self, topic, data, info):
+        """Take one waypoint message (CDR bytes and rclpy's MessageInfo dict); never raises."""
         began = time.perf_counter()
         now = self._now_ns()
+        self._count_coalesced(topic, info.get('publication_sequence_number'))
         if self._recorder is not None:
             self._recorder.write(self._inputs[topic][0].topic_name, data, now)
         try:
@@ -660,6 +663,21 @@ class PlannerNode(Node):
             lead = grid.stamp(grid.first_at(self._now_ns() + round(self._lead * NS)))
             next_tick = max(next_tick, lead)
         return served, grid, next_tick, switches
+
+    def _count_coalesced(self, topic, sequence):
+        """
+        Count the inputs the reader replaced by newer ones before the node took them.
+
+        The subscriptions keep only the newest unread message; a gap in the sender's publication
+        sequence numbers is what they dropped. Exact for one sender per topic; the numbers of
+        several senders on one topic interleave, and the count then overstates.
+        """
+        if sequence is None:
+            return
+        last = self._sequences.get(topic)
+        if last is not None and sequence > last + 1:
+            self._counts['inputs_coalesced'] += sequence - last - 1
+        self._sequences[topic] = sequence
 
     def _accept(self, topic, data, now):
         """

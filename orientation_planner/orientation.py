@@ -226,15 +226,20 @@ class QuaternionSpline:
         self.duration = float(self.times[-1])
         self.quats = quats
         self._spline = spline
-        suspect = _segments_below(self._spline, min_norm)
-        found = _segment_min_norms(self._spline, suspect)
-        if np.any(found < min_norm):
-            first = int(np.argmax(found < min_norm))
-            k, found = int(suspect[first]), float(found[first])
+        bounds, scales = _segment_norm_bounds(self._spline, min_norm)
+        refused = bounds < min_norm
+        if np.any(refused):
+            # The first segment that dips; where rounding alone refuses, the worst conditioned.
+            unresolved = _RESOLUTION * scales ** 2 >= min_norm ** 2
+            dips = refused & ~unresolved
+            k = int(np.argmax(dips) if np.any(dips) else np.argmax(np.where(refused, scales, 0)))
+            unresolved = (f' (its coefficients reach {scales[k]:.3g}: more than double '
+                          'precision resolves for so big a step in so short a time)'
+                          if unresolved[k] else '')
             raise PlanningError(
-                f'waypoint {k}: the raw spline norm falls to {found:.3g} (below {min_norm}) '
-                f'between t = {times[k]:g} s and t = {times[k + 1]:g} s; add waypoints or '
-                'time between them, or use shortest_path')
+                f'waypoint {k}: the raw spline norm falls to {bounds[k]:.3g} (below {min_norm}) '
+                f'between t = {times[k]:g} s and t = {times[k + 1]:g} s{unresolved}; add '
+                'waypoints or time between them, or use shortest_path')
 
     @property
     def min_raw_norm(self):
@@ -267,6 +272,8 @@ _POWERS = np.arange(4.0)[:, None, None]           # tau^i of coefficient i
 _PAIRS_TO_POWERS = np.array([[float(i + j == k) for i in range(4) for j in range(4)]
                              for k in range(7)])
 _PAIRS_TO_BERNSTEIN = _TO_BERNSTEIN @ _PAIRS_TO_POWERS
+#: Rounding of |z|^2 relative to the squared sum of a segment's coefficients (256 eps).
+_RESOLUTION = 256 * np.finfo(float).eps
 
 
 def _pair_products(spline, segments=slice(None)):
@@ -285,10 +292,29 @@ def _segment_polynomials(spline, segments=slice(None)):
     return (_PAIRS_TO_POWERS @ _pair_products(spline, segments)).T
 
 
-def _segments_below(spline, min_norm):
-    """Find the segments whose raw norm may fall below min_norm (Bernstein lower bound)."""
-    lower = np.min(_PAIRS_TO_BERNSTEIN @ _pair_products(spline), axis=0)
-    return np.flatnonzero(lower < min_norm ** 2)
+def _coefficient_scale(pairs):
+    """Sum of |p_i| per segment, shape (m,), from the pair products (16, m) of the segments."""
+    return np.sqrt(np.maximum(pairs[[0, 5, 10, 15]], 0.0)).sum(axis=0)
+
+
+def _segment_norm_bounds(spline, min_norm):
+    """
+    Certified lower bounds of |z(t)| and coefficient scales S of the segments, shapes (m,).
+
+    The squared norm of a segment whose coefficients sum to S is computed to within about
+    ``_RESOLUTION * S**2``; the bound subtracts that, so the guard's verdict is the same on any
+    IEEE machine: a segment whose norm is lost in rounding (a big step between knots 1 ns
+    apart) is refused, not accepted or refused by its last bits. A segment whose Bernstein
+    lower bound clears ``min_norm`` with that margin keeps that bound; the others are solved
+    for their exact minimum.
+    """
+    pairs = _pair_products(spline)
+    scale = _coefficient_scale(pairs)
+    slack = _RESOLUTION * scale ** 2
+    squared = np.min(_PAIRS_TO_BERNSTEIN @ pairs, axis=0)
+    suspect = np.flatnonzero(squared - slack < min_norm ** 2)
+    squared[suspect] = _segment_min_norms(spline, suspect) ** 2
+    return np.sqrt(np.maximum(squared - slack, 0.0)), scale
 
 
 def _segment_min_norms(spline, segments):

@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -144,6 +145,13 @@ class Probe:
 def header_stamps(log):
     """Return the header stamps (int ns) of a log from Probe.listen."""
     return [messages.to_ns(msg.header.stamp) for _, msg in log]
+
+
+def missed_ticks(stamps, period):
+    """Assert ``stamps`` (ns) lie on a grid of ``period`` ns, increasing; the ticks missing."""
+    steps = np.diff(stamps)
+    assert np.all(steps > 0) and np.all(steps % period == 0), np.unique(steps % period)
+    return int(np.sum(steps // period - 1))
 
 
 def diagnostics_of(log, planner):

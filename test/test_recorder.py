@@ -599,9 +599,14 @@ def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):
         assert rec.write('/pose', data, T0 + sent * PERIOD)
         sent += 1
         assert wait_for(lambda: files[0].stalled.is_set() or rec.stats()['queued'] == 0)
-    started = time.monotonic()
-    results = [rec.write('/pose', data, T0 + (sent + i) * PERIOD) for i in range(1000)]
-    assert time.monotonic() - started < 0.5           # never waited for the disk
+    results = []                  # written while the disk stalls: write() must not wait on it
+
+    def write_more():
+        results.extend(rec.write('/pose', data, T0 + (sent + i) * PERIOD) for i in range(1000))
+    writer = threading.Thread(target=write_more, daemon=True)
+    writer.start()
+    writer.join(30.0)             # the disk stays stalled until after this join
+    assert not writer.is_alive() and len(results) == 1000, 'write() waited for the disk'
     assert results.count(True) <= 50
     assert rec.dropped == results.count(False) >= 950
     assert rec.add_metadata('after', {'k': 'v'})       # metadata is never dropped
