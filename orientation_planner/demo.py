@@ -4,7 +4,8 @@
 Offline: plan ``config/paper_helix.yaml``, write a CSV and the paper's figures. Graph: start
 ``planner_node`` as a process (helix position path, recording on), send it the file as a
 ``waypoint_path``, send it again halfway (a continuous replan), let it run to the end, stop it
-with SIGINT and print what was published, the replan's continuity, and ``verify`` of its log.
+with SIGINT and print what was published (the node's log, against what a listener received: a
+shortfall is an error), the replan's continuity, and ``verify`` of its log.
 """
 
 import os
@@ -26,6 +27,8 @@ OUTPUT = Path('demo_output')
 RATE_HZ = 100.0
 NAMESPACE = '/demo'
 DIAGNOSTICS_WAIT = 10.0     # s to wait for /diagnostics to report the replan's continuity
+MATCH_WAIT = 30.0           # s to wait for the node's first diagnostics (its writers matched)
+DRAIN_WAIT = 5.0            # s to wait for the poses still in flight when the node stopped
 
 
 def offline():
@@ -61,7 +64,8 @@ def graph(duration):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, TwistStamped
 
-    from .node import send_waypoint_file
+    from .logs import logged_sample, read_log
+    from .node import WaypointSender
     from .verification import verify_log
 
     environment = dict(os.environ)
@@ -75,23 +79,25 @@ def graph(duration):
     for topic, kind in (('pose', PoseStamped), ('twist', TwistStamped),
                         ('/diagnostics', DiagnosticArray)):
         listener.create_subscription(kind, topic, lambda msg, key=topic.strip('/'): received[
-            key].append((time.monotonic(), msg)), 1000)
+            key].append(msg), 1000)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(listener)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
-        send_waypoint_file(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=30.0)
-        print(f'\nplanner_node running; sent {DEMO_FILE.name} on {NAMESPACE}/waypoint_path')
-        time.sleep(duration / 2)
-        send_waypoint_file(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=10.0)
-        print('sent it again halfway: a continuous replan from the moving state')
+        with WaypointSender() as sender:
+            # The node's diagnostics reaching the listener show its writers matched it: no pose
+            # goes out before the listener can take it.
+            if not _wait(lambda: received['diagnostics'], MATCH_WAIT):
+                print(f'planner_node sent no diagnostics within {MATCH_WAIT:g} s',
+                      file=sys.stderr)
+            sender.send(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=30.0)
+            print(f'\nplanner_node running; sent {DEMO_FILE.name} on {NAMESPACE}/waypoint_path')
+            time.sleep(duration / 2)
+            sender.send(DEMO_FILE, f'{NAMESPACE}/waypoint_path', timeout=10.0)
+            print('sent it again halfway: a continuous replan from the moving state')
         time.sleep(duration + 0.5)
-        deadline = time.monotonic() + DIAGNOSTICS_WAIT    # the replan's figures come at 1 Hz
-        while time.monotonic() < deadline and not any(
-                kv.key == 'continuity_position' for _, msg in list(received['diagnostics'])
-                for status in msg.status for kv in status.values):
-            time.sleep(0.05)
+        _wait(lambda: _continuity(received['diagnostics']), DIAGNOSTICS_WAIT)   # at 1 Hz
     finally:
         node.send_signal(signal.SIGINT)
         try:
@@ -99,34 +105,52 @@ def graph(duration):
         except subprocess.TimeoutExpired:
             node.kill()
             _, errors = node.communicate()
+        bags = sorted((OUTPUT / 'logs').iterdir()) if (OUTPUT / 'logs').is_dir() else []
+        logged = len(read_log(bags[-1]).on('pose')) if bags else 0
+        _wait(lambda: len(received['pose']) >= logged, DRAIN_WAIT)   # the last ones in flight
         executor.shutdown()
         listener.destroy_node()
         rclpy.try_shutdown(context=context)
-    poses, twists = received['pose'], received['twist']
-    if node.returncode != 0 or not poses:
+    if node.returncode != 0 or not bags:
         print(f'planner_node failed (exit {node.returncode}):\n{errors}', file=sys.stderr)
         return 1
-    arrival = np.array([t for t, _ in poses])
-    omega = np.array([[m.twist.angular.x, m.twist.angular.y, m.twist.angular.z]
-                      for _, m in twists])
-    values = {}
-    for _, msg in received['diagnostics']:
-        for status in msg.status:
-            if status.hardware_id.startswith(NAMESPACE):
-                values.update({kv.key: kv.value for kv in status.values})
-    print(f'published       {len(poses)} poses, {len(twists)} twists; rate achieved '
-          f'{(len(poses) - 1) / (arrival[-1] - arrival[0]):.2f} Hz (asked {RATE_HZ:g})')
-    print(f'max |omega|     {np.linalg.norm(omega, axis=1).max():.6g} rad/s (from twist; the '
-          'replan turns back through the file\'s waypoints from mid-motion)')
-    jumps = {k: v for k, v in values.items() if k.startswith('continuity')}
+    log = read_log(bags[-1])
+    sample = logged_sample(log)
+    poses = len(received['pose'])
+    print(f'published       {logged} poses at {RATE_HZ:g} Hz over {sample.t[-1]:.2f} s '
+          f'(the node\'s log); the listener received {poses}')
+    print(f'max |omega|     {np.linalg.norm(sample.omega, axis=1).max():.6g} rad/s (from the '
+          'log; the replan turns back through the file\'s waypoints from mid-motion)')
+    jumps = _continuity(received['diagnostics'])
     print('replan          ' + (', '.join(f'{k} {v}' for k, v in jumps.items()) or
                                 'no continuity figures in /diagnostics'))
-    bags = sorted((OUTPUT / 'logs').iterdir())
     report = verify_log(bags[-1])
     print(f'log             {bags[-1].resolve()}')
     print('verify          ' + '; '.join(report.lines[2:]))
     print(f'stopped cleanly (SIGINT, exit {node.returncode})')
+    if poses != logged:
+        print(f'the listener received {poses} of the {logged} poses the node published',
+              file=sys.stderr)
+        return 1
     return 0
+
+
+def _wait(predicate, timeout):
+    """Poll ``predicate`` every 10 ms until it is true or ``timeout`` s pass; its last value."""
+    deadline = time.monotonic() + timeout
+    while not (value := predicate()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return value
+
+
+def _continuity(diagnostics):
+    """The last continuity_* figures of the demo node in a list of DiagnosticArray."""
+    values = {}
+    for msg in list(diagnostics):
+        for status in msg.status:
+            if status.hardware_id.startswith(NAMESPACE):
+                values.update({kv.key: kv.value for kv in status.values})
+    return {k: v for k, v in values.items() if k.startswith('continuity')}
 
 
 def main():

@@ -83,9 +83,12 @@ def test_demo_writes_csv_and_figures_and_prints_a_summary(tmp_path):
                          capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr
     for line in ('csv ', 'figures ', 'duration ', 'samples ', 'max |omega| ', 'max |alpha| ',
-                 'published ', 'rate achieved', 'replan ', 'continuity_position',
+                 'published ', 'the listener received', 'replan ', 'continuity_position',
                  'stopped cleanly'):
         assert line in run.stdout, line
+    published = next(line for line in run.stdout.splitlines() if line.startswith('published'))
+    logged, received = published.split()[1], published.split()[-1]
+    assert int(logged) > 0 and received == logged, published     # every pose the node logged
     verify = next(line for line in run.stdout.splitlines() if line.startswith('verify'))
     assert float(verify.split('max position deviation')[1].split()[0]) < 1e-9
     assert (tmp_path / 'demo_output' / 'logs').is_dir()
