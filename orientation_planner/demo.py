@@ -144,7 +144,7 @@ def _wait(predicate, timeout):
 
 
 def _continuity(diagnostics):
-    """The last continuity_* figures of the demo node in a list of DiagnosticArray."""
+    """Collect the last continuity_* figures of the demo node from a list of DiagnosticArray."""
     values = {}
     for msg in list(diagnostics):
         for status in msg.status:
