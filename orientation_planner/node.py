@@ -72,7 +72,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import messages, quaternion as quat
 from .environment import ensure_ament_prefix
-from .errors import PlanningError
+from .errors import clip, PlanningError
 from .recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from .timing import LAWS
@@ -200,7 +200,8 @@ class Config:
 
 def _choice(name, value, allowed):
     if value not in allowed:
-        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {value!r}')
+        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, '
+                            f'got {clip(repr(value))}')
 
 
 def _point(values, name, optional=False):
@@ -209,7 +210,8 @@ def _point(values, name, optional=False):
     if optional and not point:
         return None
     if len(point) != 3 or not np.all(np.isfinite(point)):
-        raise PlanningError(f'{name}: must be 3 finite numbers x y z, got {list(point)}')
+        raise PlanningError(f'{name}: must be 3 finite numbers x y z, '
+                            f'got {clip(str(list(point)))}')
     return point
 
 
@@ -218,14 +220,15 @@ def make_config(values):
     times = tuple(values['waypoint_times'] or ())
     steps = np.diff(times)
     if times and (times[0] != 0.0 or not np.all(np.isfinite(times)) or np.any(steps <= 0)):
-        raise PlanningError(f'waypoint_times: must start at 0 and increase, got {list(times)}')
+        raise PlanningError('waypoint_times: must start at 0 and increase, got '
+                            f'{clip(str(list(times)))}')
     arc = ArcOptions(_point(values, 'arc.center', True), _point(values, 'arc.via', True))
     if values['position_path'] == 'arc' and (arc.center is None) == (arc.via is None):
         raise PlanningError('position_path: arc needs exactly one of arc.center and arc.via')
     pose = tuple(values['initial_pose'] or ())
     if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
         raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
-                            f' got {list(pose)}')
+                            f' got {clip(str(list(pose)))}')
     for name, allowed in (('orientation_method', ORIENTATION_METHODS), ('timing_law', LAWS),
                           ('position_path', POSITION_PATHS), ('replan', REPLAN_MODES)):
         _choice(name, values[name], allowed)
@@ -407,8 +410,8 @@ def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state, check_k
     """
     frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
     if frames:
-        raise PlanningError(f'frame_id: {sorted(frames)[0]!r} is not the planner frame '
-                            f'{config.frame_id!r} (no tf lookups)')
+        raise PlanningError(f'frame_id: {clip(repr(sorted(frames)[0]))} is not the planner '
+                            f'frame {clip(repr(config.frame_id))} (no tf lookups)')
     n = len(waypoints)
     if waypoints.pose_stamps_ns is not None:            # Path: the stamps are the knots
         stamps = waypoints.pose_stamps_ns
@@ -516,7 +519,7 @@ class PlannerNode(Node):
             self._ticker.start()
         self.get_logger().info(
             f'serving {self.get_namespace().rstrip("/")}/pose at {self._config.rate_hz:g} Hz in '
-            f'frame {frame!r}, replan {self._config.replan}, ticks from '
+            f'frame {clip(repr(frame))}, replan {self._config.replan}, ticks from '
             f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
 
     # --- parameters ----------------------------------------------------------------------------
@@ -619,7 +622,7 @@ class PlannerNode(Node):
             return
         except Exception as error:          # noqa: B902 - a bug must not stop the node
             self.get_logger().error(traceback.format_exc())
-            self._reject(topic, f'internal error: {error!r}', now)
+            self._reject(topic, f'internal error: {clip(repr(error))}', now)
             return
         plan.planning_s = time.perf_counter() - began
         self._counts['inputs_accepted'] += 1

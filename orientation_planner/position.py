@@ -15,7 +15,7 @@ and after ``duration`` its end, with zero velocity and acceleration there.
 
 import numpy as np
 
-from .errors import PlanningError
+from .errors import clip, PlanningError
 from .spline import ClampedCubicSpline
 from .timing import check_law, timing_law
 
@@ -30,9 +30,10 @@ def _vector(value, field):
     try:
         out = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise PlanningError(f'{field}: must be 3 numbers, got {value!r}') from None
+        raise PlanningError(f'{field}: must be 3 numbers, got {clip(repr(value))}') from None
     if out.shape != (3,):
-        raise PlanningError(f'{field}: must be 3 numbers, got shape {out.shape}: {value!r}')
+        raise PlanningError(f'{field}: must be 3 numbers, got shape {out.shape}: '
+                            f'{clip(repr(value))}')
     if not np.all(np.isfinite(out)):
         raise PlanningError(f'{field}: must be finite, got {_format(out)}')
     return out
@@ -43,7 +44,7 @@ def _number(value, field, positive=False):
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise PlanningError(f'{field}: must be a number, got {value!r}') from None
+        raise PlanningError(f'{field}: must be a number, got {clip(repr(value))}') from None
     if not np.isfinite(out) or (positive and out <= 0):
         kind = 'a positive finite number' if positive else 'finite'
         raise PlanningError(f'{field}: must be {kind}, got {out!r}')

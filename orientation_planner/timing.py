@@ -7,7 +7,7 @@ after the end it holds 1, with all derivatives zero there.
 
 import numpy as np
 
-from .errors import PlanningError
+from .errors import clip, PlanningError
 
 LAWS = ('cubic', 'quintic', 'septic', 'harmonic', 'cycloidal')
 
@@ -40,7 +40,8 @@ def _normalised_law(law, tau):
 def check_law(law):
     """Raise PlanningError unless ``law`` names one of LAWS."""
     if law not in LAWS:
-        raise PlanningError(f'timing_law: unknown law {law!r}; expected one of {", ".join(LAWS)}')
+        raise PlanningError(f'timing_law: unknown law {clip(repr(law))}; expected one of '
+                            f'{", ".join(LAWS)}')
 
 
 def timing_law(t, duration, law='cubic'):

@@ -14,7 +14,7 @@ import yaml
 
 from . import quaternion as quat
 from .chain import Chain
-from .errors import PlanningError
+from .errors import clip, PlanningError
 from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
@@ -99,13 +99,8 @@ class WaypointRequest:
 
 def _choice(name, value, allowed):
     if value not in allowed:
-        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {_show(value)}')
-
-
-def _show(value, width=60):
-    """Repr of a value for an error message, cut to ``width`` characters."""
-    text = repr(value)
-    return text if len(text) <= width else text[:width - 3] + '...'
+        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, '
+                            f'got {clip(repr(value))}')
 
 
 def _format(values):
@@ -203,10 +198,10 @@ def _mapping(value, where, allowed):
         return {}
     if not isinstance(value, dict):
         raise PlanningError(f'{where}: must be a mapping, got {type(value).__name__} '
-                            f'{_show(value)}')
+                            f'{clip(repr(value))}')
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise PlanningError(f'{where}: unknown key {_show(unknown[0])}; expected one of '
+        raise PlanningError(f'{where}: unknown key {clip(repr(unknown[0]))}; expected one of '
                             f'{", ".join(sorted(allowed))}')
     return value
 
@@ -216,9 +211,9 @@ def _numbers(value, where, shape):
         out = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError, RecursionError):
         raise PlanningError(f'{where}: must be numbers of shape {shape}, got '
-                            f'{_show(value)}') from None
+                            f'{clip(repr(value))}') from None
     if out.shape != shape:
-        raise PlanningError(f'{where}: must have shape {shape}, got {_show(value)}')
+        raise PlanningError(f'{where}: must have shape {shape}, got {clip(repr(value))}')
     if not np.all(np.isfinite(out)):
         raise PlanningError(f'{where}: must be finite, got {_format(out)}')
     return out
@@ -226,13 +221,13 @@ def _numbers(value, where, shape):
 
 def _number(value, where):
     if isinstance(value, bool):
-        raise PlanningError(f'{where}: must be a number, got {_show(value)}')
+        raise PlanningError(f'{where}: must be a number, got {clip(repr(value))}')
     return float(_numbers(value, where, ()))
 
 
 def _flag(value, where):
     if not isinstance(value, bool):
-        raise PlanningError(f'{where}: must be true or false, got {_show(value)}')
+        raise PlanningError(f'{where}: must be true or false, got {clip(repr(value))}')
     return value
 
 
@@ -289,11 +284,11 @@ def parse_waypoints(document, max_waypoints=None):
     document = _mapping(document, 'waypoint file', _TOP_KEYS)
     frame_id = document.get('frame_id', 'world')
     if not isinstance(frame_id, str) or not frame_id:
-        raise PlanningError(f'frame_id: must be a non-empty string, got {_show(frame_id)}')
+        raise PlanningError(f'frame_id: must be a non-empty string, got {clip(repr(frame_id))}')
     options = _options(document)
     entries = document.get('waypoints')
     if not isinstance(entries, list):
-        raise PlanningError(f'waypoints: must be a list of waypoints, got {_show(entries)}')
+        raise PlanningError(f'waypoints: must be a list of waypoints, got {clip(repr(entries))}')
     if max_waypoints is not None and len(entries) > max_waypoints:
         raise PlanningError(f'waypoints: {len(entries)} waypoints exceed max_waypoints = '
                             f'{max_waypoints}')

@@ -467,6 +467,21 @@ def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
         DiagnosticStatus.OK)
 
 
+def test_a_long_frame_id_is_echoed_cut_short(ros, capfd):
+    # Issue 14: a long frame_id was repeated whole in the log line and in every diagnostics.
+    planner = ros.planner('/long_frame', rate_hz=100.0)
+    probe = ros.probe('/long_frame')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    capfd.readouterr()
+    probe.publish('waypoints', _pose_array(frame='f' * 200))
+    values = _diagnostics(diagnostics, planner, inputs_rejected='1')
+    shown = "'" + 'f' * 79 + '... (202 characters) is not the planner frame'
+    for text in (values['message'], values['last_rejected']):
+        assert shown in text and len(text) < 200, text
+    log = [line for line in capfd.readouterr().err.splitlines() if 'rejected' in line]
+    assert len(log) == 1 and shown in log[0] and len(log[0]) < 300, log
+
+
 def test_a_flood_of_replans_does_not_stall_the_timer(ros):
     planner = ros.planner('/flood', rate_hz=200.0, segment_duration=0.2)
     probe = ros.probe('/flood')

@@ -105,6 +105,15 @@ def test_unknown_top_level_key():
     rejected(document(planner='fast'), 'unknown key', "'planner'")
 
 
+def test_long_values_are_echoed_cut_short():
+    message = rejected(document(**{'k' * 10_000: 1}), 'unknown key', "'kkk",
+                       '... (10002 characters)')
+    assert len(message) < 200, message
+    message = rejected(document(frame_id=[1] * 5000), 'frame_id: must be a non-empty string',
+                       '[1, 1', '... (15000 characters)')
+    assert len(message) < 200, message
+
+
 def test_unknown_waypoint_key():
     rejected(with_waypoint(2, speed=1.0), 'waypoint 2', "'speed'")
 
