@@ -18,7 +18,7 @@ from math import comb
 import numpy as np
 
 from . import quaternion as quat
-from .errors import PlanningError
+from .errors import clip, PlanningError
 from .spline import CHUNK, ClampedCubicSpline
 from .timing import check_law, timing_law
 
@@ -339,7 +339,8 @@ class PiecewiseSlerp:
         quats = _unit_quaternions(quats_wxyz)
         if times.shape != (len(quats),) or len(quats) < 2 or not np.all(np.diff(times) > 0):
             raise PlanningError(f'slerp: need n >= 2 increasing times and (n, 4) quaternions, '
-                                f'got times {times.tolist()} and quaternions {quats.shape}')
+                                f'got times {clip(str(times.tolist()))} and quaternions '
+                                f'{quats.shape}')
         if shortest_path:
             quats = align_signs(quats)
         self.times = times - times[0]

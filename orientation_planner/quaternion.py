@@ -12,9 +12,10 @@ import numpy as np
 from .errors import PlanningError
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
-#: Largest | |q| - 1 | accepted as a unit quaternion written with few digits (normalised then);
-#: anything further from 1 is a mistake, not rounding.
-UNIT_NORM_TOLERANCE = 0.01
+#: Largest | |q| - 1 | accepted as a unit quaternion written with few digits (normalised then):
+#: hand-typed one- or two-digit components are a few per cent off (0.7 for 1/sqrt(2): 1 %), the
+#: paper's 4 digits 1e-4, float32 1e-7. Further from 1 is a mistake, not rounding.
+UNIT_NORM_TOLERANCE = 0.05
 #: Below this sin(theta) (z-x-z) or cos(pitch) (rpy) the regular formulas are undefined.
 _UNDEFINED_ANGLE = 1e-12
 

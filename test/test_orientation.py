@@ -262,6 +262,21 @@ def test_point_to_point_bad_input(kwargs, match):
         PointToPoint(**args)
 
 
+@pytest.mark.parametrize('planner', [QuaternionSpline, PiecewiseSlerp])
+def test_near_unit_waypoints_are_normalised_and_others_refused(planner):
+    # The tolerance is 0.05 of unit norm (README): clear values either side of it.
+    quats = SPLINE_QUATS.copy()
+    quats[1] *= 1.03
+    quats[2] *= 0.97
+    q, _, _ = planner(SPLINE_TIMES, quats).evaluate(SPLINE_TIMES)
+    assert same_rotations(q, SPLINE_QUATS)
+    for scale in (1.07, 0.93):
+        quats = SPLINE_QUATS.copy()
+        quats[1] *= scale
+        with pytest.raises(PlanningError, match='waypoint 1: orientation must be a unit'):
+            planner(SPLINE_TIMES, quats)
+
+
 # --- the spline through waypoints (section 3.2) ---------------------------------------------
 
 def test_spline_passes_through_every_waypoint():

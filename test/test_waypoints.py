@@ -165,14 +165,15 @@ def test_zero_quaternion(form):
              'orientation', 'zero')
 
 
-@pytest.mark.parametrize('scale', [0.5, 0.9, 0.98, 1.02, 1.1, 2.0])
+# The tolerance is 0.05 (README): rejected and accepted scales are clearly either side of it.
+@pytest.mark.parametrize('scale', [0.5, 0.9, 0.93, 1.07, 1.1, 2.0])
 def test_norm_far_from_one(scale):
     q = (scale * wxyz(ROTATION)).tolist()
     rejected(with_waypoint(1, orientation={'wxyz': q}), 'waypoint 1', 'norm',
              f'{scale:.6g}')
 
 
-@pytest.mark.parametrize('scale', [1.0002, 0.9997, 1.008])
+@pytest.mark.parametrize('scale', [1.0002, 0.9997, 1.008, 0.98, 1.02, 0.97, 1.03])
 def test_norm_near_one_normalised_with_warning(scale):
     q = (scale * wxyz(ROTATION)).tolist()
     request = parse_waypoints(with_waypoint(1, orientation={'wxyz': q}))
@@ -180,6 +181,16 @@ def test_norm_near_one_normalised_with_warning(scale):
     assert same_rotation(request.orientations[1], wxyz(ROTATION), 1e-12)
     assert len(request.warnings) == 1
     assert 'waypoint 1' in request.warnings[0] and 'normalised' in request.warnings[0]
+
+
+@pytest.mark.parametrize('wxyz_typed', [[0.7, 0.0, 0.7, 0.0], [0.71, 0.71, 0.0, 0.0],
+                                        [0.92, 0.0, 0.0, 0.38]])
+def test_hand_typed_quaternions_are_normalised(wxyz_typed):
+    # One or two digits per component: 1 % low, 0.4 % high, 0.5 % low.
+    request = parse_waypoints(with_waypoint(1, orientation={'wxyz': wxyz_typed}))
+    assert same_rotation(request.orientations[1], np.array(wxyz_typed) / np.linalg.norm(
+        wxyz_typed), 1e-15)
+    assert 'normalised' in request.warnings[0]
 
 
 def test_rounding_level_norm_is_silent():
