@@ -30,7 +30,8 @@ orientation_planner:
       max_linear_acceleration: 0.0  # m/s^2
     hold_after_end: true            # after the end keep publishing the final pose at rest
     initial_pose: []                # x y z qx qy qz qw held before the first plan; []: none
-    max_waypoints: 1000             # inputs with more waypoints are rejected
+    max_waypoints: 1000             # inputs with more waypoints are refused unread (their
+                                    #   pose count read from the CDR bytes; not recorded)
     max_knot_time: 3600.0           # s: inputs whose last knot is later are rejected
     max_start_delay: 60.0           # s: inputs stamped to start later than this are rejected
     tick_priority: 0                # SCHED_FIFO priority 1-99 of the tick thread (needs

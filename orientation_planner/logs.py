@@ -218,6 +218,8 @@ def step_ratios(t, p, q, v, omega, a=None, alpha=None):
 
 #: Input topics of the planner node (their messages are plan requests).
 INPUT_TOPICS = ('waypoints', 'waypoint_path')
+#: The planner node's record of each rejected input (diagnostic_msgs/DiagnosticArray).
+REJECTED_TOPIC = 'rejected_inputs'
 
 
 def _base_name(topic):
@@ -229,6 +231,24 @@ def _short(text, width=40):
     if '\n' in text or len(text) > width:
         return f'<{len(text)} characters, {text.count(chr(10)) + 1} lines>'
     return text
+
+
+def input_lines(log):
+    """
+    Account for a node's inputs, received = accepted + rejected, as lines.
+
+    No lines for a log without rejected_inputs. An input refused unread is in the log as its record
+    on that topic only.
+    """
+    if not any(_base_name(topic) == REJECTED_TOPIC for topic in log.topics):
+        return []
+    records = [decode(m).status[0] for m in log.on(REJECTED_TOPIC)]
+    unread = sum(('unread', 'true') in ((kv.key, kv.value) for kv in status.values)
+                 for status in records)
+    received = unread + sum(_base_name(m.topic) in INPUT_TOPICS for m in log.messages)
+    return [f'inputs        {received} received = {received - len(records)} accepted + '
+            f'{len(records)} rejected ({unread} refused unread: in the log as their record on '
+            f'{REJECTED_TOPIC} only)']
 
 
 def log_summary_lines(log):
@@ -251,7 +271,7 @@ def log_summary_lines(log):
         lines.append(f'{topic:<28} {type_name:<44} {len(stamps):>7} {rate}')
     requests = [m for m in log.messages if _base_name(m.topic) in INPUT_TOPICS]
     lines += ['', f'plan requests {len(requests)} (the first a plan, '
-              f'{max(len(requests) - 1, 0)} replans)']
+              f'{max(len(requests) - 1, 0)} replans)', *input_lines(log)]
     twists = [m for m in log.messages if m.type == 'geometry_msgs/msg/TwistStamped']
     if twists:
         omega = np.array([[t.twist.angular.x, t.twist.angular.y, t.twist.angular.z]

@@ -134,6 +134,9 @@ class _Cdr:
         start = self._take(1, size)
         return bytes(self.data[start:start + max(size - 1, 0)]).decode('utf-8', 'replace')
 
+    def skip_string(self):
+        self._take(1, self.uint32())
+
     def doubles(self, count):
         start = self._take(8, count)
         return np.frombuffer(self.data, self.order + 'f8', count, start)
@@ -146,6 +149,44 @@ def _deserialize(data, msg_type):
     except Exception as error:      # noqa: B902 - rclpy raises RMWError and others for bad bytes
         raise PlanningError(f'waypoints: {len(data)} bytes are not a {msg_type.__name__} '
                             f'({type(error).__name__})') from None
+
+
+@dataclass(frozen=True)
+class InputExtent:
+    """
+    The size of a PoseArray or Path as its CDR bytes give it, read without decoding it.
+
+    size: bytes, the encapsulation header included; poses: the length of its ``poses`` sequence,
+    None when the bytes are not plain CDR or end before it.
+    """
+
+    size: int
+    poses: int = None
+
+
+def input_extent(data) -> InputExtent:
+    """Read the pose count of PoseArray or Path CDR bytes after their header (never raises)."""
+    try:
+        cdr = _Cdr(data)
+        cdr.stamp_ns()
+        cdr.skip_string()
+        return InputExtent(len(data), cdr.uint32())
+    except (_Cdr.Unsupported, PlanningError):
+        return InputExtent(len(data))
+
+
+def largest_input(poses: int, frame_bytes: int, path: bool) -> int:
+    """
+    Bytes that a PoseArray (a Path if ``path``) of ``poses`` poses takes at most as plain CDR.
+
+    With every frame id at most ``frame_bytes`` long: the encapsulation header, the header (stamp,
+    frame id), the count, 7 float64 a pose and for a Path each pose's header, with the largest
+    alignment padding before each part and after the end.
+    """
+    string = 4 + frame_bytes + 1                    # length, text, NUL
+    header = 3 + 8 + string                         # padding to 4, stamp, frame_id
+    pose = 7 * 8 + (header + 7 if path else 0)      # a Path's pose: header, padding to 8
+    return len(CDR_LE) + header + 4 + 7 + poses * pose + 3      # count, padding to 8
 
 
 def read_pose_array(data):

@@ -37,9 +37,12 @@ at once). After publishing, the tick thread samples the next block when due and 
 diagnostics after a switch.
 
 Every input passes through ``_on_input`` and every other output through ``_publish``: the
-recorder hooks in there; it takes messages from both threads. Shared between the threads:
-the served and pending plans and the grid, handed over under ``_lock``; a plan's sample block,
-replaced whole; counters, each written by one thread.
+recorder hooks in there; it takes messages from both threads. An input over max_waypoints, or
+with more bytes than its pose count explains, is refused from its CDR length and counts
+(``refusal``) before it is decoded or recorded; every rejected input gets a short record on
+``rejected_inputs`` (published and recorded) that says what came and why it was refused.
+Shared between the threads: the served and pending plans and the grid, handed over under
+``_lock``; a plan's sample block, replaced whole; counters, each written by one thread.
 """
 
 from dataclasses import dataclass
@@ -107,6 +110,9 @@ LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is lo
 INITIAL_LEAD = 0.002        # s, before the first planning
 TAKE_OVER_WAIT = 0.05       # s: most the input thread waits for a new plan's first tick
 SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
+#: Bytes of an input's frame ids beyond which it is refused unread (or the planner frame's, if
+#: longer): frames are the planner's or empty, this leaves room to name a wrong one.
+MAX_FRAME_ID_BYTES = 255
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -398,6 +404,28 @@ def _duplicate(waypoints, times):
     return int(np.argmax(same)) + 1 if np.any(same) else None
 
 
+def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | None:
+    """
+    Say why an input is refused before it is read, or return None.
+
+    Refused: more poses than max_waypoints, or more bytes than its poses take (a PoseArray; a
+    Path if ``path``) with frame ids up to MAX_FRAME_ID_BYTES. Such an input is neither decoded
+    nor recorded.
+    """
+    limit = config.max_waypoints
+    if extent.poses is not None and extent.poses > limit:
+        return f'waypoints: {extent.poses} waypoints exceed max_waypoints = {limit}'
+    frame_bytes = max(MAX_FRAME_ID_BYTES, len(config.frame_id.encode('utf-8')))
+    poses = limit if extent.poses is None else extent.poses
+    largest = messages.largest_input(poses, frame_bytes, path)
+    if extent.size <= largest:
+        return None
+    what = (f'max_waypoints = {limit} waypoints' if extent.poses is None
+            else f'{poses} waypoints')
+    return (f'waypoints: {extent.size} bytes are more than {what} take (at most {largest} '
+            f'with frame ids of up to {frame_bytes} bytes)')
+
+
 def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state, check_knots=True):
     """
     Check and plan one input as the node does -> (PoseTrajectory, start_ns, log note).
@@ -472,6 +500,7 @@ class PlannerNode(Node):
         self._markers_pub = self.create_publisher(MarkerArray, 'markers', LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                       event_callbacks=quiet)
+        self._rejected_pub = self.create_publisher(DiagnosticArray, 'rejected_inputs', 10)
         self._inputs = {}
         for msg_type, topic, read in ((PoseArray, 'waypoints', messages.read_pose_array),
                                       (Path, 'waypoint_path', messages.read_path)):
@@ -613,16 +642,21 @@ class PlannerNode(Node):
         """Take one waypoint message (CDR bytes); never raises."""
         began = time.perf_counter()
         now = self._now_ns()
+        extent = messages.input_extent(data)
+        refused = refusal(self._config, extent, topic == 'waypoint_path')
+        if refused is not None:             # not decoded, not recorded: a record says why
+            self._reject(topic, refused, now, extent, unread=True)
+            return
         if self._recorder is not None:
             self._recorder.write(self._inputs[topic][0].topic_name, data, now)
         try:
             plan, note = self._accept(topic, data, now)
         except PlanningError as error:
-            self._reject(topic, str(error), now)
+            self._reject(topic, str(error), now, extent)
             return
         except Exception as error:          # noqa: B902 - a bug must not stop the node
             self.get_logger().error(traceback.format_exc())
-            self._reject(topic, f'internal error: {clip(repr(error))}', now)
+            self._reject(topic, f'internal error: {clip(repr(error))}', now, extent)
             return
         plan.planning_s = time.perf_counter() - began
         self._counts['inputs_accepted'] += 1
@@ -726,11 +760,23 @@ class PlannerNode(Node):
         self._retired.clear()
         self._publish_diagnostics()
 
-    def _reject(self, topic, reason, now):
+    def _reject(self, topic, reason, now, extent, unread=False):
+        """
+        Count, log and report a rejected input, and publish its record on rejected_inputs.
+
+        The record (a DiagnosticArray stamped at receipt) gives the input's topic, size, pose
+        count and whether it was refused ``unread`` (then the bag holds the record only).
+        """
         self._counts['inputs_rejected'] += 1
         self._rejection = (f'rejected input on {topic}: {reason}', now)
         self._error = True
         self.get_logger().error(f'{self._rejection[0]}; the running trajectory goes on')
+        name = self.get_fully_qualified_name()
+        self._publish(self._rejected_pub, messages.diagnostic_array(
+            now, f'{name}: rejected input', name, 'error', reason, {
+                'topic': self._inputs[topic][0].topic_name, 'bytes': extent.size,
+                'waypoints': '' if extent.poses is None else extent.poses,
+                'received': messages.seconds_text(now), 'unread': str(unread).lower()}))
         self._publish_diagnostics()
 
     # --- output --------------------------------------------------------------------------------
@@ -880,7 +926,8 @@ class PlannerNode(Node):
                                     (self._twist_pub, TwistStamped),
                                     (self._accel_pub, AccelStamped), (self._path_pub, Path),
                                     (self._markers_pub, MarkerArray),
-                                    (self._diagnostics_pub, DiagnosticArray)):
+                                    (self._diagnostics_pub, DiagnosticArray),
+                                    (self._rejected_pub, DiagnosticArray)):
             recorder.add_topic(publisher.topic_name, msg_type_of(msg_type),
                                publisher.qos_profile)
         for sub, _ in self._inputs.values():

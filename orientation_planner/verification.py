@@ -6,7 +6,7 @@ import numpy as np
 
 from . import quaternion as quat
 from .errors import PlanningError
-from .logs import decode, read_log
+from .logs import decode, input_lines, read_log
 from .offline_log import PLAN_METADATA, replan_offline
 
 
@@ -126,5 +126,5 @@ def verify(log, path):
              f'poses compared  {len(stamps)}',
              f'max position deviation     {position_error.max():.3g} m',
              f'max orientation deviation  {orientation_error.max():.3g} rad '
-             f'(at pose {worst})')
+             f'(at pose {worst})', *input_lines(log))
     return VerifyReport(float(position_error.max()), float(orientation_error.max()), lines)

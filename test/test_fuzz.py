@@ -28,7 +28,7 @@ from hypothesis.extra.numpy import arrays
 import numpy as np
 from orientation_planner import messages, quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.node import PlannerNode
+from orientation_planner.node import PlannerNode, refusal
 from orientation_planner.timing import LAWS
 from orientation_planner.waypoints import (build_trajectory, load_waypoint_file,
                                            ORIENTATION_FORMS, ORIENTATION_METHODS,
@@ -451,6 +451,35 @@ def check_node_plan(node, topic, data):
 def test_node_parse_and_plan_gives_a_plan_or_planning_error(still_node, case):
     CASES['node_parse_and_plan'] += 1
     check_node_plan(still_node, *case)
+
+
+@FUZZ
+@given(cdr_inputs())
+def test_inputs_refused_unread_are_those_the_reader_finds_too_long(still_node, case):
+    # The node refuses an input from its CDR length and pose count before reading it: what it
+    # lets through reads (if at all) as at most max_waypoints poses, what it refuses for its
+    # count reads (if at all) as more.
+    CASES['refusal'] += 1
+    topic, data = case
+    reason = refusal(still_node._config, messages.input_extent(data), topic == 'waypoint_path')
+    try:
+        waypoints = READERS[topic](data)
+    except PlanningError:
+        return
+    if reason is None and data[:2] in (b'\x00\x00', b'\x00\x01'):     # plain CDR
+        assert len(waypoints) <= MAX_WAYPOINTS
+    elif reason is not None and 'exceed max_waypoints' in reason:
+        assert len(waypoints) > MAX_WAYPOINTS
+
+
+@FUZZ
+@given(waypoint_messages())
+def test_well_formed_inputs_are_refused_unread_only_over_max_waypoints(still_node, case):
+    CASES['refusal_well_formed'] += 1
+    topic, msg = case
+    data = serialize_message(msg)
+    reason = refusal(still_node._config, messages.input_extent(data), topic == 'waypoint_path')
+    assert (reason is None) == (len(msg.poses) <= MAX_WAYPOINTS), reason
 
 
 @pytest.mark.parametrize('data', [b'', b'\x00', b'\x00\x01\x00', b'\x01\x00\x00\x00' + bytes(60),

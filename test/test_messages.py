@@ -68,6 +68,33 @@ def test_truncated_cdr_is_a_planning_error():
         messages.read_pose_array(data[:-8])
 
 
+@pytest.mark.parametrize('frame', ['', 'w', 'world', 'x' * 255])
+@pytest.mark.parametrize('n', [0, 1, 2, 3, 100])
+def test_input_extent_counts_the_poses_and_largest_input_bounds_the_bytes(frame, n):
+    positions, quats = _random_poses(n)
+    pose_array = serialize_message(messages.pose_array_message(frame, positions, quats))
+    poses = messages.stamped_poses(frame, np.arange(n), positions, quats)
+    path = serialize_message(messages.path_message(frame, 0, poses))
+    for data, is_path in ((pose_array, False), (path, True)):
+        assert messages.input_extent(data) == messages.InputExtent(len(data), n)
+        largest = messages.largest_input(n, len(frame), is_path)
+        # an upper bound, within the padding it allows for (a PoseArray's once, a Path's per pose)
+        assert len(data) <= largest <= len(data) + 16 * (1 + n * is_path), (len(data), largest)
+
+
+def test_input_extent_reads_the_count_alone():
+    # The count says 10^9 poses in 20 bytes: read without touching what would follow.
+    data = messages.CDR_LE + struct.pack('<iII', 0, 0, 1) + b'\0' + bytes(3) + struct.pack(
+        '<I', 10 ** 9)
+    assert messages.input_extent(data) == messages.InputExtent(len(data), 10 ** 9)
+
+
+@pytest.mark.parametrize('data', [b'', b'\x00\x01', b'\x00\x07\x00\x00' + bytes(60),
+                                  messages.CDR_LE + struct.pack('<iII', 0, 0, 50) + b'w'])
+def test_input_extent_of_bytes_without_a_readable_count_is_their_size(data):
+    assert messages.input_extent(data) == messages.InputExtent(len(data), None)
+
+
 def test_other_encapsulations_fall_back_to_rclpy(monkeypatch):
     msg = messages.pose_array_message('w', *_random_poses(2))
     calls = []

@@ -11,14 +11,15 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from geometry_msgs.msg import AccelStamped, PoseArray, PoseStamped, TwistStamped
 from mcap.reader import make_reader
 from nav_msgs.msg import Path
 import numpy as np
 from orientation_planner import messages, quaternion as quat
 from orientation_planner.errors import PlanningError
 from orientation_planner.logs import read_log
-from orientation_planner.node import (FRAMES, LATCHED, PARAMETERS, PATH_POSES, PlannerNode,
+from orientation_planner.node import (FRAMES, LATCHED, make_config, MAX_FRAME_ID_BYTES,
+                                      PARAMETERS, PATH_POSES, PlannerNode, refusal,
                                       send_waypoint_file)
 from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                            validate_request, WaypointRequest)
@@ -26,7 +27,8 @@ import pytest
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from ros_fixtures import diagnostics_of, header_stamps, wait_until
+from rclpy.serialization import serialize_message
+from ros_fixtures import diagnostics_of, header_stamps, RELIABLE, wait_until
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -625,6 +627,92 @@ def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
     assert not log.truncated and len(log.on('pose')) >= 160
     stamps = np.array(sorted(m.publish_time for m in log.on('pose')))
     assert np.all(np.diff(stamps) == NS // 100)             # nothing lost at the splits
+
+
+def _config(**changes):
+    values = {name: None if isinstance(default, Parameter.Type) else default
+              for name, default, *_ in PARAMETERS}
+    return make_config({**values, **changes})
+
+
+def test_inputs_over_the_limits_are_refused_from_their_length_and_count():
+    config = _config(max_waypoints=10)
+    ten = serialize_message(_pose_array(np.zeros((10, 3)), np.tile(ORIENTATIONS[:1], (10, 1))))
+    assert refusal(config, messages.input_extent(ten), False) is None
+    eleven = serialize_message(_pose_array(np.zeros((11, 3)), np.tile(ORIENTATIONS[:1], (11, 1))))
+    assert refusal(config, messages.input_extent(eleven), False) == (
+        'waypoints: 11 waypoints exceed max_waypoints = 10')
+    padded = ten + bytes(100_000)               # 10 poses in 100 kB: refused by length
+    assert 'waypoints: 100' in refusal(config, messages.input_extent(padded), False)
+    long_frame = serialize_message(_pose_array(frame='f' * 10_000))
+    assert 'bytes are more than 3 waypoints take' in refusal(
+        config, messages.input_extent(long_frame), False)
+    named = serialize_message(_pose_array(frame='f' * MAX_FRAME_ID_BYTES))
+    assert refusal(config, messages.input_extent(named), False) is None     # read: wrong frame
+    path = serialize_message(_path(np.arange(3), pose_frame='f' * MAX_FRAME_ID_BYTES))
+    assert refusal(config, messages.input_extent(path), True) is None
+    # Bytes without a readable count (not plain CDR): only their length is checked.
+    xcdr2 = b'\x00\x07\x00\x00' + bytes(60)
+    assert refusal(config, messages.input_extent(xcdr2), False) is None
+    assert 'more than max_waypoints = 10 waypoints take' in refusal(
+        config, messages.input_extent(xcdr2 + bytes(100_000)), True)
+
+
+def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(ros, tmp_path):
+    planner = ros.planner('/refuse', rate_hz=100.0, segment_duration=0.2, max_waypoints=10,
+                          record=True, record_dir=str(tmp_path))
+    probe = ros.probe('/refuse')
+    poses, _, _, diagnostics = _listen_outputs(probe)
+    records = probe.listen(DiagnosticArray, 'rejected_inputs')
+    raw = probe.node.create_publisher(PoseArray, 'waypoints', RELIABLE)
+    assert wait_until(lambda: raw.get_subscription_count() > 0)
+    many = _pose_array(np.zeros((5000, 3)), np.tile(ORIENTATIONS[:1], (5000, 1)))
+    padded = serialize_message(_pose_array()) + bytes(200_000)
+    nan = POSITIONS.copy()
+    nan[1, 2] = np.nan
+    sent = [('waypoints', many, 'true'), ('waypoints', padded, 'true'),
+            ('waypoints', _pose_array(nan), 'false'), ('waypoints', _pose_array(), None),
+            ('waypoint_path', _path(np.arange(20) * NS, np.zeros((20, 3)),
+                                    np.tile(ORIENTATIONS[:1], (20, 1))), 'true')]
+    for count, (topic, msg, _) in enumerate(sent, 1):
+        if isinstance(msg, bytes):
+            raw.publish(msg)
+        else:
+            probe.publish(topic, msg)
+        assert wait_until(lambda: sum(planner._counts[key] for key in (
+            'inputs_accepted', 'inputs_rejected')) == count), topic
+    assert wait_until(lambda: len(records) == 4 and len(poses) >= 10)
+    rejected = [{kv.key: kv.value for kv in msg.status[0].values} | {
+        'level': msg.status[0].level, 'message': msg.status[0].message} for _, msg in records]
+    assert [r['unread'] for r in rejected] == [unread for *_, unread in sent if unread]
+    first = rejected[0]
+    assert first['topic'] == '/refuse/waypoints' and first['waypoints'] == '5000'
+    assert int(first['bytes']) == len(serialize_message(many))
+    assert first['level'] == DiagnosticStatus.ERROR
+    assert first['message'] == 'waypoints: 5000 waypoints exceed max_waypoints = 10'
+    assert rejected[1]['waypoints'] == '3' and 'bytes are more than' in rejected[1]['message']
+    assert 'must be finite' in rejected[2]['message']
+    assert rejected[3]['topic'] == '/refuse/waypoint_path' and rejected[3]['waypoints'] == '20'
+    values = _diagnostics(diagnostics, planner, inputs_accepted='1', inputs_rejected='4')
+    assert values['last_rejected'] == ('rejected input on waypoint_path: waypoints: 20 waypoints '
+                                       'exceed max_waypoints = 10')
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    log = read_log(bag)
+    # Only what was read is recorded whole: the NaN input and the good one.
+    assert [len(m.data) for m in log.on('waypoints')] == [
+        len(serialize_message(msg)) for _, msg, unread in sent if unread in ('false', None)]
+    assert not log.on('waypoint_path') and len(log.on('rejected_inputs')) == 4
+    assert max(len(m.data) for m in log.on('rejected_inputs')) < 1000
+    from orientation_planner.logs import log_summary_lines
+    assert ('inputs        5 received = 1 accepted + 4 rejected (3 refused unread: in the log as '
+            'their record on rejected_inputs only)') in log_summary_lines(log)
+    from rosbags.highlevel import AnyReader            # readable as any rosbag2 bag
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic == '/refuse/rejected_inputs']
+        read = [reader.deserialize(data, c.msgtype)
+                for c, _, data in reader.messages(connections=connections)]
+    assert [m.status[0].message for m in read] == [r['message'] for r in rejected]
 
 
 def test_params_file_sets_every_parameter():
