@@ -45,6 +45,7 @@ Shared between the threads: the served and pending plans and the grid, handed ov
 ``_lock``; a plan's sample block, replaced whole; counters, each written by one thread.
 """
 
+import ctypes
 from dataclasses import dataclass
 import gc
 import json
@@ -110,6 +111,10 @@ LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is lo
 INITIAL_LEAD = 0.002        # s, before the first planning
 TAKE_OVER_WAIT = 0.05       # s: most the input thread waits for a new plan's first tick
 SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
+#: glibc mallopt of the node's process (main): blocks up to LARGE_BLOCK bytes come from the heap
+#: and freed memory up to twice that stays there (glibc's own adaptive bounds, fixed).
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+LARGE_BLOCK = 32 << 20
 #: Bytes of an input's frame ids beyond which it is refused unread (or the planner frame's, if
 #: longer): frames are the planner's or empty, this leaves room to name a wrong one.
 MAX_FRAME_ID_BYTES = 255
@@ -1009,6 +1014,23 @@ def send_waypoint_file(path, topic='waypoints', timeout=10.0):
     return len(request.times)
 
 
+def reuse_large_blocks() -> bool:
+    """
+    Keep glibc from mapping fresh pages for each large block (True if it took the setting).
+
+    A raw take in rclpy copies the message three times into new buffers while it holds the GIL;
+    for a multi-megabyte input each copy into freshly mapped memory page-faults its way through,
+    and the tick thread waits for the GIL all that time. Served from the heap, the buffers of one
+    take are reused by the next.
+    """
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, LARGE_BLOCK)
+                    and libc.mallopt(M_TRIM_THRESHOLD, 2 * LARGE_BLOCK))
+    except (OSError, AttributeError):       # not glibc
+        return False
+
+
 def main(args=None):
     """
     Run the planner node until SIGINT or SIGTERM; return the exit status.
@@ -1022,6 +1044,7 @@ def main(args=None):
     # A thread waiting for the GIL gets it after at most this long (default 5 ms): the tick
     # thread, woken at its deadline while the executor thread plans, must not wait that long.
     sys.setswitchinterval(SWITCH_INTERVAL)
+    reuse_large_blocks()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
 

@@ -4,6 +4,7 @@ import ast
 import math
 import os
 from pathlib import Path as FilePath
+import resource
 import signal
 import subprocess
 import sys
@@ -20,7 +21,7 @@ from orientation_planner.errors import PlanningError
 from orientation_planner.logs import read_log
 from orientation_planner.node import (FRAMES, LATCHED, make_config, MAX_FRAME_ID_BYTES,
                                       PARAMETERS, PATH_POSES, PlannerNode, refusal,
-                                      send_waypoint_file)
+                                      reuse_large_blocks, send_waypoint_file)
 from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                            validate_request, WaypointRequest)
 import pytest
@@ -782,3 +783,18 @@ def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
     expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
     rows, k = moved.rows_at(grid, 14)
     assert rows[k] == expected[0]
+
+
+def test_large_blocks_are_reused_instead_of_mapped_afresh():
+    # A raw take of a 6 MB input holds three copies at once (issue 14): after main()'s
+    # reuse_large_blocks the next take's copies land on pages already there (no page faults).
+    assert reuse_large_blocks()
+
+    def faults_of_three_blocks():
+        before = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+        blocks = [bytearray(6 << 20) for _ in range(3)]
+        faults = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - before
+        del blocks
+        return faults
+    faults_of_three_blocks()
+    assert faults_of_three_blocks() < 0.01 * 3 * (6 << 20) // 4096
