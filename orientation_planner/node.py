@@ -13,7 +13,9 @@ Stamps. The node keeps a tick grid on its clock, stamp_j = epoch + j * period. E
 publishes the tick that fell due (and up to CATCH_UP_TICKS - 1 earlier ones it was too late
 for; older ones are skipped and counted as missed), stamped with the grid time and sampled
 from the trajectory at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. A
-clock more than JUMP_NS off the grid restarts it (a jump back moves the plans with it).
+clock more than JUMP_NS off the grid restarts it (a jump back moves the plans with it). Missed
+ticks put diagnostics at WARN with their count from the next diagnostics after them until the
+1 Hz diagnostics after those (``_missed_marks``).
 
 Replanning. An input is parsed, checked and planned in its subscription callback while the
 ticks go on. The plan starts at instant S from the commanded state at S (``replan:
@@ -528,6 +530,9 @@ class PlannerNode(Node):
         self._counts = dict.fromkeys(('ticks_published', 'ticks_missed', 'inputs_accepted',
                                       'inputs_rejected', 'replans'), 0)
         self._rejection = None              # (reason, stamp) of the last rejected input
+        # ticks_missed and when, at the 1 Hz diagnostics before the last one and at the last one
+        # (replaced whole): misses since the first are reported, so for a period at least.
+        self._missed_marks = ((0, self._now_ns()),) * 2
         self._switches = 0                  # plans that took over, numbered in the log
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
@@ -763,6 +768,8 @@ class PlannerNode(Node):
     def _every_second(self):
         """Executor thread, 1 Hz: free replaced plans no input freed, publish diagnostics."""
         self._retired.clear()
+        self._missed_marks = (self._missed_marks[1], (self._counts['ticks_missed'],
+                                                      self._now_ns()))
         self._publish_diagnostics()
 
     def _reject(self, topic, reason, now, extent, unread=False):
@@ -908,9 +915,15 @@ class PlannerNode(Node):
         if self._rejection is not None:
             values['last_rejected'], rejected_at = self._rejection
             values['last_rejected_at'] = messages.seconds_text(rejected_at)
-        level, message = 'ok', self._state
+        warnings = []
         if self._recorder is not None and self._recorder.error:
-            level, message = 'warn', f'{self._state}; recording stopped: {self._recorder.error}'
+            warnings.append(f'recording stopped: {self._recorder.error}')
+        (missed_before, since), _ = self._missed_marks
+        missed = self._counts['ticks_missed'] - missed_before
+        if missed:                          # a stall: for at least one diagnostics period
+            values['ticks_missed_recently'] = missed
+            warnings.append(f'{missed} ticks missed in the last {(now - since) / NS:.1f} s')
+        level, message = ('warn' if warnings else 'ok'), '; '.join([self._state, *warnings])
         if self._error:
             level, message = 'error', self._rejection[0]
         self._publish(self._diagnostics_pub, messages.diagnostic_array(

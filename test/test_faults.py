@@ -401,6 +401,7 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
     planner = ros.planner('/stall_ticks', rate_hz=100.0, initial_pose=HOLD)
     probe = ros.probe('/stall_ticks')
     poses = probe.listen(PoseStamped, 'pose')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
     assert wait_until(lambda: len(poses) >= 10)
     pack, stalls = planner._state_cdr.pack, []
 
@@ -418,6 +419,40 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
     assert gap >= 1.4
     assert planner._counts['ticks_missed'] >= 0.9 * gap * 100, (
         f'{planner._counts["ticks_missed"]} ticks counted missed over a {gap:.2f} s stall')
+    values = _stall_reported(diagnostics, planner, 0.9 * gap * 100)
+    assert int(values['ticks_missed_recently']) <= planner._counts['ticks_missed']
+
+
+def _stall_reported(diagnostics, planner, at_least):
+    """Wait for diagnostics at WARN that give at least ``at_least`` ticks missed; return them."""
+    def warned():
+        values = diagnostics_of(diagnostics, planner)
+        return (values and values['level'] == DiagnosticStatus.WARN
+                and int(values.get('ticks_missed_recently', 0)) >= at_least
+                and f'{values["ticks_missed_recently"]} ticks missed in the last '
+                in values['message'] and values)
+    values = wait_until(warned, timeout=10.0)
+    assert values, diagnostics_of(diagnostics, planner)
+    return values
+
+
+def test_a_stopped_node_process_reports_its_missed_ticks_at_warn(ros, tmp_path, processes):
+    # SIGSTOP for 1.5 s (issue 14: the missed ticks were counted, diagnostics stayed OK).
+    # Outcome: diagnostics at WARN with the count, for at least one diagnostics period.
+    node = NodeProcess(tmp_path, '/sigstop', rate_hz=200.0, record=False,
+                       initial_pose=str(HOLD))
+    processes.append(node)
+    probe = ros.probe('/sigstop')
+    node.wait_serving(probe)
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    planner = _Named('/sigstop/orientation_planner')
+    assert wait_until(lambda: diagnostics_of(diagnostics, planner), timeout=10.0)
+    node.process.send_signal(signal.SIGSTOP)
+    time.sleep(1.5)                             # at least 300 ticks of 200 Hz go unpublished
+    node.process.send_signal(signal.SIGCONT)
+    values = _stall_reported(diagnostics, planner, 1.5 * 200 - 1)
+    assert int(values['ticks_missed']) >= int(values['ticks_missed_recently'])
+    assert node.stop(signal.SIGINT) == 0, node.output()
 
 
 # --- load ----------------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ import ast
 import math
 import os
 from pathlib import Path as FilePath
+import re
 import resource
 import signal
 import subprocess
@@ -88,6 +89,15 @@ def _diagnostics(log, planner, **expected):
     return values
 
 
+def _ok_unless_ticks_were_missed(values):
+    """Diagnostics at OK, or at WARN for ticks missed lately (a loaded machine) and that alone."""
+    if values['level'] == DiagnosticStatus.OK:
+        return values['message'] == values['state']
+    missed = values.get('ticks_missed_recently')
+    return (values['level'] == DiagnosticStatus.WARN and missed is not None and re.fullmatch(
+        rf'{values["state"]}; {missed} ticks missed in the last [0-9.]+ s', values['message']))
+
+
 def _listen_outputs(probe):
     return (probe.listen(PoseStamped, 'pose'), probe.listen(TwistStamped, 'twist'),
             probe.listen(AccelStamped, 'accel'), probe.listen(DiagnosticArray, '/diagnostics'))
@@ -155,7 +165,7 @@ def test_paper_helix_end_to_end(ros):
     assert np.all(omega[t > 2.0] == 0.0) and np.all(v[t > 2.0] == 0.0)
 
     values = _diagnostics(diagnostics, planner, state='holding')
-    assert values['level'] == DiagnosticStatus.OK
+    assert _ok_unless_ticks_were_missed(values)
     assert _ns(values['plan_start']) == start
     assert float(values['plan_duration']) == 2.0 and float(values['time_scale']) == 1.0
     assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
@@ -466,8 +476,7 @@ def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
     assert np.all(np.diff(stamps) % (NS // 100) == 0)
 
     probe.publish('waypoints', _pose_array(OTHER_POSITIONS))    # a good input clears the error
-    assert _diagnostics(diagnostics, planner, inputs_accepted='2')['level'] == (
-        DiagnosticStatus.OK)
+    assert _ok_unless_ticks_were_missed(_diagnostics(diagnostics, planner, inputs_accepted='2'))
 
 
 def test_a_long_frame_id_is_echoed_cut_short(ros, capfd):
