@@ -233,7 +233,7 @@ def _short(text, width=40):
     return text
 
 
-def input_lines(log):
+def input_lines(log: Log) -> list[str]:
     """
     Account for a node's inputs, received = accepted + rejected, as lines.
 

@@ -161,7 +161,7 @@ class InputExtent:
     """
 
     size: int
-    poses: int = None
+    poses: int | None = None
 
 
 def input_extent(data) -> InputExtent:
