@@ -715,8 +715,12 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
     assert not log.on('waypoint_path') and len(log.on('rejected_inputs')) == 4
     assert max(len(m.data) for m in log.on('rejected_inputs')) < 1000
     from orientation_planner.logs import log_summary_lines
-    assert ('inputs        5 received = 1 accepted + 4 rejected (3 refused unread: in the log as '
-            'their record on rejected_inputs only)') in log_summary_lines(log)
+    from orientation_planner.verification import verify
+    accounted = ('inputs        5 received = 1 accepted + 4 rejected (3 refused unread: in the '
+                 'log as their record on rejected_inputs only)')
+    assert accounted in log_summary_lines(log)
+    report = verify(log, bag)                       # the accepted input planned again
+    assert report.position_error < 1e-9 and accounted in report.lines, report.lines
     from rosbags.highlevel import AnyReader            # readable as any rosbag2 bag
     with AnyReader([bag]) as reader:
         connections = [c for c in reader.connections if c.topic == '/refuse/rejected_inputs']
