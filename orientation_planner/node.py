@@ -13,7 +13,9 @@ Stamps. The node keeps a tick grid on its clock, stamp_j = epoch + j * period. E
 publishes the tick that fell due (and up to CATCH_UP_TICKS - 1 earlier ones it was too late
 for; older ones are skipped and counted as missed), stamped with the grid time and sampled
 from the trajectory at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. A
-clock more than JUMP_NS off the grid restarts it (a jump back moves the plans with it).
+clock more than JUMP_NS off the grid restarts it (a jump back moves the plans with it). Missed
+ticks put diagnostics at WARN with their count from the next diagnostics after them until the
+1 Hz diagnostics after those (``_missed_marks``).
 
 Replanning. An input is parsed, checked and planned in its subscription callback while the
 ticks go on. The plan starts at instant S from the commanded state at S (``replan:
@@ -37,11 +39,15 @@ at once). After publishing, the tick thread samples the next block when due and 
 diagnostics after a switch.
 
 Every input passes through ``_on_input`` and every other output through ``_publish``: the
-recorder hooks in there; it takes messages from both threads. Shared between the threads:
-the served and pending plans and the grid, handed over under ``_lock``; a plan's sample block,
-replaced whole; counters, each written by one thread.
+recorder hooks in there; it takes messages from both threads. An input over max_waypoints, or
+with more bytes than its pose count explains, is refused from its CDR length and counts
+(``refusal``) before it is decoded or recorded; every rejected input gets a short record on
+``rejected_inputs`` (published and recorded) that says what came and why it was refused.
+Shared between the threads: the served and pending plans and the grid, handed over under
+``_lock``; a plan's sample block, replaced whole; counters, each written by one thread.
 """
 
+import ctypes
 from dataclasses import dataclass
 import gc
 import json
@@ -72,7 +78,7 @@ from visualization_msgs.msg import MarkerArray
 from . import messages, quaternion as quat
 from .delivery import wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
-from .errors import PlanningError
+from .errors import clip, PlanningError
 from .recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from .timing import LAWS
@@ -107,6 +113,13 @@ LEAD_DECAY = 0.9            # ... or this times the lead before, whichever is lo
 INITIAL_LEAD = 0.002        # s, before the first planning
 TAKE_OVER_WAIT = 0.05       # s: most the input thread waits for a new plan's first tick
 SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
+#: glibc mallopt of the node's process (main): blocks up to LARGE_BLOCK bytes come from the heap
+#: and freed memory up to twice that stays there (glibc's own adaptive bounds, fixed).
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+LARGE_BLOCK = 32 << 20
+#: Bytes of an input's frame ids beyond which it is refused unread (or the planner frame's, if
+#: longer): frames are the planner's or empty, this leaves room to name a wrong one.
+MAX_FRAME_ID_BYTES = 255
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -200,7 +213,8 @@ class Config:
 
 def _choice(name, value, allowed):
     if value not in allowed:
-        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, got {value!r}')
+        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, '
+                            f'got {clip(repr(value))}')
 
 
 def _point(values, name, optional=False):
@@ -209,7 +223,8 @@ def _point(values, name, optional=False):
     if optional and not point:
         return None
     if len(point) != 3 or not np.all(np.isfinite(point)):
-        raise PlanningError(f'{name}: must be 3 finite numbers x y z, got {list(point)}')
+        raise PlanningError(f'{name}: must be 3 finite numbers x y z, '
+                            f'got {clip(str(list(point)))}')
     return point
 
 
@@ -218,14 +233,15 @@ def make_config(values):
     times = tuple(values['waypoint_times'] or ())
     steps = np.diff(times)
     if times and (times[0] != 0.0 or not np.all(np.isfinite(times)) or np.any(steps <= 0)):
-        raise PlanningError(f'waypoint_times: must start at 0 and increase, got {list(times)}')
+        raise PlanningError('waypoint_times: must start at 0 and increase, got '
+                            f'{clip(str(list(times)))}')
     arc = ArcOptions(_point(values, 'arc.center', True), _point(values, 'arc.via', True))
     if values['position_path'] == 'arc' and (arc.center is None) == (arc.via is None):
         raise PlanningError('position_path: arc needs exactly one of arc.center and arc.via')
     pose = tuple(values['initial_pose'] or ())
     if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
         raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
-                            f' got {list(pose)}')
+                            f' got {clip(str(list(pose)))}')
     for name, allowed in (('orientation_method', ORIENTATION_METHODS), ('timing_law', LAWS),
                           ('position_path', POSITION_PATHS), ('replan', REPLAN_MODES)):
         _choice(name, values[name], allowed)
@@ -395,6 +411,28 @@ def _duplicate(waypoints, times):
     return int(np.argmax(same)) + 1 if np.any(same) else None
 
 
+def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | None:
+    """
+    Say why an input is refused before it is read, or return None.
+
+    Refused: more poses than max_waypoints, or more bytes than its poses take (a PoseArray; a
+    Path if ``path``) with frame ids up to MAX_FRAME_ID_BYTES. Such an input is neither decoded
+    nor recorded.
+    """
+    limit = config.max_waypoints
+    if extent.poses is not None and extent.poses > limit:
+        return f'waypoints: {extent.poses} waypoints exceed max_waypoints = {limit}'
+    frame_bytes = max(MAX_FRAME_ID_BYTES, len(config.frame_id.encode('utf-8')))
+    poses = limit if extent.poses is None else extent.poses
+    largest = messages.largest_input(poses, frame_bytes, path)
+    if extent.size <= largest:
+        return None
+    what = (f'max_waypoints = {limit} waypoints' if extent.poses is None
+            else f'{poses} waypoints')
+    return (f'waypoints: {extent.size} bytes are more than {what} take (at most {largest} '
+            f'with frame ids of up to {frame_bytes} bytes)')
+
+
 def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state, check_knots=True):
     """
     Check and plan one input as the node does -> (PoseTrajectory, start_ns, log note).
@@ -407,8 +445,8 @@ def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state, check_k
     """
     frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
     if frames:
-        raise PlanningError(f'frame_id: {sorted(frames)[0]!r} is not the planner frame '
-                            f'{config.frame_id!r} (no tf lookups)')
+        raise PlanningError(f'frame_id: {clip(repr(sorted(frames)[0]))} is not the planner '
+                            f'frame {clip(repr(config.frame_id))} (no tf lookups)')
     n = len(waypoints)
     if waypoints.pose_stamps_ns is not None:            # Path: the stamps are the knots
         stamps = waypoints.pose_stamps_ns
@@ -469,6 +507,7 @@ class PlannerNode(Node):
         self._markers_pub = self.create_publisher(MarkerArray, 'markers', LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                       event_callbacks=quiet)
+        self._rejected_pub = self.create_publisher(DiagnosticArray, 'rejected_inputs', 10)
         self._inputs = {}
         for msg_type, topic, read in ((PoseArray, 'waypoints', messages.read_pose_array),
                                       (Path, 'waypoint_path', messages.read_path)):
@@ -493,6 +532,9 @@ class PlannerNode(Node):
                                       'inputs_rejected', 'inputs_coalesced', 'replans'), 0)
         self._sequences = {}                # topic -> the last input's publication sequence
         self._rejection = None              # (reason, stamp) of the last rejected input
+        # ticks_missed and when, at the 1 Hz diagnostics before the last one and at the last one
+        # (replaced whole): misses since the first are reported, so for a period at least.
+        self._missed_marks = ((0, self._now_ns()),) * 2
         self._switches = 0                  # plans that took over, numbered in the log
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
@@ -518,7 +560,7 @@ class PlannerNode(Node):
             self._ticker.start()
         self.get_logger().info(
             f'serving {self.get_namespace().rstrip("/")}/pose at {self._config.rate_hz:g} Hz in '
-            f'frame {frame!r}, replan {self._config.replan}, ticks from '
+            f'frame {clip(repr(frame))}, replan {self._config.replan}, ticks from '
             f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
 
     # --- parameters ----------------------------------------------------------------------------
@@ -613,16 +655,21 @@ class PlannerNode(Node):
         began = time.perf_counter()
         now = self._now_ns()
         self._count_coalesced(topic, info.get('publication_sequence_number'))
+        extent = messages.input_extent(data)
+        refused = refusal(self._config, extent, topic == 'waypoint_path')
+        if refused is not None:             # not decoded, not recorded: a record says why
+            self._reject(topic, refused, now, extent, unread=True)
+            return
         if self._recorder is not None:
             self._recorder.write(self._inputs[topic][0].topic_name, data, now)
         try:
             plan, note = self._accept(topic, data, now)
         except PlanningError as error:
-            self._reject(topic, str(error), now)
+            self._reject(topic, str(error), now, extent)
             return
         except Exception as error:          # noqa: B902 - a bug must not stop the node
             self.get_logger().error(traceback.format_exc())
-            self._reject(topic, f'internal error: {error!r}', now)
+            self._reject(topic, f'internal error: {clip(repr(error))}', now, extent)
             return
         plan.planning_s = time.perf_counter() - began
         self._counts['inputs_accepted'] += 1
@@ -739,13 +786,27 @@ class PlannerNode(Node):
     def _every_second(self):
         """Executor thread, 1 Hz: free replaced plans no input freed, publish diagnostics."""
         self._retired.clear()
+        self._missed_marks = (self._missed_marks[1], (self._counts['ticks_missed'],
+                                                      self._now_ns()))
         self._publish_diagnostics()
 
-    def _reject(self, topic, reason, now):
+    def _reject(self, topic, reason, now, extent, unread=False):
+        """
+        Count, log and report a rejected input, and publish its record on rejected_inputs.
+
+        The record (a DiagnosticArray stamped at receipt) gives the input's topic, size, pose
+        count and whether it was refused ``unread`` (then the bag holds the record only).
+        """
         self._counts['inputs_rejected'] += 1
         self._rejection = (f'rejected input on {topic}: {reason}', now)
         self._error = True
         self.get_logger().error(f'{self._rejection[0]}; the running trajectory goes on')
+        name = self.get_fully_qualified_name()
+        self._publish(self._rejected_pub, messages.diagnostic_array(
+            now, f'{name}: rejected input', name, 'error', reason, {
+                'topic': self._inputs[topic][0].topic_name, 'bytes': extent.size,
+                'waypoints': '' if extent.poses is None else extent.poses,
+                'received': messages.seconds_text(now), 'unread': str(unread).lower()}))
         self._publish_diagnostics()
 
     # --- output --------------------------------------------------------------------------------
@@ -872,9 +933,15 @@ class PlannerNode(Node):
         if self._rejection is not None:
             values['last_rejected'], rejected_at = self._rejection
             values['last_rejected_at'] = messages.seconds_text(rejected_at)
-        level, message = 'ok', self._state
+        warnings = []
         if self._recorder is not None and self._recorder.error:
-            level, message = 'warn', f'{self._state}; recording stopped: {self._recorder.error}'
+            warnings.append(f'recording stopped: {self._recorder.error}')
+        (missed_before, since), _ = self._missed_marks
+        missed = self._counts['ticks_missed'] - missed_before
+        if missed:                          # a stall: for at least one diagnostics period
+            values['ticks_missed_recently'] = missed
+            warnings.append(f'{missed} ticks missed in the last {(now - since) / NS:.1f} s')
+        level, message = ('warn' if warnings else 'ok'), '; '.join([self._state, *warnings])
         if self._error:
             level, message = 'error', self._rejection[0]
         self._publish(self._diagnostics_pub, messages.diagnostic_array(
@@ -895,7 +962,8 @@ class PlannerNode(Node):
                                     (self._twist_pub, TwistStamped),
                                     (self._accel_pub, AccelStamped), (self._path_pub, Path),
                                     (self._markers_pub, MarkerArray),
-                                    (self._diagnostics_pub, DiagnosticArray)):
+                                    (self._diagnostics_pub, DiagnosticArray),
+                                    (self._rejected_pub, DiagnosticArray)):
             recorder.add_topic(publisher.topic_name, msg_type_of(msg_type),
                                publisher.qos_profile)
         for sub, _ in self._inputs.values():
@@ -1010,6 +1078,23 @@ def send_waypoint_file(path, topic: str = 'waypoints', timeout: float = 10.0) ->
         return sender.send(path, topic, timeout)
 
 
+def reuse_large_blocks() -> bool:
+    """
+    Keep glibc from mapping fresh pages for each large block (True if it took the setting).
+
+    A raw take in rclpy copies the message three times into new buffers while it holds the GIL;
+    for a multi-megabyte input each copy into freshly mapped memory page-faults its way through,
+    and the tick thread waits for the GIL all that time. Served from the heap, the buffers of one
+    take are reused by the next.
+    """
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, LARGE_BLOCK)
+                    and libc.mallopt(M_TRIM_THRESHOLD, 2 * LARGE_BLOCK))
+    except (OSError, AttributeError):       # not glibc
+        return False
+
+
 def main(args=None):
     """
     Run the planner node until SIGINT or SIGTERM; return the exit status.
@@ -1023,6 +1108,7 @@ def main(args=None):
     # A thread waiting for the GIL gets it after at most this long (default 5 ms): the tick
     # thread, woken at its deadline while the executor thread plans, must not wait that long.
     sys.setswitchinterval(SWITCH_INTERVAL)
+    reuse_large_blocks()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
 
