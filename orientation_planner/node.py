@@ -959,6 +959,48 @@ def send_waypoint_file(path, topic='waypoints', timeout=10.0):
     return len(request.times)
 
 
+class _StopSignals:
+    """
+    The SIGINT and SIGTERM main() has received: the first asks the node to stop.
+
+    A handler that only counts, so any number of signals at any moment leaves the shutdown
+    whole: the tick in progress, the bag's last chunk, summary, footer and metadata.yaml. The
+    second signal says so in a log line; later ones are counted only. :meth:`ignore` ends it.
+    """
+
+    def __init__(self):
+        """Install the handler for SIGINT and SIGTERM."""
+        self.first = None       # the first signal's name
+        self.count = 0
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def __bool__(self):
+        """Tell whether a stop was asked for."""
+        return self.count > 0
+
+    @staticmethod
+    def ignore():
+        """
+        Ignore both signals from now on: the node is down and its bag finished.
+
+        The interpreter's exit (DDS teardown among it) would otherwise meet them with the
+        default action: at its finalisation Python puts back SIG_DFL for every signal it
+        handled, but leaves ignored ones ignored.
+        """
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+
+    def _on_signal(self, number, _frame):
+        self.count += 1
+        if self.count == 1:
+            self.first = signal.Signals(number).name
+        elif self.count == 2:
+            rclpy.logging.get_logger('orientation_planner').warning(
+                f'{signal.Signals(number).name} while stopping on {self.first}: the bag is '
+                'finished first, then the node exits (status 0)')
+
+
 def main(args=None):
     """
     Run the planner node until SIGINT or SIGTERM; return the exit status.
@@ -966,21 +1008,18 @@ def main(args=None):
     The node handles both signals itself instead of rclpy: a signal only asks the spin loop to
     stop, so the tick being published completes (pose, twist and accel all go out and into the
     log) before the node and its bag are closed. rclpy's handlers shut the context down at
-    once, and a tick then lost its last messages. A second signal stops at once (status 1).
+    once, and a tick then lost its last messages. Further signals while it stops (a terminal
+    and ``ros2 launch`` both signalling one Ctrl-C, launch escalating to SIGTERM) do not cut
+    the shutdown short: the bag is finished all the same, and after that both signals are
+    ignored while the process exits (main is the process's entry point). Status 0 after a stop
+    by signals, 1 for bad parameters.
     """
+    stop = _StopSignals()   # first: a signal during start-up stops the node as well
     ensure_ament_prefix()   # the recorder reads message definitions from the ament index
     # A thread waiting for the GIL gets it after at most this long (default 5 ms): the tick
     # thread, woken at its deadline while the executor thread plans, must not wait that long.
     sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = []
-
-    def on_signal(number, _):
-        if stop:                # a second signal: stop waiting for a clean finish
-            raise KeyboardInterrupt
-        stop.append(number)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, on_signal)
     node = executor = None
     try:
         node = PlannerNode()
@@ -989,10 +1028,10 @@ def main(args=None):
         executor.add_node(node)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=STOP_POLL)
+        if stop:
+            node.get_logger().info(f'{stop.first}: stopping, finishing the bag')
     except (PlanningError, ParameterException) as error:
         rclpy.logging.get_logger('orientation_planner').fatal(f'bad parameters: {error}')
-        return 1
-    except KeyboardInterrupt:
         return 1
     finally:
         try:
@@ -1002,6 +1041,7 @@ def main(args=None):
                 node.destroy_node()
         finally:
             rclpy.try_shutdown()
+            stop.ignore()
     return 0
 
 

@@ -26,6 +26,7 @@ from orientation_planner.logs import decode, logged_sample, read_log, step_ratio
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
+from bag_checks import assert_whole
 from ros_fixtures import diagnostics_of, header_stamps, Ros, wait_until
 import yaml
 
@@ -180,6 +181,68 @@ def test_sigterm_and_sigint_finish_the_log(ros, tmp_path, processes, signum):
     assert len(set(ticks.values())) == 1, f'a tick cut short by the shutdown: {ticks}'
     # and the process ends as a clean shutdown: status 0, no traceback
     assert status == 0 and 'Traceback' not in node.output(), node.output()[-3000:]
+
+
+#: Second signals at these offsets (s) after the first, with these pairs (a terminal's Ctrl-C,
+#: launch's SIGINT then SIGTERM): at once, while the spin loop ends, while the tick thread
+#: stops, during the bag's close (its writer thread looks at its queue every 0.1 s), after it.
+SECOND_SIGNALS = [(0.0, signal.SIGINT, signal.SIGINT), (0.002, signal.SIGINT, signal.SIGTERM),
+                  (0.01, signal.SIGTERM, signal.SIGTERM), (0.03, signal.SIGTERM, signal.SIGINT),
+                  (0.06, signal.SIGINT, signal.SIGINT), (0.1, signal.SIGINT, signal.SIGTERM),
+                  (0.125, signal.SIGINT, signal.SIGINT), (0.15, signal.SIGTERM, signal.SIGTERM),
+                  (0.2, signal.SIGINT, signal.SIGINT), (0.3, signal.SIGINT, signal.SIGTERM),
+                  (0.5, signal.SIGTERM, signal.SIGINT)]
+
+
+def _recording_node(tmp_path, namespace):
+    """A 1 kHz node that serves initial_pose and records; returned once a chunk is on disk."""
+    node = NodeProcess(tmp_path, namespace, rate_hz=1000.0, record=True,
+                       initial_pose=str(HOLD))
+
+    def recording():
+        files = list((tmp_path / 'bags').glob('*/*.mcap'))
+        return node.process.poll() is not None or (files and files[0].stat().st_size > 0)
+    assert wait_until(recording, timeout=30.0, period=0.02), node.output()
+    assert node.process.poll() is None, node.output()
+    return node
+
+
+def _assert_stopped_cleanly(node, status, tmp_path):
+    output = node.output()
+    assert status == 0 and 'Traceback' not in output, (status, output[-3000:])
+    counts = assert_whole(_bag(tmp_path / 'bags'))
+    ns = node.namespace
+    ticks = [counts.get(f'{ns}/{topic}', 0) for topic in ('pose', 'twist', 'accel')]
+    assert ticks[0] > 0 and len(set(ticks)) == 1, ticks
+    return output
+
+
+@pytest.mark.parametrize('after, first, second', SECOND_SIGNALS,
+                         ids=[f'{a * 1000:g}ms-{f.name}-{s.name}' for a, f, s in SECOND_SIGNALS])
+def test_a_second_signal_still_finishes_the_bag(tmp_path, processes, after, first, second):
+    # Outcome: status 0, no traceback, the bag whole (footer, summary, metadata.yaml) as mcap's
+    # seeking reader and rosbags read it, the last tick whole.
+    node = _recording_node(tmp_path, '/second')
+    processes.append(node)
+    node.process.send_signal(first)
+    time.sleep(after)
+    node.process.send_signal(second)
+    _assert_stopped_cleanly(node, node.process.wait(30.0), tmp_path)
+
+
+def test_a_storm_of_signals_still_finishes_the_bag(tmp_path, processes, record_property):
+    # SIGINT, then SIGTERM and SIGINT in turn every millisecond until the node has exited: some
+    # of them land in every step of the shutdown, the bag's close included.
+    node = _recording_node(tmp_path, '/storm')
+    processes.append(node)
+    sent = 0
+    while node.process.poll() is None and sent < 30_000:
+        node.process.send_signal((signal.SIGINT, signal.SIGTERM)[sent % 2])
+        sent += 1
+        time.sleep(0.001)
+    record_property('signals_sent', sent)
+    output = _assert_stopped_cleanly(node, node.process.wait(30.0), tmp_path)
+    assert 'while stopping on SIGINT: the bag is finished first' in output, output[-3000:]
 
 
 # --- the record directory goes away, the disk fills ----------------------------------------------
