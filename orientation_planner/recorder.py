@@ -35,6 +35,8 @@ come after the others in the file; readers order by ``log_time`` through the mes
 
 import atexit
 import collections
+import contextlib
+from dataclasses import dataclass
 import errno
 import functools
 import importlib.metadata
@@ -45,6 +47,7 @@ from pathlib import Path
 import re
 import threading
 import time
+from typing import Optional, Sequence
 import weakref
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
@@ -55,8 +58,9 @@ from rclpy.serialization import serialize_message
 
 from .mcap_writer import McapWriter
 
-__all__ = ['BagRecorder', 'METADATA_VERSION', 'TopicGroup', 'msg_type_of', 'qos_yaml',
-           'schema_text', 'type_hash']
+__all__ = ['BagFileEntry', 'BagRecorder', 'BagTopicEntry', 'METADATA_VERSION', 'TopicGroup',
+           'bag_metadata', 'msg_type_of', 'qos_yaml', 'rosbag2_record', 'schema_text',
+           'type_hash', 'write_metadata_yaml']
 
 _LOG = logging.getLogger(__name__)
 
@@ -438,16 +442,6 @@ class _File:
     def count(self):
         """Messages in the file (its open chunk included)."""
         return 0 if self.writer is None else self.writer.message_count
-
-    def info(self):
-        """Return the file's entry in metadata.yaml ``files``."""
-        return {
-            'path': self.path.name,
-            'starting_time': {'nanoseconds_since_epoch': _INT64_MAX if self.start is None
-                              else self.start},
-            'duration': {'nanoseconds': 0 if self.start is None else self.end - self.start},
-            'message_count': self.count,
-        }
 
 
 _STOP = object()
@@ -1101,9 +1095,7 @@ class BagRecorder:
         """rosbag2's last records of a file (its metadata record), summary, footer, close."""
         file = self._file
         self._register_topics()
-        file.writer.add_metadata('rosbag2', {
-            'serialized_metadata': _yaml(self._bag_metadata(), 0) + '\n',
-            'ROS_DISTRO': ROS_DISTRO})
+        file.writer.add_metadata('rosbag2', rosbag2_record(self._bag_metadata()))
         file.writer.finish()
         file.dirty_since = None
         stream, file.stream = file.stream, None
@@ -1126,41 +1118,99 @@ class BagRecorder:
                 pass
 
     def _bag_metadata(self):
-        """Build the bag's metadata (rosbag2 ``BagMetadata``, version 9) from what is on disk."""
-        starts = [file.start for file in self._files if file.start is not None]
-        ends = [file.end for file in self._files if file.end is not None]
-        start = min(starts) if starts else _INT64_MAX
-        return {
-            'version': METADATA_VERSION,
-            'storage_identifier': 'mcap',
-            'duration': {'nanoseconds': max(ends) - start if starts else 0},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': sum(file.count for file in self._files),
-            'topics_with_message_count': [{
-                'topic_metadata': {
-                    'name': entry.name,
-                    'type': entry.msg_type,
-                    'serialization_format': 'cdr',
-                    'offered_qos_profiles': entry.qos,
-                    'type_description_hash': entry.hash,
-                },
-                'message_count': entry.count,
-            } for entry in self._topic_list],
-            'compression_format': '',   # chunk compression belongs to the storage plugin
-            'compression_mode': '',
-            'relative_file_paths': [file.path.name for file in self._files],
-            'files': [file.info() for file in self._files],
-            'custom_data': None,
-            'ros_distro': ROS_DISTRO,
-        }
+        """Build the bag's metadata from what is on disk (see :func:`bag_metadata`)."""
+        return bag_metadata(
+            [BagFileEntry(file.path.name, file.start, file.end, file.count)
+             for file in self._files],
+            [BagTopicEntry(entry.name, entry.msg_type, entry.qos, entry.hash, entry.count)
+             for entry in self._topic_list])
 
     def _write_metadata_yaml(self):
-        """``metadata.yaml`` as rosbag2 writes it, replaced atomically."""
-        text = _yaml({'rosbag2_bagfile_information': self._bag_metadata()}, 0) + '\n'
-        target = self._path / 'metadata.yaml'
-        temporary = target.with_name('metadata.yaml.tmp')
+        write_metadata_yaml(self._path, self._bag_metadata())
+
+
+# --------------------------------------------------------------------------------------------
+# The bag's metadata (metadata.yaml, and the rosbag2 record of each file)
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class BagFileEntry:
+    """One file of a bag, for its metadata: name in the bag, log_time range (ns), messages."""
+
+    name: str
+    start: Optional[int]        # None: no messages
+    end: Optional[int]
+    count: int
+
+
+@dataclass
+class BagTopicEntry:
+    """One topic of a bag, for its metadata: type, offered QoS (as :func:`qos_yaml` maps it)."""
+
+    name: str
+    msg_type: str               # 'pkg/msg/Type'
+    qos: list                   # dicts, rosbag2's keys (version 9)
+    hash: str                   # RIHS01 type hash
+    count: int                  # messages in the bag
+
+
+def bag_metadata(files: Sequence[BagFileEntry], topics: Sequence[BagTopicEntry]) -> dict:
+    """Build rosbag2's ``BagMetadata`` (version 9, storage mcap) of a bag's files and topics."""
+    starts = [file.start for file in files if file.start is not None]
+    ends = [file.end for file in files if file.end is not None]
+    start = min(starts) if starts else _INT64_MAX
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': 'mcap',
+        'duration': {'nanoseconds': max(ends) - start if starts else 0},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(file.count for file in files),
+        'topics_with_message_count': [{
+            'topic_metadata': {
+                'name': topic.name,
+                'type': topic.msg_type,
+                'serialization_format': 'cdr',
+                'offered_qos_profiles': topic.qos,
+                'type_description_hash': topic.hash,
+            },
+            'message_count': topic.count,
+        } for topic in topics],
+        'compression_format': '',   # chunk compression belongs to the storage plugin
+        'compression_mode': '',
+        'relative_file_paths': [file.name for file in files],
+        'files': [{
+            'path': file.name,
+            'starting_time': {'nanoseconds_since_epoch': _INT64_MAX if file.start is None
+                              else file.start},
+            'duration': {'nanoseconds': 0 if file.start is None else file.end - file.start},
+            'message_count': file.count,
+        } for file in files],
+        'custom_data': None,
+        'ros_distro': ROS_DISTRO,
+    }
+
+
+def rosbag2_record(metadata: dict) -> dict:
+    """Make the ``rosbag2`` metadata record rosbag2 ends each file with, of ``bag_metadata``."""
+    return {'serialized_metadata': _yaml(metadata, 0) + '\n', 'ROS_DISTRO': ROS_DISTRO}
+
+
+def write_metadata_yaml(directory: Path, metadata: dict) -> None:
+    """
+    Write ``directory/metadata.yaml`` as rosbag2 does, from ``bag_metadata``; atomically.
+
+    The text goes to ``metadata.yaml.tmp``, is fsynced and renamed over ``metadata.yaml``. If
+    that fails (a full disk) the temporary file is removed and the error raised.
+    """
+    text = _yaml({'rosbag2_bagfile_information': metadata}, 0) + '\n'
+    target = Path(directory) / 'metadata.yaml'
+    temporary = target.with_name('metadata.yaml.tmp')
+    try:
         with open(temporary, 'w', encoding='utf-8') as stream:
             stream.write(text)
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(temporary, target)
+    finally:                            # after the rename there is nothing left to remove
+        with contextlib.suppress(OSError):
+            temporary.unlink(missing_ok=True)

@@ -1,12 +1,14 @@
-"""Helpers shared by the fuzzing and edge-case tests: case counts and bounded sampling."""
+"""Helpers shared by the reliability tests: case counts, bounded sampling, a small disk."""
 
 import contextlib
+import subprocess
 import sys
 from unittest import mock
 
 import numpy as np
 from orientation_planner import trajectory as trajectory_module
 from orientation_planner.trajectory import PoseTrajectory
+import pytest
 
 #: PoseTrajectory.sample asked for more samples at once than this: work unbounded by the input.
 MAX_SAMPLES_AT_ONCE = 1_000_000
@@ -59,3 +61,37 @@ def bounded_sampling():
         return original(self, times)
     with mock.patch.object(PoseTrajectory, 'sample', sample), bounded_linspace():
         yield
+
+
+@contextlib.contextmanager
+def tmpfs(path, size):
+    """
+    Mount a tmpfs of ``size`` (``'256k'``) at ``path`` (created) for the block: a disk to fill.
+
+    Skips the test where mounting is refused (it needs root outside a restricted container).
+    """
+    path.mkdir()
+    mount = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(path)],
+                           capture_output=True, text=True)
+    if mount.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {mount.stderr.strip()}')
+    try:
+        yield path
+    finally:
+        subprocess.run(['umount', '-l', str(path)], capture_output=True)
+
+
+def resize_tmpfs(path, size):
+    """Give the tmpfs at ``path`` the new ``size`` (its files stay)."""
+    subprocess.run(['mount', '-o', f'remount,size={size}', str(path)], check=True,
+                   capture_output=True)
+
+
+def fill(directory):
+    """Write a file in ``directory`` until its file system is full (ENOSPC)."""
+    with open(directory / 'filler', 'wb', buffering=0) as stream:
+        while True:
+            try:
+                stream.write(b'\0' * 4096)
+            except OSError:
+                return

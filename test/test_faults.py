@@ -27,6 +27,7 @@ import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
 from bag_checks import assert_whole
+from reliability_helpers import tmpfs
 from ros_fixtures import diagnostics_of, header_stamps, Ros, wait_until
 import yaml
 
@@ -195,7 +196,7 @@ SECOND_SIGNALS = [(0.0, signal.SIGINT, signal.SIGINT), (0.002, signal.SIGINT, si
 
 
 def _recording_node(tmp_path, namespace):
-    """A 1 kHz node that serves initial_pose and records; returned once a chunk is on disk."""
+    """Start a 1 kHz node serving initial_pose and recording; return once a chunk is on disk."""
     node = NodeProcess(tmp_path, namespace, rate_hz=1000.0, record=True,
                        initial_pose=str(HOLD))
 
@@ -327,20 +328,10 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
     assert len(stamps) > 50 and stamps[-1] <= frozen + int(1.5 * NS)   # 0.25 s at 200 Hz
 
 
-def _mount_tmpfs(path, size):
-    path.mkdir()
-    result = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(path)],
-                            capture_output=True, text=True)
-    return result.returncode == 0
-
-
 def test_disk_full_while_recording(ros, tmp_path):
     # A tmpfs of 256 KiB: at 1 kHz the bag fills it within seconds. Outcome: the write that
     # fails stops recording, diagnostics turn WARN, the node serves on; the log holds what fit.
-    mount = tmp_path / 'small'
-    if not _mount_tmpfs(mount, '256k'):
-        pytest.skip('cannot mount a tmpfs here (needs root outside a restricted container)')
-    try:
+    with tmpfs(tmp_path / 'small', '256k') as mount:
         planner = ros.planner('/full', rate_hz=1000.0, record=True, record_dir=str(mount),
                               initial_pose=HOLD, segment_duration=2.0)
         probe = ros.probe('/full')
@@ -359,8 +350,6 @@ def test_disk_full_while_recording(ros, tmp_path):
         log = read_log(bag)
         assert log.truncated and len(log.on('/full/pose')) > 100
         _missed(_stamps(log, '/full/pose'), NS // 1000)
-    finally:
-        subprocess.run(['umount', '-l', str(mount)], capture_output=True)
 
 
 # --- clock jumps and stalls ----------------------------------------------------------------------

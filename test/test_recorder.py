@@ -7,6 +7,7 @@ import json
 import logging
 import os
 from pathlib import Path
+import random
 import re
 import signal
 import struct
@@ -34,7 +35,9 @@ import pytest
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from reliability_helpers import fill, tmpfs
 from rosbags.highlevel import AnyReader
+from std_msgs.msg import UInt8MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -564,6 +567,34 @@ def test_disk_full(tmp_path, monkeypatch, caplog):
     # what reached the disk before it filled is still readable
     recovered = read_tolerant(rec.files[0])
     assert 0 < len(recovered) <= rec.written
+
+
+def fill_disk_recording(disk):
+    """
+    Record random 1 000-byte messages into a bag on ``disk`` until it is full; return the rec.
+
+    It is closed after the rest of the disk was filled too: a real ENOSPC throughout.
+    """
+    rng = random.Random(1)
+    rec = BagRecorder(disk, clock=lambda: T0, chunk_size=16 * 1024, flush_period=0.05)
+    rec.add_topic('/blob', 'std_msgs/msg/UInt8MultiArray')
+    for i in range(100_000):
+        if not rec.write('/blob', UInt8MultiArray(data=rng.randbytes(1000)), T0 + i * PERIOD):
+            break
+        rec.drain()
+    assert rec.error and os.strerror(errno.ENOSPC) in rec.error, rec.error
+    fill(disk)                          # what the failed chunk left free, taken too
+    rec.close()
+    return rec
+
+
+def test_a_full_disk_leaves_no_temporary_file(tmp_path):
+    # A real full file system (a 192 KiB tmpfs): recording stops with ENOSPC, metadata.yaml
+    # does not fit either, and its temporary file (metadata.yaml.tmp, empty) is removed.
+    with tmpfs(tmp_path / 'disk', '192k') as disk:
+        rec = fill_disk_recording(disk)
+        assert sorted(p.name for p in rec.path.iterdir()) == [rec.files[0].name]
+        assert read_log(rec.path).truncated
 
 
 class GatedFile(WrappedFile):
