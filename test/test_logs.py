@@ -6,7 +6,10 @@ import shutil
 import subprocess
 import sys
 
+from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 import numpy as np
 from orientation_planner import logs
 from orientation_planner.offline_log import PLAN_METADATA
@@ -101,6 +104,27 @@ def test_a_truncated_file_is_read_up_to_the_cut(helix_mcap, tmp_path):
     assert all(a == b for a, b in zip(log.messages, full.messages))
     run = _run('info', cut, cwd=tmp_path)
     assert run.returncode == 0 and 'TRUNCATED' in run.stdout
+
+
+def test_a_cut_chunk_gives_its_whole_messages(tmp_path):
+    # A cut three quarters into the last chunk: mcap's stream reader stops at that chunk, the
+    # log reader decompresses what is there and returns the whole messages in it too.
+    out = tmp_path / 'dense.mcap'
+    assert _run('plan', HELIX, '--rate', 2000, '-o', out, cwd=tmp_path).returncode == 0
+    with open(out, 'rb') as stream:
+        last = max(SeekingReader(stream).get_summary().chunk_indexes,
+                   key=lambda index: index.chunk_start_offset)
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(out.read_bytes()[:last.chunk_start_offset + last.chunk_length * 3 // 4])
+    before = 0
+    with open(cut, 'rb') as stream:
+        with pytest.raises(McapError):
+            for record in StreamReader(stream).records:
+                before += isinstance(record, Message)
+    log, full = logs.read_log(cut), logs.read_log(out)
+    assert before < len(log.messages) < len(full.messages)
+    assert log.messages == full.messages[:len(log.messages)]
+    assert 'cut in a chunk record' in log.truncated_files[0][1]
 
 
 def test_bag_directory_lists_its_files_in_split_order(helix_mcap, tmp_path):
