@@ -125,6 +125,13 @@ def _send(args):
     return 0
 
 
+def _repair(args):
+    from .repair import repair_log
+    report = repair_log(args.log, backup=not args.no_backup)
+    print('\n'.join(report.lines))
+    return 0
+
+
 def _parser():
     parser = argparse.ArgumentParser(prog='orientation-planner',
                                      description=__doc__.split('\n')[0])
@@ -170,6 +177,12 @@ def _parser():
     replay.add_argument('--delay', type=float, default=1.0,
                         help='s to wait at most for subscribers before the first message (1)')
     replay.set_defaults(run=_replay)
+    repair = verbs.add_parser('repair', help='make a crashed or cut bag whole (summary, footer, '
+                              'metadata.yaml) and report what was recovered and lost')
+    repair.add_argument('log', help='bag directory or .mcap file')
+    repair.add_argument('--no-backup', action='store_true',
+                        help='do not keep a rewritten file\'s original as <name>.mcap.orig')
+    repair.set_defaults(run=_repair)
     return parser
 
 

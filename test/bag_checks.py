@@ -46,7 +46,9 @@ def assert_whole(bag):
     """
     bag = Path(bag)
     assert not (bag / 'metadata.yaml.tmp').exists(), sorted(p.name for p in bag.iterdir())
-    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    info = yaml.load((bag / 'metadata.yaml').read_text(),
+                     Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))
+    info = info['rosbag2_bagfile_information']
     counts = {}
     for name in info['relative_file_paths']:
         for topic, count in mcap_counts(bag / name).items():

@@ -125,22 +125,33 @@ def _missed(stamps, period):
 
 # --- signals while recording ---------------------------------------------------------------------
 
-def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, processes,
-                                                               record_property):
-    node = NodeProcess(tmp_path, '/kill', rate_hz=500.0, record=True,
-                       record_dir=str(tmp_path / 'bags'), initial_pose=str(HOLD))
+def _killed_while_recording(ros, tmp_path, processes, namespace, rate_hz):
+    """
+    Run a recording node for 3 s of a subscriber's poses (and up to 1 s more), then SIGKILL it.
+
+    Returns (the header stamps the subscriber got, the bag directory).
+    """
+    node = NodeProcess(tmp_path, namespace, rate_hz=rate_hz, record=True,
+                       initial_pose=str(HOLD))
     processes.append(node)
-    probe = ros.probe('/kill')
+    probe = ros.probe(namespace)
     node.wait_serving(probe)
     poses = probe.listen(PoseStamped, 'pose')
     probe.publish('waypoints', _pose_array())
-    assert wait_until(lambda: len(poses) >= 1500, timeout=20.0)      # 3 s at 500 Hz
+    assert wait_until(lambda: len(poses) >= 3 * rate_hz, timeout=30.0)
     time.sleep(random.uniform(0.0, 1.0))        # at any phase of the recorder's 1 s flushes
-    last_seen = header_stamps(poses)[-1]
+    received = header_stamps(poses)
     node.process.kill()
     node.process.wait(10)
     bag = _bag(tmp_path / 'bags')
     assert not (bag / 'metadata.yaml').exists()         # written only on a clean finish
+    return received, bag
+
+
+def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, processes,
+                                                               record_property):
+    received, bag = _killed_while_recording(ros, tmp_path, processes, '/kill', 500.0)
+    last_seen = received[-1]
     log = read_log(bag)
     assert log.truncated
     stamps = _stamps(log, '/kill/pose')
@@ -150,6 +161,28 @@ def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, pr
     assert len(stamps) >= 500 and lost <= KILL_LOSS_S, (len(stamps), lost)
     _missed(stamps, NS // 500)                          # what is there is on the grid
     assert len(log.on('/kill/waypoints')) == 1
+
+
+def test_repair_makes_a_sigkilled_bag_whole(ros, tmp_path, processes, record_property):
+    # Outcome: `orientation-planner repair` on the bag a SIGKILL left (no footer, no
+    # metadata.yaml) exits 0 and makes it whole: mcap's seeking reader and rosbags read it; it
+    # holds every pose a subscriber got up to its last one, pose, twist and accel alike.
+    received, bag = _killed_while_recording(ros, tmp_path, processes, '/repair', 1000.0)
+    run = subprocess.run([str(Path(sys.executable).parent / 'orientation-planner'), 'repair',
+                          str(bag)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and 'repaired' in run.stdout, run.stdout + run.stderr
+    counts = assert_whole(bag)
+    stamps = _stamps(read_log(bag), '/repair/pose')
+    seen = [stamp for stamp in received if stamp <= stamps[-1]]
+    assert set(seen) <= set(stamps.tolist())
+    assert counts['/repair/pose'] == counts['/repair/twist'] == counts['/repair/accel']
+    recovered = int(np.sum(stamps >= received[0]))
+    fraction = recovered / len(received)
+    record_property('recovered_fraction', fraction)
+    dropped = next(line for line in run.stdout.splitlines() if 'dropped' in line).strip()
+    print(f'SIGKILL then repair: {recovered} of the {len(received)} poses a subscriber got '
+          f'({fraction:.3f}); the last {(received[-1] - stamps[-1]) / NS:.3f} s lost; {dropped}')
+    assert (received[-1] - stamps[-1]) / NS <= KILL_LOSS_S
 
 
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
