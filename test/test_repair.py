@@ -147,6 +147,27 @@ def test_repair_recovers_the_whole_messages_of_a_cut_zstd_chunk(tmp_path):
     assert (directory / f'{file.name}.orig').read_bytes() == file.read_bytes()[:end // 2]
 
 
+def test_repair_of_a_split_bag_cut_in_its_last_file(tmp_path):
+    # rosbag2's split (record_max_bytes): the finished files are left as they are, the cut
+    # last one is written again, and metadata.yaml lists them all with the topics' counts.
+    rec = BagRecorder(tmp_path / 'split', clock=lambda: T0, max_bytes=40_000, chunk_size=4096)
+    rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
+    for i in range(3000):
+        assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
+    assert rec.close() and rec.error is None and len(rec.files) >= 3
+    everything = [m for file in rec.files for m in _messages(file)]
+    (rec.path / 'metadata.yaml').unlink()
+    last = rec.files[-1]
+    untouched = {file: file.read_bytes() for file in rec.files[:-1]}
+    last.write_bytes(last.read_bytes()[:last.stat().st_size // 2])
+    report = repair_log(rec.path)
+    assert [file.repaired for file in report.files] == [False] * len(untouched) + [True]
+    assert all(file.read_bytes() == data for file, data in untouched.items())
+    counts = assert_whole(rec.path)
+    kept = [m for file in rec.files for m in _messages(file)]
+    assert kept == everything[:len(kept)] and counts['/pose'] == len(kept) > 3000 * 0.6
+
+
 def test_repair_keeps_the_chunks_around_a_damaged_one(small_bag, tmp_path):
     # Bytes overwritten inside one chunk's compressed data (bit rot, a bad copy): that chunk
     # is reported damaged, every message of the other chunks is kept, the readers read it.
