@@ -26,6 +26,8 @@ from orientation_planner.logs import decode, logged_sample, read_log, step_ratio
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
+from bag_checks import assert_whole
+from reliability_helpers import tmpfs
 from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, Ros, wait_until
 import yaml
 
@@ -118,22 +120,33 @@ def _stamps(log, topic):
 
 # --- signals while recording ---------------------------------------------------------------------
 
-def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, processes,
-                                                               record_property):
-    node = NodeProcess(tmp_path, '/kill', rate_hz=500.0, record=True,
-                       record_dir=str(tmp_path / 'bags'), initial_pose=str(HOLD))
+def _killed_while_recording(ros, tmp_path, processes, namespace, rate_hz):
+    """
+    Run a recording node for 3 s of a subscriber's poses (and up to 1 s more), then SIGKILL it.
+
+    Returns (the header stamps the subscriber got, the bag directory).
+    """
+    node = NodeProcess(tmp_path, namespace, rate_hz=rate_hz, record=True,
+                       initial_pose=str(HOLD))
     processes.append(node)
-    probe = ros.probe('/kill')
+    probe = ros.probe(namespace)
     node.wait_serving(probe)
     poses = probe.listen(PoseStamped, 'pose')
     probe.publish('waypoints', _pose_array())
-    assert wait_until(lambda: len(poses) >= 1500, timeout=20.0)      # 3 s at 500 Hz
+    assert wait_until(lambda: len(poses) >= 3 * rate_hz, timeout=30.0)
     time.sleep(random.uniform(0.0, 1.0))        # at any phase of the recorder's 1 s flushes
-    last_seen = header_stamps(poses)[-1]
+    received = header_stamps(poses)
     node.process.kill()
     node.process.wait(10)
     bag = _bag(tmp_path / 'bags')
     assert not (bag / 'metadata.yaml').exists()         # written only on a clean finish
+    return received, bag
+
+
+def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, processes,
+                                                               record_property):
+    received, bag = _killed_while_recording(ros, tmp_path, processes, '/kill', 500.0)
+    last_seen = received[-1]
     log = read_log(bag)
     assert log.truncated
     stamps = _stamps(log, '/kill/pose')
@@ -143,6 +156,28 @@ def test_sigkill_while_recording_loses_at_most_the_last_second(ros, tmp_path, pr
     assert len(stamps) >= 500 and lost <= KILL_LOSS_S, (len(stamps), lost)
     missed_ticks(stamps, NS // 500)                          # what is there is on the grid
     assert len(log.on('/kill/waypoints')) == 1
+
+
+def test_repair_makes_a_sigkilled_bag_whole(ros, tmp_path, processes, record_property):
+    # Outcome: `orientation-planner repair` on the bag a SIGKILL left (no footer, no
+    # metadata.yaml) exits 0 and makes it whole: mcap's seeking reader and rosbags read it; it
+    # holds every pose a subscriber got up to its last one, pose, twist and accel alike.
+    received, bag = _killed_while_recording(ros, tmp_path, processes, '/repair', 1000.0)
+    run = subprocess.run([str(Path(sys.executable).parent / 'orientation-planner'), 'repair',
+                          str(bag)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and 'repaired' in run.stdout, run.stdout + run.stderr
+    counts = assert_whole(bag)
+    stamps = _stamps(read_log(bag), '/repair/pose')
+    seen = [stamp for stamp in received if stamp <= stamps[-1]]
+    assert set(seen) <= set(stamps.tolist())
+    assert counts['/repair/pose'] == counts['/repair/twist'] == counts['/repair/accel']
+    recovered = int(np.sum(stamps >= received[0]))
+    fraction = recovered / len(received)
+    record_property('recovered_fraction', fraction)
+    dropped = next(line for line in run.stdout.splitlines() if 'dropped' in line).strip()
+    print(f'SIGKILL then repair: {recovered} of the {len(received)} poses a subscriber got '
+          f'({fraction:.3f}); the last {(received[-1] - stamps[-1]) / NS:.3f} s lost; {dropped}')
+    assert (received[-1] - stamps[-1]) / NS <= KILL_LOSS_S
 
 
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
@@ -175,6 +210,68 @@ def test_sigterm_and_sigint_finish_the_log(ros, tmp_path, processes, signum):
     assert len(set(ticks.values())) == 1, f'a tick cut short by the shutdown: {ticks}'
     # and the process ends as a clean shutdown: status 0, no traceback
     assert status == 0 and 'Traceback' not in node.output(), node.output()[-3000:]
+
+
+#: Second signals at these offsets (s) after the first, with these pairs (a terminal's Ctrl-C,
+#: launch's SIGINT then SIGTERM): at once, while the spin loop ends, while the tick thread
+#: stops, during the bag's close (its writer thread looks at its queue every 0.1 s), after it.
+SECOND_SIGNALS = [(0.0, signal.SIGINT, signal.SIGINT), (0.002, signal.SIGINT, signal.SIGTERM),
+                  (0.01, signal.SIGTERM, signal.SIGTERM), (0.03, signal.SIGTERM, signal.SIGINT),
+                  (0.06, signal.SIGINT, signal.SIGINT), (0.1, signal.SIGINT, signal.SIGTERM),
+                  (0.125, signal.SIGINT, signal.SIGINT), (0.15, signal.SIGTERM, signal.SIGTERM),
+                  (0.2, signal.SIGINT, signal.SIGINT), (0.3, signal.SIGINT, signal.SIGTERM),
+                  (0.5, signal.SIGTERM, signal.SIGINT)]
+
+
+def _recording_node(tmp_path, namespace):
+    """Start a 1 kHz node serving initial_pose and recording; return once a chunk is on disk."""
+    node = NodeProcess(tmp_path, namespace, rate_hz=1000.0, record=True,
+                       initial_pose=str(HOLD))
+
+    def recording():
+        files = list((tmp_path / 'bags').glob('*/*.mcap'))
+        return node.process.poll() is not None or (files and files[0].stat().st_size > 0)
+    assert wait_until(recording, timeout=30.0, period=0.02), node.output()
+    assert node.process.poll() is None, node.output()
+    return node
+
+
+def _assert_stopped_cleanly(node, status, tmp_path):
+    output = node.output()
+    assert status == 0 and 'Traceback' not in output, (status, output[-3000:])
+    counts = assert_whole(_bag(tmp_path / 'bags'))
+    ns = node.namespace
+    ticks = [counts.get(f'{ns}/{topic}', 0) for topic in ('pose', 'twist', 'accel')]
+    assert ticks[0] > 0 and len(set(ticks)) == 1, ticks
+    return output
+
+
+@pytest.mark.parametrize('after, first, second', SECOND_SIGNALS,
+                         ids=[f'{a * 1000:g}ms-{f.name}-{s.name}' for a, f, s in SECOND_SIGNALS])
+def test_a_second_signal_still_finishes_the_bag(tmp_path, processes, after, first, second):
+    # Outcome: status 0, no traceback, the bag whole (footer, summary, metadata.yaml) as mcap's
+    # seeking reader and rosbags read it, the last tick whole.
+    node = _recording_node(tmp_path, '/second')
+    processes.append(node)
+    node.process.send_signal(first)
+    time.sleep(after)
+    node.process.send_signal(second)
+    _assert_stopped_cleanly(node, node.process.wait(30.0), tmp_path)
+
+
+def test_a_storm_of_signals_still_finishes_the_bag(tmp_path, processes, record_property):
+    # SIGINT, then SIGTERM and SIGINT in turn every millisecond until the node has exited: some
+    # of them land in every step of the shutdown, the bag's close included.
+    node = _recording_node(tmp_path, '/storm')
+    processes.append(node)
+    sent = 0
+    while node.process.poll() is None and sent < 30_000:
+        node.process.send_signal((signal.SIGINT, signal.SIGTERM)[sent % 2])
+        sent += 1
+        time.sleep(0.001)
+    record_property('signals_sent', sent)
+    output = _assert_stopped_cleanly(node, node.process.wait(30.0), tmp_path)
+    assert 'while stopping on SIGINT: the bag is finished first' in output, output[-3000:]
 
 
 # --- the record directory goes away, the disk fills ----------------------------------------------
@@ -259,20 +356,10 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
     assert len(stamps) > 50 and stamps[-1] <= frozen + int(1.5 * NS)   # 0.25 s at 200 Hz
 
 
-def _mount_tmpfs(path, size):
-    path.mkdir()
-    result = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(path)],
-                            capture_output=True, text=True)
-    return result.returncode == 0
-
-
 def test_disk_full_while_recording(ros, tmp_path):
     # A tmpfs of 256 KiB: at 1 kHz the bag fills it within seconds. Outcome: the write that
     # fails stops recording, diagnostics turn WARN, the node serves on; the log holds what fit.
-    mount = tmp_path / 'small'
-    if not _mount_tmpfs(mount, '256k'):
-        pytest.skip('cannot mount a tmpfs here (needs root outside a restricted container)')
-    try:
+    with tmpfs(tmp_path / 'small', '256k') as mount:
         planner = ros.planner('/full', rate_hz=1000.0, record=True, record_dir=str(mount),
                               initial_pose=HOLD, segment_duration=2.0)
         probe = ros.probe('/full')
@@ -291,8 +378,6 @@ def test_disk_full_while_recording(ros, tmp_path):
         log = read_log(bag)
         assert log.truncated and len(log.on('/full/pose')) > 100
         missed_ticks(_stamps(log, '/full/pose'), NS // 1000)
-    finally:
-        subprocess.run(['umount', '-l', str(mount)], capture_output=True)
 
 
 # --- clock jumps and stalls ----------------------------------------------------------------------
@@ -502,7 +587,9 @@ def test_replans_at_200_hz_while_serving_1_khz_with_recording(
     assert len(inputs) + coalesced == sent + 1      # every input sent: received or coalesced
     assert accepted + rejected == len(inputs)       # every input received: applied or refused
     assert rejected == bad and 'must be finite' in values['last_rejected']
-    assert missed == missed_ticks(stamps, NS // 1000)    # the counter and the log agree
+    # The counter and the log agree: the last diagnostics (1 Hz) counted what the log's gaps
+    # show up to then; ticks missed after them are in the log only.
+    assert missed <= missed_ticks(stamps, NS // 1000) and ticks <= len(stamps)
     assert missed <= MISSED_SHARE * ticks, (missed, ticks)
     assert max(continuity.values()) <= 1.0, continuity
 
