@@ -44,7 +44,6 @@ replaced whole; counters, each written by one thread.
 
 from dataclasses import dataclass
 import gc
-import json
 import math
 import os
 import signal
@@ -71,6 +70,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import messages, quaternion as quat
 from .delivery import wait_for_acknowledgement, wait_for_subscribers
+from .log_records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from .environment import ensure_ament_prefix
 from .errors import PlanningError
 from .recorder import BagRecorder, msg_type_of
@@ -84,11 +84,6 @@ from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoin
 
 NS = messages.NS
 REPLAN_MODES = ('continuous', 'restart')
-#: Metadata records of a node's log: its parameters (JSON values) and, numbered from 1, each
-#: input that took over (topic, received_ns, next_tick_ns, start_ns, switch_ns, and the number
-#: of the plan it was planned from, 0 for initial_pose, empty for none).
-PARAMETERS_METADATA = 'orientation_planner/parameters'
-SWITCH_METADATA = 'orientation_planner/switch'
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
 CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
 FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan latency)
@@ -492,6 +487,7 @@ class PlannerNode(Node):
                                       'inputs_rejected', 'replans'), 0)
         self._rejection = None              # (reason, stamp) of the last rejected input
         self._switches = 0                  # plans that took over, numbered in the log
+        self._parameter_changes = 0         # run-time changes applied, numbered in the log
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
         self._lock = threading.Lock()       # plan hand-over between input and tick threads
@@ -539,6 +535,11 @@ class PlannerNode(Node):
 
     def _apply_parameters(self, parameters):
         self._config = make_config(self._values())
+        self._parameter_changes += 1        # inputs planned from now on record this number
+        if self._recorder is not None:      # for verify, which applies it to those inputs
+            self._recorder.add_metadata(*ParameterChange(
+                self._parameter_changes, self._now_ns(),
+                {p.name: p.value for p in parameters}).record())
         if any(p.name == 'rate_hz' for p in parameters):
             if self._ticker is None:
                 self._start_grid()
@@ -716,6 +717,7 @@ class PlannerNode(Node):
         plan.first_block(grid, grid.first_at(start))    # sample its first ticks now
         plan.received_ns, plan.next_tick_ns = now, next_tick
         plan.continues = switches if served is not None else None
+        plan.parameter_changes = self._parameter_changes
         return plan, note
 
     def _every_second(self):
@@ -882,8 +884,7 @@ class PlannerNode(Node):
                                publisher.qos_profile)
         for sub, _ in self._inputs.values():
             recorder.add_topic(sub.topic_name, msg_type_of(sub.msg_type))
-        recorder.add_metadata(PARAMETERS_METADATA, {
-            name: json.dumps(value, default=list) for name, value in self._values().items()})
+        recorder.add_metadata(PARAMETERS_METADATA, parameters_record(self._values()))
         if not recorder.error:
             self.get_logger().info(f'recording to {recorder.path}')
         return recorder
@@ -891,11 +892,10 @@ class PlannerNode(Node):
     def _record_switch(self, plan, stamp):
         """Log which input took over at tick ``stamp``, for ``verify`` to plan it again."""
         self._switches += 1
-        self._recorder.add_metadata(f'{SWITCH_METADATA}/{self._switches}', {
-            'topic': self._inputs[plan.source][0].topic_name, 'received_ns': str(plan.received_ns),
-            'start_ns': str(plan.start_ns), 'switch_ns': str(stamp),
-            'next_tick_ns': str(plan.next_tick_ns),
-            'continues': '' if plan.continues is None else str(plan.continues)}, repeat=False)
+        self._recorder.add_metadata(*Switch(
+            self._switches, self._inputs[plan.source][0].topic_name, plan.received_ns,
+            plan.next_tick_ns, plan.start_ns, stamp, plan.continues,
+            plan.parameter_changes).record(), repeat=False)
 
     def destroy_node(self):
         """Stop the tick thread (its tick in progress completes), close the bag, destroy."""

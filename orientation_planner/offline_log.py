@@ -3,8 +3,8 @@
 
 The MCAP file holds the same topics as a node's log: the input ``waypoints`` (PoseArray), the
 ``planned_path`` and the samples on ``pose``, ``twist`` and ``accel``, stamped from the moment
-the plan was made. A metadata record ``orientation_planner.plan`` keeps the waypoint file, so
-``verify`` can plan it again and compare.
+the plan was made. A metadata record ``orientation_planner.plan`` (log_records.PLAN_METADATA)
+keeps the waypoint file, so ``verify`` can plan it again and compare.
 """
 
 import functools
@@ -17,10 +17,9 @@ import numpy as np
 
 from . import messages
 from .errors import PlanningError
+from .log_records import PLAN_METADATA
 from .recorder import BagRecorder
 
-#: Name of the metadata record holding the waypoint file of an offline plan.
-PLAN_METADATA = 'orientation_planner.plan'
 #: Poses of planned_path.
 PATH_POSES = 100
 #: Ticks (3 messages each) queued at a time (the recorder's lane holds 3 333).

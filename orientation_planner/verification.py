@@ -42,7 +42,8 @@ def replan_node(log):
 
     from .logs import INPUT_TOPICS
     from .messages import NS, read_path, read_pose_array
-    from .node import make_config, PARAMETERS_METADATA, plan_input, SWITCH_METADATA
+    from .log_records import PARAMETERS_METADATA, SWITCH_METADATA
+    from .node import make_config, plan_input
     config = make_config({name: json.loads(value)
                           for name, value in log.metadata[PARAMETERS_METADATA].items()})
     inputs = {(m.topic, m.log_time): m for m in log.messages
@@ -106,7 +107,7 @@ def verify_log(path):
 
 def verify(log, path):
     """Re-plan a Log read from ``path`` and compare with its recorded poses -> VerifyReport."""
-    from .node import PARAMETERS_METADATA
+    from .log_records import PARAMETERS_METADATA
     if PLAN_METADATA in log.metadata:
         stamps, expected = replan_offline(log)
     elif PARAMETERS_METADATA in log.metadata:

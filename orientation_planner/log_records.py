@@ -1,0 +1,98 @@
+"""
+The planner node's metadata records in its logs: written by the node, read by info and verify.
+
+MCAP metadata records are string maps. A node's log holds its parameters at start
+(``orientation_planner/parameters``, JSON values), each input that took over
+(``orientation_planner/switch/<n>``, numbered from 1) and each run-time parameter change it
+accepted (``orientation_planner/parameter_change/<n>``, numbered from 1); an offline plan's
+log, the waypoint file it planned (``orientation_planner.plan``). Each record is defined once
+here: its name, and a dataclass that writes and reads it.
+"""
+
+from dataclasses import dataclass
+import json
+
+PARAMETERS_METADATA = 'orientation_planner/parameters'
+#: An offline plan's record (``plan -o OUT.mcap``): the waypoint file, its path, start_ns.
+PLAN_METADATA = 'orientation_planner.plan'
+SWITCH_METADATA = 'orientation_planner/switch'
+PARAMETER_CHANGE_METADATA = 'orientation_planner/parameter_change'
+
+
+def parameters_record(values: dict) -> dict[str, str]:
+    """Return the parameters record of ``values`` (name -> value): each value as JSON."""
+    return {name: json.dumps(value, default=list) for name, value in values.items()}
+
+
+def read_parameters(record: dict[str, str]) -> dict:
+    """Return the parameter values (name -> value) of a parameters record."""
+    return {name: json.loads(value) for name, value in record.items()}
+
+
+def numbered(name: str, kind: str) -> int | None:
+    """Return the number of record ``name`` if it is a numbered record of ``kind``, else None."""
+    prefix, _, number = name.rpartition('/')
+    return int(number) if prefix == kind and number.isdigit() else None
+
+
+@dataclass(frozen=True)
+class Switch:
+    """
+    An input that took over: the node plans it again from these figures (ns, node clock).
+
+    ``continues``: the number of the switch whose plan it was planned from (0: initial_pose;
+    None: nothing was served). ``parameter_changes``: how many run-time parameter changes the
+    node had applied when it planned the input (None in logs written before they were logged).
+    """
+
+    number: int
+    topic: str
+    received_ns: int
+    next_tick_ns: int
+    start_ns: int
+    switch_ns: int
+    continues: int | None
+    parameter_changes: int | None = None
+
+    def record(self) -> tuple[str, dict[str, str]]:
+        """Return the metadata record: (name, string map)."""
+        data = {'topic': self.topic, 'received_ns': str(self.received_ns),
+                'start_ns': str(self.start_ns), 'switch_ns': str(self.switch_ns),
+                'next_tick_ns': str(self.next_tick_ns),
+                'continues': '' if self.continues is None else str(self.continues)}
+        if self.parameter_changes is not None:
+            data['parameter_changes'] = str(self.parameter_changes)
+        return f'{SWITCH_METADATA}/{self.number}', data
+
+    @classmethod
+    def read(cls, name: str, data: dict[str, str]) -> 'Switch':
+        """Read a Switch from its metadata record (KeyError, ValueError if malformed)."""
+        changes = data.get('parameter_changes')
+        return cls(numbered(name, SWITCH_METADATA), data['topic'], int(data['received_ns']),
+                   int(data['next_tick_ns']), int(data['start_ns']), int(data['switch_ns']),
+                   int(data['continues']) if data['continues'] else None,
+                   None if changes is None else int(changes))
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    """A run-time parameter change the node accepted: when (ns, node clock) and the new values."""
+
+    number: int
+    time_ns: int
+    values: dict
+
+    def record(self) -> tuple[str, dict[str, str]]:
+        """Return the metadata record: (name, string map) with the values as JSON."""
+        return (f'{PARAMETER_CHANGE_METADATA}/{self.number}',
+                {'time_ns': str(self.time_ns), **parameters_record(self.values)})
+
+    @classmethod
+    def read(cls, name: str, data: dict[str, str]) -> 'ParameterChange':
+        """Read a ParameterChange from its metadata record (KeyError, ValueError if malformed)."""
+        values = read_parameters({k: v for k, v in data.items() if k != 'time_ns'})
+        return cls(numbered(name, PARAMETER_CHANGE_METADATA), int(data['time_ns']), values)
+
+    def describe(self) -> str:
+        """Return the new values as ``name=value`` pairs."""
+        return ', '.join(f'{name}={json.dumps(value)}' for name, value in self.values.items())
