@@ -72,9 +72,8 @@ def _plan(args):
 
 
 def _info(args):
-    from .logs import log_summary_lines, read_log
-    log = read_log(args.log)
-    print('\n'.join(log_summary_lines(log)))
+    from .logs import log_summary_lines, LogFiles
+    print('\n'.join(log_summary_lines(LogFiles(args.log))))
     return 0
 
 

@@ -72,19 +72,25 @@ def test_info_lists_the_topics_of_a_real_rosbag2_recording(tmp_path):
 def test_info_of_an_offline_plan(helix_mcap, tmp_path):
     run = _run('info', helix_mcap, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
-    assert 'plan requests 1' in run.stdout
+    assert 'inputs        1 received (an offline plan, planned once)' in run.stdout
     rate = next(line for line in run.stdout.splitlines() if line.startswith('pose '))
     assert float(rate.split()[-1]) == pytest.approx(100.0, rel=1e-6)
     omega = next(line for line in run.stdout.splitlines() if line.startswith('max |omega|'))
     assert float(omega.split()[2]) == pytest.approx(2.976, abs=2e-3)
 
 
-def test_a_dense_offline_plan_loses_nothing(tmp_path):
-    """20 001 ticks (60 003 messages) outrun the recorder's 10 000-message queue: it waits."""
-    out = tmp_path / 'dense.mcap'
-    run = _run('plan', HELIX, '--rate', 10000, '-o', out, cwd=tmp_path)
+@pytest.fixture(scope='module')
+def dense_mcap(tmp_path_factory):
+    """Plan the paper's helix offline into an MCAP file at 10 kHz (several chunks)."""
+    out = tmp_path_factory.mktemp('dense') / 'dense.mcap'
+    run = _run('plan', HELIX, '--rate', 10000, '-o', out, cwd=out.parent)
     assert run.returncode == 0, run.stderr
-    with open(out, 'rb') as stream:
+    return out
+
+
+def test_a_dense_offline_plan_loses_nothing(dense_mcap):
+    """20 001 ticks (60 003 messages) outrun the recorder's 10 000-message queue: it waits."""
+    with open(dense_mcap, 'rb') as stream:
         stats = SeekingReader(stream).get_summary().statistics
     assert sorted(stats.channel_message_counts.values()) == [1, 1, 20001, 20001, 20001]
 
@@ -166,3 +172,69 @@ def test_step_ratios_pass_a_smooth_plan_and_catch_a_jump():
     jumped = logs.step_ratios(s.t, p, s.q, s.v, s.omega)
     assert set(jumped) == {'position', 'orientation'} and jumped['position'] > 3.0
     assert jumped['orientation'] == pytest.approx(smooth['orientation'])
+
+
+def test_info_takes_counts_and_times_from_the_summary(helix_mcap, monkeypatch):
+    """Counts, times, spans and metadata of a complete file without opening a chunk."""
+    full = logs.read_log(helix_mcap)
+
+    def no_chunks(*args):
+        raise AssertionError('a chunk was read')
+    monkeypatch.setattr(logs, '_decompress', no_chunks)
+    log = logs.LogFiles(helix_mcap)
+    assert log.counts == Counter(m.topic for m in full.messages)
+    times = [m.log_time for m in full.messages]
+    assert log.time_range == (min(times), max(times))
+    poses = [m.log_time for m in full.on('pose')]
+    assert log.time_span('pose') == (min(poses), max(poses))
+    assert log.metadata[PLAN_METADATA] == full.metadata[PLAN_METADATA]
+    assert not log.truncated
+
+
+def test_batches_and_stamped_values_are_what_was_recorded(helix_mcap):
+    full = logs.read_log(helix_mcap)
+    log = logs.LogFiles(helix_mcap)
+    for topic, count in (('pose', 7), ('twist', 6)):
+        batches = list(log.batches([topic]))
+        messages = [m for batch in batches for m in batch.messages()]
+        assert messages == full.on(topic)
+        values = np.concatenate([logs.stamped_values(batch, count) for batch in batches])
+        decoded = [logs.decode(m) for m in messages]
+        if topic == 'pose':
+            expected = [[d.pose.position.x, d.pose.position.y, d.pose.position.z,
+                         d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z,
+                         d.pose.orientation.w] for d in decoded]
+        else:
+            expected = [[d.twist.linear.x, d.twist.linear.y, d.twist.linear.z,
+                         d.twist.angular.x, d.twist.angular.y, d.twist.angular.z]
+                        for d in decoded]
+        np.testing.assert_array_equal(values, expected)
+
+
+def test_a_truncated_file_is_indexed_up_to_the_cut(dense_mcap, tmp_path):
+    data = dense_mcap.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    read = logs.read_log(cut)
+    log = logs.LogFiles(cut)
+    assert log.truncated and log.truncated_files[0][1].startswith('cut inside a record')
+    assert len(log.files[0].chunks) > 1
+    assert 0 < len(read.on('pose')) < 20001
+    assert {t: n for t, n in log.counts.items() if n} == Counter(m.topic for m in read.messages)
+    assert [m for b in log.batches(['pose']) for m in b.messages()] == read.on('pose')
+
+
+@pytest.mark.parametrize('name', ['helix.csv', 'empty.txt', 'paper_helix.yaml'])
+def test_info_and_verify_refuse_what_is_not_mcap(tmp_path, name):
+    path = tmp_path / name
+    if name.endswith('.csv'):
+        assert _run('plan', HELIX, '-o', path, cwd=tmp_path).returncode == 0
+    elif name.endswith('.yaml'):
+        shutil.copy(HELIX, path)
+    else:
+        path.write_text('not a log\n')
+    for verb in ('info', 'verify'):
+        run = _run(verb, path, cwd=tmp_path)
+        assert run.returncode == 2 and run.stdout == '', (verb, run.stdout)
+        assert run.stderr == f'error: {path}: not an MCAP file (it starts with ' \
+            f'{path.read_bytes()[:8]!r}, not the MCAP magic)\n'
