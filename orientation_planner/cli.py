@@ -78,8 +78,12 @@ def _info(args):
 
 
 def _verify(args):
-    from .verification import verify_log
-    report = verify_log(args.log)
+    from .verification import CannotVerify, verify_log
+    try:
+        report = verify_log(args.log)
+    except CannotVerify as error:
+        print(f'cannot verify: {error}', file=sys.stderr)
+        return 3
     print('\n'.join(report.lines))
     worst = max(report.position_error, report.orientation_error)
     if worst > args.tolerance:

@@ -68,22 +68,6 @@ def _pack(state, stamps, rows):
     return stamps, stamps, state.pack_columns(stamps, rows)
 
 
-def replan_offline(log):
-    """
-    Plan the waypoint file kept in an offline log again -> (stamps_ns (n,), TrajectorySample).
-
-    The sample is taken at the stamps of the log's ``pose`` messages, for ``verify``.
-    """
-    import yaml
-
-    from .waypoints import build_trajectory, parse_waypoints
-    record = log.metadata[PLAN_METADATA]
-    request = parse_waypoints(yaml.safe_load(record['waypoint_file']))
-    stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)
-    times = (stamps - int(record['start_ns'])) * 1e-9
-    return stamps, build_trajectory(request).sample(times)
-
-
 def _positions(request):
     if request.positions is not None:
         return request.positions

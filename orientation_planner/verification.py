@@ -1,4 +1,11 @@
-"""``orientation-planner verify``: plan a log's inputs again and compare with its outputs."""
+"""
+``orientation-planner verify``: plan a log's inputs again and compare with its outputs.
+
+The logged poses are read a chunk at a time and compared with the plans as they come, so the
+memory taken is the plans' (and one chunk's), not the log's. A node's log is planned again with
+the node's own rule (``node.plan_input``), its parameters at start and every run-time change it
+logged, applied to the inputs planned after it.
+"""
 
 from dataclasses import dataclass
 
@@ -6,8 +13,16 @@ import numpy as np
 
 from . import quaternion as quat
 from .errors import PlanningError
-from .logs import decode, read_log
-from .offline_log import PLAN_METADATA, replan_offline
+from .log_records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
+                          PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
+                          SWITCH_METADATA)
+from .logs import INPUT_TOPICS, LogFiles, MessageBatch, stamped_values
+
+NS = 1_000_000_000
+
+
+class CannotVerify(PlanningError):
+    """The log lacks what planning it again needs: not a deviation, and not a bad argument."""
 
 
 @dataclass(frozen=True)
@@ -19,78 +34,186 @@ class VerifyReport:
     lines: tuple
 
 
-def logged_poses(log):
-    """Stamps (n,) ns, positions (n, 3), orientations (n, 4) wxyz of the log's ``pose`` topic."""
-    from .messages import pose_arrays
-    messages = log.on('pose')
-    if not messages:
-        raise PlanningError('the log has no pose messages to verify')
-    stamps = np.array([m.publish_time for m in messages], dtype=np.int64)
-    positions, orientations = pose_arrays([decode(m).pose for m in messages])
-    return stamps, positions, orientations
+def logged_poses(batch: MessageBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stamps (m,) ns, positions (m, 3), orientations (m, 4) wxyz of a batch of poses."""
+    values = stamped_values(batch, 7)
+    return batch.publish_times, values[:, :3], quat.from_xyzw(values[:, 3:])
 
 
-def replan_node(log):
+class _OfflinePlan:
+    """The plan of an offline log (``plan -o OUT.mcap``): its waypoint file planned again."""
+
+    def __init__(self, log):
+        import yaml
+
+        from .waypoints import build_trajectory, parse_waypoints
+        record = log.metadata[PLAN_METADATA]
+        self._trajectory = build_trajectory(parse_waypoints(yaml.safe_load(
+            record['waypoint_file'])))
+        self._start = int(record['start_ns'])
+        self.notes = ()
+
+    def sample(self, stamps):
+        """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
+        sample = self._trajectory.sample((stamps - self._start) / NS)
+        return sample.p, sample.q
+
+
+class _NodePlans:
     """
-    Plan a node's log again -> (stamps_ns (n,), TrajectorySample) at its ``pose`` stamps.
+    A node's plans, planned again in the order of its switch records as the poses need them.
 
-    Uses the node's own planning rule (``node.plan_input``) with the logged parameters, for
-    every input that took over (the switch records), each from the plan it was planned from.
-    Parameter changes made while the node ran are not in the log and are not replayed.
+    Switch k is planned with the parameters at start and the first ``parameter_changes`` of the
+    logged changes, from the plan it continued; a plan is dropped once the poses have passed it
+    and no switch still to plan continues it.
     """
-    import json
 
-    from .logs import INPUT_TOPICS
-    from .messages import NS, read_path, read_pose_array
-    from .log_records import PARAMETERS_METADATA, SWITCH_METADATA
-    from .node import make_config, plan_input
-    config = make_config({name: json.loads(value)
-                          for name, value in log.metadata[PARAMETERS_METADATA].items()})
-    inputs = {(m.topic, m.log_time): m for m in log.messages
-              if m.topic.rpartition('/')[2] in INPUT_TOPICS}
-    switches = sorted((int(name.rpartition('/')[2]), record) for name, record
-                      in log.metadata.items() if name.startswith(SWITCH_METADATA + '/'))
-    plans = {}                                       # number -> (start_ns, trajectory)
-    if config.initial_pose:
-        pose = np.asarray(config.initial_pose, dtype=float)
-        plans[0] = (0, _held(pose[:3], quat.normalize(quat.from_xyzw(pose[3:]))))
-    served = []                                      # (switch_ns, start_ns, trajectory)
-    for number, record in switches:
-        key = (record['topic'], int(record['received_ns']))
-        if key not in inputs:
-            raise PlanningError(f'switch {number}: its input on {key[0]} is not in the log')
-        reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
-        origin = plans.get(int(record['continues'])) if record['continues'] else None
-        commanded = None if origin is None else (
-            lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
-        trajectory, _, _ = plan_input(config, reader(inputs[key].data), key[1],
-                                      int(record['next_tick_ns']), commanded)
-        # The node may have moved a plan's start to a later tick (it missed its start while
-        # it was planned): its clock starts at the logged start_ns.
-        start = int(record['start_ns'])
-        plans[number] = (start, trajectory)
-        served.append((int(record['switch_ns']), start, trajectory))
-    stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)
-    if not served:
-        raise PlanningError('the log has no plan that took over: nothing to verify')
-    owner = np.searchsorted([switch for switch, _, _ in served], stamps, side='right') - 1
-    if np.any(owner < 0):
-        raise PlanningError('the log has poses before its first plan (initial_pose): only '
-                            'planned poses can be verified')
-    rows = [None] * len(stamps)
-    for k in np.unique(owner):
-        _, start, trajectory = served[k]
-        where = np.flatnonzero(owner == k)
-        sample = trajectory.sample((stamps[where] - start) / NS)
-        for i, index in enumerate(where):
-            rows[index] = (sample.p[i], sample.q[i])
-    return stamps, _Poses(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]))
+    def __init__(self, log: LogFiles):
+        self._log = log
+        self._origin = log.time_range[0] if log.time_range else 0
+        self._start = read_parameters(log.metadata[PARAMETERS_METADATA])
+        self._changes = {change.number: change for change in (
+            ParameterChange.read(name, data) for name, data in log.metadata.items()
+            if numbered(name, PARAMETER_CHANGE_METADATA) is not None)}
+        switches = sorted((Switch.read(name, data) for name, data in log.metadata.items()
+                           if numbered(name, SWITCH_METADATA) is not None),
+                          key=lambda switch: switch.number)
+        if not switches:
+            raise PlanningError('the log has no plan that took over: nothing to verify')
+        self._switches = {switch.number: switch for switch in switches}
+        self._order = [switch.number for switch in switches]
+        self._index = {number: i for i, number in enumerate(self._order)}
+        self._switch_ns = np.array([switch.switch_ns for switch in switches], dtype=np.int64)
+        self._continued = {}                # plan number -> the last switch continuing it
+        for switch in switches:
+            if switch.continues is not None:
+                self._continued[switch.continues] = switch.number
+        self._inputs = self._read_inputs(log, switches)
+        self._configs = {}                  # parameter changes applied -> Config
+        self._plans = {}                    # plan number -> (start_ns, trajectory)
+        config = self._config(0, switches[0])
+        if config.initial_pose:
+            pose = np.asarray(config.initial_pose, dtype=float)
+            self._plans[0] = (0, _held(pose[:3], quat.normalize(quat.from_xyzw(pose[3:]))))
+        used = max(self._changes_before(switch) for switch in switches)
+        self.notes = (f'parameter changes applied: {used} of {len(self._changes)}' + ''.join(
+            f'; {self._when(change.time_ns)}: {change.describe()}'
+            for number, change in sorted(self._changes.items()) if number <= used),
+        ) if self._changes else ()
 
+    def _when(self, ns):
+        return f'{(ns - self._origin) / NS:.3f} s into the log'
 
-@dataclass(frozen=True)
-class _Poses:
-    p: np.ndarray
-    q: np.ndarray
+    @staticmethod
+    def _read_inputs(log, switches):
+        """Read the CDR bytes of the inputs that took over, by (topic, receipt ns)."""
+        wanted = {(switch.topic, switch.received_ns) for switch in switches}
+        inputs = {}
+        for batch in log.batches(INPUT_TOPICS):
+            for i in np.flatnonzero(np.isin(batch.log_times, [t for _, t in wanted])):
+                key = (batch.topic, int(batch.log_times[i]))
+                if key in wanted:
+                    start = batch.starts[i]
+                    inputs[key] = bytes(batch.data[start:start + batch.sizes[i]])
+        return inputs
+
+    def _config(self, count, switch):
+        """Return the node's Config after its first ``count`` run-time parameter changes."""
+        from .node import make_config, PARAMETERS
+        if count not in self._configs:
+            values = dict(self._start)
+            for number in range(1, count + 1):
+                change = self._changes.get(number)
+                if change is None:
+                    raise CannotVerify(
+                        f'switch {switch.number} ({self._when(switch.switch_ns)}) was planned '
+                        f'after parameter change {number}, which is not in the log')
+                unknown = sorted(set(change.values) - {name for name, *_ in PARAMETERS})
+                if unknown:
+                    raise CannotVerify(f'parameter change {number} '
+                                       f'({self._when(change.time_ns)}) sets {unknown[0]!r}, '
+                                       'a parameter this verify does not know')
+                values.update(change.values)
+                try:
+                    make_config(values)
+                except PlanningError as error:
+                    raise CannotVerify(f'parameter change {number} '
+                                       f'({self._when(change.time_ns)}): {error}') from None
+            self._configs[count] = make_config(values)
+        return self._configs[count]
+
+    def _changes_before(self, switch):
+        """Count the changes applied when ``switch``'s input was planned (older logs: by time)."""
+        if switch.parameter_changes is not None:
+            return switch.parameter_changes
+        return sum(change.time_ns <= switch.received_ns for change in self._changes.values())
+
+    def _plan(self, number):
+        """(start_ns, trajectory) of switch ``number``, planned again (and its origins)."""
+        from .messages import read_path, read_pose_array
+        from .node import plan_input
+        chain = [number]
+        while chain[-1] not in self._plans:
+            continues = self._switches[chain[-1]].continues
+            if continues is None or continues in self._plans or continues not in self._switches:
+                break
+            chain.append(continues)
+        for k in reversed(chain):
+            if k in self._plans:
+                continue
+            switch = self._switches[k]
+            key = (switch.topic, switch.received_ns)
+            if key not in self._inputs:
+                raise CannotVerify(f'switch {k}: its input on {key[0]} '
+                                   f'({self._when(key[1])}) is not in the log')
+            origin = None if switch.continues is None else self._plans.get(switch.continues)
+            if switch.continues is not None and origin is None:
+                raise CannotVerify(f'switch {k} continues plan {switch.continues}, which is not '
+                                   'in the log')
+            commanded = None if origin is None else (
+                lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
+            reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
+            changes = self._changes_before(switch)
+            try:
+                trajectory, _, _ = plan_input(self._config(changes, switch),
+                                              reader(self._inputs[key]), key[1],
+                                              switch.next_tick_ns, commanded)
+            except CannotVerify:
+                raise
+            except PlanningError as error:
+                raise CannotVerify(
+                    f'switch {k}: the node took the input on {key[0]} '
+                    f'({self._when(key[1])}) but with the logged parameters'
+                    f'{f" and {changes} changes" if changes else ""} it is refused: {error} '
+                    '(were parameters changed at run time in a log older than parameter_change '
+                    'records?)') from None
+            # The node may have moved a plan's start to a later tick (it missed its start while
+            # it was planned): its clock starts at the logged start_ns.
+            self._plans[k] = (switch.start_ns, trajectory)
+        return self._plans[number]
+
+    def sample(self, stamps):
+        """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
+        owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1
+        if np.any(owner < 0):
+            raise PlanningError('the log has poses before its first plan (initial_pose): only '
+                                'planned poses can be verified')
+        p, q = np.empty((len(stamps), 3)), np.empty((len(stamps), 4))
+        for k in np.unique(owner):
+            start, trajectory = self._plan(self._order[k])
+            where = owner == k
+            sample = trajectory.sample((stamps[where] - start) / NS)
+            p[where], q[where] = sample.p, sample.q
+        if len(owner):
+            self._drop(int(owner.min()))
+        return p, q
+
+    def _drop(self, current):
+        """Forget the plans before switch index ``current`` that no later switch continues."""
+        planned = max(self._plans, default=0)
+        for number in [n for n in self._plans if n != 0]:
+            if self._index[number] < current and self._continued.get(number, 0) <= planned:
+                del self._plans[number]
 
 
 def _held(position, orientation):
@@ -100,32 +223,44 @@ def _held(position, orientation):
     return PoseTrajectory(HoldPath(position, 1e-9), PointToPoint(orientation, orientation, 1e-9))
 
 
-def verify_log(path):
+def verify_log(path) -> VerifyReport:
     """Re-plan the log at ``path`` and measure how far its recorded poses are -> VerifyReport."""
-    return verify(read_log(path), path)
+    return verify(LogFiles(path))
 
 
-def verify(log, path):
-    """Re-plan a Log read from ``path`` and compare with its recorded poses -> VerifyReport."""
-    from .log_records import PARAMETERS_METADATA
+def verify(log: LogFiles) -> VerifyReport:
+    """
+    Re-plan a log opened as LogFiles and compare with its recorded poses -> VerifyReport.
+
+    PlanningError if it is not a planner's log or has no poses; CannotVerify if it lacks what
+    planning it again needs (a parameter change, an input).
+    """
     if PLAN_METADATA in log.metadata:
-        stamps, expected = replan_offline(log)
+        plans = _OfflinePlan(log)
     elif PARAMETERS_METADATA in log.metadata:
-        stamps, expected = replan_node(log)
+        plans = _NodePlans(log)
     else:
-        raise PlanningError(f'{path}: no planner metadata record; was it written by '
+        raise PlanningError(f'{log.path}: no planner metadata record; was it written by '
                             'orientation_planner?')
-    logged_stamps, positions, orientations = logged_poses(log)
-    if not np.array_equal(logged_stamps, stamps):
-        raise PlanningError(f'{path}: re-planned stamps differ from the logged ones')
-    position_error = np.linalg.norm(positions - expected.p, axis=1)
-    angle = quat.to_rotvec(quat.multiply(orientations, quat.conjugate(expected.q)))
-    orientation_error = np.linalg.norm(angle, axis=1)
-    worst = int(np.argmax(orientation_error))
+    count, position_error, orientation_error, worst = 0, 0.0, 0.0, 0
+    for batch in log.batches(['pose']):
+        if not len(batch):
+            continue
+        stamps, positions, orientations = logged_poses(batch)
+        p, q = plans.sample(stamps)
+        distance = np.linalg.norm(positions - p, axis=1)
+        angle = np.linalg.norm(quat.to_rotvec(quat.multiply(orientations, quat.conjugate(q))),
+                               axis=1)
+        position_error = max(position_error, float(distance.max()))
+        if angle.max() > orientation_error or not count:
+            orientation_error, worst = float(angle.max()), count + int(np.argmax(angle))
+        count += len(batch)
+    if not count:
+        raise PlanningError('the log has no pose messages to verify')
     truncated = ' (TRUNCATED: read up to the cut)' if log.truncated else ''
-    lines = (f'log             {path}{truncated}',
-             f'poses compared  {len(stamps)}',
-             f'max position deviation     {position_error.max():.3g} m',
-             f'max orientation deviation  {orientation_error.max():.3g} rad '
-             f'(at pose {worst})')
-    return VerifyReport(float(position_error.max()), float(orientation_error.max()), lines)
+    lines = (f'log             {log.path}{truncated}',
+             f'poses compared  {count}',
+             f'max position deviation     {position_error:.3g} m',
+             f'max orientation deviation  {orientation_error:.3g} rad (at pose {worst})',
+             *plans.notes)
+    return VerifyReport(position_error, orientation_error, lines)

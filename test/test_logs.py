@@ -222,6 +222,10 @@ def test_a_truncated_file_is_indexed_up_to_the_cut(dense_mcap, tmp_path):
     assert 0 < len(read.on('pose')) < 20001
     assert {t: n for t, n in log.counts.items() if n} == Counter(m.topic for m in read.messages)
     assert [m for b in log.batches(['pose']) for m in b.messages()] == read.on('pose')
+    run = _run('verify', cut, cwd=tmp_path)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'TRUNCATED' in run.stdout
+    assert f'poses compared  {len(read.on("pose"))}' in run.stdout
 
 
 @pytest.mark.parametrize('name', ['helix.csv', 'empty.txt', 'paper_helix.yaml'])
@@ -238,3 +242,29 @@ def test_info_and_verify_refuse_what_is_not_mcap(tmp_path, name):
         assert run.returncode == 2 and run.stdout == '', (verb, run.stdout)
         assert run.stderr == f'error: {path}: not an MCAP file (it starts with ' \
             f'{path.read_bytes()[:8]!r}, not the MCAP magic)\n'
+
+
+def _traced_peak(function, *args):
+    """Peak memory (bytes) that tracemalloc sees while ``function(*args)`` runs."""
+    import tracemalloc
+    tracemalloc.start()
+    try:
+        function(*args)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_info_and_verify_memory_does_not_grow_with_the_log(tmp_path):
+    """The same plan at 1 kHz and 4 kHz: four times the messages, not four times the memory."""
+    from orientation_planner.verification import verify_log
+    peaks = {}
+    for rate in (1000, 4000):
+        out = tmp_path / f'helix_{rate}.mcap'
+        assert _run('plan', HELIX, '-o', out, '--rate', rate, cwd=tmp_path).returncode == 0
+        log = logs.LogFiles(out)
+        assert log.counts['pose'] == 2 * rate + 1
+        peaks[rate] = (_traced_peak(logs.log_summary_lines, log),
+                       _traced_peak(verify_log, out))
+    for small, large in zip(peaks[1000], peaks[4000]):
+        assert large < 1.5 * small, peaks

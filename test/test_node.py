@@ -701,12 +701,13 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
     assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
     # The same run claimed with other parameters no longer matches.
+    from orientation_planner.logs import LogFiles
     from orientation_planner.node import PARAMETERS_METADATA
     from orientation_planner.verification import verify
-    log = read_log(bag)
+    log = LogFiles(bag)
     assert log.metadata[PARAMETERS_METADATA]['segment_duration'] == '0.3'
     log.metadata[PARAMETERS_METADATA]['segment_duration'] = '0.31'
-    tampered = verify(log, bag)
+    tampered = verify(log)
     assert tampered.position_error > 1e-3 or tampered.orientation_error > 1e-3
 
 
