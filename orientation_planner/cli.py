@@ -13,6 +13,7 @@ import numpy as np
 
 from .environment import ensure_ament_prefix
 from .errors import PlanningError
+from .trajectory import Peaks, PoseTrajectory, TrajectorySample
 from .waypoints import build_trajectory, load_waypoint_file
 
 #: The CSV columns of ``plan`` (README, design.md): w = omega, fixed frame.
@@ -30,9 +31,24 @@ def write_csv(sample, path):
         writer.writerows([[repr(float(x)) for x in row] for row in table])
 
 
-def summary_lines(trajectory, sample):
-    """Human-readable figures of a plan: duration, samples, peaks and where |omega| peaks."""
+def sample_peaks(trajectory: PoseTrajectory, sample: TrajectorySample) -> Peaks:
+    """Return the trajectory's peaks, or the sample's where it reaches higher (never below)."""
     peaks = trajectory.peaks
+    if not len(sample):
+        return peaks
+    speed = np.linalg.norm(sample.omega, axis=1)
+    k = int(np.argmax(speed))
+    faster = speed[k] > peaks.angular_velocity
+    return Peaks(float(speed[k]) if faster else peaks.angular_velocity,
+                 *(max(peak, float(np.linalg.norm(values, axis=1).max())) for peak, values in (
+                     (peaks.angular_acceleration, sample.alpha),
+                     (peaks.linear_velocity, sample.v), (peaks.linear_acceleration, sample.a))),
+                 float(sample.t[k]) if faster else peaks.angular_velocity_time)
+
+
+def summary_lines(trajectory: PoseTrajectory, sample: TrajectorySample) -> list[str]:
+    """Human-readable figures of a plan: duration, samples, peaks and where |omega| peaks."""
+    peaks = sample_peaks(trajectory, sample)
     lines = [f'duration        {trajectory.duration:.6g} s'
              + (f' (time scale {trajectory.time_scale:.4g} to meet the limits)'
                 if trajectory.time_scale != 1.0 else ''),

@@ -90,6 +90,7 @@ FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan la
 BLOCK = 256                 # ticks sampled at a time afterwards
 REFILL = 32                 # sample the next block when fewer rows than this are left
 DISPLAY_SAMPLES = 1000      # plan samples for planned_path, markers and max |omega|
+_OMEGA = slice(messages.ROW_FIELDS.index('wx'), messages.ROW_FIELDS.index('wz') + 1)
 PATH_POSES = 100            # poses in planned_path
 FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
@@ -287,6 +288,7 @@ class _Plan:
         self.waypoints = waypoints
         self.previous = previous            # commanded state of the replaced plan at start_ns
         self.max_omega = None               # figures, filled in by the display job
+        self.sampled_omega = 0.0            # max |omega| of the rows sampled for ticks so far
         self.planning_s = None              # receipt to hand-over, s (an input's plan)
         self.continuity = {}
         self.done = False                   # its end sample went out (hold_after_end false)
@@ -366,8 +368,11 @@ class _Plan:
             if not np.isfinite(array[:knots]).all():        # name the waypoint and the value
                 require_finite_at_knots(sample.part(slice(knots)))
             rows = messages.SampleRows(array[knots:])
+            omega = array[knots:, _OMEGA]
         else:
-            rows = messages.sample_rows(self.trajectory.sample(times))
+            sample = self.trajectory.sample(times)
+            rows, omega = messages.sample_rows(sample), sample.omega
+        self.sampled_omega = max(self.sampled_omega, float(np.linalg.norm(omega, axis=1).max()))
         self._block = (grid, j, rows)
         return rows
 
@@ -841,8 +846,8 @@ class PlannerNode(Node):
                           plan_start=messages.seconds_text(plan.start_ns),
                           plan_duration=plan.trajectory.duration,
                           time_scale=plan.trajectory.time_scale)
-            if plan.max_omega is not None:
-                values['max_omega'] = plan.max_omega
+            if plan.max_omega is not None:  # never below what the ticks sampled reach: exact
+                values['max_omega'] = repr(max(plan.max_omega, plan.sampled_omega))
             if plan.planning_s is not None:     # an input's plan: when it came, how long it took
                 values['plan_received'] = messages.seconds_text(plan.received_ns)
                 values['planning_ms'] = 1e3 * plan.planning_s

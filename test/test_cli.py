@@ -91,3 +91,22 @@ def test_demo_writes_csv_and_figures_and_prints_a_summary(tmp_path):
     assert (tmp_path / 'demo_output' / 'logs').is_dir()
     assert (tmp_path / 'demo_output' / 'paper_helix.csv').stat().st_size > 0
     assert (tmp_path / 'demo_output' / 'paper_helix.png').stat().st_size > 0
+
+
+def test_plan_summary_peaks_are_not_below_the_written_samples(tmp_path):
+    """At 10 kHz the samples come closer to the peaks than the plan's own peak search."""
+    out = tmp_path / 'dense.csv'
+    run = _run('plan', HELIX, '-o', out, '--rate', 10000, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    with open(out, newline='') as stream:
+        table = dict(zip(CSV_COLUMNS, np.array(list(csv.reader(stream))[1:], dtype=float).T))
+    reached = {name: np.linalg.norm(np.column_stack([table[c] for c in columns]), axis=1).max()
+               for name, columns in (('omega', ('wx', 'wy', 'wz')),
+                                     ('alpha', ('alpha_x', 'alpha_y', 'alpha_z')),
+                                     ('v', ('vx', 'vy', 'vz')), ('a', ('ax', 'ay', 'az')))}
+    printed = {line.split()[1].strip('|'): float(line.split()[2])
+               for line in run.stdout.splitlines() if line.startswith('max |')}
+    assert build_trajectory(load_waypoint_file(HELIX)).peaks.angular_velocity < reached['omega']
+    for name, value in reached.items():
+        assert printed[name] >= float(f'{value:.6g}'), (name, printed, reached)
+

@@ -1,11 +1,11 @@
-"""``info`` and ``verify`` of real node logs: parameter changes, inputs refused."""
+"""``info`` and ``verify`` of real node logs: parameter changes, inputs refused, peaks."""
 
 from pathlib import Path
 import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 import numpy as np
 from orientation_planner import messages, quaternion as quat
 from orientation_planner.log_records import PARAMETER_CHANGE_METADATA, SWITCH_METADATA
@@ -150,3 +150,20 @@ def test_info_counts_inputs_received_accepted_refused_and_taken_over(changed_run
     assert ' s segment_duration=0.2; ' in lines['parameters']
     assert lines['parameters'].endswith(' s segment_duration=0.25')
 
+
+def test_diagnostics_max_omega_is_not_below_what_the_ticks_reach(ros):
+    """1 kHz ticks over a 3 s plan sample it three times as densely as the display samples."""
+    planner = ros.planner('/peak', rate_hz=1000.0, segment_duration=1.0)
+    probe = ros.probe('/peak')
+    twists = probe.listen(TwistStamped, 'twist')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    probe.publish('waypoints', _pose_array(4, seed=5))
+    assert wait_until(lambda: (diagnostics_of(diagnostics, planner) or {}).get('state') ==
+                      'holding', timeout=10.0)
+    count = len(diagnostics)
+    assert wait_until(lambda: len(diagnostics) > count, timeout=3.0)    # after the last block
+    omega = np.array([[m.twist.angular.x, m.twist.angular.y, m.twist.angular.z]
+                      for _, m in twists])
+    reached = np.linalg.norm(omega, axis=1).max()
+    assert len(omega) > 3000 and reached > 0.1
+    assert float(diagnostics_of(diagnostics, planner)['max_omega']) >= reached
