@@ -6,7 +6,7 @@ import time
 import yaml
 
 from .errors import PlanningError
-from .logs import message_class, read_log
+from .logs import message_class, read_log, topic_matches
 
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
@@ -25,6 +25,27 @@ def parse_remaps(remaps):
             raise PlanningError(f'--remap {rule!r}: expected FROM:=TO')
         table[source] = target
     return table
+
+
+def _resolve(log, names, what):
+    """Find the log topics each of ``names`` is (logs.topic_matches) -> {name: [topics]}."""
+    found = {name: [t for t in log.topics if topic_matches(t, name)] for name in names}
+    unknown = sorted(name for name, topics in found.items() if not topics)
+    if unknown:
+        raise PlanningError(f'{what}: not in the log: {", ".join(unknown)}; the log has '
+                            f'{", ".join(sorted(log.topics))}')
+    return found
+
+
+def remap_topics(log, table: dict[str, str]) -> dict[str, str]:
+    """Log topic -> new name for the rules of parse_remaps (relative sources as --topics)."""
+    remap = {}
+    for source, topics in _resolve(log, table, '--remap').items():
+        if len(topics) > 1:
+            raise PlanningError(f'--remap {source}: is {", ".join(sorted(topics))} in this log; '
+                                'give the one meant by its full name')
+        remap[topics[0]] = table[source]
+    return remap
 
 
 def _qos(metadata):
@@ -47,17 +68,18 @@ def _qos(metadata):
 
 
 def select(log, topics=None, start=0.0, end=None):
-    """Pick the messages to replay by log time: ``topics`` (None: all) in [start, end] s."""
+    """
+    Pick the messages to replay by log time: ``topics`` (None: all) in [start, end] s.
+
+    A relative name in ``topics`` is its topic in any namespace (logs.topic_matches).
+    """
     messages = sorted(log.messages, key=lambda m: m.log_time)
     if not messages:
         return []
     origin = messages[0].log_time
-    wanted = set(topics) if topics else None
-    if wanted:
-        unknown = wanted - set(log.topics)
-        if unknown:
-            raise PlanningError(f'--topics: not in the log: {", ".join(sorted(unknown))}; the '
-                                f'log has {", ".join(sorted(log.topics))}')
+    wanted = None
+    if topics:
+        wanted = {t for found in _resolve(log, topics, '--topics').values() for t in found}
     # Integer ns: a float of ns since the epoch is rounded to 256 ns and can skip a message.
     low = origin + round(start * NS)
     high = None if end is None else origin + round(end * NS)
@@ -80,13 +102,14 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
     from .delivery import wait_for_acknowledgement, wait_for_subscribers
     if not rate > 0:
         raise PlanningError(f'--rate: must be > 0, got {rate!r}')
+    table = parse_remaps(remaps)
     log = read_log(path)
     chosen = select(log, topics, start, end)
     if not chosen:
         raise PlanningError(f'{path}: nothing to replay in the chosen topics and times')
+    remap = remap_topics(log, table)
     if log.truncated:
         print(f'warning: {path} is truncated; replaying what was read', file=progress)
-    remap = parse_remaps(remaps)
     own_context = context is None
     if own_context:
         context = rclpy.Context()

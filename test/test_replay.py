@@ -5,10 +5,11 @@ import subprocess
 import sys
 import time
 
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 import numpy as np
-from orientation_planner import logs
-from orientation_planner.replay import parse_remaps, replay, select
+from orientation_planner import logs, messages
+from orientation_planner.errors import PlanningError
+from orientation_planner.replay import parse_remaps, remap_topics, replay, select
 import pytest
 import rclpy
 from ros_fixtures import wait_until
@@ -62,10 +63,49 @@ def test_selection_keeps_the_first_message_and_the_time_window(helix_mcap):
 
 
 def test_replay_rejects_unknown_topics_and_bad_remaps(helix_mcap):
-    from orientation_planner.errors import PlanningError
     with pytest.raises(PlanningError, match='not in the log'):
         replay(helix_mcap, topics=['nope'])
     with pytest.raises(PlanningError, match='FROM:=TO'):
         parse_remaps(['pose=other'])
     with pytest.raises(PlanningError, match='rate'):
         replay(helix_mcap, rate=0.0)
+
+
+def test_the_readmes_replay_command_on_a_node_log(ros, tmp_path):
+    """A node's log holds absolute names (/demo/pose): replay takes relative ones, as info does."""
+    planner = ros.planner('/demo', rate_hz=100.0, segment_duration=0.2, record=True,
+                          record_dir=str(tmp_path))
+    probe = ros.probe('/demo')
+    poses = probe.listen(PoseStamped, 'pose')
+    probe.publish('waypoints', messages.pose_array_message(
+        '', np.zeros((2, 3)), np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])))
+    assert wait_until(lambda: len(poses) >= 40)
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    log = logs.read_log(bag)
+    counts = {topic: len(log.on(topic)) for topic in ('/demo/pose', '/demo/twist')}
+    assert counts['/demo/pose'] >= 40
+    listener = ros.add(rclpy.create_node('replay_listener', context=ros.context))
+    got = {'pose': [], 'twist': []}
+    listener.create_subscription(PoseStamped, '/robot/pose', got['pose'].append, 10000)
+    listener.create_subscription(TwistStamped, '/demo/twist', got['twist'].append, 10000)
+    run = subprocess.run([str(COMMAND), 'replay', str(bag), '--rate', '2', '--topics', 'pose',
+                          'twist', '--remap', 'pose:=/robot/pose', '--delay', '10'],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    total = sum(counts.values())
+    assert f'replayed {total} messages' in run.stderr
+    assert wait_until(lambda: len(got['pose']) + len(got['twist']) >= total)
+    assert (len(got['pose']), len(got['twist'])) == (counts['/demo/pose'],
+                                                     counts['/demo/twist'])
+
+
+def test_remap_sources_are_matched_as_topics_are(helix_mcap, tmp_path):
+    log = logs.read_log(helix_mcap)
+    remap = remap_topics(log, parse_remaps(['/pose:=/a', 'twist:=b']))
+    assert remap == {'pose': '/a', 'twist': 'b'}
+    with pytest.raises(PlanningError, match='--remap: not in the log: nope'):
+        remap_topics(log, parse_remaps(['nope:=/a']))
+    two = logs.Log(files=[], topics={'/a/pose': 'x', '/b/pose': 'x'})
+    with pytest.raises(PlanningError, match='--remap pose: is /a/pose, /b/pose in this log'):
+        remap_topics(two, {'pose': '/robot/pose'})
