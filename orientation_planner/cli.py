@@ -7,6 +7,7 @@ exits with status 2 and one line naming the problem; nothing raises a traceback 
 
 import argparse
 import csv
+import math
 import sys
 
 import numpy as np
@@ -21,6 +22,12 @@ CSV_COLUMNS = ('t', 'px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz',
                'wx', 'wy', 'wz', 'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
 
 
+#: Most samples ``plan`` and ``plot`` take of a plan (about 0.4 GB of memory a million).
+MAX_SAMPLES = 2_000_000
+#: Rows of a CSV formatted at a time.
+CSV_BLOCK = 10_000
+
+
 def write_csv(sample, path):
     """Write a TrajectorySample as CSV with CSV_COLUMNS, one row a sample."""
     table = np.column_stack([sample.t, sample.p, sample.q, sample.v, sample.omega, sample.a,
@@ -28,7 +35,20 @@ def write_csv(sample, path):
     with open(path, 'w', newline='', encoding='utf-8') as stream:
         writer = csv.writer(stream)
         writer.writerow(CSV_COLUMNS)
-        writer.writerows([[repr(float(x)) for x in row] for row in table])
+        for first in range(0, len(table), CSV_BLOCK):
+            writer.writerows([repr(x) for x in row]
+                             for row in table[first:first + CSV_BLOCK].tolist())
+
+
+def sample_at_rate(trajectory: PoseTrajectory, rate: float) -> TrajectorySample:
+    """Sample every 1 / rate s (trajectory.sample_uniform); PlanningError past MAX_SAMPLES."""
+    count = trajectory.duration * rate + 1
+    if not count <= MAX_SAMPLES:
+        raise PlanningError(f'--rate {rate:g}: {count:.3g} samples over the plan\'s '
+                            f'{trajectory.duration:g} s, more than the {MAX_SAMPLES:g} allowed '
+                            f'(at most {(MAX_SAMPLES - 1) / trajectory.duration:.4g} Hz for this '
+                            'plan)')
+    return trajectory.sample_uniform(rate)
 
 
 def sample_peaks(trajectory: PoseTrajectory, sample: TrajectorySample) -> Peaks:
@@ -67,11 +87,14 @@ def summary_lines(trajectory: PoseTrajectory, sample: TrajectorySample) -> list[
 def _plan(args):
     if not args.output.endswith(('.csv', '.mcap')):
         raise PlanningError(f'-o {args.output}: the output must end in .csv or .mcap')
+    if args.plot:
+        from .plotting import check_figure_path
+        check_figure_path(args.plot)
     request = load_waypoint_file(args.file)
     for warning in request.warnings:
         print(f'warning: {warning}', file=sys.stderr)
     trajectory = build_trajectory(request)
-    sample = trajectory.sample_uniform(args.rate)
+    sample = sample_at_rate(trajectory, args.rate)
     if args.output.endswith('.csv'):
         write_csv(sample, args.output)
     else:
@@ -117,11 +140,12 @@ def _replay(args):
 
 
 def _plot(args):
-    from .plotting import plot_sample
+    from .plotting import check_figure_path, plot_sample
+    check_figure_path(args.output)
     if args.source.endswith(('.yaml', '.yml')):
         request = load_waypoint_file(args.source)
         trajectory = build_trajectory(request)
-        sample = trajectory.sample_uniform(args.rate)
+        sample = sample_at_rate(trajectory, args.rate)
         plot_sample(sample, args.output, title=args.source, knot_times=trajectory.knot_times,
                     knot_quats=request.orientations)
     else:
@@ -134,6 +158,8 @@ def _plot(args):
 
 
 def _send(args):
+    from .delivery import check_topic_name
+    check_topic_name(args.topic, '--topic')           # before rclpy starts a node
     from .node import send_waypoint_file
     try:
         count = send_waypoint_file(args.file, args.topic, args.timeout)
@@ -144,23 +170,50 @@ def _send(args):
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad argument reported in one line (and exit status 2)."""
+
+    def error(self, message):
+        """Print ``prog: error: message`` and exit with status 2."""
+        self.exit(2, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
+
+
+def _number(low, low_included=False):
+    """Make an argparse type: a finite float above ``low`` (or from ``low``, ``low_included``)."""
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and (low <= value if low_included else low < value)):
+            raise argparse.ArgumentTypeError(
+                f'{text!r}: must be a number {">=" if low_included else ">"} {low:g}')
+        return value
+    return parse
+
+
+_POSITIVE = _number(0.0)
+_NON_NEGATIVE = _number(0.0, low_included=True)
+
+
 def _parser():
-    parser = argparse.ArgumentParser(prog='orientation-planner',
-                                     description=__doc__.split('\n')[0])
+    parser = _Parser(prog='orientation-planner', description=__doc__.split('\n')[0])
     verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
     plan = verbs.add_parser('plan', help='plan a waypoint file offline')
     plan.add_argument('file', help='waypoint file (YAML)')
     plan.add_argument('-o', '--output', required=True,
                       help='OUT.csv, or OUT.mcap (the node\'s topics, for Foxglove and replay)')
-    plan.add_argument('--rate', type=float, default=100.0, help='samples per second (100)')
-    plan.add_argument('--plot', metavar='PNG', help="also write the paper's figures")
+    plan.add_argument('--rate', type=_POSITIVE, default=100.0,
+                      help=f'samples per second (100; at most {MAX_SAMPLES:g} samples in all)')
+    plan.add_argument('--plot', metavar='PNG', help="also write the paper's figures (a format "
+                      'matplotlib writes: .png, .pdf, .svg, ...)')
     plan.set_defaults(run=_plan)
     send = verbs.add_parser('send', help='publish a waypoint file to a running planner_node')
     send.add_argument('file', help='waypoint file (YAML)')
     send.add_argument('--topic', default='waypoints',
                       help='waypoints (PoseArray, the node times it) or waypoint_path (Path with '
                       'the file\'s knot times)')
-    send.add_argument('--timeout', type=float, default=10.0,
+    send.add_argument('--timeout', type=_NON_NEGATIVE, default=10.0,
                       help='s to wait for the node to subscribe (10)')
     send.set_defaults(run=_send)
     info = verbs.add_parser('info', help='topics, counts, rates and plan figures of a log')
@@ -169,24 +222,25 @@ def _parser():
     verify = verbs.add_parser('verify', help='plan a log\'s waypoints again and compare with its '
                               'recorded poses')
     verify.add_argument('log', help='bag directory or .mcap file')
-    verify.add_argument('--tolerance', type=float, default=1e-6,
+    verify.add_argument('--tolerance', type=_NON_NEGATIVE, default=1e-6,
                         help='largest deviation accepted, m and rad (1e-6)')
     verify.set_defaults(run=_verify)
     plot = verbs.add_parser('plot', help="the paper's figures of a log or a waypoint file")
     plot.add_argument('source', metavar='LOG|FILE.yaml', help='log, or waypoint file to plan')
     plot.add_argument('-o', '--output', required=True, metavar='PNG')
-    plot.add_argument('--rate', type=float, default=100.0,
+    plot.add_argument('--rate', type=_POSITIVE, default=100.0,
                       help='samples per second when planning a file (100)')
     plot.set_defaults(run=_plot)
     replay = verbs.add_parser('replay', help='republish a log with its original timing')
     replay.add_argument('log', help='bag directory or .mcap file')
-    replay.add_argument('--rate', type=float, default=1.0, help='speed factor (1)')
+    replay.add_argument('--rate', type=_POSITIVE, default=1.0, help='speed factor (1)')
     replay.add_argument('--loop', action='store_true', help='start again at the end')
     replay.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
     replay.add_argument('--remap', action='append', metavar='FROM:=TO', help='rename a topic')
-    replay.add_argument('--start', type=float, default=0.0, help='s into the log to start at')
-    replay.add_argument('--end', type=float, help='s into the log to stop at')
-    replay.add_argument('--delay', type=float, default=1.0,
+    replay.add_argument('--start', type=_NON_NEGATIVE, default=0.0,
+                        help='s into the log to start at')
+    replay.add_argument('--end', type=_NON_NEGATIVE, help='s into the log to stop at')
+    replay.add_argument('--delay', type=_NON_NEGATIVE, default=1.0,
                         help='s to wait at most for subscribers before the first message (1)')
     replay.set_defaults(run=_replay)
     return parser

@@ -1,5 +1,5 @@
 """
-Delivery to other processes: wait for subscribers and for acknowledgements, GIL released.
+Delivery to other processes: topic names checked, waits for subscribers and acknowledgements.
 
 rclpy's ``Publisher.wait_for_all_acked`` blocks in C while it holds the interpreter lock, so
 every other Python thread of the process (a user's executor among them) stops for as long as
@@ -10,7 +10,12 @@ helpers poll instead and sleep between polls, so the rest of the process keeps r
 import time
 
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.publisher import Publisher
+from rclpy.validate_full_topic_name import validate_full_topic_name
+from rclpy.validate_topic_name import validate_topic_name
+
+from .errors import PlanningError
 
 POLL = 0.005                 # s between polls of matching and acknowledgement
 _NOW = Duration(nanoseconds=0)
@@ -32,3 +37,26 @@ def wait_for_acknowledgement(publisher: Publisher, deadline: float) -> bool:
             return False
         time.sleep(POLL)
     return True
+
+
+def check_topic_name(name: str, what: str) -> str:
+    """
+    Return ``name`` if rclpy accepts it as a topic name, else raise PlanningError (one line).
+
+    A relative name is also checked as the node expands it in the root namespace (names with
+    ``~`` or ``{}`` substitutions only as given). ``what`` names the argument (``--topic``).
+    """
+    checks = [(name, 0, validate_topic_name)]
+    if '~' not in name and '{' not in name:
+        full = name if name.startswith('/') else '/' + name
+        checks.append((full, len(full) - len(name), validate_full_topic_name))
+    for candidate, shift, validate in checks:
+        try:
+            validate(candidate)
+        except InvalidTopicNameException as error:
+            # rclpy's message: 'Invalid topic name: <why>:', the name, a caret under the culprit.
+            heading, _, caret = str(error).splitlines()
+            reason = heading.removeprefix('Invalid topic name: ').rstrip(':')
+            raise PlanningError(f'{what} {name!r}: not a topic name: {reason} (character '
+                                f'{caret.index("^") - 3 - shift + 1})') from None
+    return name

@@ -6,6 +6,9 @@ One PNG with: the Euler parameters and their norm (Fig. 1, 6), their time deriva
 along it (Fig. 4, 5, 9).
 """
 
+from pathlib import Path
+import shutil
+
 import matplotlib
 
 matplotlib.use('Agg')
@@ -13,9 +16,29 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 
 from . import quaternion as quat  # noqa: E402
+from .errors import PlanningError  # noqa: E402
 
 AXIS_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 PARAMETER_LABELS = ('$\\eta$', '$\\varepsilon_1$', '$\\varepsilon_2$', '$\\varepsilon_3$')
+
+
+def figure_formats() -> list[str]:
+    """File name extensions matplotlib can write figures to here (pgf only with its TeX)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    formats = set(FigureCanvasAgg.get_supported_filetypes())
+    if shutil.which(matplotlib.rcParams['pgf.texsystem']) is None:
+        formats.discard('pgf')
+    return sorted(formats)
+
+
+def check_figure_path(path: str) -> None:
+    """Raise PlanningError (one line) unless ``path`` ends in a format of figure_formats()."""
+    extension = Path(path).suffix.lower().lstrip('.')
+    formats = figure_formats()
+    if extension not in formats:
+        raise PlanningError(f'{path}: cannot write a figure in '
+                            f'{"this format" if extension else "a file without an extension"}'
+                            f'; use one of .{", .".join(formats)}')
 
 
 def _frames(ax, positions, quats, count, length):

@@ -1,5 +1,6 @@
 """``orientation-planner replay``: republish a recorded log with its original timing."""
 
+import math
 import sys
 import time
 
@@ -16,14 +17,16 @@ SETTLE = 0.3                 # s after matching: the subscriber's side of the ma
 ACK_TIMEOUT = 2.0            # s to wait for reliable subscribers to acknowledge the end
 
 
-def parse_remaps(remaps):
-    """['from:=to', ...] -> {from: to}; PlanningError for a malformed rule."""
+def parse_remaps(remaps: list[str] | None) -> dict[str, str]:
+    """['from:=to', ...] -> {from: to}; PlanningError for a malformed rule or a bad name."""
+    from .delivery import check_topic_name
     table = {}
     for rule in remaps or ():
         source, sep, target = rule.partition(':=')
         if not sep or not source or not target:
             raise PlanningError(f'--remap {rule!r}: expected FROM:=TO')
-        table[source] = target
+        check_topic_name(source, f'--remap {rule!r}: FROM')
+        table[source] = check_topic_name(target, f'--remap {rule!r}: TO')
     return table
 
 
@@ -100,9 +103,12 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
     import rclpy
 
     from .delivery import wait_for_acknowledgement, wait_for_subscribers
-    if not rate > 0:
-        raise PlanningError(f'--rate: must be > 0, got {rate!r}')
-    table = parse_remaps(remaps)
+    from .delivery import check_topic_name
+    if not 0 < rate < math.inf:
+        raise PlanningError(f'--rate: must be a positive number, got {rate!r}')
+    table = parse_remaps(remaps)             # every name checked before a node exists
+    for name in topics or ():
+        check_topic_name(name, '--topics')
     log = read_log(path)
     chosen = select(log, topics, start, end)
     if not chosen:

@@ -110,3 +110,42 @@ def test_plan_summary_peaks_are_not_below_the_written_samples(tmp_path):
     for name, value in reached.items():
         assert printed[name] >= float(f'{value:.6g}'), (name, printed, reached)
 
+
+@pytest.mark.parametrize('args, message', [
+    (('plan', HELIX, '-o', 'x.csv', '--rate', '1e12'),
+     "error: --rate 1e+12: 2e+12 samples over the plan's 2 s, more than the 2e+06 allowed "
+     '(at most 1e+06 Hz for this plan)'),
+    (('plan', HELIX, '-o', 'x.csv', '--rate', '0'),
+     "orientation-planner plan: error: argument --rate: '0': must be a number > 0"),
+    (('plan', HELIX, '-o', 'x.csv', '--rate', 'nan'),
+     "orientation-planner plan: error: argument --rate: 'nan': must be a number > 0"),
+    (('plan', HELIX, '-o', 'x.csv', '--plot', 'x.jpgx'),
+     'error: x.jpgx: cannot write a figure in this format; use one of '),
+    (('plot', HELIX, '-o', 'figures'),
+     'error: figures: cannot write a figure in a file without an extension; use one of '),
+    (('send', HELIX, '--topic', 'bad topic!'),
+     "error: --topic 'bad topic!': not a topic name: topic name must not contain characters "
+     "other than alphanumerics, '_', '~', '{', or '}' (character 4)"),
+    (('send', HELIX, '--timeout', '-1'),
+     "orientation-planner send: error: argument --timeout: '-1': must be a number >= 0"),
+    (('replay', HELIX, '--remap', 'pose:=/robot pose'),
+     "error: --remap 'pose:=/robot pose': TO '/robot pose': not a topic name: topic name must "
+     "not contain characters other than alphanumerics, '_', '~', '{', or '}' (character 7)"),
+    (('replay', HELIX, '--topics', 'pose', 'twist!'),
+     "error: --topics 'twist!': not a topic name: topic name must not contain characters"),
+    (('replay', HELIX, '--rate', 'inf'),
+     "orientation-planner replay: error: argument --rate: 'inf': must be a number > 0"),
+    (('verify', HELIX, '--tolerance', 'nan'),
+     "orientation-planner verify: error: argument --tolerance: 'nan': must be a number >= 0"),
+    (('info', HELIX), f"error: {HELIX}: not an MCAP file (it starts with b'# The pa', not the "
+     'MCAP magic)'),
+    (('plan', HELIX), 'orientation-planner plan: error: the following arguments are required: '
+     '-o/--output'),
+])
+def test_a_bad_argument_is_one_line_and_status_2(tmp_path, args, message):
+    run = _run(*args, cwd=tmp_path)
+    assert run.returncode == 2, run.stdout + run.stderr
+    errors = [line for line in run.stderr.splitlines() if not line.startswith('warning: ')]
+    assert len(errors) == 1 and errors[0].startswith(message), run.stderr
+    assert not list(tmp_path.iterdir())
+
