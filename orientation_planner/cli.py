@@ -160,9 +160,16 @@ def _plot(args):
 def _send(args):
     from .delivery import check_topic_name
     check_topic_name(args.topic, '--topic')           # before rclpy starts a node
-    from .node import send_waypoint_file
+    request = load_waypoint_file(args.file, require_positions=False)
+    for warning in request.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+    from .node import send_waypoint_file, unsent
+    parts = unsent(request, args.topic)
+    if parts:
+        print(f'note: the node plans with its own parameters; not sent from {args.file}: '
+              f'{"; ".join(parts)}', file=sys.stderr)
     try:
-        count = send_waypoint_file(args.file, args.topic, args.timeout)
+        count = send_waypoint_file(request, args.topic, args.timeout)
     except TimeoutError as error:
         print(f'error: {error}', file=sys.stderr)
         return 1
@@ -210,9 +217,9 @@ def _parser():
     plan.set_defaults(run=_plan)
     send = verbs.add_parser('send', help='publish a waypoint file to a running planner_node')
     send.add_argument('file', help='waypoint file (YAML)')
-    send.add_argument('--topic', default='waypoints',
-                      help='waypoints (PoseArray, the node times it) or waypoint_path (Path with '
-                      'the file\'s knot times)')
+    send.add_argument('--topic', default='waypoint_path',
+                      help='waypoint_path (a Path with the file\'s knot times; the default) or '
+                      'waypoints (a PoseArray: the node times it)')
     send.add_argument('--timeout', type=_NON_NEGATIVE, default=10.0,
                       help='s to wait for the node to subscribe (10)')
     send.set_defaults(run=_send)

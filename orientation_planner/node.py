@@ -69,10 +69,10 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages, quaternion as quat
-from .delivery import wait_for_acknowledgement, wait_for_subscribers
-from .log_records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
+from .delivery import check_topic_name, wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
 from .errors import PlanningError
+from .log_records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from .recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from .timing import LAWS
@@ -942,21 +942,24 @@ class WaypointSender:
             raise
         self._publishers = {}
 
-    def send(self, path, topic: str = 'waypoints', timeout: float = 10.0) -> int:
+    def send(self, source, topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
         """
-        Publish the waypoint file at ``path`` on ``topic``; return the number of waypoints.
+        Publish a waypoint file (a path, or a WaypointRequest) on ``topic``; return its count.
 
-        On ``waypoints`` (or any topic not ending in ``waypoint_path``) a PoseArray stamped zero:
-        the node starts it on receipt and times it by its own ``waypoint_times`` or
-        ``segment_duration``. On ``waypoint_path`` a Path whose stamps are the file's knot times
-        from zero (relative: the node starts it on receipt). The file's planning options are not
-        sent: the node plans with its parameters. Waits up to ``timeout`` s for a subscriber and
-        for the delivery to be acknowledged. Raises PlanningError for a bad file and TimeoutError.
+        On a topic ending in ``waypoint_path`` a Path whose stamps are the file's knot times from
+        zero (relative: the node starts it on receipt); on any other (``waypoints``) a PoseArray
+        stamped zero, which the node times by its own ``waypoint_times`` or
+        ``segment_duration``. The node plans with its parameters: what of the file a message
+        does not carry is in :func:`unsent`. A file without positions loads (zeros are sent).
+        Waits up to ``timeout`` s for a subscriber and for the delivery to be acknowledged.
+        Raises PlanningError for a bad file or topic name, TimeoutError.
         """
-        request = load_waypoint_file(path)
+        check_topic_name(topic, 'topic')
+        request = (source if isinstance(source, WaypointRequest)
+                   else load_waypoint_file(source, require_positions=False))
         positions = (np.zeros((len(request.times), 3)) if request.positions is None
                      else request.positions)
-        if topic.rstrip('/').endswith('waypoint_path'):
+        if sends_path(topic):
             stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
             msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
                 '', stamps, positions, request.orientations))
@@ -991,10 +994,31 @@ class WaypointSender:
         self.close()
 
 
-def send_waypoint_file(path, topic: str = 'waypoints', timeout: float = 10.0) -> int:
+def sends_path(topic: str) -> bool:
+    """Tell whether WaypointSender.send publishes a Path (knot times kept) on ``topic``."""
+    return topic.rstrip('/').endswith('waypoint_path')
+
+
+def unsent(request: WaypointRequest, topic: str) -> list[str]:
+    """
+    List what of a waypoint file a message on ``topic`` leaves out (the node has parameters).
+
+    The file's planning options (orientation, position path, limits: as ``key=value``), its knot
+    times on a PoseArray topic, and the positions of a file without them.
+    """
+    parts = [f'{key}={value}' for key, value in request.file_options]
+    if not sends_path(topic):
+        parts.append('the knot times t (a PoseArray is timed by the node\'s waypoint_times or '
+                     'segment_duration; send on waypoint_path to keep them)')
+    if request.positions is None:
+        parts.append('positions (the file has none: 0, 0, 0 is sent)')
+    return parts
+
+
+def send_waypoint_file(source, topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
     """Publish a waypoint file once from a sender of its own (see WaypointSender.send)."""
     with WaypointSender() as sender:
-        return sender.send(path, topic, timeout)
+        return sender.send(source, topic, timeout)
 
 
 def main(args=None):

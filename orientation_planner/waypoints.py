@@ -86,7 +86,8 @@ class WaypointRequest:
     """
     Timed waypoints: times (n,) s, orientations (n, 4) wxyz, positions (n, 3) m or None.
 
-    ``warnings`` lists what validation repaired (e.g. quaternions normalised).
+    ``warnings`` lists what validation repaired (e.g. quaternions normalised); ``file_options``
+    the planning options a waypoint file set, as (dotted key, value) pairs.
     """
 
     times: np.ndarray
@@ -95,6 +96,7 @@ class WaypointRequest:
     frame_id: str = 'world'
     options: PlanOptions = field(default_factory=PlanOptions)
     warnings: tuple = ()
+    file_options: tuple = ()
 
 
 def _choice(name, value, allowed):
@@ -284,8 +286,22 @@ def _options(document):
         limits=Limits(**{key: _number(value, f'limits.{key}') for key, value in limits.items()}))
 
 
-def parse_waypoints(document, max_waypoints=None):
-    """Validate a parsed waypoint document (a dict, as from YAML) -> WaypointRequest."""
+def _leaves(key, value):
+    """(dotted key, value) of every leaf of a nested mapping."""
+    if isinstance(value, dict):
+        for name, item in value.items():
+            yield from _leaves(f'{key}.{name}', item)
+    else:
+        yield key, value
+
+
+def parse_waypoints(document, max_waypoints=None, require_positions=True):
+    """
+    Validate a parsed waypoint document (a dict, as from YAML) -> WaypointRequest.
+
+    ``require_positions`` False accepts a document without any position (positions None,
+    whatever its position path: for a planner that plans positions by its own options).
+    """
     document = _mapping(document, 'waypoint file', _TOP_KEYS)
     frame_id = document.get('frame_id', 'world')
     if not isinstance(frame_id, str) or not frame_id:
@@ -315,12 +331,16 @@ def parse_waypoints(document, max_waypoints=None):
     elif options.position_path in ('helix', 'hold') and not any(given[1:]):
         position_array = None if positions[0] is None else np.repeat(
             positions[0][None], len(positions), axis=0)
+    elif not require_positions and not any(given):
+        position_array = None
     else:
         k = given.index(False)
         raise PlanningError(f'waypoint {k}: position missing; position path '
                             f'{options.position_path!r} needs a position at every waypoint')
+    file_options = tuple(pair for key in ('orientation', 'position', 'limits')
+                         if document.get(key) for pair in _leaves(key, document[key]))
     request = WaypointRequest(np.array(times), np.array(quats).reshape(-1, 4), position_array,
-                              frame_id, options)
+                              frame_id, options, file_options=file_options)
     return validate_request(request, max_waypoints)
 
 
@@ -336,8 +356,12 @@ class _WaypointLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
-def load_waypoint_file(path, max_waypoints=None):
-    """Read and validate a YAML waypoint file -> WaypointRequest (PlanningError on bad input)."""
+def load_waypoint_file(path, max_waypoints=None, require_positions=True):
+    """
+    Read and validate a YAML waypoint file -> WaypointRequest (PlanningError on bad input).
+
+    ``require_positions``: see parse_waypoints.
+    """
     try:
         with open(path, encoding='utf-8') as stream:
             document = yaml.load(stream, Loader=_WaypointLoader)
@@ -350,7 +374,7 @@ def load_waypoint_file(path, max_waypoints=None):
     except yaml.YAMLError as error:
         raise PlanningError(f'{path}: not valid YAML: {error}') from None
     try:
-        return parse_waypoints(document, max_waypoints)
+        return parse_waypoints(document, max_waypoints, require_positions)
     except PlanningError as error:
         raise PlanningError(f'{path}: {error}') from None
 

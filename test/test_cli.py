@@ -5,10 +5,12 @@ from pathlib import Path
 import subprocess
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from orientation_planner.cli import CSV_COLUMNS
 from orientation_planner.waypoints import build_trajectory, load_waypoint_file
 import pytest
+from ros_fixtures import diagnostics_of, wait_until
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 HELIX = REPOSITORY / 'config' / 'paper_helix.yaml'
@@ -149,3 +151,49 @@ def test_a_bad_argument_is_one_line_and_status_2(tmp_path, args, message):
     assert len(errors) == 1 and errors[0].startswith(message), run.stderr
     assert not list(tmp_path.iterdir())
 
+
+def _sent_plan(ros, namespace, args, tmp_path, **parameters):
+    """Run ``send`` (args) to a planner in ``namespace`` -> (run, the planner's diagnostics)."""
+    planner = ros.planner(namespace, **parameters)
+    probe = ros.probe(namespace)
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    run = _run('send', *args, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert wait_until(lambda: (diagnostics_of(diagnostics, planner) or {}).get(
+        'inputs_accepted') == '1')
+    return run, diagnostics_of(diagnostics, planner)
+
+
+@pytest.mark.ros
+def test_send_keeps_the_files_knot_times_and_says_what_it_does_not_send(ros, tmp_path):
+    """By default on waypoint_path (a Path): the 2 s helix stays 2 s, not 4 x segment_duration."""
+    run, values = _sent_plan(ros, '/', [HELIX], tmp_path, segment_duration=1.0)
+    assert run.stdout == 'sent 5 waypoints on waypoint_path\n'
+    assert float(values['plan_duration']) == pytest.approx(2.0, abs=1e-9)
+    notes = [line for line in run.stderr.splitlines() if line.startswith('note: ')]
+    assert len(notes) == 1 and notes[0].startswith(
+        f'note: the node plans with its own parameters; not sent from {HELIX}: '
+        'orientation.method=spline; orientation.timing_law=cubic; ')
+    for part in ('position.path=helix', 'position.helix.radius=0.5',
+                 'limits.max_angular_velocity=0.0'):
+        assert f'; {part}' in notes[0]
+    assert 'knot times' not in notes[0] and 'positions' not in notes[0]
+
+
+@pytest.mark.ros
+def test_send_loads_a_file_with_orientations_only(ros, tmp_path):
+    """No positions (the node plans them by its parameters); a PoseArray: the node times it."""
+    source = tmp_path / 'turns.yaml'
+    source.write_text('waypoints:\n'
+                      '  - {t: 0.0, orientation: {rpy: [0, 0, 0]}}\n'
+                      '  - {t: 1.0, orientation: {rpy: [0, 0, 0.5]}}\n'
+                      '  - {t: 3.0, orientation: {rpy: [0, 0.3, 1.0]}}\n')
+    assert _run('plan', source, '-o', tmp_path / 'x.csv', cwd=tmp_path).returncode == 2
+    run, values = _sent_plan(ros, '/turns', [source, '--topic', '/turns/waypoints'], tmp_path,
+                             segment_duration=0.4)
+    assert values['plan_waypoints'] == '3'
+    assert float(values['plan_duration']) == pytest.approx(0.8, abs=1e-9)
+    assert run.stderr == (
+        f'note: the node plans with its own parameters; not sent from {source}: the knot '
+        "times t (a PoseArray is timed by the node's waypoint_times or segment_duration; send "
+        'on waypoint_path to keep them); positions (the file has none: 0, 0, 0 is sent)\n')
