@@ -27,7 +27,7 @@ VERBS = ('info', 'verify')
 
 
 def waypoint_document(count, seed=14):
-    """A waypoint file's document: ``count`` waypoints 1 s apart, small random steps."""
+    """Return a waypoint file's document: ``count`` waypoints 1 s apart, small random steps."""
     rng = np.random.default_rng(seed)
     positions = np.cumsum(rng.normal(0.0, 0.2, (count, 3)), axis=0)
     angles = np.cumsum(rng.normal(0.0, 0.3, (count, 3)), axis=0)
@@ -71,7 +71,7 @@ def _commit():
 
 
 def markdown(results):
-    """The tables of logs.md from every label in ``results``."""
+    """Return the tables of logs.md from every label in ``results``."""
     lines = ['# `info` and `verify` on a big log', '',
              'bench/bench_logs.py: an offline plan (`plan -o OUT.mcap`) of waypoints 1 s apart at '
              'the rate given, then `info` and `verify` under `/usr/bin/time -v`: wall time and '
