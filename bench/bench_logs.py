@@ -6,7 +6,11 @@ a seeded random walk) at ``--rate`` Hz into one MCAP file with ``orientation-pla
 (about 200 MB for 1000 waypoints at 1 kHz), then runs ``orientation-planner info`` and
 ``verify`` on it under ``/usr/bin/time -v``, each ``--repeats`` times. The figures of a run
 are kept under ``--label`` (e.g. before, after) in bench/results/logs.json, and logs.md is
-written from every label there.
+written from every label there. ``--node SECONDS`` records a node run instead: planner_node
+(its own process, ROS_DOMAIN_ID from the environment, else 23, on loopback) at ``--rate`` Hz,
+sent a 100-waypoint plan on ``waypoint_path`` every second (each a continuous replan).
+``--log`` measures a log given. To measure other code (a checkout of an older commit), put its
+directory first on PYTHONPATH.
 """
 
 import argparse
@@ -58,6 +62,33 @@ def measure(log, repeats):
     return figures
 
 
+def node_log(directory, seconds, rate):
+    """Record a node run of ``seconds`` at ``rate`` Hz, a replan a second -> its bag."""
+    import os
+    import signal
+
+    from orientation_planner.waypoints import parse_waypoints
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', '23')
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
+    node = subprocess.Popen([sys.executable, '-m', 'orientation_planner.node', '--ros-args',
+                             '-p', f'rate_hz:={rate}', '-p', f'record_dir:={directory}'],
+                            env=env, stderr=subprocess.DEVNULL)
+    from orientation_planner.node import WaypointSender
+    try:
+        with WaypointSender() as sender:
+            for k in range(int(seconds)):
+                began = time.monotonic()
+                sender.send(parse_waypoints(waypoint_document(100, seed=k)), timeout=30.0)
+                time.sleep(max(0.0, 1.0 - (time.monotonic() - began)))
+    finally:
+        node.send_signal(signal.SIGINT)
+        node.wait(30)
+    bag, = Path(directory).iterdir()
+    return bag
+
+
 def _load_average():
     return [round(x, 2) for x in map(float, Path('/proc/loadavg').read_text().split()[:3])]
 
@@ -74,13 +105,15 @@ def markdown(results):
     """Return the tables of logs.md from every label in ``results``."""
     lines = ['# `info` and `verify` on a big log', '',
              'bench/bench_logs.py: an offline plan (`plan -o OUT.mcap`) of waypoints 1 s apart at '
-             'the rate given, then `info` and `verify` under `/usr/bin/time -v`: wall time and '
-             'peak resident set size (the whole process: Python, numpy, the libraries), per '
-             'repeat. A shared 2-core machine: wall times vary with its load.', '']
+             'the rate given, or a recorded node run (`--node`), then `info` and `verify` under '
+             '`/usr/bin/time -v`: wall time and peak resident set size (the whole process: '
+             'Python, numpy, the libraries), per repeat. A shared 2-core machine: wall times '
+             'vary with its load.', '']
     for label, run in results.items():
         lines += [f'## {label}', '',
                   f'Commit {run["commit"]}, {run["date"]}; log {run["log_mb"]:.1f} MB, '
-                  f'{run["waypoints"]} waypoints at {run["rate_hz"]:g} Hz; load average '
+                  f'{run.get("log", f"offline plan of {run["waypoints"]} waypoints")} at '
+                  f'{run["rate_hz"]:g} Hz; load average '
                   f'{run["load_before"]} before, {run["load_after"]} after.', '',
                   '| verb | exit | wall s | peak RSS MB |', '| --- | --- | --- | --- |']
         for verb in VERBS:
@@ -100,10 +133,14 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=1000.0)
     parser.add_argument('--repeats', type=int, default=2)
     parser.add_argument('--log', type=Path, help='use this log instead of planning one')
+    parser.add_argument('--node', type=float, metavar='SECONDS',
+                        help='record a node run of this long instead of planning a file')
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as scratch:
         log = args.log
-        if log is None:
+        if log is None and args.node:
+            log = node_log(Path(scratch) / 'bags', args.node, args.rate)
+        elif log is None:
             source = Path(scratch) / 'big.yaml'
             source.write_text(yaml.safe_dump(waypoint_document(args.waypoints)))
             log = Path(scratch) / 'big.mcap'
@@ -113,8 +150,12 @@ def main(argv=None):
                 sys.exit(f'plan failed: {plan.stderr}')
         load_before = _load_average()
         figures = measure(log, args.repeats)
+        size = sum(f.stat().st_size for f in ([log] if log.is_file() else log.glob('*.mcap')))
         run = {'commit': _commit(), 'date': time.strftime('%Y-%m-%d %H:%M:%S %z'),
-               'log_mb': log.stat().st_size / 1e6, 'waypoints': args.waypoints,
+               'log': (f'{args.log.name} (given)' if args.log else
+                       f'node run of {args.node:g} s, a 100-waypoint replan a second'
+                       if args.node else f'offline plan of {args.waypoints} waypoints'),
+               'log_mb': size / 1e6, 'waypoints': args.waypoints,
                'rate_hz': args.rate, 'load_before': load_before,
                'load_after': _load_average(), **figures}
     path = RESULTS / 'logs.json'
