@@ -292,8 +292,8 @@ class McapFile:
                 self._top_level(opcode, offset, stream.read(length))
             elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
                 complete = True
-            elif opcode not in Opcode.__members__.values():
-                self.problem = f'not a record at byte {offset} (opcode {opcode})'
+            elif opcode == 0:           # no record has it: zeros the disk left after a crash
+                self.problem = f'not a record at byte {offset} (opcode 0)'
                 break
             offset += _RECORD.size + length
         if bare is not None:

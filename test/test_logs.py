@@ -222,6 +222,12 @@ def test_a_truncated_file_is_indexed_up_to_the_cut(dense_mcap, tmp_path):
     assert 0 < len(read.on('pose')) < 20001
     assert {t: n for t, n in log.counts.items() if n} == Counter(m.topic for m in read.messages)
     assert [m for b in log.batches(['pose']) for m in b.messages()] == read.on('pose')
+    zeros = tmp_path / 'zeros.mcap'          # a crash can leave zeros where the file grew
+    zeros.write_bytes(data[:log.files[0].chunks[-1].offset] + bytes(4096))
+    zeroed = logs.LogFiles(zeros)
+    assert zeroed.truncated_files[0][1] == (f'not a record at byte '
+                                            f'{log.files[0].chunks[-1].offset} (opcode 0)')
+    assert 0 < zeroed.counts['pose'] <= log.counts['pose']
     run = _run('verify', cut, cwd=tmp_path)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'TRUNCATED' in run.stdout
