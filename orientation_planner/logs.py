@@ -17,7 +17,7 @@ import importlib
 from io import BytesIO
 from pathlib import Path
 import struct
-from typing import Iterator
+from typing import Iterable, Iterator
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -372,12 +372,13 @@ class McapFile:
                 positions[channel_id] = np.frombuffer(stream.read(size), '<u8').reshape(-1, 2)
         return positions
 
-    def holds(self, chunk, channel_ids) -> bool:
+    def holds(self, chunk: _Chunk, channel_ids: Iterable[int]) -> bool:
         """Tell whether ``chunk`` has messages of any of ``channel_ids``."""
         held = chunk.positions if chunk.positions is not None else chunk.indexes
         return any(c in held for c in channel_ids)
 
-    def batches(self, channel_ids, chunks=None, order='log_time') -> Iterator[MessageBatch]:
+    def batches(self, channel_ids: list[int], chunks: list[_Chunk] | None = None,
+                order: str = 'log_time') -> Iterator[MessageBatch]:
         """
         Yield the messages of ``channel_ids``: a batch per chunk and channel, chunk by chunk.
 
@@ -407,7 +408,7 @@ class McapFile:
                             _take(buffer, offsets + 23, '<u8').astype(np.int64), data,
                             offsets + _MESSAGE_DATA, sizes)
 
-    def time_span(self, channel_id) -> tuple[int, int] | None:
+    def time_span(self, channel_id: int) -> tuple[int, int] | None:
         """First and last log time (ns) of a channel's messages, from the chunks at the ends."""
         chunks = [c for c in self.chunks if self.holds(c, (channel_id,))]
         if not chunks:
@@ -486,7 +487,7 @@ class LogFiles:
     asked for: ``batches`` reads the chunks that hold the topics asked for, one at a time.
     """
 
-    def __init__(self, path) -> None:
+    def __init__(self, path: str | Path) -> None:
         """Open the log at ``path`` (PlanningError: no log there, or not MCAP)."""
         self.path = Path(path)
         self.files = [McapFile(file) for file in mcap_files(path)]
@@ -525,7 +526,7 @@ class LogFiles:
         ranges = [file.time_range for file in self.files if file.time_range is not None]
         return (min(r[0] for r in ranges), max(r[1] for r in ranges)) if ranges else None
 
-    def matching(self, names) -> list[str]:
+    def matching(self, names: Iterable[str]) -> list[str]:
         """Return the log's topics that any of ``names`` is (see :func:`topic_matches`)."""
         names = tuple(names)
         return [topic for topic in self.topics
@@ -534,19 +535,19 @@ class LogFiles:
     def _channel_ids(self, file, topics):
         return [i for i, channel in file.channels.items() if channel.topic in topics]
 
-    def batches(self, names, order='log_time') -> Iterator[MessageBatch]:
+    def batches(self, names: Iterable[str], order: str = 'log_time') -> Iterator[MessageBatch]:
         """Yield the messages of the topics ``names`` are, file by file, chunk by chunk."""
         topics = set(self.matching(names))
         for file in self.files:
             yield from file.batches(self._channel_ids(file, topics), order=order)
 
-    def time_span(self, topic) -> tuple[int, int] | None:
+    def time_span(self, topic: str) -> tuple[int, int] | None:
         """First and last log time of a topic's messages (exactly that topic), ns."""
         spans = [span for file in self.files for channel_id in self._channel_ids(file, {topic})
                  if (span := file.time_span(channel_id)) is not None]
         return (min(s[0] for s in spans), max(s[1] for s in spans)) if spans else None
 
-    def last_message(self, topic) -> LogMessage | None:
+    def last_message(self, topic: str) -> LogMessage | None:
         """Return the message of ``topic`` (exactly that topic) logged last; reads one chunk."""
         for file in reversed(self.files):
             ids = self._channel_ids(file, {topic})

@@ -942,7 +942,8 @@ class WaypointSender:
             raise
         self._publishers = {}
 
-    def send(self, source, topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
+    def send(self, source: str | os.PathLike | WaypointRequest, topic: str = 'waypoint_path',
+             timeout: float = 10.0) -> int:
         """
         Publish a waypoint file (a path, or a WaypointRequest) on ``topic``; return its count.
 
@@ -1015,7 +1016,8 @@ def unsent(request: WaypointRequest, topic: str) -> list[str]:
     return parts
 
 
-def send_waypoint_file(source, topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
+def send_waypoint_file(source: str | os.PathLike | WaypointRequest,
+                       topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
     """Publish a waypoint file once from a sender of its own (see WaypointSender.send)."""
     with WaypointSender() as sender:
         return sender.send(source, topic, timeout)

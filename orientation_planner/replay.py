@@ -7,7 +7,7 @@ import time
 import yaml
 
 from .errors import PlanningError
-from .logs import message_class, read_log, topic_matches
+from .logs import Log, message_class, read_log, topic_matches
 
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
@@ -40,7 +40,7 @@ def _resolve(log, names, what):
     return found
 
 
-def remap_topics(log, table: dict[str, str]) -> dict[str, str]:
+def remap_topics(log: Log, table: dict[str, str]) -> dict[str, str]:
     """Log topic -> new name for the rules of parse_remaps (relative sources as --topics)."""
     remap = {}
     for source, topics in _resolve(log, table, '--remap').items():
