@@ -50,7 +50,6 @@ Shared between the threads: the served and pending plans and the grid, handed ov
 import ctypes
 from dataclasses import dataclass
 import gc
-import json
 import math
 import os
 import signal
@@ -76,9 +75,10 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages, quaternion as quat
-from .delivery import wait_for_acknowledgement, wait_for_subscribers
+from .delivery import check_topic_name, wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
 from .errors import clip, PlanningError
+from .log_records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from .recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from .timing import LAWS
@@ -90,17 +90,13 @@ from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoin
 
 NS = messages.NS
 REPLAN_MODES = ('continuous', 'restart')
-#: Metadata records of a node's log: its parameters (JSON values) and, numbered from 1, each
-#: input that took over (topic, received_ns, next_tick_ns, start_ns, switch_ns, and the number
-#: of the plan it was planned from, 0 for initial_pose, empty for none).
-PARAMETERS_METADATA = 'orientation_planner/parameters'
-SWITCH_METADATA = 'orientation_planner/switch'
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
 CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
 FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan latency)
 BLOCK = 256                 # ticks sampled at a time afterwards
 REFILL = 32                 # sample the next block when fewer rows than this are left
 DISPLAY_SAMPLES = 1000      # plan samples for planned_path, markers and max |omega|
+_OMEGA = slice(messages.ROW_FIELDS.index('wx'), messages.ROW_FIELDS.index('wz') + 1)
 PATH_POSES = 100            # poses in planned_path
 FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
@@ -308,6 +304,7 @@ class _Plan:
         self.waypoints = waypoints
         self.previous = previous            # commanded state of the replaced plan at start_ns
         self.max_omega = None               # figures, filled in by the display job
+        self.sampled_omega = 0.0            # max |omega| of the rows sampled for ticks so far
         self.planning_s = None              # receipt to hand-over, s (an input's plan)
         self.continuity = {}
         self.done = False                   # its end sample went out (hold_after_end false)
@@ -387,8 +384,11 @@ class _Plan:
             if not np.isfinite(array[:knots]).all():        # name the waypoint and the value
                 require_finite_at_knots(sample.part(slice(knots)))
             rows = messages.SampleRows(array[knots:])
+            omega = array[knots:, _OMEGA]
         else:
-            rows = messages.sample_rows(self.trajectory.sample(times))
+            sample = self.trajectory.sample(times)
+            rows, omega = messages.sample_rows(sample), sample.omega
+        self.sampled_omega = max(self.sampled_omega, float(np.linalg.norm(omega, axis=1).max()))
         self._block = (grid, j, rows)
         return rows
 
@@ -536,6 +536,7 @@ class PlannerNode(Node):
         # (replaced whole): misses since the first are reported, so for a period at least.
         self._missed_marks = ((0, self._now_ns()),) * 2
         self._switches = 0                  # plans that took over, numbered in the log
+        self._parameter_changes = 0         # run-time changes applied, numbered in the log
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
         self._lock = threading.Lock()       # plan hand-over between input and tick threads
@@ -583,6 +584,11 @@ class PlannerNode(Node):
 
     def _apply_parameters(self, parameters):
         self._config = make_config(self._values())
+        self._parameter_changes += 1        # inputs planned from now on record this number
+        if self._recorder is not None:      # for verify, which applies it to those inputs
+            self._recorder.add_metadata(*ParameterChange(
+                self._parameter_changes, self._now_ns(),
+                {p.name: p.value for p in parameters}).record())
         if any(p.name == 'rate_hz' for p in parameters):
             if self._ticker is None:
                 self._start_grid()
@@ -781,6 +787,7 @@ class PlannerNode(Node):
         plan.first_block(grid, grid.first_at(start))    # sample its first ticks now
         plan.received_ns, plan.next_tick_ns = now, next_tick
         plan.continues = switches if served is not None else None
+        plan.parameter_changes = self._parameter_changes
         return plan, note
 
     def _every_second(self):
@@ -918,8 +925,8 @@ class PlannerNode(Node):
                           plan_start=messages.seconds_text(plan.start_ns),
                           plan_duration=plan.trajectory.duration,
                           time_scale=plan.trajectory.time_scale)
-            if plan.max_omega is not None:
-                values['max_omega'] = plan.max_omega
+            if plan.max_omega is not None:  # never below what the ticks sampled reach: exact
+                values['max_omega'] = repr(max(plan.max_omega, plan.sampled_omega))
             if plan.planning_s is not None:     # an input's plan: when it came, how long it took
                 values['plan_received'] = messages.seconds_text(plan.received_ns)
                 values['planning_ms'] = 1e3 * plan.planning_s
@@ -968,8 +975,7 @@ class PlannerNode(Node):
                                publisher.qos_profile)
         for sub, _ in self._inputs.values():
             recorder.add_topic(sub.topic_name, msg_type_of(sub.msg_type))
-        recorder.add_metadata(PARAMETERS_METADATA, {
-            name: json.dumps(value, default=list) for name, value in self._values().items()})
+        recorder.add_metadata(PARAMETERS_METADATA, parameters_record(self._values()))
         if not recorder.error:
             self.get_logger().info(f'recording to {recorder.path}')
         return recorder
@@ -977,11 +983,10 @@ class PlannerNode(Node):
     def _record_switch(self, plan, stamp):
         """Log which input took over at tick ``stamp``, for ``verify`` to plan it again."""
         self._switches += 1
-        self._recorder.add_metadata(f'{SWITCH_METADATA}/{self._switches}', {
-            'topic': self._inputs[plan.source][0].topic_name, 'received_ns': str(plan.received_ns),
-            'start_ns': str(plan.start_ns), 'switch_ns': str(stamp),
-            'next_tick_ns': str(plan.next_tick_ns),
-            'continues': '' if plan.continues is None else str(plan.continues)}, repeat=False)
+        self._recorder.add_metadata(*Switch(
+            self._switches, self._inputs[plan.source][0].topic_name, plan.received_ns,
+            plan.next_tick_ns, plan.start_ns, stamp, plan.continues,
+            plan.parameter_changes).record(), repeat=False)
 
     def destroy_node(self):
         """Stop the tick thread (its tick in progress completes), close the bag, destroy."""
@@ -1023,21 +1028,25 @@ class WaypointSender:
             raise
         self._publishers = {}
 
-    def send(self, path, topic: str = 'waypoints', timeout: float = 10.0) -> int:
+    def send(self, source: str | os.PathLike | WaypointRequest, topic: str = 'waypoint_path',
+             timeout: float = 10.0) -> int:
         """
-        Publish the waypoint file at ``path`` on ``topic``; return the number of waypoints.
+        Publish a waypoint file (a path, or a WaypointRequest) on ``topic``; return its count.
 
-        On ``waypoints`` (or any topic not ending in ``waypoint_path``) a PoseArray stamped zero:
-        the node starts it on receipt and times it by its own ``waypoint_times`` or
-        ``segment_duration``. On ``waypoint_path`` a Path whose stamps are the file's knot times
-        from zero (relative: the node starts it on receipt). The file's planning options are not
-        sent: the node plans with its parameters. Waits up to ``timeout`` s for a subscriber and
-        for the delivery to be acknowledged. Raises PlanningError for a bad file and TimeoutError.
+        On a topic ending in ``waypoint_path`` a Path whose stamps are the file's knot times from
+        zero (relative: the node starts it on receipt); on any other (``waypoints``) a PoseArray
+        stamped zero, which the node times by its own ``waypoint_times`` or
+        ``segment_duration``. The node plans with its parameters: what of the file a message
+        does not carry is in :func:`unsent`. A file without positions loads (zeros are sent).
+        Waits up to ``timeout`` s for a subscriber and for the delivery to be acknowledged.
+        Raises PlanningError for a bad file or topic name, TimeoutError.
         """
-        request = load_waypoint_file(path)
+        check_topic_name(topic, 'topic')
+        request = (source if isinstance(source, WaypointRequest)
+                   else load_waypoint_file(source, require_positions=False))
         positions = (np.zeros((len(request.times), 3)) if request.positions is None
                      else request.positions)
-        if topic.rstrip('/').endswith('waypoint_path'):
+        if sends_path(topic):
             stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
             msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
                 '', stamps, positions, request.orientations))
@@ -1072,10 +1081,32 @@ class WaypointSender:
         self.close()
 
 
-def send_waypoint_file(path, topic: str = 'waypoints', timeout: float = 10.0) -> int:
+def sends_path(topic: str) -> bool:
+    """Tell whether WaypointSender.send publishes a Path (knot times kept) on ``topic``."""
+    return topic.rstrip('/').endswith('waypoint_path')
+
+
+def unsent(request: WaypointRequest, topic: str) -> list[str]:
+    """
+    List what of a waypoint file a message on ``topic`` leaves out (the node has parameters).
+
+    The file's planning options (orientation, position path, limits: as ``key=value``), its knot
+    times on a PoseArray topic, and the positions of a file without them.
+    """
+    parts = [f'{key}={value}' for key, value in request.file_options]
+    if not sends_path(topic):
+        parts.append('the knot times t (a PoseArray is timed by the node\'s waypoint_times or '
+                     'segment_duration; send on waypoint_path to keep them)')
+    if request.positions is None:
+        parts.append('positions (the file has none: 0, 0, 0 is sent)')
+    return parts
+
+
+def send_waypoint_file(source: str | os.PathLike | WaypointRequest,
+                       topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
     """Publish a waypoint file once from a sender of its own (see WaypointSender.send)."""
     with WaypointSender() as sender:
-        return sender.send(path, topic, timeout)
+        return sender.send(source, topic, timeout)
 
 
 def reuse_large_blocks() -> bool:

@@ -3,8 +3,8 @@
 
 The MCAP file holds the same topics as a node's log: the input ``waypoints`` (PoseArray), the
 ``planned_path`` and the samples on ``pose``, ``twist`` and ``accel``, stamped from the moment
-the plan was made. A metadata record ``orientation_planner.plan`` keeps the waypoint file, so
-``verify`` can plan it again and compare.
+the plan was made. A metadata record ``orientation_planner.plan`` (log_records.PLAN_METADATA)
+keeps the waypoint file, so ``verify`` can plan it again and compare.
 """
 
 import functools
@@ -17,10 +17,9 @@ import numpy as np
 
 from . import messages
 from .errors import PlanningError
+from .log_records import PLAN_METADATA
 from .recorder import BagRecorder
 
-#: Name of the metadata record holding the waypoint file of an offline plan.
-PLAN_METADATA = 'orientation_planner.plan'
 #: Poses of planned_path.
 PATH_POSES = 100
 #: Ticks (3 messages each) queued at a time (the recorder's lane holds 3 333).
@@ -67,22 +66,6 @@ def write_plan_mcap(output, source_file, request, trajectory, sample):
 def _pack(state, stamps, rows):
     """Writer thread: ticks stamped ``stamps`` (m,) with ``rows`` (m, 19) -> write_columns."""
     return stamps, stamps, state.pack_columns(stamps, rows)
-
-
-def replan_offline(log):
-    """
-    Plan the waypoint file kept in an offline log again -> (stamps_ns (n,), TrajectorySample).
-
-    The sample is taken at the stamps of the log's ``pose`` messages, for ``verify``.
-    """
-    import yaml
-
-    from .waypoints import build_trajectory, parse_waypoints
-    record = log.metadata[PLAN_METADATA]
-    request = parse_waypoints(yaml.safe_load(record['waypoint_file']))
-    stamps = np.array([m.publish_time for m in log.on('pose')], dtype=np.int64)
-    times = (stamps - int(record['start_ns'])) * 1e-9
-    return stamps, build_trajectory(request).sample(times)
 
 
 def _positions(request):

@@ -3,13 +3,13 @@ Make a crashed or cut bag whole again, as ``ros2 bag reindex`` and ``mcap recove
 
 A bag whose node was killed (SIGKILL, power loss of the process) or whose disk filled has files
 without summary and footer, and no ``metadata.yaml``: ``rosbags`` refuses the folder, ``mcap``'s
-seeking reader fails on the file, ``ros2 bag play`` needs the metadata. :func:`repair_log` reads
-each damaged file up to its cut (:class:`~orientation_planner.logs.McapScan`: every whole record,
-and the whole messages a cut zstd chunk still decompresses to) and writes it again with the
-package's writer (:class:`~orientation_planner.mcap_writer.McapWriter`: chunks with message
-indexes, schemas, channels, statistics, chunk and metadata indexes, footer) plus the
-``rosbag2`` metadata record rosbag2 ends a file with; then it writes ``metadata.yaml`` with the
-recorder's own writer.
+seeking reader fails on the file, ``ros2 bag play`` needs the metadata. :func:`repair_log`
+reads each damaged file up to its cut (:class:`~orientation_planner.mcap_scan.McapScan`: every
+whole record, and the whole messages a cut zstd chunk still decompresses to) and writes it
+again with the package's writer (:class:`~orientation_planner.mcap_writer.McapWriter`:
+chunks with message indexes, schemas, channels, statistics, chunk and metadata indexes,
+footer) plus the ``rosbag2`` metadata record rosbag2 ends a file with; then it writes
+``metadata.yaml`` with the recorder's own writer.
 
 In place, atomically: a file is written to ``<name>.mcap.repair.tmp`` beside it, fsynced, and
 renamed over the original only when complete (the original stays as ``<name>.mcap.orig``, a
@@ -28,7 +28,8 @@ from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 import yaml
 
 from .errors import PlanningError
-from .logs import mcap_files, McapScan, TornRecord
+from .logs import mcap_files
+from .mcap_scan import McapScan, TornRecord
 from .mcap_writer import McapWriter
 from .recorder import (bag_metadata, BagFileEntry, BagTopicEntry, DEFAULT_CHUNK_SIZE, LIBRARY,
                        rosbag2_record, write_metadata_yaml)

@@ -1,12 +1,13 @@
 """``orientation-planner replay``: republish a recorded log with its original timing."""
 
+import math
 import sys
 import time
 
 import yaml
 
 from .errors import PlanningError
-from .logs import message_class, read_log
+from .logs import Log, message_class, read_log, topic_matches
 
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
@@ -16,15 +17,38 @@ SETTLE = 0.3                 # s after matching: the subscriber's side of the ma
 ACK_TIMEOUT = 2.0            # s to wait for reliable subscribers to acknowledge the end
 
 
-def parse_remaps(remaps):
-    """['from:=to', ...] -> {from: to}; PlanningError for a malformed rule."""
+def parse_remaps(remaps: list[str] | None) -> dict[str, str]:
+    """['from:=to', ...] -> {from: to}; PlanningError for a malformed rule or a bad name."""
+    from .delivery import check_topic_name
     table = {}
     for rule in remaps or ():
         source, sep, target = rule.partition(':=')
         if not sep or not source or not target:
             raise PlanningError(f'--remap {rule!r}: expected FROM:=TO')
-        table[source] = target
+        check_topic_name(source, f'--remap {rule!r}: FROM')
+        table[source] = check_topic_name(target, f'--remap {rule!r}: TO')
     return table
+
+
+def _resolve(log, names, what):
+    """Find the log topics each of ``names`` is (logs.topic_matches) -> {name: [topics]}."""
+    found = {name: [t for t in log.topics if topic_matches(t, name)] for name in names}
+    unknown = sorted(name for name, topics in found.items() if not topics)
+    if unknown:
+        raise PlanningError(f'{what}: not in the log: {", ".join(unknown)}; the log has '
+                            f'{", ".join(sorted(log.topics))}')
+    return found
+
+
+def remap_topics(log: Log, table: dict[str, str]) -> dict[str, str]:
+    """Log topic -> new name for the rules of parse_remaps (relative sources as --topics)."""
+    remap = {}
+    for source, topics in _resolve(log, table, '--remap').items():
+        if len(topics) > 1:
+            raise PlanningError(f'--remap {source}: is {", ".join(sorted(topics))} in this log; '
+                                'give the one meant by its full name')
+        remap[topics[0]] = table[source]
+    return remap
 
 
 def _qos(metadata):
@@ -47,17 +71,18 @@ def _qos(metadata):
 
 
 def select(log, topics=None, start=0.0, end=None):
-    """Pick the messages to replay by log time: ``topics`` (None: all) in [start, end] s."""
+    """
+    Pick the messages to replay by log time: ``topics`` (None: all) in [start, end] s.
+
+    A relative name in ``topics`` is its topic in any namespace (logs.topic_matches).
+    """
     messages = sorted(log.messages, key=lambda m: m.log_time)
     if not messages:
         return []
     origin = messages[0].log_time
-    wanted = set(topics) if topics else None
-    if wanted:
-        unknown = wanted - set(log.topics)
-        if unknown:
-            raise PlanningError(f'--topics: not in the log: {", ".join(sorted(unknown))}; the '
-                                f'log has {", ".join(sorted(log.topics))}')
+    wanted = None
+    if topics:
+        wanted = {t for found in _resolve(log, topics, '--topics').values() for t in found}
     # Integer ns: a float of ns since the epoch is rounded to 256 ns and can skip a message.
     low = origin + round(start * NS)
     high = None if end is None else origin + round(end * NS)
@@ -78,15 +103,19 @@ def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=
     import rclpy
 
     from .delivery import wait_for_acknowledgement, wait_for_subscribers
-    if not rate > 0:
-        raise PlanningError(f'--rate: must be > 0, got {rate!r}')
+    from .delivery import check_topic_name
+    if not 0 < rate < math.inf:
+        raise PlanningError(f'--rate: must be a positive number, got {rate!r}')
+    table = parse_remaps(remaps)             # every name checked before a node exists
+    for name in topics or ():
+        check_topic_name(name, '--topics')
     log = read_log(path)
     chosen = select(log, topics, start, end)
     if not chosen:
         raise PlanningError(f'{path}: nothing to replay in the chosen topics and times')
+    remap = remap_topics(log, table)
     if log.truncated:
         print(f'warning: {path} is truncated; replaying what was read', file=progress)
-    remap = parse_remaps(remaps)
     own_context = context is None
     if own_context:
         context = rclpy.Context()

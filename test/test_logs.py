@@ -12,6 +12,7 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 import numpy as np
 from orientation_planner import logs
+from orientation_planner.mcap_scan import McapScan
 from orientation_planner.offline_log import PLAN_METADATA
 from orientation_planner.waypoints import build_trajectory, load_waypoint_file
 import pytest
@@ -75,19 +76,25 @@ def test_info_lists_the_topics_of_a_real_rosbag2_recording(tmp_path):
 def test_info_of_an_offline_plan(helix_mcap, tmp_path):
     run = _run('info', helix_mcap, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
-    assert 'plan requests 1' in run.stdout
+    assert 'inputs        1 received (an offline plan, planned once)' in run.stdout
     rate = next(line for line in run.stdout.splitlines() if line.startswith('pose '))
     assert float(rate.split()[-1]) == pytest.approx(100.0, rel=1e-6)
     omega = next(line for line in run.stdout.splitlines() if line.startswith('max |omega|'))
     assert float(omega.split()[2]) == pytest.approx(2.976, abs=2e-3)
 
 
-def test_a_dense_offline_plan_loses_nothing(tmp_path):
-    """20 001 ticks (60 003 messages) outrun the recorder's 10 000-message queue: it waits."""
-    out = tmp_path / 'dense.mcap'
-    run = _run('plan', HELIX, '--rate', 10000, '-o', out, cwd=tmp_path)
+@pytest.fixture(scope='module')
+def dense_mcap(tmp_path_factory):
+    """Plan the paper's helix offline into an MCAP file at 10 kHz (several chunks)."""
+    out = tmp_path_factory.mktemp('dense') / 'dense.mcap'
+    run = _run('plan', HELIX, '--rate', 10000, '-o', out, cwd=out.parent)
     assert run.returncode == 0, run.stderr
-    with open(out, 'rb') as stream:
+    return out
+
+
+def test_a_dense_offline_plan_loses_nothing(dense_mcap):
+    """20 001 ticks (60 003 messages) outrun the recorder's 10 000-message queue: it waits."""
+    with open(dense_mcap, 'rb') as stream:
         stats = SeekingReader(stream).get_summary().statistics
     assert sorted(stats.channel_message_counts.values()) == [1, 1, 20001, 20001, 20001]
 
@@ -106,9 +113,10 @@ def test_a_truncated_file_is_read_up_to_the_cut(helix_mcap, tmp_path):
     assert run.returncode == 0 and 'TRUNCATED' in run.stdout
 
 
-def test_a_cut_chunk_gives_its_whole_messages(tmp_path):
-    # A cut three quarters into the last chunk: mcap's stream reader stops at that chunk, the
-    # log reader decompresses what is there and returns the whole messages in it too.
+def test_a_cut_chunk_gives_its_whole_messages_to_the_scan(tmp_path):
+    # A cut three quarters into the last chunk: mcap's stream reader stops at that chunk; the
+    # scan that repair rebuilds from decompresses what is there and returns the whole messages
+    # in it too (info and verify read the whole chunks only).
     out = tmp_path / 'dense.mcap'
     assert _run('plan', HELIX, '--rate', 2000, '-o', out, cwd=tmp_path).returncode == 0
     with open(out, 'rb') as stream:
@@ -121,10 +129,13 @@ def test_a_cut_chunk_gives_its_whole_messages(tmp_path):
         with pytest.raises(McapError):
             for record in StreamReader(stream).records:
                 before += isinstance(record, Message)
-    log, full = logs.read_log(cut), logs.read_log(out)
-    assert before < len(log.messages) < len(full.messages)
-    assert log.messages == full.messages[:len(log.messages)]
-    assert 'cut in a chunk record' in log.truncated_files[0][1]
+    scan, whole = McapScan(cut), McapScan(out)
+    cut_messages = [record for record in scan if isinstance(record, Message)]
+    messages = [record for record in whole if isinstance(record, Message)]
+    assert before < len(cut_messages) < len(messages)
+    assert cut_messages == messages[:len(cut_messages)]
+    assert 'cut in a chunk record' in scan.problem and whole.problem is None
+    assert len(logs.read_log(cut).messages) <= before       # the whole chunks only
 
 
 def test_bag_directory_lists_its_files_in_split_order(helix_mcap, tmp_path):
@@ -190,3 +201,105 @@ def test_step_ratios_pass_a_smooth_plan_and_catch_a_jump():
     jumped = logs.step_ratios(s.t, p, s.q, s.v, s.omega)
     assert set(jumped) == {'position', 'orientation'} and jumped['position'] > 3.0
     assert jumped['orientation'] == pytest.approx(smooth['orientation'])
+
+
+def test_info_takes_counts_and_times_from_the_summary(helix_mcap, monkeypatch):
+    """Counts, times, spans and metadata of a complete file without opening a chunk."""
+    full = logs.read_log(helix_mcap)
+
+    def no_chunks(*args):
+        raise AssertionError('a chunk was read')
+    monkeypatch.setattr(logs, '_decompress', no_chunks)
+    log = logs.LogFiles(helix_mcap)
+    assert log.counts == Counter(m.topic for m in full.messages)
+    times = [m.log_time for m in full.messages]
+    assert log.time_range == (min(times), max(times))
+    poses = [m.log_time for m in full.on('pose')]
+    assert log.time_span('pose') == (min(poses), max(poses))
+    assert log.metadata[PLAN_METADATA] == full.metadata[PLAN_METADATA]
+    assert not log.truncated
+
+
+def test_batches_and_stamped_values_are_what_was_recorded(helix_mcap):
+    full = logs.read_log(helix_mcap)
+    log = logs.LogFiles(helix_mcap)
+    for topic, count in (('pose', 7), ('twist', 6)):
+        batches = list(log.batches([topic]))
+        messages = [m for batch in batches for m in batch.messages()]
+        assert messages == full.on(topic)
+        values = np.concatenate([logs.stamped_values(batch, count) for batch in batches])
+        decoded = [logs.decode(m) for m in messages]
+        if topic == 'pose':
+            expected = [[d.pose.position.x, d.pose.position.y, d.pose.position.z,
+                         d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z,
+                         d.pose.orientation.w] for d in decoded]
+        else:
+            expected = [[d.twist.linear.x, d.twist.linear.y, d.twist.linear.z,
+                         d.twist.angular.x, d.twist.angular.y, d.twist.angular.z]
+                        for d in decoded]
+        np.testing.assert_array_equal(values, expected)
+
+
+def test_a_truncated_file_is_indexed_up_to_the_cut(dense_mcap, tmp_path):
+    data = dense_mcap.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    read = logs.read_log(cut)
+    log = logs.LogFiles(cut)
+    assert log.truncated and log.truncated_files[0][1].startswith('cut inside a record')
+    assert len(log.files[0].chunks) > 1
+    assert 0 < len(read.on('pose')) < 20001
+    assert {t: n for t, n in log.counts.items() if n} == Counter(m.topic for m in read.messages)
+    assert [m for b in log.batches(['pose']) for m in b.messages()] == read.on('pose')
+    zeros = tmp_path / 'zeros.mcap'          # a crash can leave zeros where the file grew
+    zeros.write_bytes(data[:log.files[0].chunks[-1].offset] + bytes(4096))
+    zeroed = logs.LogFiles(zeros)
+    assert zeroed.truncated_files[0][1] == (f'not a record at byte '
+                                            f'{log.files[0].chunks[-1].offset} (opcode 0)')
+    assert 0 < zeroed.counts['pose'] <= log.counts['pose']
+    run = _run('verify', cut, cwd=tmp_path)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'TRUNCATED' in run.stdout
+    assert f'poses compared  {len(read.on("pose"))}' in run.stdout
+
+
+@pytest.mark.parametrize('name', ['helix.csv', 'empty.txt', 'paper_helix.yaml'])
+def test_info_and_verify_refuse_what_is_not_mcap(tmp_path, name):
+    path = tmp_path / name
+    if name.endswith('.csv'):
+        assert _run('plan', HELIX, '-o', path, cwd=tmp_path).returncode == 0
+    elif name.endswith('.yaml'):
+        shutil.copy(HELIX, path)
+    else:
+        path.write_text('not a log\n')
+    for verb in ('info', 'verify'):
+        run = _run(verb, path, cwd=tmp_path)
+        assert run.returncode == 2 and run.stdout == '', (verb, run.stdout)
+        assert run.stderr == f'error: {path}: not an MCAP file (it starts with ' \
+            f'{path.read_bytes()[:8]!r}, not the MCAP magic)\n'
+
+
+def _traced_peak(function, *args):
+    """Peak memory (bytes) that tracemalloc sees while ``function(*args)`` runs."""
+    import tracemalloc
+    tracemalloc.start()
+    try:
+        function(*args)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_info_and_verify_memory_does_not_grow_with_the_log(tmp_path):
+    """The same plan at 1 kHz and 4 kHz: four times the messages, not four times the memory."""
+    from orientation_planner.verification import verify_log
+    peaks = {}
+    for rate in (1000, 4000):
+        out = tmp_path / f'helix_{rate}.mcap'
+        assert _run('plan', HELIX, '-o', out, '--rate', rate, cwd=tmp_path).returncode == 0
+        log = logs.LogFiles(out)
+        assert log.counts['pose'] == 2 * rate + 1
+        peaks[rate] = (_traced_peak(logs.log_summary_lines, log),
+                       _traced_peak(verify_log, out))
+    for small, large in zip(peaks[1000], peaks[4000]):
+        assert large < 1.5 * small, peaks

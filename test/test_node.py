@@ -775,12 +775,13 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
         len(serialize_message(msg)) for _, msg, unread in sent if unread in ('false', None)]
     assert not log.on('waypoint_path') and len(log.on('rejected_inputs')) == 4
     assert max(len(m.data) for m in log.on('rejected_inputs')) < 1000
-    from orientation_planner.logs import log_summary_lines
+    from orientation_planner.logs import log_summary_lines, LogFiles
     from orientation_planner.verification import verify
-    accounted = ('inputs        5 received = 1 accepted + 4 rejected (3 refused unread: in the '
-                 'log as their record on rejected_inputs only)')
-    assert accounted in log_summary_lines(log)
-    report = verify(log, bag)                       # the accepted input planned again
+    accounted = ('inputs        5 received: 1 accepted, 4 refused (3 unread: in the log as their '
+                 'record on rejected_inputs only); 1 took over (1 with nothing to continue, 0 '
+                 'replans)')
+    assert accounted in log_summary_lines(LogFiles(bag))
+    report = verify(LogFiles(bag))                  # the accepted input planned again
     assert report.position_error < 1e-9 and accounted in report.lines, report.lines
     from rosbags.highlevel import AnyReader            # readable as any rosbag2 bag
     with AnyReader([bag]) as reader:
@@ -829,12 +830,13 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
     assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
     # The same run claimed with other parameters no longer matches.
+    from orientation_planner.logs import LogFiles
     from orientation_planner.node import PARAMETERS_METADATA
     from orientation_planner.verification import verify
-    log = read_log(bag)
+    log = LogFiles(bag)
     assert log.metadata[PARAMETERS_METADATA]['segment_duration'] == '0.3'
     log.metadata[PARAMETERS_METADATA]['segment_duration'] = '0.31'
-    tampered = verify(log, bag)
+    tampered = verify(log)
     assert tampered.position_error > 1e-3 or tampered.orientation_error > 1e-3
 
 
