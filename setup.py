@@ -26,7 +26,7 @@ setup(
     entry_points={
         'console_scripts': [
             'orientation-planner = orientation_planner.cli:main',
-            'planner_node = orientation_planner.node:main',
+            'planner_node = orientation_planner.ros.node:main',
         ],
     },
 )

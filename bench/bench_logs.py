@@ -67,15 +67,15 @@ def node_log(directory, seconds, rate):
     import os
     import signal
 
-    from orientation_planner.waypoints import parse_waypoints
+    from orientation_planner.core.waypoints import parse_waypoints
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', '23')
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                       ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
-    node = subprocess.Popen([sys.executable, '-m', 'orientation_planner.node', '--ros-args',
+    node = subprocess.Popen([sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args',
                              '-p', f'rate_hz:={rate}', '-p', f'record_dir:={directory}'],
                             env=env, stderr=subprocess.DEVNULL)
-    from orientation_planner.node import WaypointSender
+    from orientation_planner.ros.node import WaypointSender
     try:
         with WaypointSender() as sender:
             for k in range(int(seconds)):

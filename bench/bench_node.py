@@ -1,7 +1,7 @@
 """
 Benchmark of planner_node at 1 kHz: tick regularity and replan latency, over real DDS.
 
-The node runs as its own process (``python -m orientation_planner.node``), as in a robot graph,
+The node runs as its own process (``python -m orientation_planner.ros.node``), as in a robot graph,
 with this process subscribed to its ``pose`` and its tick thread under SCHED_FIFO
 (``tick_priority`` 10, ``--tick-priority``; 0 for normal scheduling). Three phases:
 
@@ -41,7 +41,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from orientation_planner import messages, quaternion as quat
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 RESULTS = REPOSITORY / 'bench' / 'results'
@@ -191,7 +192,7 @@ def run(args):
     env = _environment(args.domain)
     os.environ.update(env)
     record_dir = getattr(args, 'record_dir', None)
-    node_cmd = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
+    node_cmd = [sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args', '-r',
                 '__ns:=/bench', '-p', f'rate_hz:={args.rate}', '-p', 'replan:=restart',
                 '-p', 'segment_duration:=1.0', '-p', f'record:={record_dir is not None}',
                 '-p', f'tick_priority:={args.tick_priority}']

@@ -63,7 +63,7 @@ def _source_name(source):
 
 
 def _node_command(args, record_dir):
-    return [sys.executable, '-m', 'orientation_planner.node', '--ros-args',
+    return [sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args',
             '-r', f'__ns:={NAMESPACE}', '-p', f'rate_hz:={args.rate}', '-p', 'record:=true',
             '-p', f'record_dir:={record_dir}', '-p', f'initial_pose:={HOLD}',
             '-p', f'tick_priority:={args.tick_priority}']
@@ -88,7 +88,7 @@ def _thread_cpu(pid):
 
 
 def _oversized_cdr(poses):
-    from orientation_planner import messages
+    from orientation_planner.ros import messages
     from rclpy.serialization import serialize_message
     rng = np.random.default_rng(14)
     positions = rng.uniform(-1.0, 1.0, (poses, 3))
@@ -146,7 +146,7 @@ def _flood(args, node):
 def _read_bag(bag):
     """Stream a bag -> bytes on disk, per-topic counts and bytes, pose stamps, last diagnostics."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from orientation_planner.logs import FileStream, LogMessage, mcap_files
+    from orientation_planner.bag.reader import FileStream, LogMessage, mcap_files
     from rclpy.serialization import deserialize_message
     files = mcap_files(bag)
     topics, stamps, last, problems = {}, [], None, []

@@ -22,10 +22,10 @@ import time
 
 from bench import bench_node
 import numpy as np
-from orientation_planner import messages, node
-from orientation_planner.recorder import BagRecorder
-from orientation_planner.tick_log import BAG_FLUSH_PERIOD, TickLog
-from orientation_planner.trajectory import TrajectorySample
+from orientation_planner.ros import messages, node
+from orientation_planner.bag.recorder import BagRecorder
+from orientation_planner.ros.tick_log import BAG_FLUSH_PERIOD, TickLog
+from orientation_planner.core.trajectory import TrajectorySample
 
 RESULTS = Path(__file__).resolve().parent / 'results'
 MODES = ('off', 'on')

@@ -89,7 +89,7 @@ def random_walk(n, seed=SEED, step=0.3, dt=(0.2, 1.0)):
 
 def _prefix_product(q):
     """Cumulative Hamilton products q_k ... q_0 by doubling (log n vectorised steps)."""
-    from orientation_planner.quaternion import multiply
+    from orientation_planner.core.quaternion import multiply
     out = np.array(q, dtype=float)
     shift = 1
     while shift < len(out):

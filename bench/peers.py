@@ -68,7 +68,7 @@ class _OursPlan:
 
 
 def _ours_spline(**options):
-    from orientation_planner.orientation import QuaternionSpline
+    from orientation_planner.core.orientation import QuaternionSpline
 
     def build(times, quats):
         times = np.asarray(times, dtype=float)
@@ -77,7 +77,7 @@ def _ours_spline(**options):
 
 
 def _ours_slerp(times, quats):
-    from orientation_planner.orientation import PiecewiseSlerp
+    from orientation_planner.core.orientation import PiecewiseSlerp
     times = np.asarray(times, dtype=float)
     return _OursPlan(PiecewiseSlerp(times, quats), times[0])
 
@@ -221,7 +221,7 @@ def _numpy_quaternion_squad(times, quats):
 #: Distribution name of each package, for versions and for the unavailable report.
 DISTRIBUTIONS = {'orientation_planner': None, 'scipy': 'scipy', 'drake': 'drake',
                  'interpolatepy': 'interpolatepy', 'numpy-quaternion': 'numpy-quaternion'}
-_IMPORTS = {'orientation_planner': 'orientation_planner.orientation', 'scipy':
+_IMPORTS = {'orientation_planner': 'orientation_planner.core.orientation', 'scipy':
             'scipy.spatial.transform', 'drake': 'pydrake.trajectories', 'interpolatepy':
             'interpolatepy', 'numpy-quaternion': 'quaternion'}
 
@@ -295,7 +295,8 @@ def by_key(methods):
 
 def ours_pose(times, quats, positions):
     """Build the package's PoseTrajectory (spline position, spline orientation)."""
-    from orientation_planner.waypoints import build_trajectory, validate_request, WaypointRequest
+    from orientation_planner.core.waypoints import (build_trajectory, validate_request,
+                                                    WaypointRequest)
     request = validate_request(WaypointRequest(np.asarray(times, dtype=float),
                                                np.asarray(quats, dtype=float),
                                                np.asarray(positions, dtype=float)))

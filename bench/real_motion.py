@@ -27,14 +27,14 @@ def end_omegas(times, quats):
     omega_0 = rotation vector of q_1 q_0^* over t_1 - t_0, likewise at the end: what a user
     who knows the camera is moving would pass as start_omega and end_omega.
     """
-    from orientation_planner import quaternion as quat
+    from orientation_planner.core import quaternion as quat
     first = quat.to_rotvec(quat.multiply(quats[1], quat.conjugate(quats[0])))
     last = quat.to_rotvec(quat.multiply(quats[-1], quat.conjugate(quats[-2])))
     return first / (times[1] - times[0]), last / (times[-1] - times[-2])
 
 
 def _ours_with_end_omegas(times, quats):
-    from orientation_planner.orientation import QuaternionSpline
+    from orientation_planner.core.orientation import QuaternionSpline
     start, end = end_omegas(times, quats)
     spline = QuaternionSpline(times, quats, start_omega=start, end_omega=end)
     return lambda t: spline.evaluate(np.asarray(t, dtype=float) - times[0])[0]

@@ -1,7 +1,7 @@
 """
 Soak and load runs of planner_node, recording on: the long versions of test/test_faults.py.
 
-The node runs as its own process (``python -m orientation_planner.node``) with ``record: true``
+The node runs as its own process (``python -m orientation_planner.ros.node``) with ``record: true``
 and ``rate_hz`` (1000 by default); this process feeds it waypoints and samples its resident
 memory from ``/proc``. Phases:
 
@@ -59,7 +59,7 @@ class Node:
         self.record_dir = Path(record_dir)
         self.record_dir.mkdir(parents=True, exist_ok=True)
         self._out = open(self.record_dir / 'node.out', 'w')
-        command = [sys.executable, '-m', 'orientation_planner.node', '--ros-args',
+        command = [sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args',
                    '-r', f'__ns:={namespace}', '-p', f'rate_hz:={rate_hz}',
                    '-p', 'record:=true', '-p', f'record_dir:={self.record_dir / "bags"}',
                    '-p', f'initial_pose:={HOLD}', '-p', 'segment_duration:=0.5',
@@ -154,7 +154,8 @@ class Driver:
 
 
 def _waypoints(rng, count, nan=False):
-    from orientation_planner import messages, quaternion as quat
+    from orientation_planner.ros import messages
+    from orientation_planner.core import quaternion as quat
     positions = np.cumsum(rng.normal(0.0, 0.05, (count, 3)), axis=0)
     quats = quat.from_rotvec(np.cumsum(rng.normal(0.0, 0.2, (count, 3)), axis=0))
     if nan:
@@ -173,8 +174,8 @@ def read_bag(bag, namespace, decode_outputs):
     from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray, TwistStamped
-    from orientation_planner import messages
-    from orientation_planner.logs import FileStream, LogMessage
+    from orientation_planner.ros import messages
+    from orientation_planner.bag.reader import FileStream, LogMessage
     import yaml
 
     files = sorted(bag.glob('*.mcap'))
@@ -234,7 +235,7 @@ def tick_figures(stamps, period):
 
 def continuity(rows, twists):
     """Largest pose step over one tick of motion (logs.step_ratios), over the logged ticks."""
-    from orientation_planner.logs import step_ratios
+    from orientation_planner.bag.reader import step_ratios
     stamps = np.array(sorted(set(rows) & set(twists)), dtype=np.int64)
     if len(stamps) < 3:
         return {}

@@ -12,10 +12,10 @@ import sys
 
 import numpy as np
 
-from .environment import ensure_ament_prefix
+from .ros.environment import ensure_ament_prefix
 from .errors import PlanningError
-from .trajectory import Peaks, PoseTrajectory, TrajectorySample
-from .waypoints import build_trajectory, load_waypoint_file
+from .core.trajectory import Peaks, PoseTrajectory, TrajectorySample
+from .core.waypoints import build_trajectory, load_waypoint_file
 
 #: The CSV columns of ``plan`` (README, design.md): w = omega, fixed frame.
 CSV_COLUMNS = ('t', 'px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz',
@@ -98,7 +98,7 @@ def _plan(args):
     if args.output.endswith('.csv'):
         write_csv(sample, args.output)
     else:
-        from .offline_log import write_plan_mcap
+        from .ros.offline_log import write_plan_mcap
         write_plan_mcap(args.output, args.file, request, trajectory, sample)
     print(f'wrote {args.output}')
     if args.plot:
@@ -111,7 +111,7 @@ def _plan(args):
 
 
 def _info(args):
-    from .logs import log_summary_lines, LogFiles
+    from .bag.reader import log_summary_lines, LogFiles
     print('\n'.join(log_summary_lines(LogFiles(args.log))))
     return 0
 
@@ -133,7 +133,7 @@ def _verify(args):
 
 
 def _replay(args):
-    from .replay import replay
+    from .ros.replay import replay
     replay(args.log, rate=args.rate, loop=args.loop, topics=args.topics, remaps=args.remap,
            start=args.start, end=args.end, delay=args.delay)
     return 0
@@ -149,7 +149,7 @@ def _plot(args):
         plot_sample(sample, args.output, title=args.source, knot_times=trajectory.knot_times,
                     knot_quats=request.orientations)
     else:
-        from .logs import logged_sample, read_log
+        from .bag.reader import logged_sample, read_log
         log = read_log(args.source)
         plot_sample(logged_sample(log), args.output,
                     title=args.source + (' (truncated)' if log.truncated else ''))
@@ -158,12 +158,12 @@ def _plot(args):
 
 
 def _send(args):
-    from .delivery import check_topic_name
+    from .ros.delivery import check_topic_name
     check_topic_name(args.topic, '--topic')           # before rclpy starts a node
     request = load_waypoint_file(args.file, require_positions=False)
     for warning in request.warnings:
         print(f'warning: {warning}', file=sys.stderr)
-    from .node import send_waypoint_file, unsent
+    from .ros.node import send_waypoint_file, unsent
     parts = unsent(request, args.topic)
     if parts:
         print(f'note: the node plans with its own parameters; not sent from {args.file}: '
@@ -178,7 +178,7 @@ def _send(args):
 
 
 def _repair(args):
-    from .repair import repair_log
+    from .bag.repair import repair_log
     report = repair_log(args.log, backup=not args.no_backup)
     print('\n'.join(report.lines))
     return 0

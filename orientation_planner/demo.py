@@ -17,9 +17,9 @@ import threading
 import time
 
 from .cli import summary_lines, write_csv
-from .environment import ensure_ament_prefix
+from .ros.environment import ensure_ament_prefix
 from .plotting import plot_sample
-from .waypoints import build_trajectory, load_waypoint_file
+from .core.waypoints import build_trajectory, load_waypoint_file
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 DEMO_FILE = REPOSITORY / 'config' / 'paper_helix.yaml'
@@ -51,7 +51,7 @@ def offline():
 def _node_command():
     installed = Path(sys.executable).parent / 'planner_node'
     command = [str(installed)] if installed.exists() else [sys.executable, '-m',
-                                                           'orientation_planner.node']
+                                                           'orientation_planner.ros.node']
     return command + ['--ros-args', '-r', f'__ns:={NAMESPACE}', '-p', f'rate_hz:={RATE_HZ}',
                       '-p', 'position_path:=helix', '-p', 'record:=true',
                       '-p', f'record_dir:={(OUTPUT / "logs").resolve()}']
@@ -64,8 +64,8 @@ def graph(duration):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, TwistStamped
 
-    from .logs import logged_sample, read_log
-    from .node import WaypointSender
+    from .bag.reader import logged_sample, read_log
+    from .ros.node import WaypointSender
     from .verification import verify_log
 
     environment = dict(os.environ)

@@ -15,7 +15,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from . import quaternion as quat  # noqa: E402
+from .core import quaternion as quat  # noqa: E402
 from .errors import PlanningError  # noqa: E402
 
 AXIS_COLOURS = ('tab:red', 'tab:green', 'tab:blue')

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import quaternion as quat
+from .core import quaternion as quat
 from .errors import PlanningError
-from .log_records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
+from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
                           SWITCH_METADATA)
-from .logs import input_lines, INPUT_TOPICS, LogFiles, MessageBatch, stamped_values
+from .bag.reader import input_lines, INPUT_TOPICS, LogFiles, MessageBatch, stamped_values
 
 NS = 1_000_000_000
 
@@ -46,7 +46,7 @@ class _OfflinePlan:
     def __init__(self, log):
         import yaml
 
-        from .waypoints import build_trajectory, parse_waypoints
+        from .core.waypoints import build_trajectory, parse_waypoints
         record = log.metadata[PLAN_METADATA]
         self._trajectory = build_trajectory(parse_waypoints(yaml.safe_load(
             record['waypoint_file'])))
@@ -119,7 +119,7 @@ class _NodePlans:
 
     def _config(self, count, switch):
         """Return the node's Config after its first ``count`` run-time parameter changes."""
-        from .node import make_config, PARAMETERS
+        from .ros.node import make_config, PARAMETERS
         if count not in self._configs:
             values = dict(self._start)
             for number in range(1, count + 1):
@@ -150,8 +150,8 @@ class _NodePlans:
 
     def _plan(self, number):
         """(start_ns, trajectory) of switch ``number``, planned again (and its origins)."""
-        from .messages import read_path, read_pose_array
-        from .node import plan_input
+        from .ros.messages import read_path, read_pose_array
+        from .ros.node import plan_input
         chain = [number]
         while chain[-1] not in self._plans:
             continues = self._switches[chain[-1]].continues
@@ -217,9 +217,9 @@ class _NodePlans:
 
 
 def _held(position, orientation):
-    from .position import HoldPath
-    from .orientation import PointToPoint
-    from .trajectory import PoseTrajectory
+    from .core.position import HoldPath
+    from .core.orientation import PointToPoint
+    from .core.trajectory import PoseTrajectory
     return PoseTrajectory(HoldPath(position, 1e-9), PointToPoint(orientation, orientation, 1e-9))
 
 

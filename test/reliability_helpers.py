@@ -6,8 +6,8 @@ import sys
 from unittest import mock
 
 import numpy as np
-from orientation_planner import trajectory as trajectory_module
-from orientation_planner.trajectory import PoseTrajectory
+from orientation_planner.core import trajectory as trajectory_module
+from orientation_planner.core.trajectory import PoseTrajectory
 import pytest
 
 #: PoseTrajectory.sample asked for more samples at once than this: work unbounded by the input.
@@ -30,7 +30,7 @@ def report_cases(request, record_testsuite_property, module, cases):
 
 
 class _BoundedNumpy:
-    """numpy for orientation_planner.trajectory, whose linspace refuses huge sample counts."""
+    """numpy for orientation_planner.core.trajectory, whose linspace refuses huge sample counts."""
 
     def __getattr__(self, name):
         return getattr(np, name)

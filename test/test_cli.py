@@ -8,7 +8,7 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from orientation_planner.cli import CSV_COLUMNS
-from orientation_planner.waypoints import build_trajectory, load_waypoint_file
+from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
 import pytest
 from ros_fixtures import diagnostics_of, wait_until
 

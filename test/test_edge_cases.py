@@ -16,12 +16,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from hypothesis import given, settings, strategies as st
 import numpy as np
-from orientation_planner import messages, quaternion as quat
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.orientation import DEFAULT_MIN_NORM, QuaternionSpline
-from orientation_planner.trajectory import Limits
-from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
-                                           validate_request, WaypointRequest)
+from orientation_planner.core.orientation import DEFAULT_MIN_NORM, QuaternionSpline
+from orientation_planner.core.trajectory import Limits
+from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
+                                                validate_request, WaypointRequest)
 import pytest
 from reliability_helpers import bounded_linspace, report_cases
 from ros_fixtures import diagnostics_of, header_stamps, wait_until

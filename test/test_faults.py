@@ -5,7 +5,7 @@ Also slow and vanishing subscribers and a flood of replans at 1 kHz with recordi
 
 Each test states the documented outcome (docs/reliability.md, "Faults" and "Load"); in every
 case the node must keep publishing. Signal and load tests run the node as its own process
-(``python -m orientation_planner.node``), as a robot graph would; the others run it in this
+(``python -m orientation_planner.ros.node``), as a robot graph would; the others run it in this
 process, where the test can reach its counters.
 """
 
@@ -21,8 +21,9 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-from orientation_planner import messages, quaternion as quat
-from orientation_planner.logs import decode, logged_sample, read_log, step_ratios
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
+from orientation_planner.bag.reader import decode, logged_sample, read_log, step_ratios
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
@@ -62,10 +63,10 @@ class NodeProcess:
     """planner_node as a process of its own, output to a file."""
 
     def __init__(self, tmp_path, namespace, **parameters):
-        """Start ``python -m orientation_planner.node`` in ``namespace`` with ``parameters``."""
+        """Start ``python -m orientation_planner.ros.node`` in ``namespace``, ``parameters``."""
         self.namespace = namespace
         parameters.setdefault('record_dir', str(tmp_path / 'bags'))     # not in ~/.ros
-        command = [sys.executable, '-m', 'orientation_planner.node', '--ros-args', '-r',
+        command = [sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args', '-r',
                    f'__ns:={namespace}']
         for name, value in parameters.items():
             if isinstance(value, bool):

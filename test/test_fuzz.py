@@ -26,13 +26,14 @@ from geometry_msgs.msg import PoseStamped
 from hypothesis import HealthCheck, given, Phase, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 import numpy as np
-from orientation_planner import messages, quaternion as quat
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.node import PlannerNode, refusal
-from orientation_planner.timing import LAWS
-from orientation_planner.waypoints import (build_trajectory, load_waypoint_file,
-                                           ORIENTATION_FORMS, ORIENTATION_METHODS,
-                                           parse_waypoints, POSITION_PATHS)
+from orientation_planner.ros.node import PlannerNode, refusal
+from orientation_planner.core.timing import LAWS
+from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file,
+                                                ORIENTATION_FORMS, ORIENTATION_METHODS,
+                                                parse_waypoints, POSITION_PATHS)
 import pytest
 import rclpy
 from rclpy.parameter import Parameter

@@ -1,8 +1,8 @@
 """The node's metadata records: each is read back as it was written."""
 
-from orientation_planner.log_records import (numbered, ParameterChange,
-                                             PARAMETER_CHANGE_METADATA, parameters_record,
-                                             read_parameters, Switch, SWITCH_METADATA)
+from orientation_planner.bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
+                                             parameters_record, read_parameters, Switch,
+                                             SWITCH_METADATA)
 
 
 def test_a_switch_record_reads_back_as_written():

@@ -11,10 +11,10 @@ from mcap.reader import SeekingReader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 import numpy as np
-from orientation_planner import logs
-from orientation_planner.mcap_scan import McapScan
-from orientation_planner.offline_log import PLAN_METADATA
-from orientation_planner.waypoints import build_trajectory, load_waypoint_file
+from orientation_planner.bag import reader as logs
+from orientation_planner.bag.scan import McapScan
+from orientation_planner.ros.offline_log import PLAN_METADATA
+from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
 import pytest
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -182,7 +182,7 @@ def test_plot_a_log_and_a_waypoint_file(helix_mcap, tmp_path):
 
 
 def test_logged_sample_is_what_was_planned(helix_mcap):
-    from orientation_planner.waypoints import build_trajectory, load_waypoint_file
+    from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
     sample = logs.logged_sample(logs.read_log(helix_mcap))
     expected = build_trajectory(load_waypoint_file(HELIX)).sample(sample.t)
     for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):

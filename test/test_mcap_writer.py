@@ -8,7 +8,7 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Chunk, ChunkIndex, Footer, MessageIndex, Metadata, MetadataIndex
 from mcap.stream_reader import StreamReader
 import numpy as np
-from orientation_planner.mcap_writer import MAGIC, McapWriter
+from orientation_planner.bag.mcap_writer import MAGIC, McapWriter
 import pytest
 import zstandard
 

@@ -6,10 +6,11 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import AccelStamped, PoseArray, PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
-from orientation_planner import messages, quaternion as quat
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.recorder import msg_type_of
-from orientation_planner.trajectory import TrajectorySample
+from orientation_planner.bag.recorder import msg_type_of
+from orientation_planner.core.trajectory import TrajectorySample
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker

@@ -17,14 +17,15 @@ from geometry_msgs.msg import AccelStamped, PoseArray, PoseStamped, TwistStamped
 from mcap.reader import make_reader
 from nav_msgs.msg import Path
 import numpy as np
-from orientation_planner import messages, quaternion as quat
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.logs import read_log
-from orientation_planner.node import (FRAMES, LATCHED, make_config, MAX_FRAME_ID_BYTES,
-                                      PARAMETERS, PATH_POSES, PlannerNode, refusal,
-                                      reuse_large_blocks, send_waypoint_file, WaypointSender)
-from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
-                                           validate_request, WaypointRequest)
+from orientation_planner.bag.reader import read_log
+from orientation_planner.ros.node import (FRAMES, LATCHED, make_config, MAX_FRAME_ID_BYTES,
+                                          PARAMETERS, PATH_POSES, PlannerNode, refusal,
+                                          reuse_large_blocks, send_waypoint_file, WaypointSender)
+from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
+                                                validate_request, WaypointRequest)
 import pytest
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
@@ -629,7 +630,7 @@ def _executable():
                  FilePath(sys.executable).parent / 'planner_node'):
         if path.exists():
             return [str(path)]
-    return [sys.executable, '-m', 'orientation_planner.node']
+    return [sys.executable, '-m', 'orientation_planner.ros.node']
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
@@ -775,7 +776,7 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
         len(serialize_message(msg)) for _, msg, unread in sent if unread in ('false', None)]
     assert not log.on('waypoint_path') and len(log.on('rejected_inputs')) == 4
     assert max(len(m.data) for m in log.on('rejected_inputs')) < 1000
-    from orientation_planner.logs import log_summary_lines, LogFiles
+    from orientation_planner.bag.reader import log_summary_lines, LogFiles
     from orientation_planner.verification import verify
     accounted = ('inputs        5 received: 1 accepted, 4 refused (3 unread: in the log as their '
                  'record on rejected_inputs only); 1 took over (1 with nothing to continue, 0 '
@@ -830,8 +831,8 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
     assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
     # The same run claimed with other parameters no longer matches.
-    from orientation_planner.logs import LogFiles
-    from orientation_planner.node import PARAMETERS_METADATA
+    from orientation_planner.bag.reader import LogFiles
+    from orientation_planner.ros.node import PARAMETERS_METADATA
     from orientation_planner.verification import verify
     log = LogFiles(bag)
     assert log.metadata[PARAMETERS_METADATA]['segment_duration'] == '0.3'
@@ -842,7 +843,7 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
 
 def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
     """A plan that missed its tick starts later without sampling its first block again."""
-    from orientation_planner.node import _Grid, _Plan
+    from orientation_planner.ros.node import _Grid, _Plan
     trajectory = build_trajectory(load_waypoint_file(HELIX))
     grid = _Grid(epoch_ns=1_000_000_000, period_ns=1_000_000)
     moved = _Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)

@@ -7,9 +7,10 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 import numpy as np
-from orientation_planner import messages, quaternion as quat
-from orientation_planner.log_records import PARAMETER_CHANGE_METADATA, SWITCH_METADATA
-from orientation_planner.logs import LogFiles
+from orientation_planner.ros import messages
+from orientation_planner.core import quaternion as quat
+from orientation_planner.bag.records import PARAMETER_CHANGE_METADATA, SWITCH_METADATA
+from orientation_planner.bag.reader import LogFiles
 from orientation_planner.verification import CannotVerify, verify
 import pytest
 from ros_fixtures import diagnostics_of, wait_until

@@ -8,8 +8,8 @@ scipy from the planned quaternions: omega^ = R_dot R^T (eq. 1), alpha = d omega 
 from hypothesis import given, settings, strategies as st
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.orientation import PiecewiseSlerp, PointToPoint, QuaternionSpline
-from orientation_planner.timing import LAWS
+from orientation_planner.core.orientation import PiecewiseSlerp, PointToPoint, QuaternionSpline
+from orientation_planner.core.timing import LAWS
 import pytest
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation, Slerp

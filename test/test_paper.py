@@ -6,7 +6,8 @@ where, min raw norm); they are also attached to the test report with ``record_pr
 """
 
 import numpy as np
-from orientation_planner.waypoints import build_trajectory, load_waypoint_file, parse_waypoints
+from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file,
+                                                parse_waypoints)
 import pytest
 from scipy.spatial.transform import Rotation
 import yaml

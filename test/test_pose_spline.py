@@ -1,13 +1,13 @@
 """PoseSpline: the position and orientation splines of one waypoint set, solved as one."""
 
 import numpy as np
-from orientation_planner import quaternion as quat
+from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.orientation import QuaternionSpline
-from orientation_planner.pose_spline import PoseSpline
-from orientation_planner.position import SplinePath
-from orientation_planner.trajectory import PoseTrajectory
-from orientation_planner.waypoints import build_trajectory, PlanOptions, WaypointRequest
+from orientation_planner.core.orientation import QuaternionSpline
+from orientation_planner.core.pose_spline import PoseSpline
+from orientation_planner.core.position import SplinePath
+from orientation_planner.core.trajectory import PoseTrajectory
+from orientation_planner.core.waypoints import build_trajectory, PlanOptions, WaypointRequest
 import pytest
 
 RNG = np.random.default_rng(7)

@@ -2,9 +2,9 @@
 
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.position import (ArcPath, HelixPath, HoldPath, LinePath,
-                                          PiecewiseLinePath, SplinePath)
-from orientation_planner.timing import LAWS
+from orientation_planner.core.position import (ArcPath, HelixPath, HoldPath, LinePath,
+                                               PiecewiseLinePath, SplinePath)
+from orientation_planner.core.timing import LAWS
 import pytest
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation

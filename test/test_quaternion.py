@@ -8,7 +8,7 @@ convention slip shows up as a mismatch of order 1, far above the tolerances used
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
-from orientation_planner import quaternion as quat
+from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
 import pytest
 from scipy.spatial.transform import Rotation

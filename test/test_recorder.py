@@ -27,10 +27,10 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Path as PathMsg
 import numpy as np
-from orientation_planner import recorder as recorder_module
-from orientation_planner.logs import read_log
-from orientation_planner.messages import ROW_FIELDS, STATE_TYPES, StateCdr
-from orientation_planner.recorder import BagRecorder, qos_yaml, schema_text, type_hash
+from orientation_planner.bag import recorder as recorder_module
+from orientation_planner.bag.reader import read_log
+from orientation_planner.ros.messages import ROW_FIELDS, STATE_TYPES, StateCdr
+from orientation_planner.bag.recorder import BagRecorder, qos_yaml, schema_text, type_hash
 import pytest
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -495,7 +495,7 @@ def test_rotation_by_duration(tmp_path):
 def test_unwritable_directory(tmp_path, caplog):
     blocker = tmp_path / 'a_file'
     blocker.write_text('not a directory')
-    with caplog.at_level(logging.ERROR, logger='orientation_planner.recorder'):
+    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.recorder'):
         rec = BagRecorder(blocker / 'bags', clock=lambda: T0)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         first = rec.error
@@ -552,7 +552,7 @@ def wait_for(predicate, timeout=5.0):
 
 def test_disk_full(tmp_path, monkeypatch, caplog):
     monkeypatch.setattr(recorder_module, '_open_output', lambda path: FullDisk(path, 6000))
-    with caplog.at_level(logging.ERROR, logger='orientation_planner.recorder'):
+    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.recorder'):
         rec = BagRecorder(tmp_path, chunk_size=2048, clock=lambda: T0)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         accepted = 0
@@ -731,7 +731,7 @@ def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
 CHILD = textwrap.dedent('''
     import sys, time
     from geometry_msgs.msg import PoseStamped
-    from orientation_planner.recorder import BagRecorder
+    from orientation_planner.bag.recorder import BagRecorder
     rec = BagRecorder(sys.argv[1], 'killed')
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     print('ready', flush=True)

@@ -10,8 +10,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk, StreamReader
-from orientation_planner.recorder import BagRecorder
-from orientation_planner.repair import repair_log
+from orientation_planner.bag.recorder import BagRecorder
+from orientation_planner.bag.repair import repair_log
 import pytest
 from reliability_helpers import resize_tmpfs, tmpfs
 from std_msgs.msg import UInt8MultiArray

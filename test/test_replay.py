@@ -6,9 +6,10 @@ import sys
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
 import numpy as np
-from orientation_planner import logs, messages
+from orientation_planner.bag import reader as logs
+from orientation_planner.ros import messages
 from orientation_planner.errors import PlanningError
-from orientation_planner.replay import parse_remaps, remap_topics, replay, select
+from orientation_planner.ros.replay import parse_remaps, remap_topics, replay, select
 import pytest
 import rclpy
 from ros_fixtures import wait_until

@@ -3,7 +3,7 @@
 from hypothesis import given, settings, strategies as st
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.spline import ClampedCubicSpline
+from orientation_planner.core.spline import ClampedCubicSpline
 import pytest
 from scipy.interpolate import CubicSpline
 

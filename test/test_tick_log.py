@@ -2,10 +2,10 @@
 
 from mcap.reader import make_reader
 import numpy as np
-from orientation_planner import messages, tick_log
-from orientation_planner.recorder import BagRecorder
-from orientation_planner.tick_log import TickLog
-from orientation_planner.trajectory import TrajectorySample
+from orientation_planner.ros import messages, tick_log
+from orientation_planner.bag.recorder import BagRecorder
+from orientation_planner.ros.tick_log import TickLog
+from orientation_planner.core.trajectory import TrajectorySample
 import pytest
 
 T0 = 1_800_000_000_000_000_000

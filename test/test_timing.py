@@ -3,7 +3,7 @@
 from hypothesis import given, settings, strategies as st
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.timing import check_law, LAWS, timing_law
+from orientation_planner.core.timing import check_law, LAWS, timing_law
 import pytest
 
 T = 2.5

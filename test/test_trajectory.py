@@ -2,9 +2,10 @@
 
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.orientation import PointToPoint, QuaternionSpline
-from orientation_planner.position import HelixPath, LinePath
-from orientation_planner.trajectory import Limits, PoseTrajectory, StartState, TrajectorySample
+from orientation_planner.core.orientation import PointToPoint, QuaternionSpline
+from orientation_planner.core.position import HelixPath, LinePath
+from orientation_planner.core.trajectory import (Limits, PoseTrajectory, StartState,
+                                                 TrajectorySample)
 import pytest
 from scipy.spatial.transform import Rotation
 

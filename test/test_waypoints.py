@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.trajectory import StartState
-from orientation_planner.waypoints import (build_trajectory, load_waypoint_file, parse_waypoints,
-                                           require_finite_at_knots, validate_request,
-                                           WaypointRequest)
+from orientation_planner.core.trajectory import StartState
+from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file,
+                                                parse_waypoints, require_finite_at_knots,
+                                                validate_request, WaypointRequest)
 import pytest
 from scipy.spatial.transform import Rotation
 import yaml

@@ -20,9 +20,9 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from . import quaternion as quat
-from .errors import PlanningError
-from .trajectory import StartState
+from ..core import quaternion as quat
+from ..errors import PlanningError
+from ..core.trajectory import StartState
 
 NS = 1_000_000_000
 #: Columns of a sample row (see :func:`sample_rows`).

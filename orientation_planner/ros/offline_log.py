@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 from . import messages
-from .errors import PlanningError
-from .log_records import PLAN_METADATA
-from .recorder import BagRecorder
+from ..errors import PlanningError
+from ..bag.records import PLAN_METADATA
+from ..bag.recorder import BagRecorder
 
 #: Poses of planned_path.
 PATH_POSES = 100

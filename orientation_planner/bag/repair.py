@@ -27,9 +27,9 @@ from typing import Optional, Union
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 import yaml
 
-from .errors import PlanningError
-from .logs import mcap_files
-from .mcap_scan import McapScan, TornRecord
+from ..errors import PlanningError
+from .reader import mcap_files
+from .scan import McapScan, TornRecord
 from .mcap_writer import McapWriter
 from .recorder import (bag_metadata, BagFileEntry, BagTopicEntry, DEFAULT_CHUNK_SIZE, LIBRARY,
                        rosbag2_record, write_metadata_yaml)

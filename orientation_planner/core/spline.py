@@ -8,7 +8,7 @@ each sample's segment once and returns the value and its derivatives in one Horn
 import numpy as np
 from scipy.linalg.lapack import dgtsv
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 #: Samples per pass of an evaluation: one pass's temporaries stay in the cache (on 10^5
 #: samples in one pass every temporary takes fresh pages, about 2x slower).

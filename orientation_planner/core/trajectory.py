@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
 PEAK_SAMPLE_RATE = 1000.0

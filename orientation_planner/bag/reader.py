@@ -26,9 +26,9 @@ from mcap.reader import SeekingReader
 import numpy as np
 import yaml
 
-from .errors import PlanningError
-from .log_records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
-                          PARAMETERS_METADATA, PLAN_METADATA, Switch, SWITCH_METADATA)
+from ..errors import PlanningError
+from .records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA, PARAMETERS_METADATA,
+                      PLAN_METADATA, Switch, SWITCH_METADATA)
 from .mcap_writer import MAGIC
 
 _RECORD = struct.Struct('<BQ')                  # opcode, content length
@@ -615,8 +615,8 @@ def logged_sample(log):
     """
     import numpy as np
 
-    from .messages import pose_arrays, vector_arrays
-    from .trajectory import TrajectorySample
+    from ..ros.messages import pose_arrays, vector_arrays
+    from ..core.trajectory import TrajectorySample
     decoded = {}
     for topic in ('pose', 'twist', 'accel'):
         decoded[topic] = {m.publish_time: decode(m) for m in log.on(topic)}
@@ -645,7 +645,7 @@ def step_ratios(t, p, q, v, omega, a=None, alpha=None):
     """
     import numpy as np
 
-    from . import quaternion as quat
+    from ..core import quaternion as quat
     dt = np.diff(t)
 
     def ratio(step, rate):

@@ -74,19 +74,19 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
-from . import messages, quaternion as quat
+from . import messages
+from ..core import quaternion as quat
 from .delivery import check_topic_name, wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
-from .errors import clip, PlanningError
-from .log_records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
-from .recorder import BagRecorder, msg_type_of
+from ..errors import clip, PlanningError
+from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
+from ..bag.recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
-from .timing import LAWS
-from .trajectory import Limits, TrajectorySample
-from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
-                        require_finite_at_knots,
-                        ORIENTATION_METHODS, PlanOptions, POSITION_PATHS, validate_request,
-                        WaypointRequest)
+from ..core.timing import LAWS
+from ..core.trajectory import Limits, TrajectorySample
+from ..core.waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
+                              require_finite_at_knots, ORIENTATION_METHODS, PlanOptions,
+                              POSITION_PATHS, validate_request, WaypointRequest)
 
 NS = messages.NS
 REPLAN_MODES = ('continuous', 'restart')

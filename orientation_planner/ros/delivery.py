@@ -15,7 +15,7 @@ from rclpy.publisher import Publisher
 from rclpy.validate_full_topic_name import validate_full_topic_name
 from rclpy.validate_topic_name import validate_topic_name
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 POLL = 0.005                 # s between polls of matching and acknowledgement
 _NOW = Duration(nanoseconds=0)

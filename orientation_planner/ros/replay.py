@@ -6,8 +6,8 @@ import time
 
 import yaml
 
-from .errors import PlanningError
-from .logs import Log, message_class, read_log, topic_matches
+from ..errors import PlanningError
+from ..bag.reader import Log, message_class, read_log, topic_matches
 
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines

@@ -9,7 +9,7 @@ unless the name ends in ``_body``. ROS order (x, y, z, w) appears only in ``to_x
 
 import numpy as np
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 #: Largest | |q| - 1 | accepted as a unit quaternion written with few digits (normalised then):

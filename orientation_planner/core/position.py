@@ -15,7 +15,7 @@ and after ``duration`` its end, with zero velocity and acceleration there.
 
 import numpy as np
 
-from .errors import clip, PlanningError
+from ..errors import clip, PlanningError
 from .spline import ClampedCubicSpline
 from .timing import check_law, timing_law
 

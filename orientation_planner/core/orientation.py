@@ -18,7 +18,7 @@ from math import comb
 import numpy as np
 
 from . import quaternion as quat
-from .errors import clip, PlanningError
+from ..errors import clip, PlanningError
 from .spline import CHUNK, ClampedCubicSpline
 from .timing import check_law, timing_law
 

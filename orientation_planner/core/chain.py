@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 
 class Chain:

@@ -7,7 +7,7 @@ after the end it holds 1, with all derivatives zero there.
 
 import numpy as np
 
-from .errors import clip, PlanningError
+from ..errors import clip, PlanningError
 
 LAWS = ('cubic', 'quintic', 'septic', 'harmonic', 'cycloidal')
 

@@ -1,9 +1,9 @@
 """
 A scan of one MCAP file's records in file order, up to a cut: what ``repair`` rebuilds from.
 
-Unlike the summary-based reader of :mod:`orientation_planner.logs`, it opens every chunk in its
-place and, for a file cut inside a zstd chunk, returns the whole records that the chunk's
-present part decompresses to (a streaming decompressor).
+Unlike the summary-based reader of :mod:`orientation_planner.bag.reader`, it opens every chunk
+in its place and, for a file cut inside a zstd chunk, returns the whole records that the
+chunk's present part decompresses to (a streaming decompressor).
 """
 
 from dataclasses import dataclass

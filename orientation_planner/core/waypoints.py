@@ -14,7 +14,7 @@ import yaml
 
 from . import quaternion as quat
 from .chain import Chain
-from .errors import clip, PlanningError
+from ..errors import clip, PlanningError
 from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath

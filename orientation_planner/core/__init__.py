@@ -1,0 +1,1 @@
+"""The planning core: numpy and scipy only, the paper's mathematics and everything that plans."""

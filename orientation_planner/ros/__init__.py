@@ -1,0 +1,1 @@
+"""The ROS 2 side: parameters, messages, the tick loop, the planner node, send and replay."""
