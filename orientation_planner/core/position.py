@@ -15,14 +15,9 @@ and after ``duration`` its end, with zero velocity and acceleration there.
 
 import numpy as np
 
-from ..errors import clip, PlanningError
+from ..errors import clip, format_numbers, PlanningError
 from .spline import ClampedCubicSpline
 from .timing import check_law, timing_law
-
-
-def _format(values):
-    """Numbers as a short list, e.g. [nan, 0, 0.5], for error messages."""
-    return '[' + ', '.join(f'{x:g}' for x in np.ravel(values)) + ']'
 
 
 def _vector(value, field):
@@ -35,7 +30,7 @@ def _vector(value, field):
         raise PlanningError(f'{field}: must be 3 numbers, got shape {out.shape}: '
                             f'{clip(repr(value))}')
     if not np.all(np.isfinite(out)):
-        raise PlanningError(f'{field}: must be finite, got {_format(out)}')
+        raise PlanningError(f'{field}: must be finite, got {format_numbers(out)}')
     return out
 
 
@@ -66,7 +61,8 @@ def _waypoints(times, points):
         k = int(np.argmax(bad_time | bad_point))
         if bad_time[k]:
             raise PlanningError(f'waypoint {k}: t must be finite, got {float(times[k])!r}')
-        raise PlanningError(f'waypoint {k}: position must be finite, got {_format(points[k])}')
+        raise PlanningError(f'waypoint {k}: position must be finite, got '
+                            f'{format_numbers(points[k])}')
     if times[0] < 0:
         raise PlanningError(f'waypoint 0: t must be >= 0 (seconds from the path start), '
                             f'got {float(times[0])!r}')
@@ -238,23 +234,23 @@ class ArcPath(_Path):
             r0, r1 = float(np.linalg.norm(u)), float(np.linalg.norm(w))
             if r0 == 0 or r1 == 0:
                 raise PlanningError(f'center: must differ from start and end, got '
-                                    f'{_format(self.center)}')
+                                    f'{format_numbers(self.center)}')
             if abs(r0 - r1) > 1e-6 * max(r0, r1):
                 raise PlanningError(f'center: |start - center| = {r0!r} and |end - center| = '
                                     f'{r1!r} differ; the ends must be on one circle')
             normal = np.cross(u, w)
             if np.linalg.norm(normal) <= 1e-9 * r0 * r1:
                 raise PlanningError(f'center: start, center and end are collinear (center '
-                                    f'{_format(self.center)}): the arc is ambiguous, give via '
-                                    'instead')
+                                    f'{format_numbers(self.center)}): the arc is ambiguous, give '
+                                    'via instead')
         else:
             via = _vector(via, 'via')
             chord, side = via - self.start, self.end - self.start
             normal = np.cross(chord, side)
             n2 = normal @ normal
             if n2 <= (1e-9 * np.linalg.norm(chord) * np.linalg.norm(side)) ** 2:
-                raise PlanningError(f'via: start, via {_format(via)} and end are collinear; '
-                                    'no circle passes through them')
+                raise PlanningError(f'via: start, via {format_numbers(via)} and end are '
+                                    'collinear; no circle passes through them')
             # Circumcenter of the triangle (start, via, end).
             self.center = self.start + np.cross(
                 (chord @ chord) * side - (side @ side) * chord, normal) / (2.0 * n2)

@@ -1,5 +1,5 @@
 """
-Timing laws s(t) for point-to-point motion (paper section 3.1, eq. 14).
+Time in the planner: the nanosecond count of stamps, and timing laws (paper section 3.1, eq. 14).
 
 Every law rises from s(0) = 0 to s(T) = 1 with s'(0) = s'(T) = 0. Before the start s holds 0 and
 after the end it holds 1, with all derivatives zero there.
@@ -8,6 +8,9 @@ after the end it holds 1, with all derivatives zero there.
 import numpy as np
 
 from ..errors import clip, PlanningError
+
+#: Nanoseconds in a second: ROS stamps and MCAP log times are integer nanoseconds.
+NS = 1_000_000_000
 
 LAWS = ('cubic', 'quintic', 'septic', 'harmonic', 'cycloidal')
 

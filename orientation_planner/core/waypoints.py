@@ -8,13 +8,14 @@ is a PlanningError whose message names the waypoint index, the field and the val
 
 from dataclasses import dataclass, field, replace
 import math
+from typing import Sequence
 
 import numpy as np
 import yaml
 
 from . import quaternion as quat
 from .chain import Chain
-from ..errors import clip, PlanningError
+from ..errors import clip, format_numbers, PlanningError
 from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
@@ -76,8 +77,8 @@ class PlanOptions:
     limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self):
-        _choice('orientation.method', self.orientation_method, ORIENTATION_METHODS)
-        _choice('position.path', self.position_path, POSITION_PATHS)
+        check_choice('orientation.method', self.orientation_method, ORIENTATION_METHODS)
+        check_choice('position.path', self.position_path, POSITION_PATHS)
         check_law(self.timing_law)
 
 
@@ -99,14 +100,11 @@ class WaypointRequest:
     file_options: tuple = ()
 
 
-def _choice(name, value, allowed):
+def check_choice(name: str, value: object, allowed: Sequence[str]) -> None:
+    """Raise PlanningError naming ``name`` and ``value`` unless ``value`` is one of ``allowed``."""
     if value not in allowed:
         raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, '
                             f'got {clip(repr(value))}')
-
-
-def _format(values):
-    return '[' + ', '.join(f'{x:g}' for x in np.ravel(values)) + ']'
 
 
 def validate_request(request, max_waypoints=None):
@@ -168,13 +166,13 @@ def _scan(times, quats, norms, positions):
     for k in np.flatnonzero(suspect):
         if not np.all(np.isfinite(quats[k])):
             raise PlanningError(f'waypoint {k}: orientation must be finite, got '
-                                f'{_format(quats[k])}')
+                                f'{format_numbers(quats[k])}')
         if norms[k] == 0:
             raise PlanningError(f'waypoint {k}: orientation is the zero quaternion')
         deviation = deviations[k]
         if deviation > quat.UNIT_NORM_TOLERANCE:
             raise PlanningError(f'waypoint {k}: orientation norm {norms[k]:.6g} is not 1 (wxyz '
-                                f'{_format(quats[k])}); give a unit quaternion')
+                                f'{format_numbers(quats[k])}); give a unit quaternion')
         if deviation > SILENT_NORM_DEVIATION:
             warnings.append(f'waypoint {k}: orientation norm {norms[k]:.6g} normalised to 1')
     if positions is not None:
@@ -185,7 +183,7 @@ def _scan(times, quats, norms, positions):
         if np.any(bad):
             k = int(np.argmax(bad))
             raise PlanningError(f'waypoint {k}: position must be finite and within '
-                                f'+-{MAX_COORDINATE:g} m, got {_format(positions[k])}')
+                                f'+-{MAX_COORDINATE:g} m, got {format_numbers(positions[k])}')
     return warnings
 
 
@@ -217,7 +215,7 @@ def _numbers(value, where, shape):
     if out.shape != shape:
         raise PlanningError(f'{where}: must have shape {shape}, got {clip(repr(value))}')
     if not np.all(np.isfinite(out)):
-        raise PlanningError(f'{where}: must be finite, got {_format(out)}')
+        raise PlanningError(f'{where}: must be finite, got {format_numbers(out)}')
     return out
 
 
@@ -503,4 +501,4 @@ def require_finite_at_knots(at_knots):
         if not np.isfinite(values).all():
             k = int(np.argmax(~np.all(np.isfinite(values), axis=1)))
             raise PlanningError(f'waypoint {k}: the plan is not finite there ({name} = '
-                                f'{_format(values[k])}); the numbers are too extreme')
+                                f'{format_numbers(values[k])}); the numbers are too extreme')
