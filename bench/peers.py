@@ -57,29 +57,27 @@ def _to_array(t):
 # --- orientation_planner ------------------------------------------------------------------------
 
 class _OursPlan:
-    def __init__(self, planner, start):
-        self.planner, self.start = planner, start
+    def __init__(self, planner):
+        self.planner = planner
 
     def q(self, t):
-        return self.planner.evaluate(_to_array(t) - self.start)[0]
+        return self.planner.evaluate(_to_array(t))[0]
 
     def kinematics(self, t):
-        return self.planner.evaluate(_to_array(t) - self.start)
+        return self.planner.evaluate(_to_array(t))
 
 
 def _ours_spline(**options):
-    from orientation_planner.core.orientation import QuaternionSpline
+    from orientation_planner import QuaternionSpline
 
     def build(times, quats):
-        times = np.asarray(times, dtype=float)
-        return _OursPlan(QuaternionSpline(times, quats, **options), times[0])
+        return _OursPlan(QuaternionSpline(times, quats, **options))
     return build
 
 
 def _ours_slerp(times, quats):
-    from orientation_planner.core.orientation import PiecewiseSlerp
-    times = np.asarray(times, dtype=float)
-    return _OursPlan(PiecewiseSlerp(times, quats), times[0])
+    from orientation_planner import PiecewiseSlerp
+    return _OursPlan(PiecewiseSlerp(times, quats))
 
 
 # --- scipy --------------------------------------------------------------------------------------
@@ -221,7 +219,7 @@ def _numpy_quaternion_squad(times, quats):
 #: Distribution name of each package, for versions and for the unavailable report.
 DISTRIBUTIONS = {'orientation_planner': None, 'scipy': 'scipy', 'drake': 'drake',
                  'interpolatepy': 'interpolatepy', 'numpy-quaternion': 'numpy-quaternion'}
-_IMPORTS = {'orientation_planner': 'orientation_planner.core.orientation', 'scipy':
+_IMPORTS = {'orientation_planner': 'orientation_planner', 'scipy':
             'scipy.spatial.transform', 'drake': 'pydrake.trajectories', 'interpolatepy':
             'interpolatepy', 'numpy-quaternion': 'quaternion'}
 
@@ -295,8 +293,7 @@ def by_key(methods):
 
 def ours_pose(times, quats, positions):
     """Build the package's PoseTrajectory (spline position, spline orientation)."""
-    from orientation_planner.core.waypoints import (build_trajectory, validate_request,
-                                                    WaypointRequest)
+    from orientation_planner import build_trajectory, validate_request, WaypointRequest
     request = validate_request(WaypointRequest(np.asarray(times, dtype=float),
                                                np.asarray(quats, dtype=float),
                                                np.asarray(positions, dtype=float)))

@@ -34,10 +34,10 @@ def end_omegas(times, quats):
 
 
 def _ours_with_end_omegas(times, quats):
-    from orientation_planner.core.orientation import QuaternionSpline
+    from orientation_planner import QuaternionSpline
     start, end = end_omegas(times, quats)
     spline = QuaternionSpline(times, quats, start_omega=start, end_omega=end)
-    return lambda t: spline.evaluate(np.asarray(t, dtype=float) - times[0])[0]
+    return lambda t: spline.evaluate(t)[0]
 
 
 def keyframes(times, spacing):

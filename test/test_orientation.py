@@ -378,10 +378,28 @@ def test_spline_random_properties(count, seed, shortest):
                                atol=1e-6 * (1 + 1 / planner.min_raw_norm ** 2))
 
 
-def test_spline_clock_starts_at_first_knot():
-    planner = QuaternionSpline(SPLINE_TIMES + 5.0, SPLINE_QUATS)
-    assert planner.duration == pytest.approx(SPLINE_TIMES[-1])
-    assert same_rotations(planner.evaluate(SPLINE_TIMES)[0], SPLINE_QUATS)
+@pytest.mark.parametrize('planner', [QuaternionSpline, PiecewiseSlerp])
+def test_t_is_on_the_clock_of_the_knot_times(planner):
+    shifted = planner(SPLINE_TIMES + 10.0, SPLINE_QUATS)
+    assert shifted.start_time == 10.0
+    assert shifted.duration == pytest.approx(SPLINE_TIMES[-1], rel=1e-12)
+    assert same_rotations(shifted.evaluate(10.0)[0], SPLINE_QUATS[0])
+    assert same_rotations(shifted.evaluate(SPLINE_TIMES + 10.0)[0], SPLINE_QUATS)
+    # the same motion as on knots from 0, moved by 10 s
+    t = np.linspace(0.05, SPLINE_TIMES[-1] - 0.05, 97)
+    for ours, unshifted in zip(shifted.evaluate(t + 10.0),
+                               planner(SPLINE_TIMES, SPLINE_QUATS).evaluate(t)):
+        np.testing.assert_allclose(ours, unshifted, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('planner', [QuaternionSpline, PiecewiseSlerp])
+def test_the_end_orientations_are_held_at_rest_outside_the_knot_times(planner):
+    shifted = planner(SPLINE_TIMES + 10.0, SPLINE_QUATS)
+    before, after = [0.0, 9.0, 10.0 - 1e-6], [10.0 + SPLINE_TIMES[-1] + 1e-6, 20.0, 1e4]
+    for t, held in ((before, SPLINE_QUATS[0]), (after, SPLINE_QUATS[-1])):
+        q, omega, alpha = shifted.evaluate(t)
+        assert same_rotations(q, np.tile(held, (3, 1)), 1e-5)
+        assert not omega.any() and not alpha.any()
 
 
 def test_spline_two_equal_waypoints():

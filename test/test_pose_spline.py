@@ -38,9 +38,15 @@ def test_one_spline_gives_what_the_two_classes_give():
     assert not v[0].any() and not omega[0].any()            # held at rest before the start
 
 
-def test_the_clock_starts_at_the_first_knot():
+def test_t_is_on_the_clock_of_the_knot_times():
     shifted = PoseSpline(TIMES + 5.0, POINTS, QUATS)
-    _close(shifted.evaluate(T)[0], PoseSpline(TIMES, POINTS, QUATS).evaluate(T)[0])
+    assert shifted.start_time == shifted.position.start_time == shifted.orientation.start_time
+    (p, _, _), (q, _, _) = shifted.evaluate(TIMES + 5.0)
+    _close((p, np.abs(np.sum(q * QUATS, axis=1))), (POINTS, np.ones(len(TIMES))))
+    unshifted = PoseSpline(TIMES, POINTS, QUATS).evaluate(T)
+    for ours, expected in zip(shifted.evaluate(T + 5.0), unshifted):   # held ends included
+        for got, value in zip(ours, expected):
+            np.testing.assert_allclose(got, value, rtol=0, atol=1e-9)
 
 
 def test_long_samplings_go_in_chunks():
@@ -61,7 +67,7 @@ def test_bad_waypoints_are_refused_as_the_two_classes_refuse_them():
             PoseSpline(*args, **kwargs)
         with pytest.raises(PlanningError) as theirs:
             QuaternionSpline(args[0], args[2], **kwargs)
-            SplinePath(args[0] - args[0][0], args[1])
+            SplinePath(args[0], args[1])
         assert str(ours.value) == str(theirs.value)
 
 

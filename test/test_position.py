@@ -173,14 +173,18 @@ def test_piecewise_line_stops_at_every_waypoint_and_stays_on_each_segment():
         assert speed == pytest.approx(1.5 * np.linalg.norm(b - a) / (t1 - t0), rel=1e-12)
 
 
-def test_waypoint_paths_hold_the_first_point_before_the_first_knot():
-    times = WAYPOINT_TIMES + 1.5
+@pytest.mark.parametrize('shift', [1.5, -2.0])
+def test_waypoint_paths_take_t_on_the_clock_of_their_times(shift):
+    times = WAYPOINT_TIMES + shift
     for path in (PiecewiseLinePath(times, WAYPOINTS), SplinePath(times, WAYPOINTS)):
-        assert path.duration == times[-1]
-        p, v, a = path.evaluate([0.0, 0.7, 1.5 - 1e-9])
-        np.testing.assert_allclose(p, np.tile(WAYPOINTS[0], (3, 1)), rtol=0, atol=EXACT)
-        assert np.all(v == 0.0) and np.all(a == 0.0)
+        assert path.start_time == times[0]
+        assert path.duration == pytest.approx(WAYPOINT_TIMES[-1] - WAYPOINT_TIMES[0], rel=1e-12)
         np.testing.assert_allclose(path.evaluate(times)[0], WAYPOINTS, rtol=0, atol=EXACT)
+        for t, held in (([times[0] - 5.0, times[0] - 0.7, times[0] - 1e-9], WAYPOINTS[0]),
+                        ([times[-1] + 1e-9, times[-1] + 0.7, times[-1] + 5.0], WAYPOINTS[-1])):
+            p, v, a = path.evaluate(t)
+            np.testing.assert_allclose(p, np.tile(held, (3, 1)), rtol=0, atol=EXACT)
+            assert np.all(v == 0.0) and np.all(a == 0.0)
 
 
 def test_arc_around_center_keeps_radius_plane_and_takes_the_shorter_way():
@@ -287,7 +291,6 @@ def test_planning_error_is_a_value_error():
     (lambda: SplinePath([0, 1, 2, 3], [[0, 0, 0], [1, 1, 1], [np.nan, 0, 0], [2, 2, 2]]),
      r'waypoint 2: position must be finite, got \[nan, 0, 0\]'),
     (lambda: PiecewiseLinePath([0, np.nan], np.zeros((2, 3))), r'waypoint 1: t must be finite'),
-    (lambda: PiecewiseLinePath([-1, 1], np.zeros((2, 3))), r'waypoint 0: t must be >= 0'),
     (lambda: SplinePath([0, 1, 2], np.zeros((3, 2))), r'positions of shape \(n, 3\)'),
     (lambda: SplinePath([0], np.zeros((1, 3))), r'n >= 2'),
     (lambda: SplinePath([0, 1], np.zeros((2, 3)), start_velocity=[0, 0, np.nan]),

@@ -2,8 +2,9 @@
 
 import numpy as np
 from orientation_planner.errors import PlanningError
+from orientation_planner.core.chain import Chain
 from orientation_planner.core.orientation import PointToPoint, QuaternionSpline
-from orientation_planner.core.position import HelixPath, LinePath
+from orientation_planner.core.position import HelixPath, LinePath, SplinePath
 from orientation_planner.core.trajectory import (Limits, PoseTrajectory, StartState,
                                                  TrajectorySample)
 import pytest
@@ -134,6 +135,41 @@ def test_time_scaling_keeps_the_path():
     np.testing.assert_allclose(b.v, a.v / k, atol=1e-12)
     np.testing.assert_allclose(b.alpha, a.alpha / k ** 2, atol=1e-12)
     np.testing.assert_allclose(b.a, a.a / k ** 2, atol=1e-12)
+
+
+KNOTS = np.array([0.0, 0.6, 1.4, 2.0])
+KNOT_POINTS = np.array([[0.0, 0.0, 0.0], [0.4, 0.1, 0.0], [0.5, 0.6, 0.2], [0.1, 0.8, 0.5]])
+KNOT_QUATS = Rotation.from_rotvec([[0, 0, 0], [0.4, 0.1, 0], [0.9, -0.3, 0.4],
+                                   [0.2, 0.5, 1.0]]).as_quat()[:, [3, 0, 1, 2]]
+#: Before, inside and after the plan of KNOTS.
+NOMINAL = np.linspace(-0.5, 2.5, 301)
+
+
+def _same_samples(got, expected):
+    for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
+        np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=0,
+                                   atol=1e-9, err_msg=name)
+
+
+def test_parts_on_clocks_of_their_own_start_together_at_the_trajectory_start():
+    # t of a PoseTrajectory counts from its start, whatever the clocks of its parts' times.
+    def on_knots(shift):
+        return PoseTrajectory(SplinePath(KNOTS + shift, KNOT_POINTS),
+                              QuaternionSpline(KNOTS + shift, KNOT_QUATS))
+    shifted, plain = on_knots(7.0), on_knots(0.0)
+    assert shifted.duration == pytest.approx(plain.duration, rel=1e-12)
+    _same_samples(shifted.sample(NOMINAL), plain.sample(NOMINAL))
+    np.testing.assert_allclose(shifted.sample(0.0).p[0], KNOT_POINTS[0], rtol=0, atol=1e-12)
+
+
+def test_chain_plays_each_segment_from_its_own_start():
+    turn = PointToPoint(KNOT_QUATS[-1], Q0, 1.0)
+    plain = Chain([QuaternionSpline(KNOTS, KNOT_QUATS), turn])
+    shifted = Chain([QuaternionSpline(KNOTS - 3.0, KNOT_QUATS), turn])
+    assert shifted.duration == pytest.approx(3.0, rel=1e-12)
+    t = np.linspace(-0.5, 3.5, 401)
+    for got, expected in zip(shifted.evaluate(t), plain.evaluate(t)):
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
 
 
 def test_limits_on_a_spline_and_helix():

@@ -7,13 +7,16 @@ from ..errors import PlanningError
 
 class Chain:
     """
-    Concatenate segments, each with ``duration`` and ``evaluate(t) -> tuple of (n, d) arrays``.
+    Concatenate segments with ``start_time``, ``duration`` and ``evaluate(t) -> tuple of arrays``.
 
-    Segment k runs over [offset_k, offset_k + duration_k], offset_k the sum of the durations
-    before it, and is evaluated on its own clock t - offset_k. Every segment holds its end values
-    (with zero derivatives) outside its range, so the chain does too. Used for point-to-point
+    Segment k runs over [offset_k, offset_k + duration_k] of the chain's clock (from 0), offset_k
+    the sum of the durations before it: it is evaluated at t - offset_k + its start_time, on its
+    own clock. Every segment holds its end values (with zero derivatives) outside its range, so
+    the chain does too. Used for point-to-point
     motion through waypoints (stopping at each) and to join a replanning start segment to a plan.
     """
+
+    start_time = 0.0
 
     def __init__(self, segments):
         if not segments:
@@ -30,7 +33,8 @@ class Chain:
         outputs = None
         for k in np.unique(owner):
             mask = owner == k
-            values = self.segments[k].evaluate(t[mask] - self.offsets[k])
+            segment = self.segments[k]
+            values = segment.evaluate(t[mask] - self.offsets[k] + segment.start_time)
             if outputs is None:
                 outputs = tuple(np.empty((len(t),) + v.shape[1:]) for v in values)
             for out, v in zip(outputs, values):

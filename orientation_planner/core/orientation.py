@@ -7,10 +7,12 @@ Orientation trajectories from Euler parameters (paper section 3).
 - ``PiecewiseSlerp``: spherical linear interpolation (eq. 12) between consecutive waypoints, the
   reference the paper compares with (omega jumps at the waypoints).
 
-Every class has ``duration`` and ``evaluate(t) -> (q, omega, alpha)`` with q of shape (n, 4)
-wxyz and omega, alpha of shape (n, 3) in the fixed frame (rad/s, rad/s^2): omega = 2 E xi_dot
-(eq. 11) and alpha = 2 E xi_ddot (E(xi_dot) xi_dot = 0). Outside [0, duration] the end
-orientation is held with zero omega and alpha.
+Every class has ``start_time``, ``duration`` and ``evaluate(t) -> (q, omega, alpha)`` with q of
+shape (n, 4) wxyz and omega, alpha of shape (n, 3) in the fixed frame (rad/s, rad/s^2):
+omega = 2 E xi_dot (eq. 11) and alpha = 2 E xi_ddot (E(xi_dot) xi_dot = 0). The classes built
+from knot ``times`` take t on the clock of ``times``, as scipy's splines do: they start at
+``times[0]`` and last ``times[-1] - times[0]``; ``PointToPoint`` starts at t = 0. Outside
+[start_time, start_time + duration] the end orientation is held with zero omega and alpha.
 """
 
 from math import comb
@@ -19,7 +21,7 @@ import numpy as np
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
-from .spline import CHUNK, ClampedCubicSpline
+from .spline import CHUNK, check_increasing, ClampedCubicSpline
 from .timing import check_law, timing_law
 
 #: Smallest raw norm |z(t)| accepted before normalisation. Below it the normalisation divides by
@@ -100,7 +102,14 @@ class PointToPoint:
     min_norm : float
         Smallest raw norm |z| accepted (PlanningError below it).
 
+    Notes
+    -----
+    Time t counts seconds from the start of the rotation: ``evaluate(0)`` is q0 and
+    ``evaluate(duration)`` is qf.
+
     """
+
+    start_time = 0.0
 
     def __init__(self, q0, qf, duration, law='cubic', shortest_path=True,
                  min_norm=DEFAULT_MIN_NORM):
@@ -174,7 +183,8 @@ class QuaternionSpline:
     Parameters
     ----------
     times : array_like, shape (n,)
-        Strictly increasing knot times, seconds, n >= 2; the trajectory clock starts at times[0].
+        Strictly increasing knot times, seconds, n >= 2. ``evaluate`` takes t on this clock:
+        ``evaluate(times[0])`` is the first waypoint.
     quats_wxyz : array_like, shape (n, 4)
         Unit quaternions at the knots.
     start_omega, end_omega : array_like, shape (3,), optional
@@ -201,11 +211,12 @@ class QuaternionSpline:
         The quaternions are unit and sign-aligned if ``shortest_path``; the slopes are
         xi_dot (4,) of the end omegas (eq. 10), zero for None.
         """
-        times = np.asarray(times, dtype=float)
+        times = np.array(times, dtype=float)
         quats = _unit_quaternions(quats_wxyz)
         if times.shape != (len(quats),) or len(quats) < 2:
             raise PlanningError(f'spline: need n >= 2 times and (n, 4) quaternions, got times '
                                 f'{times.shape} and quaternions {quats.shape}')
+        check_increasing(times)
         if shortest_path:
             quats = align_signs(quats)
         slopes = (np.zeros(4) if w is None else quat.rate_from_omega(q, np.asarray(w, dtype=float))
@@ -220,10 +231,10 @@ class QuaternionSpline:
         return orientation
 
     def _attach(self, times, quats, spline, min_norm):
-        """Take the spline through (times, quats); PlanningError where its norm is too small."""
-        self.start_time = times[0]
-        self.times = spline.times                   # times - times[0]
-        self.duration = float(self.times[-1])
+        """Take the spline through (times - times[0], quats); PlanningError where its norm dips."""
+        self.times = times
+        self.start_time = float(times[0])
+        self.duration = float(spline.times[-1])
         self.quats = quats
         self._spline = spline
         bounds, scales = _segment_norm_bounds(self._spline, min_norm)
@@ -249,11 +260,16 @@ class QuaternionSpline:
 
     def raw(self, t):
         """Evaluate the unnormalised component splines and derivatives, shape (4, n, 4)."""
-        return self._spline.evaluate(t)
+        return self._spline.evaluate(np.asarray(t, dtype=float) - self.start_time)
 
     def evaluate(self, t):
-        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        """
+        Orientation, omega and alpha at times t (s, on the clock of ``times``).
+
+        Shapes (n, 4), (n, 3), (n, 3); before ``times[0]`` the first and after ``times[-1]``
+        the last orientation is held with zero omega and alpha.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time
         m = len(t)
         out = np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3))
         for start in range(0, m, CHUNK):
@@ -358,10 +374,20 @@ class PiecewiseSlerp:
     On [t_k, t_k+1]: xi(t) = exp(u log(xi_k+1 xi_k^*)) xi_k with u = (t - t_k) / h_k, so omega is
     constant on each segment (the rotation vector of xi_k+1 xi_k^* over h_k) and jumps at the
     waypoints; alpha is zero inside the segments. The paper's reference method.
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Strictly increasing knot times, seconds, n >= 2; ``evaluate`` takes t on this clock.
+    quats_wxyz : array_like, shape (n, 4)
+        Unit quaternions at the knots.
+    shortest_path : bool
+        Flip waypoint signs so that consecutive dot products are >= 0.
+
     """
 
     def __init__(self, times, quats_wxyz, shortest_path=True):
-        times = np.asarray(times, dtype=float)
+        times = np.array(times, dtype=float)
         quats = _unit_quaternions(quats_wxyz)
         if times.shape != (len(quats),) or len(quats) < 2 or not np.all(np.diff(times) > 0):
             raise PlanningError(f'slerp: need n >= 2 increasing times and (n, 4) quaternions, '
@@ -369,18 +395,26 @@ class PiecewiseSlerp:
                                 f'{quats.shape}')
         if shortest_path:
             quats = align_signs(quats)
-        self.times = times - times[0]
-        self.duration = float(self.times[-1])
+        self.times = times
+        self.start_time = float(times[0])
+        self._knots = times - times[0]
+        self.duration = float(self._knots[-1])
         self.quats = quats
         relative = quat.multiply(quats[1:], quat.conjugate(quats[:-1]))
         self._half_rotvecs = quat.log(relative)                      # (n-1, 3)
-        self._omegas = 2.0 * self._half_rotvecs / np.diff(self.times)[:, None]
+        self._omegas = 2.0 * self._half_rotvecs / np.diff(self._knots)[:, None]
 
     def evaluate(self, t):
-        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        """
+        Orientation, omega and alpha at times t (s, on the clock of ``times``).
+
+        Shapes (n, 4), (n, 3), (n, 3); outside the knot range the end orientation is held with
+        zero omega and alpha.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time
+        knots = self._knots
         clamped = np.clip(t, 0.0, self.duration)
-        k = np.clip(np.searchsorted(self.times, clamped, side='right') - 1, 0, len(self.times) - 2)
-        u = (clamped - self.times[k]) / (self.times[k + 1] - self.times[k])
+        k = np.clip(np.searchsorted(knots, clamped, side='right') - 1, 0, len(knots) - 2)
+        u = (clamped - knots[k]) / (knots[k + 1] - knots[k])
         q = quat.multiply(quat.exp(u[:, None] * self._half_rotvecs[k]), self.quats[k])
         return _hold_outside(t, self.duration, q, self._omegas[k].copy(), np.zeros((len(t), 3)))

@@ -23,7 +23,7 @@ class PoseSpline:
     Parameters
     ----------
     times : array_like, shape (n,)
-        Strictly increasing knot times, seconds, n >= 2; the clock starts at times[0].
+        Strictly increasing knot times, seconds, n >= 2: ``evaluate`` takes t on this clock.
     points : array_like, shape (n, 3)
         Waypoint positions, m.
     quats_wxyz : array_like, shape (n, 4)
@@ -41,15 +41,15 @@ class PoseSpline:
         """Validate the waypoints as the two classes do, solve once, check the norm."""
         times, quats, *quat_slopes = QuaternionSpline.knots(times, quats_wxyz, start_omega,
                                                             None, shortest_path)
-        clock = times - times[0]
-        clock, points, *velocities = SplinePath.knots(clock, points, start_velocity)
-        spline = ClampedCubicSpline(clock, np.hstack([points, quats]),
+        times, points, *velocities = SplinePath.knots(times, points, start_velocity)
+        spline = ClampedCubicSpline(times - times[0], np.hstack([points, quats]),
                                     *(np.concatenate(pair) for pair in zip(velocities,
                                                                            quat_slopes)))
         self.orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,
                                                       quats)
-        self.position = SplinePath.on_spline(spline.components(slice(0, 3)), clock, points,
+        self.position = SplinePath.on_spline(spline.components(slice(0, 3)), times, points,
                                              *velocities)
+        self.start_time = self.position.start_time
         self.duration = self.position.duration
         self._spline = spline
 
@@ -57,9 +57,10 @@ class PoseSpline:
         """
         Sample both at times ``t`` (s, float or (m,)) -> ((p, v, a), (q, omega, alpha)).
 
-        The same values as ``position.evaluate(t)`` and ``orientation.evaluate(t)``.
+        t is on the clock of ``times``. The same values as ``position.evaluate(t)`` and
+        ``orientation.evaluate(t)``.
         """
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time
         m = len(t)
         position = np.empty((3, 3, m))                              # as SplinePath gives it
         orientation = np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3))

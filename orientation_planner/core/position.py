@@ -1,9 +1,11 @@
 """
 Position paths: the translational half of a pose trajectory.
 
-Every path has a ``duration`` in seconds and ``evaluate(t) -> (p, v, a)``, each of shape (n, 3),
-in m, m/s and m/s^2, with t in seconds from the path start. Before t = 0 the path holds its start
-and after ``duration`` its end, with zero velocity and acceleration there.
+Every path has ``start_time`` and ``duration`` in seconds and ``evaluate(t) -> (p, v, a)``, each
+of shape (n, 3), in m, m/s and m/s^2. The paths through timed waypoints take t on the clock of
+their ``times``, as scipy's splines do: they start at ``times[0]`` and last
+``times[-1] - times[0]``; the others start at t = 0. Before the start the path holds its first
+point and after the end its last, with zero velocity and acceleration there.
 
 - LinePath: straight line between two points with a timing law (the paper's Fig. 4).
 - PiecewiseLinePath: straight lines through timed waypoints, stopping at each one.
@@ -16,7 +18,7 @@ and after ``duration`` its end, with zero velocity and acceleration there.
 import numpy as np
 
 from ..errors import clip, format_numbers, PlanningError
-from .spline import ClampedCubicSpline
+from .spline import check_increasing, ClampedCubicSpline
 from .timing import check_law, timing_law
 
 
@@ -63,14 +65,7 @@ def _waypoints(times, points):
             raise PlanningError(f'waypoint {k}: t must be finite, got {float(times[k])!r}')
         raise PlanningError(f'waypoint {k}: position must be finite, got '
                             f'{format_numbers(points[k])}')
-    if times[0] < 0:
-        raise PlanningError(f'waypoint 0: t must be >= 0 (seconds from the path start), '
-                            f'got {float(times[0])!r}')
-    steps = np.diff(times)
-    if not np.all(steps > 0):
-        k = int(np.argmax(steps <= 0)) + 1
-        raise PlanningError(f'waypoint {k}: t must increase, got {float(times[k])!r} after '
-                            f'{float(times[k - 1])!r}')
+    check_increasing(times)
     return times, points
 
 
@@ -82,13 +77,13 @@ def _lerp(a, b, s):
 
 class _Path:
     """
-    Base class: holds the ends outside [start, duration] and calls ``_evaluate`` inside.
+    Base class: holds the ends outside [start_time, start_time + duration], ``_evaluate`` inside.
 
-    Subclasses set ``duration`` and implement ``_evaluate(t)`` for t of shape (n,) inside the
-    active interval. ``_start`` is 0 except for waypoint paths, which begin at their first knot.
+    Subclasses set ``duration`` and implement ``_evaluate(tau)`` for tau = t - start_time of shape
+    (n,) in [0, duration]. ``start_time`` is 0 except for waypoint paths: their first knot.
     """
 
-    _start = 0.0
+    start_time = 0.0
 
     def evaluate(self, t):
         """
@@ -97,20 +92,22 @@ class _Path:
         Parameters
         ----------
         t : float or array_like, shape (n,)
-            Seconds from the path start.
+            Seconds on the path's clock: from ``start_time`` (the first knot of a waypoint
+            path, else 0) to ``start_time + duration``.
 
         Returns
         -------
         p, v, a : ndarray, shape (n, 3)
             m, m/s, m/s^2 (n = 1 for scalar t). Before the start the start position is held
-            and after ``duration`` the end position, with zero v and a.
+            and after the end the end position, with zero v and a.
 
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if t.ndim != 1:
             raise PlanningError(f't: must be a float or of shape (n,), got shape {t.shape}')
-        p, v, a = self._evaluate(np.minimum(np.maximum(t, self._start), self.duration))
-        outside = (t < self._start) | (t > self.duration)
+        t = t - self.start_time
+        p, v, a = self._evaluate(np.minimum(np.maximum(t, 0.0), self.duration))
+        outside = (t < 0.0) | (t > self.duration)
         v[outside] = 0.0
         a[outside] = 0.0
         return p, v, a
@@ -159,8 +156,7 @@ class PiecewiseLinePath(_Path):
     Parameters
     ----------
     times : array_like, shape (n,)
-        Knot times, n >= 2, strictly increasing, seconds on the path clock (usually
-        times[0] = 0). ``duration`` is times[-1]; for 0 <= t < times[0] the first point is held.
+        Knot times, n >= 2, strictly increasing, seconds: the path's clock.
     points : array_like, shape (n, 3)
         Waypoint positions, m.
     law : str
@@ -172,14 +168,16 @@ class PiecewiseLinePath(_Path):
         """Validate the waypoints and the law."""
         check_law(law)
         self.times, self.points = _waypoints(times, points)
-        self.duration = float(self.times[-1])
-        self._start = float(self.times[0])
+        self.start_time = float(self.times[0])
+        self._knots = self.times - self.times[0]
+        self.duration = float(self._knots[-1])
         self.law = law
 
     def _evaluate(self, t):
-        k = np.clip(np.searchsorted(self.times, t, side='right') - 1, 0, len(self.times) - 2)
-        h = self.times[k + 1] - self.times[k]
-        s, ds, dds = timing_law((t - self.times[k]) / h, 1.0, self.law)[:3]
+        knots = self._knots
+        k = np.clip(np.searchsorted(knots, t, side='right') - 1, 0, len(knots) - 2)
+        h = knots[k + 1] - knots[k]
+        s, ds, dds = timing_law((t - knots[k]) / h, 1.0, self.law)[:3]
         a, b = self.points[k], self.points[k + 1]
         return _lerp(a, b, s), (ds / h)[:, None] * (b - a), (dds / h ** 2)[:, None] * (b - a)
 
@@ -325,8 +323,7 @@ class SplinePath(_Path):
     Parameters
     ----------
     times : array_like, shape (n,)
-        Knot times, n >= 2, strictly increasing, seconds on the path clock (usually
-        times[0] = 0). ``duration`` is times[-1]; for 0 <= t < times[0] the first point is held.
+        Knot times, n >= 2, strictly increasing, seconds: the path's clock.
     points : array_like, shape (n, 3)
         Waypoint positions, m.
     start_velocity, end_velocity : array_like, shape (3,), optional
@@ -340,7 +337,7 @@ class SplinePath(_Path):
         times, points, start_velocity, end_velocity = self.knots(times, points, start_velocity,
                                                                  end_velocity)
         self._attach(times, points, start_velocity, end_velocity,
-                     ClampedCubicSpline(times, points, start_velocity, end_velocity))
+                     ClampedCubicSpline(times - times[0], points, start_velocity, end_velocity))
 
     @staticmethod
     def knots(times, points, start_velocity=None, end_velocity=None):
@@ -351,7 +348,7 @@ class SplinePath(_Path):
 
     @classmethod
     def on_spline(cls, spline, times, points, start_velocity, end_velocity):
-        """Return the path of ``spline``, built already from ``knots()`` (a PoseSpline's)."""
+        """Return the path of ``spline`` on times - times[0], from ``knots()`` (a PoseSpline's)."""
         path = cls.__new__(cls)
         path._attach(times, points, start_velocity, end_velocity, spline)
         return path
@@ -359,8 +356,8 @@ class SplinePath(_Path):
     def _attach(self, times, points, start_velocity, end_velocity, spline):
         self.times, self.points = times, points
         self.start_velocity, self.end_velocity = start_velocity, end_velocity
-        self.duration = float(times[-1])
-        self._start = float(times[0])
+        self.start_time = float(times[0])
+        self.duration = float(spline.times[-1])
         self._spline = spline
 
     def _evaluate(self, t):

@@ -15,6 +15,15 @@ from ..errors import PlanningError
 CHUNK = 8192
 
 
+def check_increasing(times: np.ndarray) -> None:
+    """Raise PlanningError naming the first waypoint whose knot time (s) does not increase."""
+    steps = times[1:] - times[:-1]
+    if not (steps > 0).all():
+        k = int(np.argmax(~(steps > 0))) + 1
+        raise PlanningError(f'waypoint {k}: t must increase, got {float(times[k])!r} after '
+                            f'{float(times[k - 1])!r}')
+
+
 def _knot_slope_rows(h, delta, start_slope, end_slope):
     """
     Knot slopes, component-major (d, n), with m[:, 0] and m[:, -1] given.
@@ -68,17 +77,13 @@ class ClampedCubicSpline:
             raise PlanningError(
                 f'spline: need n >= 2 times and values of shape (n, d), got times {times.shape} '
                 f'and values {values.shape}')
-        steps = times[1:] - times[:-1]
-        if not (steps > 0).all():
-            k = int(np.argmax(steps <= 0)) + 1
-            raise PlanningError(f'waypoint {k}: t must increase, got {float(times[k])!r} after '
-                                f'{float(times[k - 1])!r}')
+        check_increasing(times)
         d = values.shape[1]
         start = np.zeros(d) if start_slope is None else np.asarray(start_slope, dtype=float)
         end = np.zeros(d) if end_slope is None else np.asarray(end_slope, dtype=float)
         # Coefficients component-major, (4, d, n-1): power i, component, segment. Evaluation
         # gathers one (4, d) block per sample batch and works on contiguous rows.
-        h = steps
+        h = times[1:] - times[:-1]
         y = np.ascontiguousarray(values.T)
         delta = y[:, 1:] - y[:, :-1]
         delta /= h

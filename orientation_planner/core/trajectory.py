@@ -116,9 +116,10 @@ class PoseTrajectory:
     Parameters
     ----------
     position, orientation
-        A path of ``position`` and an orientation of ``orientation``: objects with ``duration``
-        and ``evaluate(t)`` returning (p, v, a) and (q, omega, alpha). The shorter one holds its
-        end until the longer one finishes.
+        A path of ``position`` and an orientation of ``orientation``: objects with
+        ``start_time``, ``duration`` and ``evaluate(t)`` returning (p, v, a) and
+        (q, omega, alpha). Both start at the trajectory's t = 0 (each is evaluated at
+        t + its start_time); the shorter one holds its end until the longer one finishes.
     limits : Limits, optional
         Met by uniform time scaling.
     knot_times : array_like, shape (n,), optional
@@ -165,10 +166,10 @@ class PoseTrajectory:
         k = self.time_scale
         nominal = t / k
         if self._joint is not None:
-            (p, v, a), (q, omega, alpha) = self._joint.evaluate(nominal)
+            (p, v, a), (q, omega, alpha) = self._joint.evaluate(nominal + self._joint.start_time)
         else:
-            p, v, a = self.position.evaluate(nominal)
-            q, omega, alpha = self.orientation.evaluate(nominal)
+            p, v, a = self.position.evaluate(nominal + self.position.start_time)
+            q, omega, alpha = self.orientation.evaluate(nominal + self.orientation.start_time)
         if k != 1.0:
             v, a, omega, alpha = v / k, a / k ** 2, omega / k, alpha / k ** 2
         return TrajectorySample(t, p, v, a, q, omega, alpha)
