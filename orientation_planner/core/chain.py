@@ -1,6 +1,9 @@
 """Segments played one after another on one clock (orientation or position alike)."""
 
+from typing import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import PlanningError
 
@@ -18,15 +21,15 @@ class Chain:
 
     start_time = 0.0
 
-    def __init__(self, segments):
+    def __init__(self, segments: Sequence) -> None:
         if not segments:
             raise PlanningError('chain: no segments')
         self.segments = list(segments)
         self.offsets = np.concatenate([[0.0], np.cumsum([s.duration for s in self.segments])])
         self.duration = float(self.offsets[-1])
 
-    def evaluate(self, t):
-        """Evaluate the segment that owns each time t (s); returns what the segments return."""
+    def evaluate(self, t: ArrayLike) -> tuple[np.ndarray, ...]:
+        """Evaluate the segment that owns each time t (s, float or (n,)): what segments return."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         owner = np.clip(np.searchsorted(self.offsets, t, side='right') - 1,
                         0, len(self.segments) - 1)

@@ -18,10 +18,11 @@ from knot ``times`` take t on the clock of ``times``, as scipy's splines do: the
 from math import comb
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
-from .spline import CHUNK, check_increasing, ClampedCubicSpline
+from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
 from .timing import check_law, timing_law
 
 #: Smallest raw norm |z(t)| accepted before normalisation. Below it the normalisation divides by
@@ -29,7 +30,7 @@ from .timing import check_law, timing_law
 DEFAULT_MIN_NORM = 0.1
 
 
-def _unit_quaternions(quats, name='orientation'):
+def _unit_quaternions(quats: ArrayLike, name: str = 'orientation') -> np.ndarray:
     """Validate (n, 4) near-unit quaternions and return them normalised."""
     q = np.asarray(quats, dtype=float)
     if q.ndim != 2 or q.shape[1] != 4:
@@ -42,7 +43,7 @@ def _unit_quaternions(quats, name='orientation'):
     return q / norms[:, None]
 
 
-def align_signs(quats):
+def align_signs(quats: ArrayLike) -> np.ndarray:
     """Flip signs so that consecutive quaternions have dot products >= 0 (the short way)."""
     q = np.array(quats, dtype=float)
     flips = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
@@ -50,7 +51,7 @@ def align_signs(quats):
     return q
 
 
-def normalised_derivatives(z, z_dot, z_ddot):
+def normalised_derivatives(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray) -> Kinematics:
     """
     Normalise z to xi = z / |z| with its first two time derivatives (eq. 15, 16 and on).
 
@@ -66,19 +67,20 @@ def normalised_derivatives(z, z_dot, z_ddot):
     return u, u_dot, u_ddot
 
 
-def _kinematics(q, q_dot, q_ddot):
+def _kinematics(q: np.ndarray, q_dot: np.ndarray, q_ddot: np.ndarray) -> Kinematics:
     """(q, omega, alpha) with omega = 2 E(q) q_dot (eq. 11) and alpha = 2 E(q) q_ddot."""
     return q, quat.omega_from_rate(q, q_dot), quat.omega_from_rate(q, q_ddot)
 
 
-def _hold_outside(t, duration, q, omega, alpha):
+def _hold_outside(t: np.ndarray, duration: float, q: np.ndarray, omega: np.ndarray,
+                  alpha: np.ndarray) -> Kinematics:
     outside = (t < 0) | (t > duration)
     omega[outside] = 0.0
     alpha[outside] = 0.0
     return q, omega, alpha
 
 
-def _check_duration(duration):
+def _check_duration(duration: float) -> float:
     if not np.isfinite(duration) or duration <= 0:
         raise PlanningError(f'duration must be a positive finite number of seconds, got '
                             f'{duration!r}')
@@ -111,8 +113,8 @@ class PointToPoint:
 
     start_time = 0.0
 
-    def __init__(self, q0, qf, duration, law='cubic', shortest_path=True,
-                 min_norm=DEFAULT_MIN_NORM):
+    def __init__(self, q0: ArrayLike, qf: ArrayLike, duration: float, law: str = 'cubic',
+                 shortest_path: bool = True, min_norm: float = DEFAULT_MIN_NORM) -> None:
         check_law(law)
         ends = _unit_quaternions([q0, qf])
         if shortest_path:
@@ -131,8 +133,12 @@ class PointToPoint:
                 f'(below {min_norm}): the waypoints are (nearly) antipodal with '
                 'shortest_path false; the normalised path is undefined there')
 
-    def evaluate(self, t):
-        """Orientation, omega and alpha at times t (s); shapes (n, 4), (n, 3), (n, 3)."""
+    def evaluate(self, t: ArrayLike) -> Kinematics:
+        """
+        Orientation, omega and alpha at times t (s from the start, float or (n,)).
+
+        Shapes (n, 4), (n, 3), (n, 3); before 0 q0 and after ``duration`` qf is held at rest.
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         s = timing_law(t, self.duration, self.law)[:, :, None]
         delta = self.qf - self.q0
@@ -141,7 +147,8 @@ class PointToPoint:
         return _hold_outside(t, self.duration, *_kinematics(q, q_dot, q_ddot))
 
 
-def _times_e(w, x, y, z, a):
+def _times_e(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+             a: np.ndarray) -> np.ndarray:
     """E(z) a (eq. 8) for component rows w, x, y, z (m,) and a (4, m); returns (3, m)."""
     a0, a1, a2, a3 = a
     out = np.empty((3, len(w)))
@@ -150,7 +157,8 @@ def _times_e(w, x, y, z, a):
     return out
 
 
-def normalised_kinematics(z, z_dot, z_ddot, out):
+def normalised_kinematics(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray,
+                          out: list) -> None:
     """
     Write (q, omega, alpha) of xi = z / |z| from the raw spline rows z, z', z'' (each (4, m)).
 
@@ -196,15 +204,18 @@ class QuaternionSpline:
 
     """
 
-    def __init__(self, times, quats_wxyz, start_omega=None, end_omega=None,
-                 shortest_path=True, min_norm=DEFAULT_MIN_NORM):
+    def __init__(self, times: ArrayLike, quats_wxyz: ArrayLike,
+                 start_omega: ArrayLike | None = None, end_omega: ArrayLike | None = None,
+                 shortest_path: bool = True, min_norm: float = DEFAULT_MIN_NORM) -> None:
         times, quats, start_slope, end_slope = self.knots(times, quats_wxyz, start_omega,
                                                           end_omega, shortest_path)
         spline = ClampedCubicSpline(times - times[0], quats, start_slope, end_slope)
         self._attach(times, quats, spline, min_norm)
 
     @staticmethod
-    def knots(times, quats_wxyz, start_omega=None, end_omega=None, shortest_path=True):
+    def knots(times: ArrayLike, quats_wxyz: ArrayLike, start_omega: ArrayLike | None = None,
+              end_omega: ArrayLike | None = None, shortest_path: bool = True
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """
         Validate the constructor's arguments -> (times, quats, start and end slopes).
 
@@ -224,13 +235,15 @@ class QuaternionSpline:
         return times, quats, *slopes
 
     @classmethod
-    def on_spline(cls, spline, times, quats, min_norm=DEFAULT_MIN_NORM):
+    def on_spline(cls, spline: ClampedCubicSpline, times: np.ndarray, quats: np.ndarray,
+                  min_norm: float = DEFAULT_MIN_NORM) -> 'QuaternionSpline':
         """Return the orientation of ``spline``, built on times - times[0] from ``knots()``."""
         orientation = cls.__new__(cls)
         orientation._attach(times, quats, spline, min_norm)
         return orientation
 
-    def _attach(self, times, quats, spline, min_norm):
+    def _attach(self, times: np.ndarray, quats: np.ndarray, spline: ClampedCubicSpline,
+                min_norm: float) -> None:
         """Take the spline through (times - times[0], quats); PlanningError where its norm dips."""
         self.times = times
         self.start_time = float(times[0])
@@ -253,16 +266,16 @@ class QuaternionSpline:
                 'waypoints or time between them, or use shortest_path')
 
     @property
-    def min_raw_norm(self):
+    def min_raw_norm(self) -> float:
         """Smallest |spline(t)| before normalisation over the whole range (exact per segment)."""
         segments = np.arange(len(self.times) - 1)
         return float(_segment_min_norms(self._spline, segments).min())
 
-    def raw(self, t):
+    def raw(self, t: ArrayLike) -> np.ndarray:
         """Evaluate the unnormalised component splines and derivatives, shape (4, n, 4)."""
         return self._spline.evaluate(np.asarray(t, dtype=float) - self.start_time)
 
-    def evaluate(self, t):
+    def evaluate(self, t: ArrayLike) -> Kinematics:
         """
         Orientation, omega and alpha at times t (s, on the clock of ``times``).
 
@@ -386,7 +399,8 @@ class PiecewiseSlerp:
 
     """
 
-    def __init__(self, times, quats_wxyz, shortest_path=True):
+    def __init__(self, times: ArrayLike, quats_wxyz: ArrayLike, shortest_path: bool = True
+                 ) -> None:
         times = np.array(times, dtype=float)
         quats = _unit_quaternions(quats_wxyz)
         if times.shape != (len(quats),) or len(quats) < 2 or not np.all(np.diff(times) > 0):
@@ -404,7 +418,7 @@ class PiecewiseSlerp:
         self._half_rotvecs = quat.log(relative)                      # (n-1, 3)
         self._omegas = 2.0 * self._half_rotvecs / np.diff(self._knots)[:, None]
 
-    def evaluate(self, t):
+    def evaluate(self, t: ArrayLike) -> Kinematics:
         """
         Orientation, omega and alpha at times t (s, on the clock of ``times``).
 

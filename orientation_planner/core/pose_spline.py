@@ -5,15 +5,16 @@ The default plan (position path ``spline``, orientation method ``spline``) is a 
 spline of the 3 position coordinates (SplinePath) and one of the 4 Euler parameters
 (QuaternionSpline, the paper's section 3.2) on the same knots. As one 7-component spline they
 take one tridiagonal solve, and each sampling one segment search and one Horner pass instead of
-two (about 0.06 ms of a 100-waypoint replan's 0.6 ms). ``position`` and ``orientation`` are the
-two usual objects over its components, for whatever takes them one at a time.
+two. ``position`` and ``orientation`` are the two usual objects over its components, for
+whatever takes them one at a time.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .orientation import normalised_kinematics, QuaternionSpline
 from .position import SplinePath
-from .spline import CHUNK, ClampedCubicSpline
+from .spline import CHUNK, ClampedCubicSpline, Kinematics
 
 
 class PoseSpline:
@@ -36,8 +37,9 @@ class PoseSpline:
 
     """
 
-    def __init__(self, times, points, quats_wxyz, start_velocity=None, start_omega=None,
-                 shortest_path=True):
+    def __init__(self, times: ArrayLike, points: ArrayLike, quats_wxyz: ArrayLike,
+                 start_velocity: ArrayLike | None = None, start_omega: ArrayLike | None = None,
+                 shortest_path: bool = True) -> None:
         """Validate the waypoints as the two classes do, solve once, check the norm."""
         times, quats, *quat_slopes = QuaternionSpline.knots(times, quats_wxyz, start_omega,
                                                             None, shortest_path)
@@ -53,7 +55,7 @@ class PoseSpline:
         self.duration = self.position.duration
         self._spline = spline
 
-    def evaluate(self, t):
+    def evaluate(self, t: ArrayLike) -> tuple[Kinematics, Kinematics]:
         """
         Sample both at times ``t`` (s, float or (m,)) -> ((p, v, a), (q, omega, alpha)).
 

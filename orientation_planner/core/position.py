@@ -16,13 +16,14 @@ point and after the end its last, with zero velocity and acceleration there.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import clip, format_numbers, PlanningError
-from .spline import check_increasing, ClampedCubicSpline
+from .spline import check_increasing, ClampedCubicSpline, Kinematics
 from .timing import check_law, timing_law
 
 
-def _vector(value, field):
+def _vector(value: ArrayLike, field: str) -> np.ndarray:
     """``value`` as a finite ndarray of shape (3,); PlanningError naming ``field`` otherwise."""
     try:
         out = np.asarray(value, dtype=float)
@@ -36,7 +37,7 @@ def _vector(value, field):
     return out
 
 
-def _number(value, field, positive=False):
+def _number(value: float, field: str, positive: bool = False) -> float:
     """``value`` as a finite float (> 0 if ``positive``); PlanningError naming ``field``."""
     try:
         out = float(value)
@@ -48,7 +49,7 @@ def _number(value, field, positive=False):
     return out
 
 
-def _waypoints(times, points):
+def _waypoints(times: ArrayLike, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Validate knot times (n,), seconds, and positions (n, 3), m; return both as float arrays."""
     try:
         times = np.asarray(times, dtype=float)
@@ -69,7 +70,7 @@ def _waypoints(times, points):
     return times, points
 
 
-def _lerp(a, b, s):
+def _lerp(a: np.ndarray, b: np.ndarray, s: np.ndarray) -> np.ndarray:
     """(1 - s) a + s b, exact at s = 0 and s = 1; a, b (n, 3), s (n,)."""
     s = s[:, None]
     return (1.0 - s) * a + s * b
@@ -85,7 +86,7 @@ class _Path:
 
     start_time = 0.0
 
-    def evaluate(self, t):
+    def evaluate(self, t: ArrayLike) -> Kinematics:
         """
         Position, velocity and acceleration at times ``t``.
 
@@ -112,7 +113,7 @@ class _Path:
         a[outside] = 0.0
         return p, v, a
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         raise NotImplementedError
 
 
@@ -131,7 +132,8 @@ class LinePath(_Path):
 
     """
 
-    def __init__(self, start, end, duration, law='cubic'):
+    def __init__(self, start: ArrayLike, end: ArrayLike, duration: float, law: str = 'cubic'
+                 ) -> None:
         """Validate the end points, duration and law."""
         check_law(law)
         self.start = _vector(start, 'start')
@@ -139,7 +141,7 @@ class LinePath(_Path):
         self.duration = _number(duration, 'duration', positive=True)
         self.law = law
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         s, ds, dds = timing_law(t, self.duration, self.law)[:3]
         d = self.end - self.start
         return _lerp(self.start, self.end, s), ds[:, None] * d, dds[:, None] * d
@@ -164,7 +166,7 @@ class PiecewiseLinePath(_Path):
 
     """
 
-    def __init__(self, times, points, law='cubic'):
+    def __init__(self, times: ArrayLike, points: ArrayLike, law: str = 'cubic') -> None:
         """Validate the waypoints and the law."""
         check_law(law)
         self.times, self.points = _waypoints(times, points)
@@ -173,7 +175,7 @@ class PiecewiseLinePath(_Path):
         self.duration = float(self._knots[-1])
         self.law = law
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         knots = self._knots
         k = np.clip(np.searchsorted(knots, t, side='right') - 1, 0, len(knots) - 2)
         h = knots[k + 1] - knots[k]
@@ -216,7 +218,8 @@ class ArcPath(_Path):
 
     """
 
-    def __init__(self, start, end, duration, law='cubic', center=None, via=None):
+    def __init__(self, start: ArrayLike, end: ArrayLike, duration: float, law: str = 'cubic',
+                 center: ArrayLike | None = None, via: ArrayLike | None = None) -> None:
         """Validate the inputs and find the circle: center, radius, plane and swept angle."""
         check_law(law)
         self.start = _vector(start, 'start')
@@ -261,7 +264,7 @@ class ArcPath(_Path):
         self._e2 = np.cross(self.normal, self._e1)
         self.angle = float(np.arctan2(w @ self._e2, w @ self._e1) % (2.0 * np.pi))
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         s, ds, dds = timing_law(t, self.duration, self.law)[:3]
         phi = s * self.angle
         radial = np.cos(phi)[:, None] * self._e1 + np.sin(phi)[:, None] * self._e2
@@ -295,7 +298,8 @@ class HelixPath(_Path):
 
     """
 
-    def __init__(self, center, radius, angular_rate, climb_rate, duration, phase=0.0):
+    def __init__(self, center: ArrayLike, radius: float, angular_rate: float, climb_rate: float,
+                 duration: float, phase: float = 0.0) -> None:
         """Validate the helix parameters."""
         self.center = _vector(center, 'center')
         self.radius = _number(radius, 'radius')
@@ -306,7 +310,7 @@ class HelixPath(_Path):
         self.duration = _number(duration, 'duration', positive=True)
         self.phase = _number(phase, 'phase')
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         w, r = self.angular_rate, self.radius
         theta = w * t + self.phase
         c, s, zero = np.cos(theta), np.sin(theta), np.zeros_like(t)
@@ -332,7 +336,9 @@ class SplinePath(_Path):
 
     """
 
-    def __init__(self, times, points, start_velocity=None, end_velocity=None):
+    def __init__(self, times: ArrayLike, points: ArrayLike,
+                 start_velocity: ArrayLike | None = None,
+                 end_velocity: ArrayLike | None = None) -> None:
         """Validate the waypoints and end velocities and solve for the spline."""
         times, points, start_velocity, end_velocity = self.knots(times, points, start_velocity,
                                                                  end_velocity)
@@ -340,27 +346,31 @@ class SplinePath(_Path):
                      ClampedCubicSpline(times - times[0], points, start_velocity, end_velocity))
 
     @staticmethod
-    def knots(times, points, start_velocity=None, end_velocity=None):
+    def knots(times: ArrayLike, points: ArrayLike, start_velocity: ArrayLike | None = None,
+              end_velocity: ArrayLike | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Validate the arguments of the constructor; return them as float arrays."""
         times, points = _waypoints(times, points)
         return times, points, *(np.zeros(3) if v is None else _vector(v, name) for v, name in (
             (start_velocity, 'start_velocity'), (end_velocity, 'end_velocity')))
 
     @classmethod
-    def on_spline(cls, spline, times, points, start_velocity, end_velocity):
+    def on_spline(cls, spline: ClampedCubicSpline, times: np.ndarray, points: np.ndarray,
+                  start_velocity: np.ndarray, end_velocity: np.ndarray) -> 'SplinePath':
         """Return the path of ``spline`` on times - times[0], from ``knots()`` (a PoseSpline's)."""
         path = cls.__new__(cls)
         path._attach(times, points, start_velocity, end_velocity, spline)
         return path
 
-    def _attach(self, times, points, start_velocity, end_velocity, spline):
+    def _attach(self, times: np.ndarray, points: np.ndarray, start_velocity: np.ndarray,
+                end_velocity: np.ndarray, spline: ClampedCubicSpline) -> None:
         self.times, self.points = times, points
         self.start_velocity, self.end_velocity = start_velocity, end_velocity
         self.start_time = float(times[0])
         self.duration = float(spline.times[-1])
         self._spline = spline
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         p, v, a = self._spline.columns(t, 2).transpose(0, 2, 1)
         return p, v, a
 
@@ -378,11 +388,11 @@ class HoldPath(_Path):
 
     """
 
-    def __init__(self, point, duration):
+    def __init__(self, point: ArrayLike, duration: float) -> None:
         """Validate the point and duration."""
         self.point = _vector(point, 'point')
         self.duration = _number(duration, 'duration', positive=True)
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: np.ndarray) -> Kinematics:
         zero = np.zeros((len(t), 3))
         return np.broadcast_to(self.point, (len(t), 3)).copy(), zero, zero.copy()

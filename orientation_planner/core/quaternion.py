@@ -8,6 +8,7 @@ unless the name ends in ``_body``. ROS order (x, y, z, w) appears only in ``to_x
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import PlanningError
 
@@ -20,14 +21,14 @@ UNIT_NORM_TOLERANCE = 0.05
 _UNDEFINED_ANGLE = 1e-12
 
 
-def _as_quaternion(q):
+def _as_quaternion(q: ArrayLike) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (4,):
         raise PlanningError(f'quaternion: expected shape (..., 4), got {q.shape}')
     return q
 
 
-def skew(v):
+def skew(v: ArrayLike) -> np.ndarray:
     """S(v), the matrix with S(v) u = v x u (paper after eq. 8); shape (..., 3) -> (..., 3, 3)."""
     v = np.asarray(v, dtype=float)
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
@@ -37,21 +38,21 @@ def skew(v):
                      np.stack([-y, x, zero], -1)], -2)
 
 
-def E(q):
+def E(q: ArrayLike) -> np.ndarray:
     """Return the matrix of eq. 8, [-eps, eta I + S(eps)]; shape (..., 4) -> (..., 3, 4)."""
     q = _as_quaternion(q)
     eta, eps = q[..., 0], q[..., 1:]
     return np.concatenate([-eps[..., None], eta[..., None, None] * np.eye(3) + skew(eps)], -1)
 
 
-def G(q):
+def G(q: ArrayLike) -> np.ndarray:
     """Return the matrix [-eps, eta I - S(eps)] (after eq. 8); shape (..., 4) -> (..., 3, 4)."""
     q = _as_quaternion(q)
     eta, eps = q[..., 0], q[..., 1:]
     return np.concatenate([-eps[..., None], eta[..., None, None] * np.eye(3) - skew(eps)], -1)
 
 
-def to_matrix(q):
+def to_matrix(q: ArrayLike) -> np.ndarray:
     """
     Rotation matrix R(xi) = (eta^2 - eps.eps) I + 2 eta S(eps) + 2 eps eps^T (eq. 7).
 
@@ -62,7 +63,7 @@ def to_matrix(q):
     return np.einsum('...ij,...kj->...ik', E(q), G(q))
 
 
-def from_matrix(R):
+def from_matrix(R: ArrayLike) -> np.ndarray:
     """
     Convert rotation matrices R to unit quaternions with eta >= 0; (..., 3, 3) -> (..., 4).
 
@@ -95,7 +96,7 @@ def from_matrix(R):
     return q.reshape(R.shape[:-2] + (4,))
 
 
-def canonical(q):
+def canonical(q: ArrayLike) -> np.ndarray:
     """Choose the sign of q with eta >= 0 (for eta = 0, the first nonzero of eps positive)."""
     q = _as_quaternion(q)
     lead = np.where(q[..., :1] != 0, q[..., :1],
@@ -104,12 +105,12 @@ def canonical(q):
     return np.where(lead < 0, -q, q)
 
 
-def norm(q):
+def norm(q: ArrayLike) -> np.ndarray:
     """Euclidean norm of quaternions, shape (..., 4) -> (...)."""
     return np.linalg.norm(_as_quaternion(q), axis=-1)
 
 
-def normalize(q):
+def normalize(q: ArrayLike) -> np.ndarray:
     """Return q / |q| (eq. 6); raises PlanningError for a zero or non-finite quaternion."""
     q = _as_quaternion(q)
     n = norm(q)
@@ -118,13 +119,13 @@ def normalize(q):
     return q / n[..., None]
 
 
-def conjugate(q):
+def conjugate(q: ArrayLike) -> np.ndarray:
     """Conjugate (eta, -eps): the inverse rotation of a unit quaternion."""
     q = _as_quaternion(q)
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
-def multiply(p, q):
+def multiply(p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """Hamilton product p q (apply q, then p); shapes broadcast over (..., 4)."""
     p, q = _as_quaternion(p), _as_quaternion(q)
     pw, pv = p[..., :1], p[..., 1:]
@@ -134,19 +135,19 @@ def multiply(p, q):
     return np.concatenate([w, v], -1)
 
 
-def rotate(q, v):
+def rotate(q: ArrayLike, v: ArrayLike) -> np.ndarray:
     """R(q) v for unit quaternions q (..., 4) and vectors v (..., 3)."""
     return np.einsum('...ij,...j->...i', to_matrix(q), np.asarray(v, dtype=float))
 
 
-def exp(v):
+def exp(v: ArrayLike) -> np.ndarray:
     """Exponential of the pure quaternion (0, v): (cos|v|, sin|v| v/|v|); (..., 3) -> (..., 4)."""
     v = np.asarray(v, dtype=float)
     angle = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.concatenate([np.cos(angle), np.sinc(angle / np.pi) * v], -1)
 
 
-def log(q):
+def log(q: ArrayLike) -> np.ndarray:
     """
     Logarithm of unit quaternions: the vector v with exp(v) = q, |v| <= pi; (..., 4) -> (..., 3).
 
@@ -163,42 +164,42 @@ def log(q):
     return np.where(minus_one[..., None], np.array([np.pi, 0.0, 0.0]), q[..., 1:] * scale)
 
 
-def from_rotvec(rotvec):
+def from_rotvec(rotvec: ArrayLike) -> np.ndarray:
     """Convert rotation vectors (axis * angle, rad) to quaternions, eq. 4; (..., 3) -> (..., 4)."""
     return exp(np.asarray(rotvec, dtype=float) / 2.0)
 
 
-def to_rotvec(q):
+def to_rotvec(q: ArrayLike) -> np.ndarray:
     """Convert unit quaternions to rotation vectors (angle in [0, pi]); (..., 4) -> (..., 3)."""
     return 2.0 * log(canonical(q))
 
 
-def from_xyzw(q_xyzw):
+def from_xyzw(q_xyzw: ArrayLike) -> np.ndarray:
     """ROS / scipy order (x, y, z, w) -> (w, x, y, z)."""
     return np.roll(np.asarray(q_xyzw, dtype=float), 1, axis=-1)
 
 
-def to_xyzw(q):
+def to_xyzw(q: ArrayLike) -> np.ndarray:
     """(w, x, y, z) -> ROS / scipy order (x, y, z, w)."""
     return np.roll(_as_quaternion(q), -1, axis=-1)
 
 
-def omega_from_rate(q, q_dot):
+def omega_from_rate(q: ArrayLike, q_dot: ArrayLike) -> np.ndarray:
     """Angular velocity in the fixed frame, omega = 2 E xi_dot (eq. 11); (..., 4) -> (..., 3)."""
     return 2.0 * np.einsum('...ij,...j->...i', E(q), np.asarray(q_dot, dtype=float))
 
 
-def omega_body_from_rate(q, q_dot):
+def omega_body_from_rate(q: ArrayLike, q_dot: ArrayLike) -> np.ndarray:
     """Angular velocity in the body frame, omega_body = 2 G(xi) xi_dot; (..., 4) -> (..., 3)."""
     return 2.0 * np.einsum('...ij,...j->...i', G(q), np.asarray(q_dot, dtype=float))
 
 
-def rate_from_omega(q, omega):
+def rate_from_omega(q: ArrayLike, omega: ArrayLike) -> np.ndarray:
     """xi_dot = E(xi)^T omega / 2 (eq. 10), omega in the fixed frame; (..., 3) -> (..., 4)."""
     return 0.5 * np.einsum('...ji,...j->...i', E(q), np.asarray(omega, dtype=float))
 
 
-def _axis_rotation(axis, angle):
+def _axis_rotation(axis: int, angle: ArrayLike) -> np.ndarray:
     half = np.asarray(angle, dtype=float) / 2.0
     q = np.zeros(half.shape + (4,))
     q[..., 0] = np.cos(half)
@@ -206,7 +207,7 @@ def _axis_rotation(axis, angle):
     return q
 
 
-def from_euler_zxz(angles):
+def from_euler_zxz(angles: ArrayLike) -> np.ndarray:
     """
     Convert the paper's z-x-z Euler angles [psi, theta, phi] (section 2.1) to quaternions.
 
@@ -217,7 +218,7 @@ def from_euler_zxz(angles):
                               _axis_rotation(2, a[..., 2])))
 
 
-def to_euler_zxz(q, tolerance=1e-9):
+def to_euler_zxz(q: ArrayLike, tolerance: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """
     Z-x-z Euler angles [psi, theta, phi] of unit quaternions, theta in [0, pi].
 
@@ -240,14 +241,14 @@ def to_euler_zxz(q, tolerance=1e-9):
     return np.stack([psi, theta, phi], -1), singular
 
 
-def from_rpy(rpy):
+def from_rpy(rpy: ArrayLike) -> np.ndarray:
     """Roll, pitch, yaw (ROS convention: R = R_z(yaw) R_y(pitch) R_x(roll)) -> quaternion."""
     a = np.asarray(rpy, dtype=float)
     return canonical(multiply(multiply(_axis_rotation(2, a[..., 2]), _axis_rotation(1, a[..., 1])),
                               _axis_rotation(0, a[..., 0])))
 
 
-def to_rpy(q, tolerance=1e-9):
+def to_rpy(q: ArrayLike, tolerance: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """
     Roll, pitch, yaw of unit quaternions, pitch in [-pi/2, pi/2].
 

@@ -6,12 +6,14 @@ each sample's segment once and returns the value and its derivatives in one Horn
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg.lapack import dgtsv
 
 from ..errors import PlanningError
 
-#: Samples per pass of an evaluation: one pass's temporaries stay in the cache (on 10^5
-#: samples in one pass every temporary takes fresh pages, about 2x slower).
+#: A value and its first two time derivatives, each (n, d): (q, omega, alpha) or (p, v, a).
+Kinematics = tuple[np.ndarray, np.ndarray, np.ndarray]
+#: Samples per pass of an evaluation, so that one pass's temporaries stay in the cache.
 CHUNK = 8192
 
 
@@ -24,7 +26,8 @@ def check_increasing(times: np.ndarray) -> None:
                             f'{float(times[k - 1])!r}')
 
 
-def _knot_slope_rows(h, delta, start_slope, end_slope):
+def _knot_slope_rows(h: np.ndarray, delta: np.ndarray, start_slope: ArrayLike,
+                     end_slope: ArrayLike) -> np.ndarray:
     """
     Knot slopes, component-major (d, n), with m[:, 0] and m[:, -1] given.
 
@@ -41,8 +44,8 @@ def _knot_slope_rows(h, delta, start_slope, end_slope):
         rhs *= 3.0
         rhs[:, 0] -= h[1] * slopes[:, 0]
         rhs[:, -1] -= h[-2] * slopes[:, -1]
-        # LAPACK's tridiagonal solver straight (scipy's solve_banded wrapper costs 4x the
-        # solve at n = 100); the matrix is diagonally dominant. Sub-diagonal: coefficient h_k
+        # LAPACK's tridiagonal solver straight, without scipy's solve_banded wrapper around it;
+        # the matrix is diagonally dominant. Sub-diagonal: coefficient h_k
         # of m_{k-1}; super-diagonal: h_{k-1} of m_{k+1}. rhs.T is Fortran-ordered (n - 2, d).
         diagonal = 2.0 * (h[:-1] + h[1:])
         if n == 3:                      # one unknown (dgtsv refuses empty off-diagonals)
@@ -70,7 +73,8 @@ class ClampedCubicSpline:
 
     """
 
-    def __init__(self, times, values, start_slope=None, end_slope=None):
+    def __init__(self, times: ArrayLike, values: ArrayLike, start_slope: ArrayLike | None = None,
+                 end_slope: ArrayLike | None = None) -> None:
         times = np.asarray(times, dtype=float)
         values = np.asarray(values, dtype=float)
         if times.ndim != 1 or len(times) < 2 or values.shape[0] != len(times) or values.ndim != 2:
@@ -97,7 +101,7 @@ class ClampedCubicSpline:
         self._columns = columns
         self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
 
-    def components(self, rows):
+    def components(self, rows: slice) -> 'ClampedCubicSpline':
         """Return the spline of components ``rows`` (a slice): a view of these coefficients."""
         part = object.__new__(ClampedCubicSpline)
         part.times = self.times
@@ -106,11 +110,11 @@ class ClampedCubicSpline:
         return part
 
     @property
-    def dimension(self):
+    def dimension(self) -> int:
         """Return the number of components d."""
         return self._coefficients.shape[2]
 
-    def columns(self, t, order=2):
+    def columns(self, t: ArrayLike, order: int = 2) -> np.ndarray:
         """
         Value and derivatives up to ``order`` (<= 3), component-major: shape (order + 1, d, m).
 
@@ -121,7 +125,7 @@ class ClampedCubicSpline:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         times = self.times
         t0, tn = times[0], times[-1]
-        clamped = np.minimum(np.maximum(t, t0), tn)     # np.clip costs twice as much on few t
+        clamped = np.minimum(np.maximum(t, t0), tn)     # cheaper than np.clip on few t
         segment = np.searchsorted(times, clamped, side='right') - 1
         np.minimum(segment, len(times) - 2, out=segment)
         out = np.empty((order + 1, self._columns.shape[1], len(t)))
@@ -143,7 +147,7 @@ class ClampedCubicSpline:
             out[1:, :, outside] = 0.0
         return out
 
-    def evaluate(self, t):
+    def evaluate(self, t: ArrayLike) -> np.ndarray:
         """
         Value and first three derivatives at times ``t``.
 

@@ -6,6 +6,7 @@ after the end it holds 1, with all derivatives zero there.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import clip, PlanningError
 
@@ -15,13 +16,13 @@ NS = 1_000_000_000
 LAWS = ('cubic', 'quintic', 'septic', 'harmonic', 'cycloidal')
 
 
-def _polynomial(coefficients, tau):
+def _polynomial(coefficients: list, tau: np.ndarray) -> np.ndarray:
     """s(tau) = sum c_k tau^k and its first three tau-derivatives; shape (4, *tau.shape)."""
     poly = np.polynomial.Polynomial(coefficients)
     return np.stack([poly(tau), poly.deriv(1)(tau), poly.deriv(2)(tau), poly.deriv(3)(tau)])
 
 
-def _normalised_law(law, tau):
+def _normalised_law(law: str, tau: np.ndarray) -> np.ndarray:
     """Evaluate the law on tau in [0, 1] and its first three d/dtau; (4, *tau.shape)."""
     if law == 'cubic':          # 3 tau^2 - 2 tau^3: the paper's example
         return _polynomial([0, 0, 3, -2], tau)
@@ -40,14 +41,14 @@ def _normalised_law(law, tau):
     raise AssertionError(law)  # unreachable: check_law ran first
 
 
-def check_law(law):
+def check_law(law: str) -> None:
     """Raise PlanningError unless ``law`` names one of LAWS."""
     if law not in LAWS:
         raise PlanningError(f'timing_law: unknown law {clip(repr(law))}; expected one of '
                             f'{", ".join(LAWS)}')
 
 
-def timing_law(t, duration, law='cubic'):
+def timing_law(t: ArrayLike, duration: float, law: str = 'cubic') -> np.ndarray:
     """
     Evaluate s(t) and its time derivatives for a motion of ``duration`` seconds.
 

@@ -10,6 +10,7 @@ reported as ``time_scale``.
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import PlanningError
 
@@ -35,17 +36,17 @@ class Limits:
     max_linear_velocity: float = 0.0
     max_linear_acceleration: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, value in vars(self).items():
             if not (np.isfinite(value) and value >= 0):
                 raise PlanningError(f'limits.{name}: must be >= 0 (0 = no limit), got {value!r}')
 
     @property
-    def active(self):
+    def active(self) -> bool:
         """Tell whether any limit is set."""
         return any(value > 0 for value in vars(self).values())
 
-    def time_scale(self, peaks):
+    def time_scale(self, peaks: 'Peaks') -> float:
         """Return the smallest factor k >= 1 that brings ``peaks`` (a Peaks) within the limits."""
         k = 1.0
         for limit, peak, power in ((self.max_angular_velocity, peaks.angular_velocity, 1),
@@ -94,16 +95,16 @@ class TrajectorySample:
     omega: np.ndarray
     alpha: np.ndarray
 
-    def __len__(self):
+    def __len__(self) -> int:
         """Return the number of samples n."""
         return len(self.t)
 
-    def part(self, index):
+    def part(self, index: slice | np.ndarray) -> 'TrajectorySample':
         """Return the samples at ``index`` (a slice or index array) as a TrajectorySample."""
         return TrajectorySample(self.t[index], self.p[index], self.v[index], self.a[index],
                                 self.q[index], self.omega[index], self.alpha[index])
 
-    def state(self, i):
+    def state(self, i: int) -> StartState:
         """Return the StartState of sample i (for replanning from it)."""
         return StartState(self.p[i].copy(), self.v[i].copy(), self.q[i].copy(),
                           self.omega[i].copy())
@@ -126,11 +127,12 @@ class PoseTrajectory:
         The waypoint times on the unscaled clock, for reports.
     joint : optional
         An object whose ``evaluate(t)`` gives ((p, v, a), (q, omega, alpha)) of these two at
-        once (a :class:`~orientation_planner.pose_spline.PoseSpline`): sampling uses it.
+        once (a :class:`~orientation_planner.core.pose_spline.PoseSpline`): sampling uses it.
 
     """
 
-    def __init__(self, position, orientation, limits=None, knot_times=None, joint=None):
+    def __init__(self, position, orientation, limits: Limits | None = None,
+                 knot_times: ArrayLike | None = None, joint=None) -> None:
         self.position = position
         self.orientation = orientation
         self._joint = joint
@@ -152,11 +154,11 @@ class PoseTrajectory:
                                 nominal.angular_velocity_time * k)
 
     @property
-    def knot_times(self):
+    def knot_times(self) -> np.ndarray | None:
         """Waypoint times on this trajectory's (scaled) clock, s; None if not given."""
         return None if self._knot_times is None else self._knot_times * self.time_scale
 
-    def sample(self, times):
+    def sample(self, times: ArrayLike) -> TrajectorySample:
         """
         Sample the trajectory at ``times`` (s from the start, float or (n,)) -> TrajectorySample.
 
@@ -174,7 +176,7 @@ class PoseTrajectory:
             v, a, omega, alpha = v / k, a / k ** 2, omega / k, alpha / k ** 2
         return TrajectorySample(t, p, v, a, q, omega, alpha)
 
-    def sample_uniform(self, rate_hz):
+    def sample_uniform(self, rate_hz: float) -> TrajectorySample:
         """Sample every 1 / rate_hz s from 0 to the end (the end included) -> TrajectorySample."""
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise PlanningError(f'rate: must be a positive number of Hz, got {rate_hz!r}')
@@ -185,7 +187,7 @@ class PoseTrajectory:
         return self.sample(times)
 
     @property
-    def peaks(self):
+    def peaks(self) -> Peaks:
         """
         Peaks of |omega|, |alpha|, |v|, |a| sampled at PEAK_SAMPLE_RATE, computed once.
 

@@ -8,6 +8,7 @@ is a PlanningError whose message names the waypoint index, the field and the val
 
 from dataclasses import dataclass, field, replace
 import math
+from os import PathLike
 from typing import Sequence
 
 import numpy as np
@@ -20,7 +21,7 @@ from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSp
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
 from .timing import check_law
-from .trajectory import Limits, PoseTrajectory
+from .trajectory import Limits, PoseTrajectory, StartState, TrajectorySample
 
 ORIENTATION_METHODS = ('spline', 'point_to_point', 'slerp')
 POSITION_PATHS = ('spline', 'line', 'arc', 'helix', 'hold')
@@ -60,8 +61,8 @@ class HelixOptions:
 class ArcOptions:
     """An arc from the first to the last waypoint position, around ``center`` or via ``via``."""
 
-    center: tuple = None
-    via: tuple = None
+    center: tuple | None = None
+    via: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ class WaypointRequest:
 
     times: np.ndarray
     orientations: np.ndarray
-    positions: np.ndarray = None
+    positions: np.ndarray | None = None
     frame_id: str = 'world'
     options: PlanOptions = field(default_factory=PlanOptions)
     warnings: tuple = ()
@@ -107,7 +108,8 @@ def check_choice(name: str, value: object, allowed: Sequence[str]) -> None:
                             f'got {clip(repr(value))}')
 
 
-def validate_request(request, max_waypoints=None):
+def validate_request(request: WaypointRequest, max_waypoints: int | None = None
+                     ) -> WaypointRequest:
     """
     Check a request and return it with unit quaternions and float arrays.
 
@@ -288,7 +290,8 @@ def _leaves(key, value):
         yield key, value
 
 
-def parse_waypoints(document, max_waypoints=None, require_positions=True):
+def parse_waypoints(document: object, max_waypoints: int | None = None,
+                    require_positions: bool = True) -> WaypointRequest:
     """
     Validate a parsed waypoint document (a dict, as from YAML) -> WaypointRequest.
 
@@ -349,7 +352,8 @@ class _WaypointLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
-def load_waypoint_file(path, max_waypoints=None, require_positions=True):
+def load_waypoint_file(path: str | PathLike, max_waypoints: int | None = None,
+                       require_positions: bool = True) -> WaypointRequest:
     """
     Read and validate a YAML waypoint file -> WaypointRequest (PlanningError on bad input).
 
@@ -455,9 +459,13 @@ def _position(options, times, positions, start_state):
                                            options.timing_law)])
 
 
-def build_trajectory(request, start_state=None, check_knots=True):
+def build_trajectory(request: WaypointRequest, start_state: StartState | None = None,
+                     check_knots: bool = True) -> PoseTrajectory:
     """
     Plan a PoseTrajectory through a (validated) request.
+
+    The trajectory's clock starts at the first waypoint: its t is ``request.times -
+    request.times[0]`` at the knots (s), and the limits of ``request.options`` time-scale it.
 
     ``check_knots`` False leaves :func:`require_finite_at_knots` to the caller (the node runs
     it on a sample it takes anyway, the knot check costs a whole sampling pass).
@@ -494,7 +502,7 @@ def build_trajectory(request, start_state=None, check_knots=True):
     return trajectory
 
 
-def require_finite_at_knots(at_knots):
+def require_finite_at_knots(at_knots: TrajectorySample) -> None:
     """Raise PlanningError naming the first waypoint where a sample at the knots is not finite."""
     for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
         values = getattr(at_knots, name)
