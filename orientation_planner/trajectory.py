@@ -2,16 +2,22 @@
 Pose trajectories: a position path and an orientation on one clock.
 
 ``PoseTrajectory.sample(times)`` evaluates both in one vectorised pass. Optional limits on
-|omega|, |alpha|, |v| and |a| are met by uniform time scaling: with t' = k t, velocities scale by
-1/k and accelerations by 1/k^2, so the smallest k >= 1 that meets every limit is applied and
-reported as ``time_scale``.
+|omega|, |alpha|, |v| and |a| are met in one of two ways (``Limits.retime``):
+
+- ``uniform``: uniform time scaling. With t' = k t, velocities scale by 1/k and accelerations by
+  1/k^2, so the smallest k >= 1 that meets every limit is applied and reported as
+  ``time_scale``.
+- ``optimal``: the fastest timing s(t) along the same path, nowhere faster than the plan's own
+  clock (``retime.optimal_timing``); ``time_scale`` is then the mean stretch, duration over the
+  plan's own duration.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import PlanningError
+from .errors import clip, PlanningError
+from .retime import optimal_timing
 
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
 PEAK_SAMPLE_RATE = 1000.0
@@ -24,26 +30,40 @@ PEAK_MAX_SAMPLES = 200_001
 MAX_DURATION = 1e9
 #: Relative margin added to the time-scaling factor for peaks that fall between samples.
 SCALING_MARGIN = 1e-3
+#: The magnitudes of Limits, and the ways of meeting them (``Limits.retime``).
+LIMIT_MAGNITUDES = ('max_angular_velocity', 'max_angular_acceleration', 'max_linear_velocity',
+                    'max_linear_acceleration')
+RETIME_METHODS = ('uniform', 'optimal')
 
 
 @dataclass(frozen=True)
 class Limits:
-    """Largest magnitudes allowed (0 = no limit): rad/s, rad/s^2, m/s, m/s^2."""
+    """
+    Largest magnitudes allowed (0 = no limit): rad/s, rad/s^2, m/s, m/s^2, and how to meet them.
+
+    ``retime``: ``uniform`` (one time-scaling factor for the whole plan) or ``optimal`` (the
+    fastest timing along the same path, never faster than the plan's own).
+    """
 
     max_angular_velocity: float = 0.0
     max_angular_acceleration: float = 0.0
     max_linear_velocity: float = 0.0
     max_linear_acceleration: float = 0.0
+    retime: str = 'uniform'
 
     def __post_init__(self):
-        for name, value in vars(self).items():
+        for name in LIMIT_MAGNITUDES:
+            value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise PlanningError(f'limits.{name}: must be >= 0 (0 = no limit), got {value!r}')
+        if self.retime not in RETIME_METHODS:
+            raise PlanningError(f'limits.retime: must be one of {", ".join(RETIME_METHODS)}, '
+                                f'got {clip(repr(self.retime))}')
 
     @property
     def active(self):
         """Tell whether any limit is set."""
-        return any(value > 0 for value in vars(self).values())
+        return any(getattr(self, name) > 0 for name in LIMIT_MAGNITUDES)
 
     def time_scale(self, peaks):
         """Return the smallest factor k >= 1 that brings ``peaks`` (a Peaks) within the limits."""
@@ -120,16 +140,21 @@ class PoseTrajectory:
         and ``evaluate(t)`` returning (p, v, a) and (q, omega, alpha). The shorter one holds its
         end until the longer one finishes.
     limits : Limits, optional
-        Met by uniform time scaling.
+        Met by uniform time scaling or by the optimal timing (``limits.retime``).
     knot_times : array_like, shape (n,), optional
-        The waypoint times on the unscaled clock, for reports.
+        The waypoint times on the plan's own clock (breakpoints of an optimal timing).
     joint : optional
         An object whose ``evaluate(t)`` gives ((p, v, a), (q, omega, alpha)) of these two at
         once (a :class:`~orientation_planner.pose_spline.PoseSpline`): sampling uses it.
+    moving_start : bool
+        The plan starts from a moving state: an optimal timing keeps the plan's own speed at
+        the start (sdot = 1), so the state stays continuous; else it starts as fast as the
+        limits allow (at rest on a path that starts at rest).
 
     """
 
-    def __init__(self, position, orientation, limits=None, knot_times=None, joint=None):
+    def __init__(self, position, orientation, limits=None, knot_times=None, joint=None,
+                 moving_start=False):
         self.position = position
         self.orientation = orientation
         self._joint = joint
@@ -137,8 +162,12 @@ class PoseTrajectory:
         self.duration = self.nominal_duration
         self.time_scale = 1.0
         self._peaks = None
+        self._timing = None
         self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
-        if limits is not None and limits.active:
+        self._retimed_knots = None
+        if limits is not None and limits.active and limits.retime == 'optimal':
+            self._retime_optimally(limits, moving_start)
+        elif limits is not None and limits.active:
             nominal = self.peaks
             k = self.time_scale = limits.time_scale(nominal)
             self.duration = self.nominal_duration * k
@@ -150,25 +179,61 @@ class PoseTrajectory:
                                 nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
                                 nominal.angular_velocity_time * k)
 
+    def _retime_optimally(self, limits, moving_start):
+        """Replace the plan's clock by the fastest timing along its path (retime.py, R1)."""
+        ends = [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
+        knots = [] if self._knot_times is None else self._knot_times
+        breakpoints = np.unique(np.clip(np.concatenate([ends, knots]), 0.0,
+                                        self.nominal_duration))
+        self._timing = optimal_timing(self._derivatives, breakpoints, limits,
+                                      start_rate=1.0 if moving_start else None)
+        self.duration = self._timing.duration
+        if not self.duration <= MAX_DURATION:
+            raise PlanningError(f'limits: meeting them takes {self.duration:.3g} s, longer than '
+                                f'{MAX_DURATION:g} s')
+        self.time_scale = self.duration / self.nominal_duration
+        if self._knot_times is not None:
+            self._retimed_knots = self._timing.time_at(self._knot_times)
+
+    def _nominal(self, s):
+        """(p, v, a, q, omega, alpha) on the plan's own clock at s (n,)."""
+        if self._joint is not None:
+            (p, v, a), (q, omega, alpha) = self._joint.evaluate(s)
+        else:
+            p, v, a = self.position.evaluate(s)
+            q, omega, alpha = self.orientation.evaluate(s)
+        return p, v, a, q, omega, alpha
+
+    def _derivatives(self, s):
+        """(v_s, a_s, omega_s, alpha_s) of the path at s (n,): retime.Derivatives."""
+        _, v, a, _, omega, alpha = self._nominal(s)
+        return v, a, omega, alpha
+
     @property
     def knot_times(self):
-        """Waypoint times on this trajectory's (scaled) clock, s; None if not given."""
-        return None if self._knot_times is None else self._knot_times * self.time_scale
+        """When each waypoint is reached on this trajectory's clock, s; None if not given."""
+        if self._knot_times is None:
+            return None
+        if self._timing is not None:
+            return self._retimed_knots
+        return self._knot_times * self.time_scale
 
     def sample(self, times):
         """
         Sample the trajectory at ``times`` (s from the start, float or (n,)) -> TrajectorySample.
 
-        Before 0 the start pose and after ``duration`` the end pose are held, at rest.
+        Before 0 the start pose and after ``duration`` the end pose are held, at rest. A retimed
+        plan samples its path at s(t) with the chain rule R1 of ``retime``.
         """
         t = np.atleast_1d(np.asarray(times, dtype=float))
+        if self._timing is not None:
+            s, rate, change = self._timing.evaluate(t)
+            p, v, a, q, omega, alpha = self._nominal(s)
+            rate, change, squared = rate[:, None], change[:, None], (rate * rate)[:, None]
+            return TrajectorySample(t, p, v * rate, v * change + a * squared, q, omega * rate,
+                                    omega * change + alpha * squared)
         k = self.time_scale
-        nominal = t / k
-        if self._joint is not None:
-            (p, v, a), (q, omega, alpha) = self._joint.evaluate(nominal)
-        else:
-            p, v, a = self.position.evaluate(nominal)
-            q, omega, alpha = self.orientation.evaluate(nominal)
+        p, v, a, q, omega, alpha = self._nominal(t / k)
         if k != 1.0:
             v, a, omega, alpha = v / k, a / k ** 2, omega / k, alpha / k ** 2
         return TrajectorySample(t, p, v, a, q, omega, alpha)

@@ -19,7 +19,7 @@ from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSp
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
 from .timing import check_law
-from .trajectory import Limits, PoseTrajectory
+from .trajectory import LIMIT_MAGNITUDES, Limits, PoseTrajectory
 
 ORIENTATION_METHODS = ('spline', 'point_to_point', 'slerp')
 POSITION_PATHS = ('spline', 'line', 'arc', 'helix', 'hold')
@@ -276,7 +276,8 @@ def _options(document):
                             'orientation.shortest_path'),
         position_path=position.get('path', defaults.position_path),
         helix=helix_options, arc=arc_options,
-        limits=Limits(**{key: _number(value, f'limits.{key}') for key, value in limits.items()}))
+        limits=Limits(**{key: _number(value, f'limits.{key}') if key in LIMIT_MAGNITUDES
+                         else value for key, value in limits.items()}))
 
 
 def parse_waypoints(document, max_waypoints=None):
@@ -444,7 +445,8 @@ def build_trajectory(request, start_state=None, check_knots=True):
     first waypoint: its position and orientation replace waypoint 0, its velocity and omega
     become the start derivatives, so pose and twist are continuous at the switch (for the
     ``spline``, ``line`` and ``helix`` paths; ``arc`` and ``hold`` start at rest; the ``slerp``
-    orientation keeps its constant-omega segments, so omega jumps there).
+    orientation keeps its constant-omega segments, so omega jumps there). With ``limits.retime``
+    ``optimal`` a moving start keeps the plan's own speed at the switch (sdot = 1).
     """
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
@@ -465,8 +467,10 @@ def build_trajectory(request, start_state=None, check_knots=True):
     else:
         orientation = _orientation(options, times, quats, start_omega)
         position = _position(options, times, positions, start_state)
+    moving = start_state is not None and bool(np.any(start_state.velocity)
+                                              or np.any(start_state.omega))
     trajectory = PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
-                                joint=joint)
+                                joint=joint, moving_start=moving)
     if check_knots:
         require_finite_at_knots(trajectory.sample(trajectory.knot_times))
     return trajectory

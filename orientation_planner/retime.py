@@ -1,0 +1,412 @@
+"""
+The fastest timing of a plan along its own path within its limits (``limits.retime: optimal``).
+
+The plan's nominal clock s in [0, T] is the path parameter: the pose at s and its derivatives on
+that clock, v_s, a_s (m/s, m/s^2) and omega_s, alpha_s (rad/s, rad/s^2, fixed frame). A timing
+s(t) keeps the path, the same poses in the same order, and gives
+
+    v = v_s sdot,   a = v_s sddot + a_s sdot^2,
+    omega = omega_s sdot,   alpha = omega_s sddot + alpha_s sdot^2.                  (R1)
+
+With x = sdot^2 and u = sddot (dx/ds = 2 u) the limits W, A (angular) and V, L (linear) are, at
+every s, with Euclidean norms,
+
+    |omega_s|^2 x <= W^2,   |v_s|^2 x <= V^2,   x <= r^2,                            (R2)
+    |omega_s u + alpha_s x| <= A,   |v_s u + a_s x| <= L,                             (R3)
+
+where r is the largest rate allowed (the planner's is 1: never faster than the plan's own clock).
+
+Discretisation (TOPP-RA, Pham and Pham 2018, with its interpolation scheme): a grid
+s_0 < ... < s_N that holds the path's breakpoints, x linear in s on each stage (u constant: sdot
+is continuous, sddot steps at the grid points), (R2) at every grid point and (R3) at both ends
+of every stage, with the one-sided derivatives at a breakpoint. In the coordinates
+(x, y) = (x_i, x_i+1) of stage i, of length d, u = (y - x) / (2 d) and each cone of (R3) at either
+end of the stage is a filled ellipse (a strip when the two vectors are parallel) about 0:
+
+    |a y + c x| <= 1,                                                                 (R4)
+    start:  a = omega_s(s_i) / (2 d A),  c = (2 d alpha_s(s_i) - omega_s(s_i)) / (2 d A),
+    end:    a = (omega_s(s_i+1) + 2 d alpha_s(s_i+1)) / (2 d A),  c = -omega_s(s_i+1) / (2 d A),
+
+and the same for the position. The norms are kept exact, not boxed or linearised: on stage i the
+largest x at a given y is the smallest over the ellipses of
+
+    x_hi(y) = (-(a.c) y + sqrt(|c|^2 - |a x c|^2 y^2)) / |c|^2,                      (R5)
+
+which increases up to the y of the stage's largest x (found for all stages at once from the
+corners of the ellipses and the caps), and the largest y at a given x is (R5) with a and c
+exchanged. So the backward pass (beta_i, the largest x_i from which the end can be reached) and
+the forward pass (the largest x_i+1 reachable from x_i, below beta_i+1) are closed forms.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .errors import PlanningError
+
+#: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
+STAGES_PER_INTERVAL = 8
+#: ... and at least this many stages over the whole path.
+MIN_STAGES = 64
+#: Fractions of a stage inside it where the velocity caps are sampled (R2 holds there).
+INSIDE = (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
+#: Margins: the timing is planned to (1 - VELOCITY_MARGIN) times each velocity limit and
+#: (1 - ACCELERATION_MARGIN) times each acceleration limit, the slack uniform scaling leaves
+#: (trajectory.SCALING_MARGIN): a uniformly scaled plan meets these too, so the optimal one is
+#: never longer.
+VELOCITY_MARGIN = 8e-4
+ACCELERATION_MARGIN = 1.6e-3
+#: Slack of the test of a candidate corner against a stage's ellipses (relative).
+_CORNER_SLACK = 1e-9
+#: Quadratic-form coefficients at or below this are taken as zero (a degenerate ellipse).
+_TINY = 1e-200
+
+#: (v_s, a_s, omega_s, alpha_s) of the path at nominal times s (n,), each (n, 3).
+Derivatives = Callable[[np.ndarray], tuple]
+
+
+class LimitValues(Protocol):
+    """The four magnitudes of a ``trajectory.Limits`` (0 = no limit)."""
+
+    max_angular_velocity: float
+    max_angular_acceleration: float
+    max_linear_velocity: float
+    max_linear_acceleration: float
+
+
+@dataclass(frozen=True)
+class PathTiming:
+    """
+    A timing s(t) with piecewise-constant sddot: s, sdot at the grid points and their times.
+
+    ``grid`` (N + 1,) s on the nominal clock, ``rate`` (N + 1,) sdot there, ``times`` (N + 1,)
+    when each grid point is reached, s; ``change`` (N,) sddot on each stage, 1/s.
+    """
+
+    grid: np.ndarray
+    rate: np.ndarray
+    times: np.ndarray
+    change: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        """Return the time to the end of the path, s."""
+        return float(self.times[-1])
+
+    def evaluate(self, t: np.ndarray) -> tuple:
+        """
+        Return (s, sdot, sddot), each (n,), at times t (n,), s.
+
+        Before 0 the start and after ``duration`` the end is held with zero sdot and sddot.
+        """
+        t = np.asarray(t, dtype=float)
+        inside = (t >= 0.0) & (t <= self.times[-1])
+        clamped = np.minimum(np.maximum(t, 0.0), self.times[-1])
+        i = np.minimum(np.searchsorted(self.times, clamped, side='right') - 1,
+                       len(self.change) - 1)
+        tau = clamped - self.times[i]
+        rate, change = self.rate[i], self.change[i]
+        s = np.minimum(self.grid[i] + tau * (rate + 0.5 * change * tau), self.grid[i + 1])
+        s[clamped >= self.times[-1]] = self.grid[-1]
+        return s, np.where(inside, rate + change * tau, 0.0), np.where(inside, change, 0.0)
+
+    def time_at(self, s: np.ndarray) -> np.ndarray:
+        """Return when the path parameter reaches s (n,) on [grid[0], grid[-1]], s (n,)."""
+        s = np.asarray(s, dtype=float)
+        i = np.clip(np.searchsorted(self.grid, s, side='right') - 1, 0, len(self.change) - 1)
+        ds = s - self.grid[i]
+        rate = self.rate[i]
+        # ds = rate tau + change tau^2 / 2, solved without cancellation.
+        root = np.sqrt(np.maximum(rate * rate + 2.0 * self.change[i] * ds, 0.0))
+        with np.errstate(divide='ignore', invalid='ignore'):
+            tau = np.where(ds > 0, 2.0 * ds / (rate + root), 0.0)
+        return np.where(s >= self.grid[-1], self.times[-1], self.times[i] + tau)
+
+
+def path_grid(breakpoints: np.ndarray, stages: int = STAGES_PER_INTERVAL) -> tuple:
+    """
+    Return the grid (N + 1,) over sorted distinct breakpoints (m,) and their indices (m,) in it.
+
+    Every interval between breakpoints has the same number of equal stages, ``stages`` or more
+    so that there are MIN_STAGES in all; the breakpoints are grid values exactly.
+    """
+    b = np.asarray(breakpoints, dtype=float)
+    per = max(stages, -(-MIN_STAGES // (len(b) - 1)))
+    grid = (b[:-1, None] + np.diff(b)[:, None] * (np.arange(per) / per)).ravel()
+    return np.append(grid, b[-1]), np.arange(len(b)) * per
+
+
+def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
+                   start_rate: float | None = None, max_rate: float = 1.0,
+                   stages: int = STAGES_PER_INTERVAL,
+                   margins: tuple = (VELOCITY_MARGIN, ACCELERATION_MARGIN)) -> PathTiming:
+    """
+    Find the fastest timing of a path within ``limits`` (R1 to R3, exact norms).
+
+    Parameters
+    ----------
+    derivatives : callable
+        s (n,) -> (v_s, a_s, omega_s, alpha_s), each (n, 3): the path's derivatives with respect
+        to its parameter s, at s (one-sided from the right at a breakpoint).
+    breakpoints : array_like, shape (m,)
+        Sorted distinct s, the path's ends first and last, where a derivative may jump.
+    limits : Limits
+        Largest |omega|, |alpha|, |v|, |a| (0 = no limit).
+    start_rate : float, optional
+        sdot at the start (a moving start); None: the fastest the limits allow there.
+    max_rate : float
+        Largest sdot anywhere (r of R2), finite.
+    stages : int
+        Grid stages per interval between breakpoints.
+    margins : (float, float)
+        Plan to (1 - margin) times each velocity and each acceleration limit.
+
+    Returns
+    -------
+    PathTiming
+        The end is reached at the fastest rate the limits allow there.
+
+    """
+    if not (math.isfinite(max_rate) and max_rate > 0):
+        raise PlanningError(f'retime: max_rate must be positive and finite, got {max_rate!r}')
+    grid, marks = path_grid(breakpoints, stages)
+    step = np.diff(grid)
+    samples = _stage_samples(derivatives, grid, marks)
+    keep, keep_acceleration = 1.0 - margins[0], 1.0 - margins[1]
+    xcap, ycap = _velocity_caps(samples, keep * limits.max_angular_velocity,
+                                keep * limits.max_linear_velocity, max_rate)
+    ellipses = [_ellipse(*samples[fraction][k:k + 2], step, keep_acceleration * bound, fraction)
+                for bound, k in ((limits.max_angular_acceleration, 2),
+                                 (limits.max_linear_acceleration, 0)) if bound > 0
+                for fraction in (0.0, 0.5, 1.0)]
+    for xx, _, yy, _ in ellipses:      # strips |c x| <= 1 (a = 0) and |a y| <= 1 (c = 0)
+        with np.errstate(divide='ignore'):
+            np.minimum(xcap, np.where(yy <= _TINY, 1.0 / np.sqrt(xx), np.inf), out=xcap)
+            np.minimum(ycap, np.where(xx <= _TINY, 1.0 / np.sqrt(yy), np.inf), out=ycap)
+    binding = [_binding(ellipse, xcap, ycap) for ellipse in ellipses]
+    top_x, top_y = xcap.copy(), np.zeros_like(ycap)       # the box's corner where none binds
+    cut = np.flatnonzero(np.any(binding, axis=0)) if ellipses else np.empty(0, dtype=int)
+    top_x[cut], top_y[cut] = _stage_tops([tuple(e[cut] for e in ellipse) for ellipse in ellipses],
+                                         xcap[cut], ycap[cut])
+    beta = _backward(top_x, top_y, xcap, _rows(ellipses, binding, len(step), exchange=False),
+                     float(ycap[-1]))
+    start = beta[0] if start_rate is None else float(start_rate) ** 2
+    x = _forward(start, beta, ycap, _rows(ellipses, binding, len(step), exchange=True))
+    return _timing(grid, np.sqrt(x))
+
+
+def _stage_samples(derivatives, grid, marks):
+    """
+    Sample the path's derivatives on every stage i at fractions 0, INSIDE and 1 of it.
+
+    Returns a dict fraction -> (v_s, a_s, omega_s, alpha_s), each (N, 3); fraction 0 is taken
+    from the right of s_i, fraction 1 from the left of s_i+1 (just before a breakpoint).
+    """
+    n = len(grid) - 1
+    step = np.diff(grid)
+    inner = marks[1:-1]
+    inside = [grid[:-1] + fraction * step for fraction in INSIDE]
+    at = np.concatenate([grid, np.nextafter(grid[inner], -np.inf), *inside])
+    values = derivatives(at)
+    out = {0.0: tuple(v[:n] for v in values)}
+    ends = tuple(v[1:n + 1].copy() for v in values)
+    for end, v in zip(ends, values):
+        end[inner - 1] = v[n + 1:n + 1 + len(inner)]
+    out[1.0] = ends
+    first = n + 1 + len(inner)
+    for k, fraction in enumerate(INSIDE):
+        out[fraction] = tuple(v[first + k * n:first + (k + 1) * n] for v in values)
+    return out
+
+
+def _speed_squared(vectors):
+    return np.einsum('ij,ij->i', vectors, vectors)
+
+
+def _velocity_caps(samples, angular, linear, max_rate):
+    """
+    Largest x at the start and at the end of every stage by R2: (xcap (N,), ycap (N,)).
+
+    x is linear over a stage while the caps W^2 / |omega_s|^2 need not be: both ends are
+    lowered by the factor that keeps the chord of the two caps below the caps at the fractions
+    INSIDE of the stage, so the samples there meet R2 whatever x does at the ends.
+    """
+    caps = {}
+    for fraction, values in samples.items():
+        cap = np.full(len(values[0]), max_rate * max_rate)
+        for bound, vectors in ((angular, values[2]), (linear, values[0])):
+            if bound > 0:
+                with np.errstate(divide='ignore'):
+                    np.minimum(cap, (bound / np.sqrt(_speed_squared(vectors))) ** 2, out=cap)
+        caps[fraction] = cap
+    start, end = caps[0.0], caps[1.0]
+    with np.errstate(invalid='ignore'):
+        factor = np.minimum(1.0, np.fmin.reduce([caps[f] / ((1.0 - f) * start + f * end)
+                                                 for f in INSIDE]))
+    factor = np.where(np.isfinite(start) & np.isfinite(end), factor, 1.0)
+    node = np.minimum(np.append(factor, 1.0), np.insert(factor, 0, 1.0))  # both stages of a node
+    xcap, ycap = start * node[:-1], end * node[1:]
+    node_cap = np.minimum(np.append(xcap, np.inf), np.insert(ycap, 0, np.inf))
+    return node_cap[:-1].copy(), node_cap[1:].copy()
+
+
+def _ellipse(first, second, step, bound, fraction):
+    """
+    Return the ellipse R4 of one cone at ``fraction`` (lambda) of every stage, (N,) each.
+
+    ``first`` and ``second`` (N, 3) are the path's derivatives (omega_s, alpha_s or v_s, a_s)
+    there. With x(lambda) = (1 - lambda) x + lambda y and u = (y - x) / (2 d), the cone is
+    |a y + c x| <= 1 with a = (w / (2 d) + lambda alpha) / A, c = (-w / (2 d) + (1 - lambda)
+    alpha) / A and a x c = (w x alpha) / (2 d A^2); xx = |c|^2, xy = a.c, yy = |a|^2,
+    det = |a x c|^2.
+    """
+    rate = first / (2.0 * step[:, None])
+    a = (rate + fraction * second) / bound
+    c = ((1.0 - fraction) * second - rate) / bound
+    return (_speed_squared(c), np.einsum('ij,ij->i', a, c), _speed_squared(a),
+            _speed_squared(_cross(rate / bound, second / bound)))
+
+
+def _cross(u, w):
+    """Row-wise cross products of (N, 3) arrays (np.cross without its axis handling)."""
+    return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2],
+                     u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], axis=1)
+
+
+def _stage_tops(ellipses, xcap, ycap):
+    """
+    Find the point of largest x of each stage's feasible set, (x (N,), y (N,)).
+
+    The set is the ellipses' intersection with the box [0, xcap] x [0, ycap]: its largest x lies
+    at a box corner, the top of an ellipse, where an ellipse meets a side of the box or where two
+    ellipses' boundaries meet; every such candidate is tested against all and the best kept.
+    """
+    count = 2 + 5 * len(ellipses) + len(ellipses) * (len(ellipses) - 1)
+    x, y = np.zeros((count, len(xcap))), np.zeros((count, len(xcap)))
+    x[:2], y[1] = xcap, ycap
+    row = 2
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        for xx, xy, yy, det in ellipses:
+            x[row], y[row] = np.sqrt(yy / det), -xy / np.sqrt(yy * det)
+            x[row + 1] = 1.0 / np.sqrt(xx)
+            x[row + 2], y[row + 2] = _root(xx, xy, det, ycap, 1.0), ycap
+            x[row + 3:row + 5] = xcap
+            y[row + 3], y[row + 4] = _root(yy, xy, det, xcap, 1.0), _root(yy, xy, det, xcap, -1.0)
+            row += 5
+        for k, (xx, xy, yy, _) in enumerate(ellipses):
+            for other in ellipses[k + 1:]:
+                # Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t).
+                dxx, dxy, dyy = xx - other[0], xy - other[1], yy - other[2]
+                q = -(dxy + np.copysign(np.sqrt(dxy * dxy - dxx * dyy), dxy))
+                for t in (q / dyy, dxx / q):
+                    x[row] = 1.0 / np.sqrt(xx + 2.0 * xy * t + yy * t * t)
+                    y[row] = t * x[row]
+                    row += 1
+        ok = np.isfinite(x) & np.isfinite(y) & (x <= xcap * (1 + _CORNER_SLACK))
+        ok &= (y >= -_CORNER_SLACK * ycap) & (y <= ycap * (1 + _CORNER_SLACK))
+        for xx, xy, yy, _ in ellipses:
+            ok &= xx * x * x + 2.0 * xy * x * y + yy * y * y <= 1.0 + _CORNER_SLACK
+    x[~ok] = -1.0                       # (0, 0) is always feasible
+    best = np.argmax(x, axis=0)
+    columns = np.arange(len(xcap))
+    return np.clip(x[best, columns], 0.0, xcap), np.clip(y[best, columns], 0.0, ycap)
+
+
+def _root(xx, xy, det, other, sign):
+    """Return x_hi of R5 at y = other (sign -1: x_lo); with x and y exchanged alike."""
+    return (-xy * other + sign * np.sqrt(xx - det * other * other)) / xx
+
+
+def _binding(ellipse, xcap, ycap):
+    """Tell per stage (N,) whether the ellipse cuts the box [0, xcap] x [0, ycap]."""
+    xx, xy, yy, _ = ellipse
+    with np.errstate(invalid='ignore'):             # 0 * inf of a degenerate cone: not binding
+        return ((xx * xcap * xcap > 1.0) | (yy * ycap * ycap > 1.0)
+                | (xx * xcap * xcap + 2.0 * xy * xcap * ycap + yy * ycap * ycap > 1.0))
+
+
+def _rows(ellipses, binding, n, exchange):
+    """
+    List the bounds of every stage's binding ellipses as (flat, offsets) lists.
+
+    Stage i's bounds are flat[offsets[i]:offsets[i + 1]] = [p, q, r, p, q, r, ...]: x_hi(y) =
+    p y + sqrt(q - r y^2) of R5, or (``exchange``) y_hi(x) with a and c exchanged; an ellipse
+    flat in the bounded direction (xx or yy zero) bounds nothing there.
+    """
+    if not ellipses:
+        return [], [0] * (n + 1)
+    table = np.empty((n, len(ellipses), 3))
+    keep = np.empty((n, len(ellipses)), dtype=bool)
+    for k, ((xx, xy, yy, det), cuts) in enumerate(zip(ellipses, binding)):
+        scale = yy if exchange else xx
+        keep[:, k] = cuts & (scale > _TINY)
+        safe = np.where(keep[:, k], scale, 1.0)
+        table[:, k, 0] = -xy / safe
+        table[:, k, 1] = 1.0 / safe
+        table[:, k, 2] = det / (safe * safe)
+    offsets = np.zeros(n + 1, dtype=int)
+    np.cumsum(3 * keep.sum(axis=1), out=offsets[1:])
+    return table[keep].ravel().tolist(), offsets.tolist()
+
+
+def _backward(top_x, top_y, xcap, rows, end):
+    """
+    Compute the controllable set's upper ends beta (N + 1,) (a list), from beta_N = ``end``.
+
+    beta_i = x_top_i when beta_i+1 reaches the stage's top, else min(xcap_i, x_hi(beta_i+1)).
+    """
+    n = len(xcap)
+    beta = [0.0] * (n + 1)
+    beta[n] = b = end
+    tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), xcap.tolist()
+    row, offsets = rows
+    sqrt = math.sqrt
+    for i in range(n - 1, -1, -1):
+        if b >= tops_y[i]:
+            b = tops_x[i]
+        else:
+            value = caps[i]
+            for k in range(offsets[i], offsets[i + 1], 3):
+                room = row[k + 1] - row[k + 2] * b * b
+                bound = row[k] * b + (sqrt(room) if room > 0.0 else 0.0)
+                if bound < value:
+                    value = bound
+            b = value
+        beta[i] = b
+    return beta
+
+
+def _forward(start, beta, ycap, rows):
+    """Compute the fastest profile x (N + 1,) from x_0 = ``start``: largest y below beta."""
+    n = len(ycap)
+    x = [0.0] * (n + 1)
+    x[0] = value = start
+    caps = ycap.tolist()
+    row, offsets = rows
+    sqrt = math.sqrt
+    for i in range(n):
+        reach = beta[i + 1]
+        if caps[i] < reach:
+            reach = caps[i]
+        for k in range(offsets[i], offsets[i + 1], 3):
+            room = row[k + 1] - row[k + 2] * value * value
+            bound = row[k] * value + (sqrt(room) if room > 0.0 else 0.0)
+            if bound < reach:
+                reach = bound
+        x[i + 1] = value = reach if reach > 0.0 else 0.0
+    return np.array(x)
+
+
+def _timing(grid, rate):
+    """Return the PathTiming of sdot ``rate`` (N + 1,) at ``grid``: 2 d / (r_i + r_i+1) a stage."""
+    step = np.diff(grid)
+    total = rate[:-1] + rate[1:]
+    if not np.all(total > 0):
+        k = int(np.argmax(~(total > 0)))
+        raise PlanningError(f'limits: the optimal timing stops on the path at s = {grid[k]:g} s '
+                            'of the plan\'s clock; the limits leave no speed there')
+    dt = 2.0 * step / total
+    times = np.concatenate([[0.0], np.cumsum(dt)])
+    return PathTiming(grid, rate, times, (rate[1:] - rate[:-1]) / dt)
