@@ -23,11 +23,14 @@ orientation_planner:
       via: []                       # a point x y z the arc passes through, m; []: none
     shortest_path: true             # flip quaternion signs so each segment turns the short way
     replan: continuous              # continuous: from the commanded state | restart
-    limits:                         # 0: no limit; met by slowing the whole plan down
+    limits:                         # 0: no limit; met as retime says
       max_angular_velocity: 0.0     # rad/s
       max_angular_acceleration: 0.0  # rad/s^2
       max_linear_velocity: 0.0      # m/s
       max_linear_acceleration: 0.0  # m/s^2
+      retime: uniform               # uniform: slow the whole plan down by one factor | optimal:
+                                    #   the fastest timing along the same path within the
+                                    #   limits, never faster than the plan itself
     hold_after_end: true            # after the end keep publishing the final pose at rest
     initial_pose: []                # x y z qx qy qz qw held before the first plan; []: none
     max_waypoints: 1000             # inputs with more waypoints are refused unread (their

@@ -82,7 +82,7 @@ from .errors import clip, PlanningError
 from .recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from .timing import LAWS
-from .trajectory import Limits, TrajectorySample
+from .trajectory import LIMIT_MAGNITUDES, Limits, RETIME_METHODS, TrajectorySample
 from .waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
                         require_finite_at_knots,
                         ORIENTATION_METHODS, PlanOptions, POSITION_PATHS, validate_request,
@@ -134,7 +134,7 @@ def _one_of(choices):
     return {'additional_constraints': 'one of: ' + ', '.join(choices)}
 
 
-_LIMITS = tuple(Limits.__dataclass_fields__)
+_LIMITS = LIMIT_MAGNITUDES
 _READ_ONLY = {'read_only': True}
 
 #: name, default (or type when empty by default), description, descriptor fields
@@ -163,8 +163,11 @@ PARAMETERS = (
      {}),
     ('replan', 'continuous', 'continuous: a new plan starts from the commanded state; restart: '
      'at its first waypoint', _one_of(REPLAN_MODES)),
-    *((f'limits.{name}', 0.0, f'{name}, 0: no limit (met by slowing the plan down)',
+    *((f'limits.{name}', 0.0, f'{name}, 0: no limit (met as limits.retime says)',
        _range(0.0, 1e6)) for name in _LIMITS),
+    ('limits.retime', 'uniform', 'how plans meet the limits: uniform slows the whole plan down '
+     'by one factor; optimal takes the fastest timing along the same path within them, never '
+     'faster than the plan itself', _one_of(RETIME_METHODS)),
     ('hold_after_end', True, 'after the end keep publishing the final pose at rest', {}),
     ('initial_pose', Parameter.Type.DOUBLE_ARRAY, 'x y z qx qy qz qw held before the first '
      'plan; empty: publish nothing until then', _READ_ONLY),
@@ -242,16 +245,21 @@ def make_config(values):
     if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
         raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
                             f' got {clip(str(list(pose)))}')
-    for name, allowed in (('orientation_method', ORIENTATION_METHODS), ('timing_law', LAWS),
-                          ('position_path', POSITION_PATHS), ('replan', REPLAN_MODES)):
-        _choice(name, values[name], allowed)
+    retime = values.get('limits.retime', 'uniform')      # logs from before it was a parameter
+    for name, value, allowed in (
+            ('orientation_method', values['orientation_method'], ORIENTATION_METHODS),
+            ('timing_law', values['timing_law'], LAWS),
+            ('position_path', values['position_path'], POSITION_PATHS),
+            ('replan', values['replan'], REPLAN_MODES), ('limits.retime', retime, RETIME_METHODS)):
+        _choice(name, value, allowed)
     helix = HelixOptions(_point(values, 'helix.center'), *(
         values[f'helix.{key}'] for key in ('radius', 'angular_rate', 'climb_rate', 'phase')))
     options = PlanOptions(orientation_method=values['orientation_method'],
                           timing_law=values['timing_law'],
                           shortest_path=values['shortest_path'],
                           position_path=values['position_path'], helix=helix, arc=arc,
-                          limits=Limits(**{name: values[f'limits.{name}'] for name in _LIMITS}))
+                          limits=Limits(**{name: values[f'limits.{name}'] for name in _LIMITS},
+                                        retime=retime))
     return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],

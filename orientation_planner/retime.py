@@ -82,13 +82,15 @@ class PathTiming:
     A timing s(t) with piecewise-constant sddot: s, sdot at the grid points and their times.
 
     ``grid`` (N + 1,) s on the nominal clock, ``rate`` (N + 1,) sdot there, ``times`` (N + 1,)
-    when each grid point is reached, s; ``change`` (N,) sddot on each stage, 1/s.
+    when each grid point is reached, s; ``change`` (N,) sddot on each stage, 1/s;
+    ``start_bound`` the largest sdot at the start from which the limits can be kept.
     """
 
     grid: np.ndarray
     rate: np.ndarray
     times: np.ndarray
     change: np.ndarray
+    start_bound: float
 
     @property
     def duration(self) -> float:
@@ -194,7 +196,7 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
                      float(ycap[-1]))
     start = beta[0] if start_rate is None else float(start_rate) ** 2
     x = _forward(start, beta, ycap, _rows(ellipses, binding, len(step), exchange=True))
-    return _timing(grid, np.sqrt(x))
+    return _timing(grid, np.sqrt(x), math.sqrt(beta[0]))
 
 
 def _stage_samples(derivatives, grid, marks):
@@ -399,7 +401,7 @@ def _forward(start, beta, ycap, rows):
     return np.array(x)
 
 
-def _timing(grid, rate):
+def _timing(grid, rate, start_bound):
     """Return the PathTiming of sdot ``rate`` (N + 1,) at ``grid``: 2 d / (r_i + r_i+1) a stage."""
     step = np.diff(grid)
     total = rate[:-1] + rate[1:]
@@ -409,4 +411,4 @@ def _timing(grid, rate):
                             'of the plan\'s clock; the limits leave no speed there')
     dt = 2.0 * step / total
     times = np.concatenate([[0.0], np.cumsum(dt)])
-    return PathTiming(grid, rate, times, (rate[1:] - rate[:-1]) / dt)
+    return PathTiming(grid, rate, times, (rate[1:] - rate[:-1]) / dt, start_bound)

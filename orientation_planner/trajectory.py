@@ -146,15 +146,16 @@ class PoseTrajectory:
     joint : optional
         An object whose ``evaluate(t)`` gives ((p, v, a), (q, omega, alpha)) of these two at
         once (a :class:`~orientation_planner.pose_spline.PoseSpline`): sampling uses it.
-    moving_start : bool
-        The plan starts from a moving state: an optimal timing keeps the plan's own speed at
-        the start (sdot = 1), so the state stays continuous; else it starts as fast as the
-        limits allow (at rest on a path that starts at rest).
+    start_rate : float, optional
+        The plan starts from a moving state: an optimal timing starts at sdot = start_rate
+        (the path's start derivatives times it are that state's), so the state stays
+        continuous; None: it starts as fast as the limits allow (at rest on a path that
+        starts at rest).
 
     """
 
     def __init__(self, position, orientation, limits=None, knot_times=None, joint=None,
-                 moving_start=False):
+                 start_rate=None):
         self.position = position
         self.orientation = orientation
         self._joint = joint
@@ -166,7 +167,7 @@ class PoseTrajectory:
         self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
         self._retimed_knots = None
         if limits is not None and limits.active and limits.retime == 'optimal':
-            self._retime_optimally(limits, moving_start)
+            self._retime_optimally(limits, start_rate)
         elif limits is not None and limits.active:
             nominal = self.peaks
             k = self.time_scale = limits.time_scale(nominal)
@@ -179,14 +180,14 @@ class PoseTrajectory:
                                 nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
                                 nominal.angular_velocity_time * k)
 
-    def _retime_optimally(self, limits, moving_start):
+    def _retime_optimally(self, limits, start_rate):
         """Replace the plan's clock by the fastest timing along its path (retime.py, R1)."""
         ends = [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
         knots = [] if self._knot_times is None else self._knot_times
         breakpoints = np.unique(np.clip(np.concatenate([ends, knots]), 0.0,
                                         self.nominal_duration))
         self._timing = optimal_timing(self._derivatives, breakpoints, limits,
-                                      start_rate=1.0 if moving_start else None)
+                                      start_rate=start_rate)
         self.duration = self._timing.duration
         if not self.duration <= MAX_DURATION:
             raise PlanningError(f'limits: meeting them takes {self.duration:.3g} s, longer than '
@@ -208,6 +209,11 @@ class PoseTrajectory:
         """(v_s, a_s, omega_s, alpha_s) of the path at s (n,): retime.Derivatives."""
         _, v, a, _, omega, alpha = self._nominal(s)
         return v, a, omega, alpha
+
+    @property
+    def start_rate_bound(self):
+        """Largest sdot at the start an optimal timing can keep its limits from; else None."""
+        return None if self._timing is None else self._timing.start_bound
 
     @property
     def knot_times(self):

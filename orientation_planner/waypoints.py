@@ -19,7 +19,7 @@ from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSp
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
 from .timing import check_law
-from .trajectory import LIMIT_MAGNITUDES, Limits, PoseTrajectory
+from .trajectory import LIMIT_MAGNITUDES, Limits, PoseTrajectory, StartState
 
 ORIENTATION_METHODS = ('spline', 'point_to_point', 'slerp')
 POSITION_PATHS = ('spline', 'line', 'arc', 'helix', 'hold')
@@ -34,6 +34,9 @@ MAX_COORDINATE = 1e9
 MAX_HELIX_RATE = 1e6                # rad/s and rad
 #: Largest deviation of a given rotation matrix from orthonormal (4-digit matrices as the paper's).
 MATRIX_TOLERANCE = 1e-3
+#: Plannings of a replan with optimal retiming whose moving start the limits cannot keep (see
+#: build_trajectory).
+START_RATE_ROUNDS = 3
 
 
 @dataclass(frozen=True)
@@ -445,9 +448,33 @@ def build_trajectory(request, start_state=None, check_knots=True):
     first waypoint: its position and orientation replace waypoint 0, its velocity and omega
     become the start derivatives, so pose and twist are continuous at the switch (for the
     ``spline``, ``line`` and ``helix`` paths; ``arc`` and ``hold`` start at rest; the ``slerp``
-    orientation keeps its constant-omega segments, so omega jumps there). With ``limits.retime``
-    ``optimal`` a moving start keeps the plan's own speed at the switch (sdot = 1).
+    orientation keeps its constant-omega segments, so omega jumps there).
+
+    With ``limits.retime`` ``optimal`` the new path's start derivatives are the state's divided
+    by a start rate r (1 first) and its timing starts at sdot = r, which keeps the state. When
+    the limits cannot be kept from sdot = r on that path (its nominal clock is faster than they
+    allow: it bends harder than they let the state brake), it is planned again with r the
+    start rate they keep lowered by as much as it fell short, up to START_RATE_ROUNDS times.
     """
+    moving = start_state is not None and bool(np.any(start_state.velocity)
+                                              or np.any(start_state.omega))
+    rate = 1.0
+    trajectory = _plan(request, start_state, rate if moving else None)
+    for _ in range(START_RATE_ROUNDS - 1):
+        bound = trajectory.start_rate_bound
+        if not moving or bound is None or bound >= rate or bound <= 0:
+            break
+        rate = bound * bound / rate        # the bound falls with the rate: overshoot it
+        scaled = StartState(start_state.position, start_state.velocity / rate,
+                            start_state.orientation, start_state.omega / rate)
+        trajectory = _plan(request, scaled, rate)
+    if check_knots:
+        require_finite_at_knots(trajectory.sample(trajectory.knot_times))
+    return trajectory
+
+
+def _plan(request, start_state, start_rate):
+    """Build the PoseTrajectory of build_trajectory from ``start_state`` at ``start_rate``."""
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
     positions = None if request.positions is None else np.array(request.positions)
@@ -467,13 +494,8 @@ def build_trajectory(request, start_state=None, check_knots=True):
     else:
         orientation = _orientation(options, times, quats, start_omega)
         position = _position(options, times, positions, start_state)
-    moving = start_state is not None and bool(np.any(start_state.velocity)
-                                              or np.any(start_state.omega))
-    trajectory = PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
-                                joint=joint, moving_start=moving)
-    if check_knots:
-        require_finite_at_knots(trajectory.sample(trajectory.knot_times))
-    return trajectory
+    return PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
+                          joint=joint, start_rate=start_rate)
 
 
 def require_finite_at_knots(at_knots):

@@ -404,7 +404,8 @@ def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
                ('timing_law', 'linear'), ('position_path', 'teleport'),
                ('position_path', 'arc'), ('arc__via', [0.0, float('nan'), 0.0]),
                ('waypoint_times', [0.0, 0.5, 0.4]), ('helix__center', [1.0, 2.0]),
-               ('limits__max_angular_velocity', -1.0), ('max_waypoints', 1), ('frame_id', 'map'),
+               ('limits__max_angular_velocity', -1.0), ('limits__retime', 'fast'),
+               ('max_waypoints', 1), ('frame_id', 'map'),
                ('use_sim_time', True), ('tick_priority', 5)]
     for name, value in refused:
         result, = probe.set_parameters(planner, **{name: value})
@@ -836,6 +837,30 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     log.metadata[PARAMETERS_METADATA]['segment_duration'] = '0.31'
     tampered = verify(log, bag)
     assert tampered.position_error > 1e-3 or tampered.orientation_error > 1e-3
+
+
+def test_optimal_retiming_replans_continuously_within_the_limits_and_verifies(ros, tmp_path):
+    peaks = _trajectory(segment=0.4).peaks
+    limits = {f'limits__max_{name}': 0.5 * getattr(peaks, name) for name in (
+        'angular_velocity', 'angular_acceleration', 'linear_velocity', 'linear_acceleration')}
+    values, switch, (poses, twists, accels, _) = _switch_run(
+        ros, '/optimal', limits__retime='optimal', record=True, record_dir=str(tmp_path),
+        **limits)
+    for key in ('position', 'velocity'):
+        assert float(values[f'continuity_{key}']) < 1e-9
+    for key in ('orientation', 'omega'):
+        assert float(values[f'continuity_{key}']) < 1e-6
+    assert float(values['time_scale']) > 1.0                 # the limits cut in
+    v, omega = _vectors(twists, 'twist')
+    a, alpha = _vectors(accels, 'accel')
+    for name, samples in (('angular_velocity', omega), ('angular_acceleration', alpha),
+                          ('linear_velocity', v), ('linear_acceleration', a)):
+        assert np.linalg.norm(samples, axis=1).max() <= limits[f'limits__max_{name}'] * 1.01
+    ros.remove_all()
+    bag, = tmp_path.iterdir()
+    from orientation_planner.verification import verify_log
+    report = verify_log(bag)
+    assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
 
 
 def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
