@@ -364,20 +364,23 @@ def _backward(top_x, top_y, xcap, rows, end):
     beta[n] = b = end
     tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), xcap.tolist()
     row, offsets = rows
-    sqrt = math.sqrt
     for i in range(n - 1, -1, -1):
         if b >= tops_y[i]:
             b = tops_x[i]
         else:
-            value = caps[i]
-            for k in range(offsets[i], offsets[i + 1], 3):
-                room = row[k + 1] - row[k + 2] * b * b
-                bound = row[k] * b + (sqrt(room) if room > 0.0 else 0.0)
-                if bound < value:
-                    value = bound
-            b = value
+            b = _smallest_bound(row, offsets[i], offsets[i + 1], b, caps[i])
         beta[i] = b
     return beta
+
+
+def _smallest_bound(row, first, last, at, value):
+    """Return min(value, p at + sqrt(q - r at^2)) over the (p, q, r) of row[first:last] (R5)."""
+    for k in range(first, last, 3):
+        room = row[k + 1] - row[k + 2] * at * at
+        bound = row[k] * at + (math.sqrt(room) if room > 0.0 else 0.0)
+        if bound < value:
+            value = bound
+    return value
 
 
 def _forward(start, beta, ycap, rows):
@@ -387,16 +390,8 @@ def _forward(start, beta, ycap, rows):
     x[0] = value = start
     caps = ycap.tolist()
     row, offsets = rows
-    sqrt = math.sqrt
     for i in range(n):
-        reach = beta[i + 1]
-        if caps[i] < reach:
-            reach = caps[i]
-        for k in range(offsets[i], offsets[i + 1], 3):
-            room = row[k + 1] - row[k + 2] * value * value
-            bound = row[k] * value + (sqrt(room) if room > 0.0 else 0.0)
-            if bound < reach:
-                reach = bound
+        reach = _smallest_bound(row, offsets[i], offsets[i + 1], value, min(beta[i + 1], caps[i]))
         x[i + 1] = value = reach if reach > 0.0 else 0.0
     return np.array(x)
 
