@@ -50,7 +50,7 @@ def requests():
 
 
 def limited(request, fraction, method):
-    """The request with each limit at ``fraction`` of its unlimited peak, met by ``method``."""
+    """Return the request with each limit at ``fraction`` of its unlimited peak, met by ``method``."""
     peaks = build_trajectory(request).peaks
     values = {f'max_{n}': fraction * getattr(peaks, n) for n in NAMES if getattr(peaks, n) > 0}
     return replace(request, options=replace(request.options, limits=Limits(
@@ -77,7 +77,7 @@ def excess(trajectory, limits, h=1e-4, dense=200_001):
 
 
 def toppra_pair(trajectory, limits, grid_timing, max_rate):
-    """toppra's lower and upper bound durations on the grid of ``grid_timing``."""
+    """Return toppra's lower and upper bound durations on the grid of ``grid_timing``."""
     bounds = Limits(**limits)
     timing = grid_timing
     return tuple(toppra_duration(trajectory._derivatives, timing.grid, bounds,
@@ -166,7 +166,7 @@ def _pct(x):
 
 
 def report(rows, planning):
-    """The Markdown of the results."""
+    """Return the Markdown of the results."""
     lines = ['# Optimal retiming (issue 17)', '',
              'Every limit that applies at the given fraction of the unlimited plan\'s peak. '
              '`optimal` and `uniform` as the planner serves them; toppra on the same grid with '
