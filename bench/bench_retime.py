@@ -50,7 +50,7 @@ def requests():
 
 
 def limited(request, fraction, method):
-    """Return the request with each limit at ``fraction`` of its unlimited peak, met by ``method``."""
+    """Return the request with each limit at ``fraction`` of its unlimited peak, by ``method``."""
     peaks = build_trajectory(request).peaks
     values = {f'max_{n}': fraction * getattr(peaks, n) for n in NAMES if getattr(peaks, n) > 0}
     return replace(request, options=replace(request.options, limits=Limits(
