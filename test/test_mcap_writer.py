@@ -7,8 +7,9 @@ import zlib
 from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Chunk, ChunkIndex, Footer, MessageIndex, Metadata, MetadataIndex
 from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC as MAGIC
 import numpy as np
-from orientation_planner.bag.mcap_writer import MAGIC, McapWriter
+from orientation_planner.bag.mcap_writer import McapWriter
 import pytest
 import zstandard
 

@@ -6,30 +6,24 @@ zstd-compressed chunks each followed by its message indexes, metadata records, a
 data-end record (with the data section's CRC), a summary (schemas, channels, statistics, chunk
 indexes, metadata indexes), summary offsets, and the footer (with the summary's CRC).
 
-Why not ``mcap.writer.Writer``: it costs about 11 us per message (some fifteen Python calls),
-3.4 % of a core at 1 kHz with three messages a tick, more than the node's whole tick loop. Here
-a message is one ``struct.pack``, two ``bytearray`` appends and two list appends, and
-:meth:`McapWriter.add_messages` takes the messages of a tick together since they share their
-times. :meth:`McapWriter.add_columns` takes many such instants of the same channels as numpy
-columns of fixed-size messages (a node's ticks, packed together) and builds their records in
-one pass: about 0.1 us a tick. Schemas and channels go into the open chunk, as libmcap
-(rosbag2's writer) puts them, and again into the summary.
+A message is one ``struct.pack`` and a few appends, and :meth:`McapWriter.add_messages` takes
+the messages of a tick together since they share their times. :meth:`McapWriter.add_columns`
+takes many such instants of the same channels as numpy columns of fixed-size messages (a node's
+ticks, packed together) and builds their records in one pass. Schemas and channels go into the
+open chunk, as libmcap (rosbag2's writer) puts them, and again into the summary. Opcodes and
+the magic are ``mcap``'s. Why not ``mcap.writer.Writer``: bench/results/recorder_design.md.
 """
 
 import struct
+from typing import BinaryIO, Sequence
 import zlib
 
+from mcap.opcode import Opcode
+from mcap.writer import MCAP0_MAGIC
 import numpy as np
 import zstandard
 
-__all__ = ['MAGIC', 'McapWriter']
-
-MAGIC = b'\x89MCAP0\r\n'
-"""First and last eight bytes of an MCAP file (major version 0)."""
-
-# Record opcodes (spec, "Records").
-_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _CHUNK_INDEX = range(1, 9)
-_STATISTICS, _METADATA, _METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = range(11, 16)
+__all__ = ['McapWriter']
 
 _RECORD = struct.Struct('<BQ')                  # opcode, content length
 _MESSAGE_HEAD = struct.Struct('<BQHIQQ')        # + channel, sequence, log_time, publish_time
@@ -73,7 +67,8 @@ class _RunLayout:
     def __init__(self, channel_ids, sizes):
         self.dtype = np.dtype([field for j, size in enumerate(sizes) for field in (
             (f'head{j}', 'V11'), (f'times{j}', 'V20'), (f'data{j}', f'V{size}'))])
-        self.heads = [np.void(struct.pack('<BQH', _MESSAGE, _MESSAGE_FIELDS + size, channel_id))
+        self.heads = [np.void(struct.pack('<BQH', Opcode.MESSAGE, _MESSAGE_FIELDS + size,
+                                          channel_id))
                       for channel_id, size in zip(channel_ids, sizes)]
         self.offsets = np.array([self.dtype.fields[f'head{j}'][1] for j in range(len(sizes))],
                                 dtype=np.uint64)
@@ -102,7 +97,8 @@ class McapWriter:
 
     """
 
-    def __init__(self, stream, *, profile, library, chunk_size, compression_level=1):
+    def __init__(self, stream: BinaryIO, *, profile: str, library: str, chunk_size: int,
+                 compression_level: int = 1) -> None:
         """Write the magic and the header record."""
         self._stream = stream
         self._chunk_size = int(chunk_size)
@@ -122,38 +118,40 @@ class McapWriter:
         self._chunk_runs = {}           # channel id -> [(m, 2) uint64 (log_time, offset)]
         self._run_layouts = {}          # (channel ids, column dtypes) -> _RunLayout
         self._chunk_start = self._chunk_end = None
-        self._write(MAGIC + _record(_HEADER, _string(profile) + _string(library)))
+        self._write(MCAP0_MAGIC + _record(Opcode.HEADER, _string(profile) + _string(library)))
 
     @property
-    def size(self):
+    def size(self) -> int:
         """Bytes written to the stream so far."""
         return self._size
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """Messages added so far (the open chunk's included)."""
         return self._message_count
 
-    def add_schema(self, name, encoding, data):
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         """Write a schema record; return its id (1, 2, ...)."""
         schema_id = len(self._schemas) + 1
-        record = _record(_SCHEMA, _U16.pack(schema_id) + _string(name) + _string(encoding)
+        record = _record(Opcode.SCHEMA, _U16.pack(schema_id) + _string(name) + _string(encoding)
                          + _prefixed(bytes(data)))
         self._schemas.append(record)
         self._chunk += record
         return schema_id
 
-    def add_channel(self, topic, message_encoding, schema_id, metadata):
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int,
+                    metadata: dict[str, str]) -> int:
         """Write a channel record (``metadata``: dict of str to str); return its id (1, ...)."""
         channel_id = len(self._channels) + 1
-        record = _record(_CHANNEL, _U16.pack(channel_id) + _U16.pack(schema_id) + _string(topic)
-                         + _string(message_encoding) + _string_map(metadata))
+        record = _record(Opcode.CHANNEL, _U16.pack(channel_id) + _U16.pack(schema_id)
+                         + _string(topic) + _string(message_encoding) + _string_map(metadata))
         self._channels.append(record)
         self._channel_counts[channel_id] = 0
         self._chunk += record
         return channel_id
 
-    def add_messages(self, log_time, publish_time, sequence, channel_ids, datas):
+    def add_messages(self, log_time: int, publish_time: int, sequence: int,
+                     channel_ids: Sequence[int], datas: Sequence[bytes]) -> None:
         """
         Add messages sharing their times and sequence to the open chunk; close it once full.
 
@@ -178,14 +176,16 @@ class McapWriter:
                 entries = index[channel_id] = []
             entries.append(log_time)
             entries.append(len(chunk))
-            chunk += _MESSAGE_HEAD.pack(_MESSAGE, _MESSAGE_FIELDS + len(data), channel_id,
+            chunk += _MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id,
                                         sequence, log_time, publish_time)
             chunk += data
             counts[channel_id] += 1
         self._message_count += len(datas)
         self._took(log_time, log_time)
 
-    def add_columns(self, channel_ids, sequences, log_times, publish_times, columns):
+    def add_columns(self, channel_ids: tuple[int, ...], sequences: np.ndarray,
+                    log_times: np.ndarray, publish_times: np.ndarray,
+                    columns: Sequence[np.ndarray]) -> int:
         """
         Add m instants of messages on the same channels, each as :meth:`add_messages` would.
 
@@ -239,16 +239,16 @@ class McapWriter:
         if len(self._chunk) >= self._chunk_size:
             self.flush()
 
-    def add_metadata(self, name, metadata):
+    def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
         """Write a metadata record (``metadata``: dict of str to str) and index it."""
         offset = self._size
-        record = _record(_METADATA, _string(name) + _string_map(metadata))
+        record = _record(Opcode.METADATA, _string(name) + _string_map(metadata))
         self._write(record)
         self._metadata_count += 1
         self._metadata_indexes.append(_record(
-            _METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(record)) + _string(name)))
+            Opcode.METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(record)) + _string(name)))
 
-    def flush(self):
+    def flush(self) -> None:
         """Close the open chunk, if not empty: chunk record, then its message indexes."""
         chunk = self._chunk
         if not chunk:
@@ -256,7 +256,8 @@ class McapWriter:
         start, end = self._chunk_start or 0, self._chunk_end or 0    # 0: no messages (spec)
         compressed = self._compressor.compress(chunk)
         chunk_offset = self._size
-        self._write(_record(_CHUNK, struct.pack('<QQQI', start, end, len(chunk), zlib.crc32(chunk))
+        self._write(_record(Opcode.CHUNK, struct.pack('<QQQI', start, end, len(chunk),
+                                                      zlib.crc32(chunk))
                             + _string('zstd') + _U64.pack(len(compressed)) + compressed))
         chunk_length = self._size - chunk_offset
         index_offsets = []
@@ -265,9 +266,9 @@ class McapWriter:
                                     .reshape(-1, 2), *self._chunk_runs.get(channel_id, ())])
             pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]   # by log_time (spec), offset
             index_offsets.append(_U16.pack(channel_id) + _U64.pack(self._size))
-            self._write(_record(_MESSAGE_INDEX, _U16.pack(channel_id)
+            self._write(_record(Opcode.MESSAGE_INDEX, _U16.pack(channel_id)
                                 + _prefixed(pairs.tobytes())))
-        self._chunk_indexes.append(_record(_CHUNK_INDEX, struct.pack(
+        self._chunk_indexes.append(_record(Opcode.CHUNK_INDEX, struct.pack(
             '<QQQQ', start, end, chunk_offset, chunk_length) + _prefixed(b''.join(index_offsets))
             + _U64.pack(self._size - chunk_offset - chunk_length) + _string('zstd')
             + _U64.pack(len(compressed)) + _U64.pack(len(chunk))))
@@ -278,31 +279,31 @@ class McapWriter:
         self._chunk_index, self._chunk_runs = {}, {}
         self._chunk_start = self._chunk_end = None
 
-    def finish(self):
+    def finish(self) -> None:
         """Close the open chunk, write data end, summary, summary offsets, footer and magic."""
         self.flush()
-        self._write(_record(_DATA_END, _U32.pack(self._data_crc)))
+        self._write(_record(Opcode.DATA_END, _U32.pack(self._data_crc)))
         summary_start = self._size
         counts = self._channel_counts
-        statistics = _record(_STATISTICS, struct.pack(
+        statistics = _record(Opcode.STATISTICS, struct.pack(
             '<QHIIIIQQ', sum(counts.values()), len(self._schemas), len(self._channels), 0,
             self._metadata_count, len(self._chunk_indexes), self._start or 0, self._end or 0)
             + _prefixed(b''.join(_U16.pack(channel_id) + _U64.pack(count)
                                  for channel_id, count in counts.items())))
-        groups = [(_SCHEMA, self._schemas), (_CHANNEL, self._channels),
-                  (_STATISTICS, [statistics]), (_CHUNK_INDEX, self._chunk_indexes),
-                  (_METADATA_INDEX, self._metadata_indexes)]
+        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
+                  (Opcode.STATISTICS, [statistics]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                  (Opcode.METADATA_INDEX, self._metadata_indexes)]
         summary, offsets = bytearray(), bytearray()
         for opcode, records in groups:
             if records:
                 group = b''.join(records)
-                offsets += _record(_SUMMARY_OFFSET, struct.pack(
+                offsets += _record(Opcode.SUMMARY_OFFSET, struct.pack(
                     '<BQQ', opcode, summary_start + len(summary), len(group)))
                 summary += group
-        footer = _RECORD.pack(_FOOTER, 20) + struct.pack(     # its CRC covers up to here
+        footer = _RECORD.pack(Opcode.FOOTER, 20) + struct.pack(     # its CRC covers up to here
             '<QQ', summary_start, summary_start + len(summary))
         tail = bytes(summary + offsets + footer)
-        self._write(tail + _U32.pack(zlib.crc32(tail)) + MAGIC)
+        self._write(tail + _U32.pack(zlib.crc32(tail)) + MCAP0_MAGIC)
 
     def _write(self, data):
         self._stream.write(data)

@@ -23,13 +23,13 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Metadata, Schema
 from mcap.reader import SeekingReader
+from mcap.writer import MCAP0_MAGIC as MAGIC
 import numpy as np
 import yaml
 
 from ..errors import PlanningError
 from .records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA, PARAMETERS_METADATA,
                       PLAN_METADATA, Switch, SWITCH_METADATA)
-from .mcap_writer import MAGIC
 
 _RECORD = struct.Struct('<BQ')                  # opcode, content length
 _CHUNK_HEAD = struct.Struct('<QQQI')            # start, end, uncompressed size, CRC

@@ -18,9 +18,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (Attachment, Channel, Footer, Header, McapRecord, Message, Metadata,
                           Schema)
+from mcap.writer import MCAP0_MAGIC as MAGIC
 import zstandard
-
-from .mcap_writer import MAGIC
 
 
 @dataclass
@@ -39,7 +38,7 @@ class TornRecord:
     end_time: Optional[int] = None
 
     @property
-    def kind(self):
+    def kind(self) -> str:
         """Name the record's type in words ('chunk', 'message index', ...)."""
         return _record_name(self.opcode)
 
@@ -86,7 +85,7 @@ class McapScan:
     to decompress or their CRC; their readable records are kept).
     """
 
-    def __init__(self, path: Union[str, os.PathLike]):
+    def __init__(self, path: Union[str, os.PathLike]) -> None:
         """Scan the file at ``path`` when iterated."""
         self.path = Path(path)
         self.complete, self.problem, self.is_mcap = False, None, True
