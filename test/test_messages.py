@@ -9,7 +9,7 @@ import numpy as np
 from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.bag.recorder import msg_type_of
+from orientation_planner.bag.rosbag2 import msg_type_of
 from orientation_planner.core.trajectory import TrajectorySample
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message

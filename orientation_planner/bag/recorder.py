@@ -13,9 +13,11 @@ play``/``info``, Foxglove, ``rosbags`` and ``mcap``'s readers all read it:
 
 - header profile ``ros2``;
 - one schema per message type, encoding ``ros2msg``, named ``pkg/msg/Type``, whose text is built
-  by :func:`schema_text` exactly as rosbag2's ``LocalMessageDefinitionSource`` does;
+  by :func:`~orientation_planner.bag.rosbag2.schema_text` exactly as rosbag2's
+  ``LocalMessageDefinitionSource`` does;
 - one channel per topic, message encoding ``cdr``, channel metadata ``offered_qos_profiles``
-  (:func:`qos_yaml`) and ``topic_type_hash`` (:func:`type_hash`);
+  (:func:`~orientation_planner.bag.rosbag2.qos_yaml`) and ``topic_type_hash``
+  (:func:`~orientation_planner.bag.rosbag2.type_hash`);
 - messages in CDR from ``rclpy.serialization.serialize_message``; ``log_time`` is when the node
   received or published the message and ``publish_time`` its header stamp (both ns since the
   epoch; rosbag2 Jazzy puts the DDS source timestamp in ``publish_time``, this project the stamp);
@@ -35,57 +37,30 @@ come after the others in the file; readers order by ``log_time`` through the mes
 
 import atexit
 import collections
-import contextlib
-from dataclasses import dataclass
 import errno
 import functools
 import importlib.metadata
-import json
 import logging
 import os
 from pathlib import Path
-import re
 import threading
 import time
-from typing import Optional, Sequence
 import weakref
 
-from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 import numpy as np
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
 from rclpy.serialization import serialize_message
 
 from .mcap_writer import McapWriter
+from .rosbag2 import (bag_metadata, BagFileEntry, BagTopicEntry, DEFAULT_CHUNK_SIZE, full_type,
+                      msg_type_of, OfferedQos, qos_dicts, qos_yaml, rosbag2_record, schema_text,
+                      type_hash, write_metadata_yaml)
 
-__all__ = ['BagFileEntry', 'BagRecorder', 'BagTopicEntry', 'METADATA_VERSION', 'TopicGroup',
-           'bag_metadata', 'msg_type_of', 'qos_yaml', 'rosbag2_record', 'schema_text',
-           'type_hash', 'write_metadata_yaml']
+__all__ = ['BagRecorder', 'LIBRARY', 'TopicGroup']
 
 _LOG = logging.getLogger(__name__)
 
-METADATA_VERSION = 9
-"""rosbag2 metadata format written: 9 is ROS 2 Jazzy's (QoS as a YAML list, enums as strings)."""
-
-ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
-
-DEFAULT_CHUNK_SIZE = 768 * 1024
-"""Uncompressed bytes a chunk may hold before it is closed: libmcap's default, as rosbag2 uses."""
 POLL_PERIOD = 0.1
 """Seconds between the writer thread's looks at its queue (100 ticks of a 1 kHz node)."""
-
-_INT64_MAX = 2 ** 63 - 1
-_INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE, as rmw reports it
-
-# rosbag2's LocalMessageDefinitionSource (rosbag2_cpp) reads field types from a .msg text with
-# this expression and skips these primitive types; names without a package are in the package
-# of the file that names them ("Pose" in geometry_msgs/PoseStamped.msg is geometry_msgs/Pose).
-_MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+', re.ASCII)
-_PRIMITIVE_TYPES = frozenset((
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
-    'uint32', 'int64', 'uint64', 'string', 'wstring', 'time', 'duration'))
-_PACKAGE_TYPENAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$')
-_SEPARATOR = '=' * 80 + '\n'
 
 
 def _library():
@@ -98,257 +73,6 @@ def _library():
 
 LIBRARY = _library()
 """The MCAP header's library field, e.g. ``orientation_planner 0.1.0``."""
-
-
-# --------------------------------------------------------------------------------------------
-# Schemas, type hashes, QoS: pure functions
-# --------------------------------------------------------------------------------------------
-
-def _split_type(msg_type):
-    """``'pkg/msg/Type'`` or ``'pkg/Type'`` -> ``('pkg', 'Type')``; ValueError otherwise."""
-    match = _PACKAGE_TYPENAME.match(msg_type)
-    if not match:
-        raise ValueError(f'message type {msg_type!r}: expected pkg/msg/Type')
-    return match.group(1), match.group(2)
-
-
-def _interface_file(msg_type, suffix):
-    """Path of ``share/<pkg>/msg/<Type><suffix>`` in the ament prefixes; ValueError if missing."""
-    package, name = _split_type(msg_type)
-    try:
-        share = get_package_share_directory(package)
-    except PackageNotFoundError:
-        raise ValueError(f'message type {msg_type!r}: package {package!r} is not in '
-                         f'AMENT_PREFIX_PATH') from None
-    path = Path(share, 'msg', name + suffix)
-    if not path.is_file():
-        raise ValueError(f'message type {msg_type!r}: no {path}')
-    return path
-
-
-@functools.lru_cache(maxsize=None)
-def _msg_text(msg_type):
-    """Read the installed ``.msg`` file of ``msg_type`` verbatim, comments and all."""
-    with open(_interface_file(msg_type, '.msg'), encoding='utf-8', newline='') as stream:
-        return stream.read()
-
-
-def _msg_dependencies(text, package):
-    """Field types named in a .msg ``text``, in rosbag2's order (sorted, as its std::set)."""
-    found = set()
-    for match in _MSG_FIELD_TYPE.finditer(text):
-        field_type = match.group(1)
-        if field_type in _PRIMITIVE_TYPES:
-            continue
-        found.add(field_type if '/' in field_type else f'{package}/{field_type}')
-    return sorted(found)
-
-
-@functools.lru_cache(maxsize=None)
-def schema_text(msg_type):
-    """
-    Build the ``ros2msg`` schema of ``msg_type`` as rosbag2 Jazzy writes it into MCAP.
-
-    rosbag2 (``rosbag2_cpp::LocalMessageDefinitionSource::get_full_text``) takes the type's
-    installed ``share/<pkg>/msg/<Type>.msg`` verbatim (comments, blank lines, trailing spaces and
-    all), then walks its field types depth first, each referenced type once, in sorted order of
-    the names as written (``std_msgs/Header``; ``Pose`` in geometry_msgs means
-    ``geometry_msgs/Pose``). Each dependency is appended as a newline, a line of 80 ``=``, a line
-    ``MSG: <name as written>`` and that type's ``.msg`` text.
-
-    Parameters
-    ----------
-    msg_type : str
-        ``'pkg/msg/Type'`` (``'pkg/Type'`` accepted), e.g. ``'geometry_msgs/msg/PoseStamped'``.
-
-    Returns
-    -------
-    str
-        The schema text; encode as UTF-8 for the MCAP schema record.
-
-    Raises
-    ------
-    ValueError
-        The type or one of its dependencies has no ``.msg`` file in ``AMENT_PREFIX_PATH``.
-
-    """
-    seen = set()
-
-    def append(name, depth):
-        if depth <= 0:
-            raise ValueError(f'message type {msg_type!r}: dependencies nest too deep')
-        package, _ = _split_type(name)
-        text = _msg_text(name)
-        parts = [text]
-        for dependency in _msg_dependencies(text, package):
-            if dependency not in seen:
-                seen.add(dependency)
-                parts += ['\n', _SEPARATOR, f'MSG: {dependency}\n', append(dependency, depth - 1)]
-        return ''.join(parts)
-
-    return append(msg_type, 50)
-
-
-@functools.lru_cache(maxsize=None)
-def type_hash(msg_type):
-    """
-    Look up the RIHS01 type hash of ``msg_type``, as rosbag2 stores in ``topic_type_hash``.
-
-    The hash is the one rosidl computed when the message package was built: it is read from the
-    type description ``share/<pkg>/msg/<Type>.json`` installed beside the ``.msg`` file (its
-    ``type_hashes`` entry for the type), never recomputed here.
-
-    Parameters
-    ----------
-    msg_type : str
-        ``'pkg/msg/Type'``.
-
-    Returns
-    -------
-    str
-        ``'RIHS01_'`` followed by 64 hex digits (SHA-256).
-
-    Raises
-    ------
-    ValueError
-        No type description file, or no hash for the type in it.
-
-    """
-    package, name = _split_type(msg_type)
-    full_name = f'{package}/msg/{name}'
-    with open(_interface_file(msg_type, '.json'), encoding='utf-8') as stream:
-        description = json.load(stream)
-    for entry in description.get('type_hashes', ()):
-        if entry.get('type_name') == full_name:
-            return entry['hash_string']
-    raise ValueError(f'message type {msg_type!r}: no type hash in its type description')
-
-
-def msg_type_of(message):
-    """``'pkg/msg/Type'`` of a generated ROS message instance (or class)."""
-    cls = message if isinstance(message, type) else type(message)
-    parts = cls.__module__.split('.')
-    if len(parts) < 2 or parts[1] != 'msg':
-        raise TypeError(f'{cls.__module__}.{cls.__qualname__} is not a ROS message type')
-    return f'{parts[0]}/msg/{cls.__name__}'
-
-
-# Effective values an rmw reports for a publisher whose profile leaves a policy to the system
-# (rosbag2 records what the publisher's endpoint reports, never "system_default").
-_RELIABILITY = {ReliabilityPolicy.SYSTEM_DEFAULT: 'reliable',
-                ReliabilityPolicy.BEST_AVAILABLE: 'reliable'}
-_DURABILITY = {DurabilityPolicy.SYSTEM_DEFAULT: 'volatile',
-               DurabilityPolicy.BEST_AVAILABLE: 'transient_local'}
-_HISTORY = {HistoryPolicy.SYSTEM_DEFAULT: 'keep_last'}
-_LIVELINESS = {LivelinessPolicy.SYSTEM_DEFAULT: 'automatic',
-               LivelinessPolicy.BEST_AVAILABLE: 'automatic'}
-
-
-def _policy(value, defaults):
-    return defaults.get(value, value.name.lower())
-
-
-def _duration(duration):
-    """Map an rclpy Duration to ``{'sec', 'nsec'}``; 0 (unspecified) maps to rmw's infinite."""
-    nanoseconds = duration.nanoseconds
-    if nanoseconds <= 0 or nanoseconds >= _INT64_MAX:
-        return dict(_INFINITE)
-    return {'sec': nanoseconds // 10 ** 9, 'nsec': nanoseconds % 10 ** 9}
-
-
-def _qos_dicts(qos_profiles):
-    """Map QoS profiles as rosbag2 (metadata version 9) does, keys in rosbag2's order."""
-    return [{
-        'history': _policy(qos.history, _HISTORY),
-        'depth': int(qos.depth),
-        'reliability': _policy(qos.reliability, _RELIABILITY),
-        'durability': _policy(qos.durability, _DURABILITY),
-        'deadline': _duration(qos.deadline),
-        'lifespan': _duration(qos.lifespan),
-        'liveliness': _policy(qos.liveliness, _LIVELINESS),
-        'liveliness_lease_duration': _duration(qos.liveliness_lease_duration),
-        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
-    } for qos in qos_profiles]
-
-
-def qos_yaml(qos_profiles):
-    r"""
-    Write the ``offered_qos_profiles`` channel metadata: a YAML list, one map per publisher.
-
-    The form is rosbag2 Jazzy's (metadata version 9), byte for byte: block style as yaml-cpp
-    emits it, no trailing newline; policies as lower-case strings (``keep_last``, ``reliable``,
-    ``transient_local``, ``automatic``); durations as ``sec``/``nsec`` maps. A policy or duration
-    the profile leaves to the system is written as the value an rmw reports for a publisher
-    (``reliable``, ``volatile``, ``keep_last``, ``automatic``; infinite = sec 9223372036, nsec
-    854775807), since rosbag2 records the endpoint's reported QoS.
-
-    Parameters
-    ----------
-    qos_profiles : list of rclpy.qos.QoSProfile
-        One profile per publisher of the topic.
-
-    Returns
-    -------
-    str
-        E.g. ``'- history: keep_last\n  depth: 10\n  reliability: reliable\n...'``.
-
-    """
-    return _yaml(_qos_dicts(qos_profiles), 0)
-
-
-# --------------------------------------------------------------------------------------------
-# YAML in yaml-cpp's block style (what rosbag2 writes)
-# --------------------------------------------------------------------------------------------
-
-_PLAIN = re.compile(r'^[A-Za-z_/][A-Za-z0-9_./\-]*$')
-_YAML_WORDS = frozenset(('null', 'true', 'false', 'yes', 'no', 'on', 'off', 'y', 'n', '~'))
-
-
-def _scalar(value):
-    if value is None:
-        return '~'
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, int):
-        return str(value)
-    text = str(value)
-    if _PLAIN.match(text) and text.lower() not in _YAML_WORDS:
-        return text
-    return json.dumps(text)      # a double-quoted YAML scalar ('""' for the empty string)
-
-
-def _yaml(value, indent):
-    """Emit dicts, lists and scalars in block style, sequences indented under their key."""
-    pad = ' ' * indent
-    lines = []
-    if isinstance(value, dict):
-        for key, item in value.items():
-            lines.append(_yaml_entry(f'{pad}{_scalar(key)}:', item, indent))
-    else:
-        for item in value:
-            if isinstance(item, dict) and item:
-                body = _yaml(item, indent + 2)
-                lines.append(f'{pad}- {body[indent + 2:]}')
-            elif isinstance(item, list) and item:
-                body = _yaml(item, indent + 2)
-                lines.append(f'{pad}- {body[indent + 2:]}')
-            else:
-                lines.append(f'{pad}- {_inline(item)}')
-    return '\n'.join(lines)
-
-
-def _inline(value):
-    if isinstance(value, dict):
-        return '{}'
-    if isinstance(value, list):
-        return '[]'
-    return _scalar(value)
-
-
-def _yaml_entry(head, item, indent):
-    if isinstance(item, (dict, list)) and item:
-        return head + '\n' + _yaml(item, indent + 2)
-    return f'{head} {_inline(item)}'
 
 
 # --------------------------------------------------------------------------------------------
@@ -376,8 +100,8 @@ class _Topic:
     def __init__(self, name, msg_type, qos, hash_, schema):
         self.name = name
         self.msg_type = msg_type
-        self.qos = _qos_dicts(qos)          # for metadata.yaml
-        self.qos_text = _yaml(self.qos, 0)  # for the channel metadata
+        self.qos = qos_dicts(qos)           # for metadata.yaml
+        self.qos_text = qos_yaml(qos)       # for the channel metadata
         self.hash = hash_
         self.schema = schema
         self.group = TopicGroup((self,))    # alone, until BagRecorder.group() puts it in one
@@ -630,9 +354,11 @@ class BagRecorder:
             Fully qualified topic name, e.g. ``'/pose'``.
         msg_type : str
             ``'pkg/msg/Type'``.
-        qos : rclpy.qos.QoSProfile or list of them, optional
-            The publishers' offered QoS (rosbag2 records the publishers', one per publisher);
-            None: ``QoSProfile(depth=10)`` (reliable, volatile, keep last 10).
+        qos : OfferedQos or a QoS profile, or a list or tuple of them, optional
+            The publishers' offered QoS (rosbag2 records the publishers', one per publisher),
+            as :meth:`~orientation_planner.bag.rosbag2.OfferedQos.of` takes them (rclpy's
+            ``QoSProfile`` among them); None: ``OfferedQos()`` (reliable, volatile, keep last
+            10, as ``QoSProfile(depth=10)``).
 
         Raises
         ------
@@ -640,8 +366,7 @@ class BagRecorder:
             The topic was declared with another type, or the type has no definition installed.
 
         """
-        package, name = _split_type(msg_type)
-        msg_type = f'{package}/msg/{name}'
+        msg_type = full_type(msg_type)
         known = self._topics.get(topic)
         if known is not None:
             if known.msg_type != msg_type:
@@ -649,8 +374,8 @@ class BagRecorder:
                                  f'not {msg_type}')
             return
         if qos is None:
-            qos = [QoSProfile(depth=10)]
-        elif isinstance(qos, QoSProfile):
+            qos = [OfferedQos()]
+        elif not isinstance(qos, (list, tuple)):
             qos = [qos]
         entry = _Topic(topic, msg_type, qos, type_hash(msg_type),
                        schema_text(msg_type).encode('utf-8'))
@@ -1127,90 +852,3 @@ class BagRecorder:
 
     def _write_metadata_yaml(self):
         write_metadata_yaml(self._path, self._bag_metadata())
-
-
-# --------------------------------------------------------------------------------------------
-# The bag's metadata (metadata.yaml, and the rosbag2 record of each file)
-# --------------------------------------------------------------------------------------------
-
-@dataclass
-class BagFileEntry:
-    """One file of a bag, for its metadata: name in the bag, log_time range (ns), messages."""
-
-    name: str
-    start: Optional[int]        # None: no messages
-    end: Optional[int]
-    count: int
-
-
-@dataclass
-class BagTopicEntry:
-    """One topic of a bag, for its metadata: type, offered QoS (as :func:`qos_yaml` maps it)."""
-
-    name: str
-    msg_type: str               # 'pkg/msg/Type'
-    qos: list                   # dicts, rosbag2's keys (version 9)
-    hash: str                   # RIHS01 type hash
-    count: int                  # messages in the bag
-
-
-def bag_metadata(files: Sequence[BagFileEntry], topics: Sequence[BagTopicEntry]) -> dict:
-    """Build rosbag2's ``BagMetadata`` (version 9, storage mcap) of a bag's files and topics."""
-    starts = [file.start for file in files if file.start is not None]
-    ends = [file.end for file in files if file.end is not None]
-    start = min(starts) if starts else _INT64_MAX
-    return {
-        'version': METADATA_VERSION,
-        'storage_identifier': 'mcap',
-        'duration': {'nanoseconds': max(ends) - start if starts else 0},
-        'starting_time': {'nanoseconds_since_epoch': start},
-        'message_count': sum(file.count for file in files),
-        'topics_with_message_count': [{
-            'topic_metadata': {
-                'name': topic.name,
-                'type': topic.msg_type,
-                'serialization_format': 'cdr',
-                'offered_qos_profiles': topic.qos,
-                'type_description_hash': topic.hash,
-            },
-            'message_count': topic.count,
-        } for topic in topics],
-        'compression_format': '',   # chunk compression belongs to the storage plugin
-        'compression_mode': '',
-        'relative_file_paths': [file.name for file in files],
-        'files': [{
-            'path': file.name,
-            'starting_time': {'nanoseconds_since_epoch': _INT64_MAX if file.start is None
-                              else file.start},
-            'duration': {'nanoseconds': 0 if file.start is None else file.end - file.start},
-            'message_count': file.count,
-        } for file in files],
-        'custom_data': None,
-        'ros_distro': ROS_DISTRO,
-    }
-
-
-def rosbag2_record(metadata: dict) -> dict:
-    """Make the ``rosbag2`` metadata record rosbag2 ends each file with, of ``bag_metadata``."""
-    return {'serialized_metadata': _yaml(metadata, 0) + '\n', 'ROS_DISTRO': ROS_DISTRO}
-
-
-def write_metadata_yaml(directory: Path, metadata: dict) -> None:
-    """
-    Write ``directory/metadata.yaml`` as rosbag2 does, from ``bag_metadata``; atomically.
-
-    The text goes to ``metadata.yaml.tmp``, is fsynced and renamed over ``metadata.yaml``. If
-    that fails (a full disk) the temporary file is removed and the error raised.
-    """
-    text = _yaml({'rosbag2_bagfile_information': metadata}, 0) + '\n'
-    target = Path(directory) / 'metadata.yaml'
-    temporary = target.with_name('metadata.yaml.tmp')
-    try:
-        with open(temporary, 'w', encoding='utf-8') as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, target)
-    finally:                            # after the rename there is nothing left to remove
-        with contextlib.suppress(OSError):
-            temporary.unlink(missing_ok=True)

@@ -28,11 +28,12 @@ from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 import yaml
 
 from ..errors import PlanningError
-from .reader import mcap_files
-from .scan import McapScan, TornRecord
 from .mcap_writer import McapWriter
-from .recorder import (bag_metadata, BagFileEntry, BagTopicEntry, DEFAULT_CHUNK_SIZE, LIBRARY,
-                       rosbag2_record, write_metadata_yaml)
+from .reader import mcap_files
+from .recorder import LIBRARY
+from .rosbag2 import (bag_metadata, BagFileEntry, BagTopicEntry, DEFAULT_CHUNK_SIZE,
+                      rosbag2_record, write_metadata_yaml)
+from .scan import McapScan, TornRecord
 
 __all__ = ['FileRepair', 'RepairReport', 'repair_log']
 
