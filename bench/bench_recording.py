@@ -66,7 +66,7 @@ def recorder_alone(seconds, rate):
         for topic, msg_type in zip(topics, messages.STATE_TYPES):
             recorder.add_topic(topic, msg_type)
         log = TickLog(recorder, topics, 'world')
-        writer = time.pthread_getcpuclockid(recorder._thread.ident)     # its CPU time, s
+        writer = time.pthread_getcpuclockid(recorder._bag.thread.ident)     # its CPU time, s
         queueing = clock_cost = 0.0
         writer_before = time.clock_gettime(writer)
         start = time.monotonic()

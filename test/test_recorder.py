@@ -23,10 +23,10 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Path as PathMsg
 import numpy as np
-from orientation_planner.bag import recorder as recorder_module
+from orientation_planner.bag import bag_files
 from orientation_planner.bag.reader import read_log
 from orientation_planner.bag.recorder import BagRecorder
-from orientation_planner.bag.rosbag2 import qos_yaml, schema_text, type_hash
+from orientation_planner.bag.rosbag2 import DEFAULT_CHUNK_SIZE, qos_yaml, schema_text, type_hash
 from orientation_planner.ros.messages import ROW_FIELDS, STATE_TYPES, StateCdr
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -379,7 +379,7 @@ def test_rotation_by_duration(tmp_path):
 def test_unwritable_directory(tmp_path, caplog):
     blocker = tmp_path / 'a_file'
     blocker.write_text('not a directory')
-    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.recorder'):
+    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.bag_files'):
         rec = BagRecorder(blocker / 'bags', clock=lambda: T0)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         first = rec.error
@@ -435,8 +435,8 @@ def wait_for(predicate, timeout=5.0):
 
 
 def test_disk_full(tmp_path, monkeypatch, caplog):
-    monkeypatch.setattr(recorder_module, '_open_output', lambda path: FullDisk(path, 6000))
-    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.recorder'):
+    monkeypatch.setattr(bag_files, '_open_output', lambda path: FullDisk(path, 6000))
+    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.bag_files'):
         rec = BagRecorder(tmp_path, chunk_size=2048, clock=lambda: T0)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         accepted = 0
@@ -504,7 +504,7 @@ def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):
         files.append(GatedFile(path))
         return files[-1]
 
-    monkeypatch.setattr(recorder_module, '_open_output', opener)
+    monkeypatch.setattr(bag_files, '_open_output', opener)
     rec = BagRecorder(tmp_path, queue_size=50, chunk_size=1024, clock=lambda: T0)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     data = serialize_message(pose_stamped(T0))
@@ -595,8 +595,7 @@ def test_close_from_signal_handler(tmp_path):
 # Chunks reach the disk within flush_period: what a SIGKILL leaves behind
 # --------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('count, chunk_size', [(5, recorder_module.DEFAULT_CHUNK_SIZE),
-                                               (300, 2048)])
+@pytest.mark.parametrize('count, chunk_size', [(5, DEFAULT_CHUNK_SIZE), (300, 2048)])
 def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
     # 300 messages: several chunks close on size, the last one on age
     rec = BagRecorder(tmp_path, chunk_size=chunk_size, clock=lambda: T0)   # flush_period 1 s

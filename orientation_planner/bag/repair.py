@@ -4,12 +4,12 @@ Make a crashed or cut bag whole again, as ``ros2 bag reindex`` and ``mcap recove
 A bag whose node was killed (SIGKILL, power loss of the process) or whose disk filled has files
 without summary and footer, and no ``metadata.yaml``: ``rosbags`` refuses the folder, ``mcap``'s
 seeking reader fails on the file, ``ros2 bag play`` needs the metadata. :func:`repair_log`
-reads each damaged file up to its cut (:class:`~orientation_planner.mcap_scan.McapScan`: every
+reads each damaged file up to its cut (:class:`~orientation_planner.bag.scan.McapScan`: every
 whole record, and the whole messages a cut zstd chunk still decompresses to) and writes it
-again with the package's writer (:class:`~orientation_planner.mcap_writer.McapWriter`:
+again with the package's writer (:class:`~orientation_planner.bag.mcap_writer.McapWriter`:
 chunks with message indexes, schemas, channels, statistics, chunk and metadata indexes,
 footer) plus the ``rosbag2`` metadata record rosbag2 ends a file with; then it writes
-``metadata.yaml`` with the recorder's own writer.
+``metadata.yaml`` as the recorder does (:mod:`~orientation_planner.bag.rosbag2`).
 
 In place, atomically: a file is written to ``<name>.mcap.repair.tmp`` beside it, fsynced, and
 renamed over the original only when complete (the original stays as ``<name>.mcap.orig``, a
@@ -28,9 +28,9 @@ from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 import yaml
 
 from ..errors import PlanningError
+from .bag_files import LIBRARY
 from .mcap_writer import McapWriter
 from .reader import mcap_files
-from .recorder import LIBRARY
 from .rosbag2 import (bag_metadata, BagFileEntry, BagTopicEntry, DEFAULT_CHUNK_SIZE,
                       rosbag2_record, write_metadata_yaml)
 from .scan import McapScan, TornRecord
@@ -60,12 +60,12 @@ class FileRepair:
     backup: Optional[Path] = None   # where the original is kept
 
     @property
-    def repaired(self):
+    def repaired(self) -> bool:
         """Tell whether the file was written again."""
         return self.problem is not None
 
     @property
-    def count(self):
+    def count(self) -> int:
         """Messages in the file now."""
         return sum(self.counts.values())
 
@@ -80,7 +80,7 @@ class RepairReport:
     metadata_written: bool = False
 
     @property
-    def lines(self):
+    def lines(self) -> list[str]:
         """Give the report ``orientation-planner repair`` prints: recovered, lost, written."""
         lines = [f'bag           {self.bag}' if self.bag else f'file          {self.log}']
         for file in self.files:
