@@ -26,7 +26,8 @@ import numpy as np
 from orientation_planner.bag import bag_files
 from orientation_planner.bag.reader import read_log
 from orientation_planner.bag.recorder import BagRecorder
-from orientation_planner.bag.rosbag2 import DEFAULT_CHUNK_SIZE, qos_yaml, schema_text, type_hash
+from orientation_planner.bag.rosbag2 import (DEFAULT_CHUNK_SIZE, OfferedQos, qos_yaml, schema_text,
+                                             type_hash)
 from orientation_planner.ros.messages import ROW_FIELDS, STATE_TYPES, StateCdr
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -151,7 +152,8 @@ def _messages():
 def bag(tmp_path_factory):
     """Record the messages of ``_messages`` into a fresh bag; return (recorder, messages)."""
     messages = _messages()
-    rec = BagRecorder(tmp_path_factory.mktemp('bags') / 'runs', clock=lambda: T0)
+    rec = BagRecorder(tmp_path_factory.mktemp('bags') / 'runs', clock=lambda: T0,
+                      serialize=serialize_message)
     for topic, msg_type in TOPICS.items():
         rec.add_topic(topic, msg_type, LATCHED if topic in ('/planned_path', '/markers')
                       else None)
@@ -318,7 +320,8 @@ def _summary(path):
 
 def test_rotation_by_size(tmp_path):
     count = 1500
-    rec = BagRecorder(tmp_path, 'sized', max_bytes=20_000, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, 'sized', max_bytes=20_000, clock=lambda: T0,
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     rec.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
     rec.add_metadata('orientation_planner/parameters', PARAMETERS)
@@ -358,7 +361,8 @@ def test_rotation_by_size(tmp_path):
 
 
 def test_rotation_by_duration(tmp_path):
-    rec = BagRecorder(tmp_path, 'timed', max_duration=1.0, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, 'timed', max_duration=1.0, clock=lambda: T0,
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     step = 100_000_000                  # 10 Hz over 3.5 s
     for i in range(35):
@@ -380,7 +384,7 @@ def test_unwritable_directory(tmp_path, caplog):
     blocker = tmp_path / 'a_file'
     blocker.write_text('not a directory')
     with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.bag_files'):
-        rec = BagRecorder(blocker / 'bags', clock=lambda: T0)
+        rec = BagRecorder(blocker / 'bags', clock=lambda: T0, serialize=serialize_message)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         first = rec.error
         assert first and 'cannot create bag' in first
@@ -437,7 +441,7 @@ def wait_for(predicate, timeout=5.0):
 def test_disk_full(tmp_path, monkeypatch, caplog):
     monkeypatch.setattr(bag_files, '_open_output', lambda path: FullDisk(path, 6000))
     with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.bag_files'):
-        rec = BagRecorder(tmp_path, chunk_size=2048, clock=lambda: T0)
+        rec = BagRecorder(tmp_path, chunk_size=2048, clock=lambda: T0, serialize=serialize_message)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         accepted = 0
         for i in range(400):
@@ -460,7 +464,8 @@ def fill_disk_recording(disk):
     It is closed after the rest of the disk was filled too: a real ENOSPC throughout.
     """
     rng = random.Random(1)
-    rec = BagRecorder(disk, clock=lambda: T0, chunk_size=16 * 1024, flush_period=0.05)
+    rec = BagRecorder(disk, clock=lambda: T0, chunk_size=16 * 1024, flush_period=0.05,
+                      serialize=serialize_message)
     rec.add_topic('/blob', 'std_msgs/msg/UInt8MultiArray')
     for i in range(100_000):
         if not rec.write('/blob', UInt8MultiArray(data=rng.randbytes(1000)), T0 + i * PERIOD):
@@ -540,7 +545,7 @@ def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):
 
 
 def test_caller_errors(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     rec.add_topic('/pose', 'geometry_msgs/PoseStamped')     # same again: no-op
     with pytest.raises(ValueError, match='recorded as'):
@@ -558,9 +563,21 @@ def test_caller_errors(tmp_path):
             '/pose': 'geometry_msgs/msg/PoseStamped', '/new': 'geometry_msgs/msg/TwistStamped'}
 
 
+def test_without_serialize_it_takes_cdr_bytes_only(tmp_path):
+    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped',
+                  OfferedQos(depth=1, durability='transient_local'))
+    with pytest.raises(TypeError, match='no serialize function'):
+        rec.write('/pose', pose_stamped(T0), T0)
+    assert rec.write('/pose', serialize_message(pose_stamped(T0)), T0)
+    assert rec.close() and rec.written == 1
+    qos = read_log(rec.path).channel_metadata['/pose']['offered_qos_profiles']
+    assert qos == qos_yaml([LATCHED])
+
+
 def test_close_is_idempotent_and_names_are_unique(tmp_path):
-    first = BagRecorder(tmp_path, clock=lambda: T0)
-    second = BagRecorder(tmp_path, clock=lambda: T0)
+    first = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
+    second = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     assert first.path != second.path
     assert sorted([first.path.name, second.path.name]) == [first.path.name, second.path.name]
     for rec in (first, second):
@@ -574,7 +591,7 @@ def test_close_is_idempotent_and_names_are_unique(tmp_path):
 
 
 def test_close_from_signal_handler(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     previous = signal.signal(signal.SIGALRM, lambda signum, frame: rec.close())
     try:
@@ -598,7 +615,8 @@ def test_close_from_signal_handler(tmp_path):
 @pytest.mark.parametrize('count, chunk_size', [(5, DEFAULT_CHUNK_SIZE), (300, 2048)])
 def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
     # 300 messages: several chunks close on size, the last one on age
-    rec = BagRecorder(tmp_path, chunk_size=chunk_size, clock=lambda: T0)   # flush_period 1 s
+    rec = BagRecorder(tmp_path, chunk_size=chunk_size, clock=lambda: T0,   # flush_period 1 s
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     for i in range(count):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
@@ -615,7 +633,8 @@ CHILD = textwrap.dedent('''
     import sys, time
     from geometry_msgs.msg import PoseStamped
     from orientation_planner.bag.recorder import BagRecorder
-    rec = BagRecorder(sys.argv[1], 'killed')
+    from rclpy.serialization import serialize_message
+    rec = BagRecorder(sys.argv[1], 'killed', serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     print('ready', flush=True)
     n, tick = 0, time.monotonic()
@@ -673,7 +692,7 @@ def _ticks(count, first=0):
 
 
 def test_a_group_is_written_in_columns(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     _state_topics(rec)
     with pytest.raises(ValueError, match='add_topic'):
         rec.group(['/pose', '/undeclared'])

@@ -13,6 +13,7 @@ from mcap.stream_reader import breakup_chunk, StreamReader
 from orientation_planner.bag.recorder import BagRecorder
 from orientation_planner.bag.repair import repair_log
 import pytest
+from rclpy.serialization import serialize_message
 from reliability_helpers import resize_tmpfs, tmpfs
 from std_msgs.msg import UInt8MultiArray
 from test_recorder import fill_disk_recording, pose_stamped, stamp, T0
@@ -29,7 +30,7 @@ def _record(parent, count, chunk_size, payload=0):
     of that many random bytes (incompressible: a zstd chunk of many blocks).
     """
     rng = random.Random(count)
-    rec = BagRecorder(parent, clock=lambda: T0, chunk_size=chunk_size)
+    rec = BagRecorder(parent, clock=lambda: T0, chunk_size=chunk_size, serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     rec.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
     rec.add_topic('/blob', 'std_msgs/msg/UInt8MultiArray')
@@ -150,7 +151,8 @@ def test_repair_recovers_the_whole_messages_of_a_cut_zstd_chunk(tmp_path):
 def test_repair_of_a_split_bag_cut_in_its_last_file(tmp_path):
     # rosbag2's split (record_max_bytes): the finished files are left as they are, the cut
     # last one is written again, and metadata.yaml lists them all with the topics' counts.
-    rec = BagRecorder(tmp_path / 'split', clock=lambda: T0, max_bytes=40_000, chunk_size=4096)
+    rec = BagRecorder(tmp_path / 'split', clock=lambda: T0, max_bytes=40_000, chunk_size=4096,
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     for i in range(3000):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)

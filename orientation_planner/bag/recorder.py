@@ -18,7 +18,8 @@ play``/``info``, Foxglove, ``rosbags`` and ``mcap``'s readers all read it:
 - one channel per topic, message encoding ``cdr``, channel metadata ``offered_qos_profiles``
   (:func:`~orientation_planner.bag.rosbag2.qos_yaml`) and ``topic_type_hash``
   (:func:`~orientation_planner.bag.rosbag2.type_hash`);
-- messages in CDR from ``rclpy.serialization.serialize_message``; ``log_time`` is when the node
+- messages in CDR, from the ``serialize`` function the recorder was given (the ROS side passes
+  ``rclpy.serialization.serialize_message``) or as CDR bytes; ``log_time`` is when the node
   received or published the message and ``publish_time`` its header stamp (both ns since the
   epoch; rosbag2 Jazzy puts the DDS source timestamp in ``publish_time``, this project the stamp);
 - zstd-compressed chunks with message indexes, then a summary with statistics and chunk indexes
@@ -44,8 +45,6 @@ import threading
 import time
 from typing import Any, Callable, Iterable, Optional, Union
 import weakref
-
-from rclpy.serialization import serialize_message
 
 from .bag_files import BagFiles
 from .handover import QueuedMetadata, Topic, TopicGroup, WriteQueue
@@ -94,6 +93,9 @@ class BagRecorder:
     chunk_size : int
         Uncompressed bytes a chunk may hold before it is closed early; with ``max_bytes`` at
         most a quarter of it (and at least 4 KiB), so that files end close to ``max_bytes``.
+    serialize : callable, optional
+        ``serialize(message)`` -> CDR bytes of a message object, e.g.
+        ``rclpy.serialization.serialize_message``; None: :meth:`write` takes CDR bytes only.
 
     Notes
     -----
@@ -108,8 +110,8 @@ class BagRecorder:
     def __init__(self, record_dir: Union[str, PathLike], name: str = 'orientation_planner', *,
                  max_bytes: int = 0, max_duration: float = 0.0, queue_size: int = 10000,
                  max_queue_bytes: int = 256 * 1024 * 1024, flush_period: float = 1.0,
-                 clock: Callable[[], int] = time.time_ns,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE) -> None:
+                 clock: Callable[[], int] = time.time_ns, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 serialize: Optional[Callable[[Any], bytes]] = None) -> None:
         """Create the bag directory and its first file, start the writer thread."""
         for label, value in (('max_bytes', max_bytes), ('max_duration', max_duration)):
             if value < 0:
@@ -120,6 +122,7 @@ class BagRecorder:
                 raise ValueError(f'{label}: must be > 0, got {value!r}')
         self._queue_size = int(queue_size)
         self._clock = clock
+        self._serialize = serialize
         # Polled by the writer thread, not woken (bench/results/recorder_design.md).
         self._queue = WriteQueue(self._queue_size, int(max_queue_bytes))
         self._topics = {}
@@ -230,8 +233,8 @@ class BagRecorder:
             A topic from :meth:`add_topic`; a message object on an undeclared topic declares
             it with default QoS.
         message : ROS message, bytes, bytearray or memoryview
-            A message object (serialised here, in the caller's thread, by
-            ``rclpy.serialization.serialize_message``) or its CDR bytes.
+            A message object (serialised here, in the caller's thread, by the recorder's
+            ``serialize``; TypeError if it has none) or its CDR bytes.
         log_time_ns : int, optional
             When the node received or published it, ns since the epoch; default ``clock()``.
         publish_time_ns : int, optional
@@ -252,13 +255,16 @@ class BagRecorder:
                 raise ValueError(f'topic {topic!r}: call add_topic() before writing bytes')
             data = bytes(message)
         else:
+            if self._serialize is None:
+                raise TypeError(f'topic {topic!r}: a {type(message).__name__} object, but the '
+                                f'recorder has no serialize function: write CDR bytes')
             msg_type = msg_type_of(message)
             if entry is None:
                 self.add_topic(topic, msg_type)
                 entry = self._topics[topic]
             elif entry.msg_type != msg_type:
                 raise TypeError(f'topic {topic!r}: records {entry.msg_type}, got {msg_type}')
-            data = serialize_message(message)
+            data = self._serialize(message)
             if publish_time_ns is None:
                 stamp = getattr(getattr(message, 'header', None), 'stamp', None)
                 if stamp is not None:

@@ -71,6 +71,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
@@ -962,7 +963,7 @@ class PlannerNode(Node):
         recorder = BagRecorder(os.path.expanduser(config.record_dir), self.get_name(),
                                max_bytes=config.record_max_bytes,
                                max_duration=config.record_max_duration,
-                               flush_period=BAG_FLUSH_PERIOD)
+                               flush_period=BAG_FLUSH_PERIOD, serialize=serialize_message)
         if recorder.error:      # it declares the topics all the same, and writes nothing
             self.get_logger().error(f'record: {recorder.error}')
         for publisher, msg_type in ((self._pose_pub, PoseStamped),

@@ -14,6 +14,7 @@ import tempfile
 import time
 
 import numpy as np
+from rclpy.serialization import serialize_message
 
 from . import messages
 from ..errors import PlanningError
@@ -33,7 +34,7 @@ def write_plan_mcap(output, source_file, request, trajectory, sample):
     stamps = start_ns + np.round(sample.t * messages.NS).astype(np.int64)
     frame = request.frame_id
     with tempfile.TemporaryDirectory(dir=output.parent or '.') as scratch:
-        recorder = BagRecorder(scratch, name=output.stem)
+        recorder = BagRecorder(scratch, name=output.stem, serialize=serialize_message)
         if recorder.error:
             raise PlanningError(f'{output}: cannot record: {recorder.error}')
         recorder.add_metadata(PLAN_METADATA, {
