@@ -234,8 +234,8 @@ def tick_figures(stamps, period):
 
 
 def continuity(rows, twists):
-    """Largest pose step over one tick of motion (logs.step_ratios), over the logged ticks."""
-    from orientation_planner.bag.reader import step_ratios
+    """Largest pose step over one tick of motion (summary.step_ratios), over the logged ticks."""
+    from orientation_planner.bag.summary import step_ratios
     stamps = np.array(sorted(set(rows) & set(twists)), dtype=np.int64)
     if len(stamps) < 3:
         return {}

@@ -111,8 +111,10 @@ def _plan(args):
 
 
 def _info(args):
-    from .bag.reader import log_summary_lines, LogFiles
-    print('\n'.join(log_summary_lines(LogFiles(args.log))))
+    from .bag.reader import LogFiles
+    from .bag.summary import log_summary_lines
+    from .ros.log_messages import decode
+    print('\n'.join(log_summary_lines(LogFiles(args.log), decode)))
     return 0
 
 
@@ -149,7 +151,8 @@ def _plot(args):
         plot_sample(sample, args.output, title=args.source, knot_times=trajectory.knot_times,
                     knot_quats=request.orientations)
     else:
-        from .bag.reader import logged_sample, read_log
+        from .bag.reader import read_log
+        from .ros.log_messages import logged_sample
         log = read_log(args.source)
         plot_sample(logged_sample(log), args.output,
                     title=args.source + (' (truncated)' if log.truncated else ''))

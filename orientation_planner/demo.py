@@ -64,7 +64,8 @@ def graph(duration):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, TwistStamped
 
-    from .bag.reader import logged_sample, read_log
+    from .bag.reader import read_log
+    from .ros.log_messages import logged_sample
     from .ros.node import WaypointSender
     from .verification import verify_log
 

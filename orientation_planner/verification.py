@@ -16,7 +16,8 @@ from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
                           SWITCH_METADATA)
-from .bag.reader import input_lines, INPUT_TOPICS, LogFiles, MessageBatch, stamped_values
+from .bag.reader import LogFiles, MessageBatch, stamped_values
+from .bag.summary import input_lines, INPUT_TOPICS
 
 NS = 1_000_000_000
 
@@ -235,6 +236,7 @@ def verify(log: LogFiles) -> VerifyReport:
     PlanningError if it is not a planner's log or has no poses; CannotVerify if it lacks what
     planning it again needs (a parameter change, an input).
     """
+    from .ros.log_messages import decode
     if PLAN_METADATA in log.metadata:
         plans = _OfflinePlan(log)
     elif PARAMETERS_METADATA in log.metadata:
@@ -262,5 +264,5 @@ def verify(log: LogFiles) -> VerifyReport:
              f'poses compared  {count}',
              f'max position deviation     {position_error:.3g} m',
              f'max orientation deviation  {orientation_error:.3g} rad (at pose {worst})',
-             *input_lines(log), *plans.notes)
+             *input_lines(log, decode), *plans.notes)
     return VerifyReport(position_error, orientation_error, lines)

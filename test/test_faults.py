@@ -23,7 +23,9 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
-from orientation_planner.bag.reader import decode, logged_sample, read_log, step_ratios
+from orientation_planner.bag.reader import read_log
+from orientation_planner.bag.summary import step_ratios
+from orientation_planner.ros.log_messages import decode, logged_sample
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock

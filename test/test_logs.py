@@ -13,6 +13,8 @@ from mcap.stream_reader import StreamReader
 import numpy as np
 from orientation_planner.bag import reader as logs
 from orientation_planner.bag.scan import McapScan
+from orientation_planner.bag.summary import log_summary_lines, step_ratios
+from orientation_planner.ros.log_messages import decode, logged_sample
 from orientation_planner.ros.offline_log import PLAN_METADATA
 from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
 import pytest
@@ -183,7 +185,7 @@ def test_plot_a_log_and_a_waypoint_file(helix_mcap, tmp_path):
 
 def test_logged_sample_is_what_was_planned(helix_mcap):
     from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
-    sample = logs.logged_sample(logs.read_log(helix_mcap))
+    sample = logged_sample(logs.read_log(helix_mcap))
     expected = build_trajectory(load_waypoint_file(HELIX)).sample(sample.t)
     for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
         np.testing.assert_allclose(getattr(sample, name), getattr(expected, name), atol=1e-9,
@@ -193,12 +195,12 @@ def test_logged_sample_is_what_was_planned(helix_mcap):
 def test_step_ratios_pass_a_smooth_plan_and_catch_a_jump():
     trajectory = build_trajectory(load_waypoint_file(HELIX))
     s = trajectory.sample(np.arange(0.0, trajectory.duration, 0.001))
-    smooth = logs.step_ratios(s.t, s.p, s.q, s.v, s.omega, s.a, s.alpha)
+    smooth = step_ratios(s.t, s.p, s.q, s.v, s.omega, s.a, s.alpha)
     assert set(smooth) == {'position', 'orientation', 'velocity', 'omega'}
     assert max(smooth.values()) <= 1.0
     p = s.p.copy()
     p[500:] += [0.01, 0.0, 0.0]           # a 1 cm jump at 0.5 s, where it moves ~2 mm a tick
-    jumped = logs.step_ratios(s.t, p, s.q, s.v, s.omega)
+    jumped = step_ratios(s.t, p, s.q, s.v, s.omega)
     assert set(jumped) == {'position', 'orientation'} and jumped['position'] > 3.0
     assert jumped['orientation'] == pytest.approx(smooth['orientation'])
 
@@ -228,7 +230,7 @@ def test_batches_and_stamped_values_are_what_was_recorded(helix_mcap):
         messages = [m for batch in batches for m in batch.messages()]
         assert messages == full.on(topic)
         values = np.concatenate([logs.stamped_values(batch, count) for batch in batches])
-        decoded = [logs.decode(m) for m in messages]
+        decoded = [decode(m) for m in messages]
         if topic == 'pose':
             expected = [[d.pose.position.x, d.pose.position.y, d.pose.position.z,
                          d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z,
@@ -299,7 +301,7 @@ def test_info_and_verify_memory_does_not_grow_with_the_log(tmp_path):
         assert _run('plan', HELIX, '-o', out, '--rate', rate, cwd=tmp_path).returncode == 0
         log = logs.LogFiles(out)
         assert log.counts['pose'] == 2 * rate + 1
-        peaks[rate] = (_traced_peak(logs.log_summary_lines, log),
+        peaks[rate] = (_traced_peak(log_summary_lines, log, decode),
                        _traced_peak(verify_log, out))
     for small, large in zip(peaks[1000], peaks[4000]):
         assert large < 1.5 * small, peaks

@@ -776,12 +776,14 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
         len(serialize_message(msg)) for _, msg, unread in sent if unread in ('false', None)]
     assert not log.on('waypoint_path') and len(log.on('rejected_inputs')) == 4
     assert max(len(m.data) for m in log.on('rejected_inputs')) < 1000
-    from orientation_planner.bag.reader import log_summary_lines, LogFiles
+    from orientation_planner.bag.reader import LogFiles
+    from orientation_planner.bag.summary import log_summary_lines
+    from orientation_planner.ros.log_messages import decode
     from orientation_planner.verification import verify
     accounted = ('inputs        5 received: 1 accepted, 4 refused (3 unread: in the log as their '
                  'record on rejected_inputs only); 1 took over (1 with nothing to continue, 0 '
                  'replans)')
-    assert accounted in log_summary_lines(LogFiles(bag))
+    assert accounted in log_summary_lines(LogFiles(bag), decode)
     report = verify(LogFiles(bag))                  # the accepted input planned again
     assert report.position_error < 1e-9 and accounted in report.lines, report.lines
     from rosbags.highlevel import AnyReader            # readable as any rosbag2 bag

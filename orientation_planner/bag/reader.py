@@ -7,13 +7,13 @@ footer, a torn last chunk), from one pass over its records that skips the chunks
 everything up to the cut is read and ``problem`` says why it ended. Messages are read a chunk
 at a time and a channel at a time (:class:`MessageBatch`), through the chunks' message indexes,
 and stay serialised (CDR) until asked for: :func:`stamped_values` takes the numbers of
-fixed-layout stamped messages (pose, twist, accel) out of a whole batch at once, ``decode``
-deserialises one message, so logs with types this machine lacks can still be listed and counted.
-:class:`LogFiles` is a whole log; :func:`read_log` holds all of it in memory (:class:`Log`).
+fixed-layout stamped messages (pose, twist, accel) out of a whole batch at once; the ROS side
+deserialises messages (:mod:`orientation_planner.ros.log_messages`), so logs with types this
+machine lacks can still be listed and counted. :class:`LogFiles` is a whole log;
+:func:`read_log` holds all of it in memory (:class:`Log`).
 """
 
 from dataclasses import dataclass, field
-import importlib
 from io import BytesIO
 from pathlib import Path
 import struct
@@ -28,8 +28,6 @@ import numpy as np
 import yaml
 
 from ..errors import PlanningError
-from .records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA, PARAMETERS_METADATA,
-                      PLAN_METADATA, Switch, SWITCH_METADATA)
 
 _RECORD = struct.Struct('<BQ')                  # opcode, content length
 _CHUNK_HEAD = struct.Struct('<QQQI')            # start, end, uncompressed size, CRC
@@ -72,17 +70,17 @@ class Log:
     truncated_files: list = field(default_factory=list)   # (path, why) pairs
 
     @property
-    def truncated(self):
+    def truncated(self) -> bool:
         """Tell whether any file ended before its footer (a crash or a kill)."""
         return bool(self.truncated_files)
 
-    def on(self, topic):
+    def on(self, topic: str) -> list[LogMessage]:
         """Return the messages of one topic (see :func:`topic_matches`), in log-time order."""
         return sorted((m for m in self.messages if topic_matches(m.topic, topic)),
                       key=lambda m: m.log_time)
 
 
-def mcap_files(path):
+def mcap_files(path: str | Path) -> list[Path]:
     """List the .mcap files of a log: a bag directory (in metadata.yaml order) or one file."""
     path = Path(path)
     if path.is_file():
@@ -438,12 +436,12 @@ class FileStream:
     complete file, else why it ended early: no footer, or where it was cut) are set.
     """
 
-    def __init__(self, file):
+    def __init__(self, file: Path) -> None:
         """Stream ``file`` (a path) when iterated."""
         self.file = file
         self.topics, self.channel_metadata, self.problem = {}, {}, None
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[LogMessage | tuple[str, dict]]:
         """Yield the records up to the end or the cut."""
         mcap = McapFile(self.file)
         self.problem = mcap.problem
@@ -461,7 +459,7 @@ class FileStream:
         yield from (record[1:] for record in records)
 
 
-def read_log(path):
+def read_log(path: str | Path) -> Log:
     """Read every message and metadata record of a log -> Log (tolerates truncated files)."""
     log = Log(files=mcap_files(path))
     for file in log.files:
@@ -589,199 +587,3 @@ def stamped_values(batch: MessageBatch, count: int) -> np.ndarray:
                                 'after its header')
         values[pick] = _take(buffer, starts + first, order + 'f8', count)
     return values
-
-
-def message_class(type_name):
-    """Return the Python class of a ROS message type 'pkg/msg/Type' (PlanningError if absent)."""
-    package, _, name = type_name.partition('/msg/')
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError):
-        raise PlanningError(f'message type {type_name!r} is not installed here') from None
-
-
-def decode(message):
-    """Deserialise a LogMessage into its ROS message object."""
-    from rclpy.serialization import deserialize_message
-    return deserialize_message(message.data, message_class(message.type))
-
-
-def logged_sample(log):
-    """
-    Collect the log's ``pose``, ``twist`` and ``accel`` samples into a TrajectorySample.
-
-    Matched by header stamp (samples missing on one topic are left out); t is seconds from the
-    first pose. PlanningError if the log has no poses.
-    """
-    import numpy as np
-
-    from ..ros.messages import pose_arrays, vector_arrays
-    from ..core.trajectory import TrajectorySample
-    decoded = {}
-    for topic in ('pose', 'twist', 'accel'):
-        decoded[topic] = {m.publish_time: decode(m) for m in log.on(topic)}
-    stamps = sorted(set(decoded['pose']).intersection(decoded['twist'], decoded['accel']))
-    if not stamps:
-        raise PlanningError('the log has no pose, twist and accel samples with common stamps')
-    p, q = pose_arrays([decoded['pose'][s].pose for s in stamps])
-    twists = [decoded['twist'][s].twist for s in stamps]
-    accels = [decoded['accel'][s].accel for s in stamps]
-    t = (np.array(stamps, dtype=np.int64) - stamps[0]) * 1e-9
-    return TrajectorySample(t, p, vector_arrays(tw.linear for tw in twists),
-                            vector_arrays(ac.linear for ac in accels), q,
-                            vector_arrays(tw.angular for tw in twists),
-                            vector_arrays(ac.angular for ac in accels))
-
-
-def step_ratios(t, p, q, v, omega, a=None, alpha=None):
-    """
-    Largest step between consecutive samples over what one sample of motion explains.
-
-    t (n,) s; p, v, omega, a, alpha (n, 3); q (n, 4) wxyz. A ratio is the largest
-    |x_k+1 - x_k| / (1.5 max(|x'_k|, |x'_k+1|) (t_k+1 - t_k) + 1e-6) (the orientation step as the
-    angle turned): 1.0 is one sample of motion at the faster end's rate, with 50 % slack, so a
-    log whose replans do not jump stays at or below 1. Returns a dict: position, orientation,
-    and velocity and omega when a and alpha are given.
-    """
-    import numpy as np
-
-    from ..core import quaternion as quat
-    dt = np.diff(t)
-
-    def ratio(step, rate):
-        speed = np.linalg.norm(rate, axis=1)
-        return float(np.max(step / (1.5 * np.maximum(speed[1:], speed[:-1]) * dt + 1e-6)))
-
-    def steps(x):
-        return np.linalg.norm(np.diff(x, axis=0), axis=1)
-    relative = quat.multiply(quat.conjugate(q[:-1]), q[1:])
-    turn = 2.0 * np.arctan2(np.linalg.norm(relative[:, 1:], axis=1), np.abs(relative[:, 0]))
-    ratios = {'position': ratio(steps(p), v), 'orientation': ratio(turn, omega)}
-    if a is not None and alpha is not None:
-        ratios.update(velocity=ratio(steps(v), a), omega=ratio(steps(omega), alpha))
-    return ratios
-
-
-#: Input topics of the planner node (their messages are plan requests).
-INPUT_TOPICS = ('waypoints', 'waypoint_path')
-#: The planner node's record of each rejected input (diagnostic_msgs/DiagnosticArray).
-REJECTED_TOPIC = 'rejected_inputs'
-#: Parameter changes listed by ``info`` (the rest are counted).
-LISTED_CHANGES = 5
-
-
-def _short(text, width=40):
-    """One-line preview of a metadata value."""
-    if '\n' in text or len(text) > width:
-        return f'<{len(text)} characters, {text.count(chr(10)) + 1} lines>'
-    return text
-
-
-def _absolute(topic):
-    return topic if topic.startswith('/') else '/' + topic
-
-
-def log_summary_lines(log: LogFiles) -> list[str]:
-    """
-    Describe a log for ``orientation-planner info``: topics, counts, rates, inputs, figures.
-
-    Counts and times come from the files' summaries; of the messages it reads the last
-    diagnostics (inputs accepted and refused) and the twists (max |omega|).
-    """
-    lines = [f'log           {", ".join(str(f.path) for f in log.files)}']
-    for file, why in log.truncated_files:
-        lines.append(f'TRUNCATED     {file}: {why} (read up to the cut)')
-    total = sum(log.counts.values())
-    if not total:
-        return lines + ['messages      0']
-    first, last = log.time_range
-    lines += [f'duration      {(last - first) * 1e-9:.3f} s', f'messages      {total}', '',
-              f'{"topic":<28} {"type":<44} {"count":>7} {"rate Hz":>9}']
-    for topic, type_name in sorted(log.topics.items()):
-        count, span = log.counts[topic], log.time_span(topic)
-        seconds = 0.0 if span is None else (span[1] - span[0]) * 1e-9
-        rate = f'{(count - 1) / seconds:9.2f}' if count > 1 and seconds > 0 else ' ' * 9
-        lines.append(f'{topic:<28} {type_name:<44} {count:>7} {rate}')
-    lines += ['', *input_lines(log), *_omega_lines(log), *_change_lines(log, first)]
-    for name, data in sorted(log.metadata.items()):
-        if name != 'rosbag2' and numbered(name, SWITCH_METADATA) is None and numbered(
-                name, PARAMETER_CHANGE_METADATA) is None:
-            pairs = ', '.join(f'{k}={_short(v)}' for k, v in data.items())
-            lines.append(f'metadata      {name}: {pairs}')
-    return lines
-
-
-def input_lines(log: LogFiles) -> list[str]:
-    """
-    Count the inputs received, accepted and refused (last diagnostics), and the switches.
-
-    An input refused unread is in the log only as its record on ``rejected_inputs``: inputs
-    received = inputs recorded + those records.
-    """
-    inputs = log.matching(INPUT_TOPICS)
-    unread = _unread_count(log)
-    received = sum(log.counts[topic] for topic in inputs) + unread
-    if not inputs and PARAMETERS_METADATA not in log.metadata:
-        return []           # not a planner's log
-    if PLAN_METADATA in log.metadata:
-        return [f'inputs        {received} received (an offline plan, planned once)']
-    switches = [Switch.read(name, data) for name, data in log.metadata.items()
-                if numbered(name, SWITCH_METADATA) is not None]
-    fresh = sum(switch.continues is None for switch in switches)
-    took_over = (f'{len(switches)} took over ({fresh} with nothing to continue, '
-                 f'{len(switches) - fresh} replans)')
-    counts = _diagnostics_counts(log)
-    if counts is None:
-        return [f'inputs        {received} received (no planner diagnostics in the log: accepted '
-                f'and refused unknown); {took_over}']
-    accepted, refused = counts
-    later = received - accepted - refused
-    return [f'inputs        {received} received: {accepted} accepted, {refused} refused'
-            + (f' ({unread} unread: in the log as their record on {REJECTED_TOPIC} only)'
-               if unread else '')
-            + (f', {later} after the last diagnostics' if later > 0 else '')
-            + f'; {took_over}']
-
-
-def _unread_count(log):
-    """Count the records on rejected_inputs of inputs the node refused without reading them."""
-    return sum(any(kv.key == 'unread' and kv.value == 'true' for status in decode(m).status
-                   for kv in status.values)
-               for batch in log.batches([REJECTED_TOPIC]) for m in batch.messages())
-
-
-def _diagnostics_counts(log):
-    """(inputs_accepted, inputs_rejected) of the planner's last diagnostics, or None."""
-    message = log.last_message('/diagnostics') if '/diagnostics' in log.topics else None
-    if message is None:
-        return None
-    for status in decode(message).status:
-        values = {kv.key: kv.value for kv in status.values}
-        if 'inputs_accepted' in values and 'inputs_rejected' in values:
-            return int(values['inputs_accepted']), int(values['inputs_rejected'])
-    return None
-
-
-def _omega_lines(log):
-    """Find max |omega| over every TwistStamped message (the twist channels' chunks only)."""
-    twists = [topic for topic, type_name in sorted(log.topics.items())
-              if type_name == 'geometry_msgs/msg/TwistStamped' and log.counts[topic]]
-    if not twists:
-        return []
-    peak = max((float(np.linalg.norm(stamped_values(batch, 6)[:, 3:], axis=1).max())
-                for batch in log.batches(map(_absolute, twists)) if len(batch)), default=0.0)
-    return [f'max |omega|   {peak:.6g} rad/s ({", ".join(twists)})']
-
-
-def _change_lines(log, first):
-    """List the node's run-time parameter changes: when (s into the log) and to what."""
-    changes = sorted((ParameterChange.read(name, data) for name, data in log.metadata.items()
-                      if numbered(name, PARAMETER_CHANGE_METADATA) is not None),
-                     key=lambda change: change.number)
-    if not changes:
-        return []
-    listed = '; '.join(f'{(c.time_ns - first) * 1e-9:.3f} s {c.describe()}'
-                       for c in changes[:LISTED_CHANGES])
-    more = len(changes) - LISTED_CHANGES
-    return [f'parameters    {len(changes)} run-time change{"s" * (len(changes) > 1)}: {listed}'
-            + (f'; {more} more' if more > 0 else '')]

@@ -7,7 +7,8 @@ import time
 import yaml
 
 from ..errors import PlanningError
-from ..bag.reader import Log, message_class, read_log, topic_matches
+from ..bag.reader import Log, read_log, topic_matches
+from .log_messages import message_class
 
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
