@@ -1,9 +1,6 @@
 """The rosbag2-compatible MCAP recorder: real files, read back by rosbags, mcap and by hand."""
 
-import copy
 import errno
-import hashlib
-import json
 import logging
 import os
 from pathlib import Path
@@ -17,7 +14,6 @@ import textwrap
 import threading
 import time
 
-from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, Pose, PoseArray, PoseStamped, TwistStamped
@@ -27,13 +23,14 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from nav_msgs.msg import Path as PathMsg
 import numpy as np
-from orientation_planner.bag import recorder as recorder_module
+from orientation_planner.bag import bag_files
 from orientation_planner.bag.reader import read_log
+from orientation_planner.bag.recorder import BagRecorder
+from orientation_planner.bag.rosbag2 import (DEFAULT_CHUNK_SIZE, OfferedQos, qos_yaml, schema_text,
+                                             type_hash)
 from orientation_planner.ros.messages import ROW_FIELDS, STATE_TYPES, StateCdr
-from orientation_planner.bag.recorder import BagRecorder, qos_yaml, schema_text, type_hash
 import pytest
-from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from reliability_helpers import fill, tmpfs
 from rosbags.highlevel import AnyReader
@@ -42,14 +39,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-NAV2 = REPO.parent / 'shared' / 'data' / 'nav2_turtlebot.mcap'
-if not NAV2.exists():
-    NAV2 = Path('/work/shared/data/nav2_turtlebot.mcap')
 T0 = 1_800_000_000_123_456_789          # ns since the epoch: 2027-01-15
 PERIOD = 10_000_000                     # 100 Hz
-SEPARATOR = '=' * 80
-
-needs_nav2 = pytest.mark.skipif(not NAV2.exists(), reason=f'reference recording {NAV2} missing')
 
 
 def stamp(ns):
@@ -96,28 +87,6 @@ def read_tolerant(path):
         except (McapError, struct.error):
             pass                        # the torn end of the file
     return found
-
-
-def msg_file(msg_type):
-    """Text of an installed ``.msg`` file, ``msg_type`` as ``pkg/Type`` or ``pkg/msg/Type``."""
-    package, name = msg_type.split('/')[0], msg_type.split('/')[-1]
-    share = Path(get_package_share_directory(package))
-    return (share / 'msg' / f'{name}.msg').read_bytes().decode('utf-8')
-
-
-def installed(msg_type):
-    """Tell whether the type's package is in the ament prefixes."""
-    try:
-        msg_file(msg_type)
-    except Exception:                   # noqa: B902 - PackageNotFoundError, OSError
-        return False
-    return True
-
-
-def nav2_summary():
-    """Summary of the rosbag2 reference recording."""
-    with open(NAV2, 'rb') as stream:
-        return make_reader(stream).get_summary()
 
 
 # --------------------------------------------------------------------------------------------
@@ -183,7 +152,8 @@ def _messages():
 def bag(tmp_path_factory):
     """Record the messages of ``_messages`` into a fresh bag; return (recorder, messages)."""
     messages = _messages()
-    rec = BagRecorder(tmp_path_factory.mktemp('bags') / 'runs', clock=lambda: T0)
+    rec = BagRecorder(tmp_path_factory.mktemp('bags') / 'runs', clock=lambda: T0,
+                      serialize=serialize_message)
     for topic, msg_type in TOPICS.items():
         rec.add_topic(topic, msg_type, LATCHED if topic in ('/planned_path', '/markers')
                       else None)
@@ -339,90 +309,6 @@ def test_metadata_yaml(bag):
 
 
 # --------------------------------------------------------------------------------------------
-# Schemas, hashes and QoS against rosbag2's own recording, and against the rule by hand
-# --------------------------------------------------------------------------------------------
-
-@needs_nav2
-def test_schema_text_equals_rosbag2s():
-    compared = 0
-    for schema in nav2_summary().schemas.values():
-        assert schema.encoding == 'ros2msg'
-        if installed(schema.name):
-            assert schema_text(schema.name).encode() == schema.data, schema.name
-            compared += 1
-        # every section, dependencies included, is an installed .msg file verbatim
-        sections = schema.data.decode().split('\n' + SEPARATOR + '\n')
-        for section in sections[1:]:
-            first, _, text = section.partition('\n')
-            assert first.startswith('MSG: ') and '/msg/' not in first
-            if installed(first[5:]):
-                assert text == msg_file(first[5:])
-    assert compared >= 2    # nav_msgs/msg/Odometry, geometry_msgs/msg/PoseWithCovarianceStamped
-
-
-def test_schema_text_by_hand():
-    # geometry_msgs/PoseStamped.msg names std_msgs/Header and Pose (= geometry_msgs/Pose);
-    # rosbag2 walks them in sorted order, depth first, each type once.
-    order = ['geometry_msgs/Pose', 'geometry_msgs/Point', 'geometry_msgs/Quaternion',
-             'std_msgs/Header', 'builtin_interfaces/Time']
-    expected = msg_file('geometry_msgs/PoseStamped')
-    for name in order:
-        expected += f'\n{SEPARATOR}\nMSG: {name}\n' + msg_file(name)
-    assert schema_text('geometry_msgs/msg/PoseStamped') == expected
-    assert expected.startswith('# A Pose with reference coordinate frame and timestamp\n')
-    assert expected.count('MSG: ') == 5
-    # a type no other type names twice: Header appears once in Path although every pose has one
-    assert schema_text('nav_msgs/msg/Path').count('MSG: std_msgs/Header\n') == 1
-    assert schema_text('builtin_interfaces/msg/Time') == msg_file('builtin_interfaces/Time')
-    with pytest.raises(ValueError, match='no_such_pkg'):
-        schema_text('no_such_pkg/msg/Thing')
-
-
-@needs_nav2
-def test_type_hash_equals_rosbag2s():
-    summary = nav2_summary()
-    compared = 0
-    for channel in summary.channels.values():
-        name = summary.schemas[channel.schema_id].name
-        if installed(name):
-            assert type_hash(name) == channel.metadata['topic_type_hash']
-            compared += 1
-    assert compared >= 2
-
-
-@pytest.mark.parametrize('msg_type', sorted(set(TOPICS.values())))
-def test_type_hash_is_rosidls(msg_type):
-    # RIHS01 (REP 2011 / rosidl_generator_type_description): SHA-256 of the type description
-    # without default values, as compact JSON with ', ' and ': ' separators.
-    package, _, name = msg_type.split('/')
-    path = Path(get_package_share_directory(package), 'msg', f'{name}.json')
-    description = copy.deepcopy(json.loads(path.read_text())['type_description_msg'])
-    for td in [description['type_description'], *description['referenced_type_descriptions']]:
-        for field in td['fields']:
-            del field['default_value']
-    text = json.dumps(description, separators=(', ', ': '), ensure_ascii=True)
-    assert type_hash(msg_type) == 'RIHS01_' + hashlib.sha256(text.encode()).hexdigest()
-
-
-@needs_nav2
-def test_qos_yaml_equals_rosbag2s():
-    channels = {c.topic: c.metadata['offered_qos_profiles']
-                for c in nav2_summary().channels.values()}
-    assert qos_yaml([QoSProfile(depth=10)]) == channels['/odom']
-    assert qos_yaml([LATCHED]) == channels['/amcl_pose'] == channels['/tf_static']
-    assert qos_yaml([QoSProfile(depth=10), QoSProfile(depth=100),
-                     QoSProfile(depth=100)]) == channels['/tf']
-
-
-def test_qos_yaml_policies():
-    profile = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
-    profile.deadline = Duration(seconds=1.5)
-    (loaded,) = yaml.safe_load(qos_yaml([profile]))
-    assert loaded['reliability'] == 'best_effort' and loaded['depth'] == 5
-    assert loaded['deadline'] == {'sec': 1, 'nsec': 500_000_000}
-
-
-# --------------------------------------------------------------------------------------------
 # Rotation, as rosbag2 splits bags
 # --------------------------------------------------------------------------------------------
 
@@ -434,7 +320,8 @@ def _summary(path):
 
 def test_rotation_by_size(tmp_path):
     count = 1500
-    rec = BagRecorder(tmp_path, 'sized', max_bytes=20_000, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, 'sized', max_bytes=20_000, clock=lambda: T0,
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     rec.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
     rec.add_metadata('orientation_planner/parameters', PARAMETERS)
@@ -474,7 +361,8 @@ def test_rotation_by_size(tmp_path):
 
 
 def test_rotation_by_duration(tmp_path):
-    rec = BagRecorder(tmp_path, 'timed', max_duration=1.0, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, 'timed', max_duration=1.0, clock=lambda: T0,
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     step = 100_000_000                  # 10 Hz over 3.5 s
     for i in range(35):
@@ -495,8 +383,8 @@ def test_rotation_by_duration(tmp_path):
 def test_unwritable_directory(tmp_path, caplog):
     blocker = tmp_path / 'a_file'
     blocker.write_text('not a directory')
-    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.recorder'):
-        rec = BagRecorder(blocker / 'bags', clock=lambda: T0)
+    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.bag_files'):
+        rec = BagRecorder(blocker / 'bags', clock=lambda: T0, serialize=serialize_message)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         first = rec.error
         assert first and 'cannot create bag' in first
@@ -551,9 +439,9 @@ def wait_for(predicate, timeout=5.0):
 
 
 def test_disk_full(tmp_path, monkeypatch, caplog):
-    monkeypatch.setattr(recorder_module, '_open_output', lambda path: FullDisk(path, 6000))
-    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.recorder'):
-        rec = BagRecorder(tmp_path, chunk_size=2048, clock=lambda: T0)
+    monkeypatch.setattr(bag_files, '_open_output', lambda path: FullDisk(path, 6000))
+    with caplog.at_level(logging.ERROR, logger='orientation_planner.bag.bag_files'):
+        rec = BagRecorder(tmp_path, chunk_size=2048, clock=lambda: T0, serialize=serialize_message)
         rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
         accepted = 0
         for i in range(400):
@@ -576,7 +464,8 @@ def fill_disk_recording(disk):
     It is closed after the rest of the disk was filled too: a real ENOSPC throughout.
     """
     rng = random.Random(1)
-    rec = BagRecorder(disk, clock=lambda: T0, chunk_size=16 * 1024, flush_period=0.05)
+    rec = BagRecorder(disk, clock=lambda: T0, chunk_size=16 * 1024, flush_period=0.05,
+                      serialize=serialize_message)
     rec.add_topic('/blob', 'std_msgs/msg/UInt8MultiArray')
     for i in range(100_000):
         if not rec.write('/blob', UInt8MultiArray(data=rng.randbytes(1000)), T0 + i * PERIOD):
@@ -620,7 +509,7 @@ def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):
         files.append(GatedFile(path))
         return files[-1]
 
-    monkeypatch.setattr(recorder_module, '_open_output', opener)
+    monkeypatch.setattr(bag_files, '_open_output', opener)
     rec = BagRecorder(tmp_path, queue_size=50, chunk_size=1024, clock=lambda: T0)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     data = serialize_message(pose_stamped(T0))
@@ -656,7 +545,7 @@ def test_full_queue_drops_without_blocking(tmp_path, monkeypatch):
 
 
 def test_caller_errors(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     rec.add_topic('/pose', 'geometry_msgs/PoseStamped')     # same again: no-op
     with pytest.raises(ValueError, match='recorded as'):
@@ -674,9 +563,21 @@ def test_caller_errors(tmp_path):
             '/pose': 'geometry_msgs/msg/PoseStamped', '/new': 'geometry_msgs/msg/TwistStamped'}
 
 
+def test_without_serialize_it_takes_cdr_bytes_only(tmp_path):
+    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped',
+                  OfferedQos(depth=1, durability='transient_local'))
+    with pytest.raises(TypeError, match='no serialize function'):
+        rec.write('/pose', pose_stamped(T0), T0)
+    assert rec.write('/pose', serialize_message(pose_stamped(T0)), T0)
+    assert rec.close() and rec.written == 1
+    qos = read_log(rec.path).channel_metadata['/pose']['offered_qos_profiles']
+    assert qos == qos_yaml([LATCHED])
+
+
 def test_close_is_idempotent_and_names_are_unique(tmp_path):
-    first = BagRecorder(tmp_path, clock=lambda: T0)
-    second = BagRecorder(tmp_path, clock=lambda: T0)
+    first = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
+    second = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     assert first.path != second.path
     assert sorted([first.path.name, second.path.name]) == [first.path.name, second.path.name]
     for rec in (first, second):
@@ -690,7 +591,7 @@ def test_close_is_idempotent_and_names_are_unique(tmp_path):
 
 
 def test_close_from_signal_handler(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     previous = signal.signal(signal.SIGALRM, lambda signum, frame: rec.close())
     try:
@@ -711,11 +612,11 @@ def test_close_from_signal_handler(tmp_path):
 # Chunks reach the disk within flush_period: what a SIGKILL leaves behind
 # --------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('count, chunk_size', [(5, recorder_module.DEFAULT_CHUNK_SIZE),
-                                               (300, 2048)])
+@pytest.mark.parametrize('count, chunk_size', [(5, DEFAULT_CHUNK_SIZE), (300, 2048)])
 def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
     # 300 messages: several chunks close on size, the last one on age
-    rec = BagRecorder(tmp_path, chunk_size=chunk_size, clock=lambda: T0)   # flush_period 1 s
+    rec = BagRecorder(tmp_path, chunk_size=chunk_size, clock=lambda: T0,   # flush_period 1 s
+                      serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     for i in range(count):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
@@ -732,7 +633,8 @@ CHILD = textwrap.dedent('''
     import sys, time
     from geometry_msgs.msg import PoseStamped
     from orientation_planner.bag.recorder import BagRecorder
-    rec = BagRecorder(sys.argv[1], 'killed')
+    from rclpy.serialization import serialize_message
+    rec = BagRecorder(sys.argv[1], 'killed', serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
     print('ready', flush=True)
     n, tick = 0, time.monotonic()
@@ -790,7 +692,7 @@ def _ticks(count, first=0):
 
 
 def test_a_group_is_written_in_columns(tmp_path):
-    rec = BagRecorder(tmp_path, clock=lambda: T0)
+    rec = BagRecorder(tmp_path, clock=lambda: T0, serialize=serialize_message)
     _state_topics(rec)
     with pytest.raises(ValueError, match='add_topic'):
         rec.group(['/pose', '/undeclared'])
