@@ -5,7 +5,7 @@ from pathlib import Path
 import sys
 
 
-def ensure_ament_prefix():
+def ensure_ament_prefix() -> None:
     """
     Set AMENT_PREFIX_PATH to this Python's prefix when it is unset and holds ROS packages.
 

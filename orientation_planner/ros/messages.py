@@ -2,13 +2,14 @@
 ROS messages <-> numpy arrays: the one module that knows ROS's x, y, z, w quaternion order.
 
 Inside the project a quaternion is (w, x, y, z); ROS messages carry x, y, z, w. Inputs are read
-straight from their CDR bytes (a raw subscription, ~50x faster than rclpy's deserialisation of a
-100-pose PoseArray). The per-tick pose, twist and accel are packed straight into CDR bytes
-(:class:`StateCdr`), since the node publishes them up to 1000 times a second; the other outputs
-are built as message objects. Times are int nanoseconds of the node clock at this edge.
+straight from their CDR bytes (a raw subscription: rclpy's deserialisation is far slower). The
+per-tick pose, twist and accel are packed straight into CDR bytes (:class:`StateCdr`), since the
+node publishes them up to 1000 times a second; the other outputs are built as message objects.
+Times are int nanoseconds of the node clock at this edge (bench/results/costs.md: the costs).
 """
 
 from dataclasses import dataclass
+from operator import itemgetter
 import struct
 
 from builtin_interfaces.msg import Time
@@ -22,43 +23,55 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
 from ..errors import PlanningError
-from ..core.trajectory import StartState
+from ..core.trajectory import StartState, TrajectorySample
 
 NS = 1_000_000_000
 #: Columns of a sample row (see :func:`sample_rows`).
 ROW_FIELDS = ('px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'wx', 'wy', 'wz',
               'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
+
+
+def _columns(first: str, last: str) -> slice:
+    """Return the columns of a sample row from field ``first`` to field ``last``."""
+    return slice(ROW_FIELDS.index(first), ROW_FIELDS.index(last) + 1)
+
+
+POSITION, ORIENTATION = _columns('px', 'pz'), _columns('qw', 'qz')
+VELOCITY, OMEGA = _columns('vx', 'vz'), _columns('wx', 'wz')
+TWIST, ACCEL = _columns('vx', 'wz'), _columns('ax', 'alpha_z')
+#: The columns of a geometry_msgs/Pose in its order: position, then orientation x, y, z, w.
+POSE = [ROW_FIELDS.index(name) for name in ('px', 'py', 'pz', 'qx', 'qy', 'qz', 'qw')]
+_pose_values = itemgetter(*POSE)
 _XYZW = [1, 2, 3, 0]        # wxyz -> xyzw columns
-_POSE_VALUES = [0, 1, 2, 4, 5, 6, 3]     # sample row -> Pose: position, orientation xyzw
 _WXYZ = [3, 0, 1, 2]        # xyzw -> wxyz columns
 _AXIS_COLORS = ((1.0, 0.0, 0.0), (0.0, 0.8, 0.0), (0.0, 0.3, 1.0))   # x red, y green, z blue
 
 
 # --- time --------------------------------------------------------------------------------------
 
-def to_ns(stamp):
+def to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> int ns."""
     return stamp.sec * NS + stamp.nanosec
 
 
-def to_stamp(ns):
+def to_stamp(ns: int) -> Time:
     """Int ns -> builtin_interfaces/Time."""
     sec, nanosec = divmod(int(ns), NS)
     return Time(sec=sec, nanosec=nanosec)
 
 
-def to_seconds(stamp):
+def to_seconds(stamp: Time) -> float:
     """builtin_interfaces/Time -> float s."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def seconds_text(ns):
+def seconds_text(ns: int) -> str:
     """Int ns -> exact decimal seconds, e.g. '12.000500000'."""
     sign, ns = ('-', -ns) if ns < 0 else ('', ns)
     return f'{sign}{ns // NS}.{ns % NS:09d}'
 
 
-def seconds_ns(text):
+def seconds_ns(text: str) -> int:
     """Exact decimal seconds as seconds_text writes them (diagnostics times) -> int ns."""
     sign, text = (-1, text[1:]) if text.startswith('-') else (1, text)
     seconds, _, fraction = text.partition('.')
@@ -164,7 +177,7 @@ class InputExtent:
     poses: int | None = None
 
 
-def input_extent(data) -> InputExtent:
+def input_extent(data: bytes) -> InputExtent:
     """Read the pose count of PoseArray or Path CDR bytes after their header (never raises)."""
     try:
         cdr = _Cdr(data)
@@ -189,7 +202,7 @@ def largest_input(poses: int, frame_bytes: int, path: bool) -> int:
     return len(CDR_LE) + header + 4 + 7 + poses * pose + 3      # count, padding to 8
 
 
-def read_pose_array(data):
+def read_pose_array(data: bytes | PoseArray) -> Waypoints:
     """geometry_msgs/PoseArray, as CDR bytes or a message -> Waypoints."""
     if isinstance(data, PoseArray):
         positions, quats = _split_poses([_pose_row(p) for p in data.poses])
@@ -204,7 +217,7 @@ def read_pose_array(data):
     return Waypoints(stamp, frame, positions, quats)
 
 
-def read_pose_stamped(data):
+def read_pose_stamped(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
     """geometry_msgs/PoseStamped CDR bytes -> (stamp ns, position (3,), orientation (4,) wxyz)."""
     cdr = _Cdr(data)
     stamp, _ = cdr.stamp_ns(), cdr.string()
@@ -212,7 +225,7 @@ def read_pose_stamped(data):
     return stamp, positions[0], quats[0]
 
 
-def read_path(data):
+def read_path(data: bytes | Path) -> Waypoints:
     """nav_msgs/Path, as CDR bytes or a message -> Waypoints with per-pose stamps and frames."""
     if isinstance(data, Path):
         rows = [_pose_row(p.pose) for p in data.poses]
@@ -246,26 +259,26 @@ class SampleRows(list):
 
     __slots__ = ('array',)
 
-    def __init__(self, array):
+    def __init__(self, array: np.ndarray) -> None:
         """Make the rows of ``array`` (n, 19)."""
         super().__init__(array.tolist())
         self.array = array
 
 
-def sample_array(sample):
+def sample_array(sample: TrajectorySample) -> np.ndarray:
     """Turn a TrajectorySample into an (n, 19) float64 array, columns ROW_FIELDS (q is wxyz)."""
     return np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a, sample.alpha])
 
 
-def sample_rows(sample):
+def sample_rows(sample: TrajectorySample) -> SampleRows:
     """Turn a TrajectorySample into its SampleRows."""
     return SampleRows(sample_array(sample))
 
 
-def row_state(row):
+def row_state(row: list[float]) -> StartState:
     """Turn a sample row into the StartState a new plan continues from."""
-    return StartState(np.array(row[0:3]), np.array(row[7:10]), np.array(row[3:7]),
-                      np.array(row[10:13]))
+    return StartState(np.array(row[POSITION]), np.array(row[VELOCITY]),
+                      np.array(row[ORIENTATION]), np.array(row[OMEGA]))
 
 
 #: CDR encapsulation header: plain CDR, little endian (what rmw_fastrtps writes).
@@ -281,12 +294,12 @@ class StateCdr:
 
     ``rclpy`` publishes and the recorder records bytes as they are, so a tick costs three
     ``struct`` packs instead of filling three messages and serialising each twice (once to
-    publish, once to record), about 4x less work. The layout is plain CDR: the header (stamp
+    publish, once to record). The layout is plain CDR: the header (stamp
     sec int32, nanosec uint32, frame_id as uint32 length with its NUL, padded to 8 bytes from the
     start of the payload), then 7 (pose: position xyz, orientation xyzw) or 6 float64.
     """
 
-    def __init__(self, frame_id):
+    def __init__(self, frame_id: str) -> None:
         """Precompute the three layouts for ``frame_id``."""
         frame = frame_id.encode('utf-8') + b'\x00'
         header = struct.pack('<I', len(frame)) + frame
@@ -299,16 +312,16 @@ class StateCdr:
             ('head', 'V4'), ('sec', '<i4'), ('nanosec', '<u4'), ('frame', f'V{len(header)}'),
             ('values', '<f8', (count,))]) for count in (7, 6))
 
-    def pack(self, stamp_ns, row):
+    def pack(self, stamp_ns: int, row: list[float]) -> tuple[bytes, bytes, bytes]:
         """One sample row (see :func:`sample_rows`) stamped ``stamp_ns`` -> 3 bytes objects."""
         sec, nanosec = divmod(stamp_ns, NS)
         header = self._header
-        return (self._pose.pack(CDR_LE, sec, nanosec, header, row[0], row[1], row[2], row[4],
-                                row[5], row[6], row[3]),
-                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[7:13]),
-                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[13:19]))
+        return (self._pose.pack(CDR_LE, sec, nanosec, header, *_pose_values(row)),
+                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[TWIST]),
+                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[ACCEL]))
 
-    def pack_columns(self, stamps_ns, rows):
+    def pack_columns(self, stamps_ns: np.ndarray,
+                     rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """
         Pack many ticks at once, byte for byte as :meth:`pack` packs each (for recording).
 
@@ -318,9 +331,9 @@ class StateCdr:
         sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS)
         rows = np.asarray(rows, dtype=np.float64)
         columns = []
-        for dtype, values in ((self._pose_columns, rows[:, _POSE_VALUES]),
-                              (self._vector_columns, rows[:, 7:13]),
-                              (self._vector_columns, rows[:, 13:19])):
+        for dtype, values in ((self._pose_columns, rows[:, POSE]),
+                              (self._vector_columns, rows[:, TWIST]),
+                              (self._vector_columns, rows[:, ACCEL])):
             packed = np.empty(len(sec), dtype)
             packed['head'], packed['frame'] = self._head, self._frame
             packed['sec'], packed['nanosec'], packed['values'] = sec, nanosec, values
@@ -336,7 +349,8 @@ def _set_pose(pose, position, xyzw):
     return pose
 
 
-def stamped_poses(frame_id, stamps_ns, positions, orientations):
+def stamped_poses(frame_id: str, stamps_ns: np.ndarray, positions: np.ndarray,
+                  orientations: np.ndarray) -> list[PoseStamped]:
     """Stamps (n,) int ns, positions (n, 3), orientations (n, 4) wxyz -> list of PoseStamped."""
     poses = []
     for stamp, p, q in zip(np.asarray(stamps_ns).tolist(), np.asarray(positions).tolist(),
@@ -349,7 +363,7 @@ def stamped_poses(frame_id, stamps_ns, positions, orientations):
     return poses
 
 
-def path_message(frame_id, stamp_ns, poses):
+def path_message(frame_id: str, stamp_ns: int, poses: list[PoseStamped]) -> Path:
     """Wrap ``poses`` (from :func:`stamped_poses`) in a nav_msgs/Path."""
     msg = Path(poses=poses)
     msg.header.frame_id = frame_id
@@ -357,13 +371,14 @@ def path_message(frame_id, stamp_ns, poses):
     return msg
 
 
-def path_cdr(frame_id, stamp_ns, stamps_ns, positions, orientations):
+def path_cdr(frame_id: str, stamp_ns: int, stamps_ns: np.ndarray, positions: np.ndarray,
+             orientations: np.ndarray) -> bytes:
     """
     Pack a nav_msgs/Path stamped ``stamp_ns``, all poses in ``frame_id``, as CDR bytes.
 
     stamps_ns (n,) int, positions (n, 3), orientations (n, 4) wxyz. Packed directly: rclpy
-    would hold the GIL ~0.6 ms to convert a 100-pose Path (and again to record it), long
-    enough to delay the tick thread.
+    would hold the GIL to convert a 100-pose Path (and again to record it) long enough to
+    delay the tick thread.
     """
     frame = frame_id.encode('utf-8') + b'\x00'
     out = bytearray(CDR_LE)
@@ -387,7 +402,8 @@ def path_cdr(frame_id, stamp_ns, stamps_ns, positions, orientations):
     return bytes(out)
 
 
-def pose_array_message(frame_id, positions, orientations, stamp_ns=0):
+def pose_array_message(frame_id: str, positions: np.ndarray, orientations: np.ndarray,
+                       stamp_ns: int = 0) -> PoseArray:
     """Positions (n, 3), orientations (n, 4) wxyz -> geometry_msgs/PoseArray."""
     msg = PoseArray(poses=[_set_pose(Pose(), p, q) for p, q in zip(
         np.asarray(positions).tolist(), np.asarray(orientations)[:, _XYZW].tolist())])
@@ -410,7 +426,8 @@ def _points(rows):
     return [Point(x=x, y=y, z=z) for x, y, z in np.asarray(rows).tolist()]
 
 
-def frame_markers(frame_id, stamp_ns, positions, orientations, axis_length, knots=None):
+def frame_markers(frame_id: str, stamp_ns: int, positions: np.ndarray, orientations: np.ndarray,
+                  axis_length: float, knots: np.ndarray | None = None) -> MarkerArray:
     """
     Orientation frames along a plan, as the paper's Fig. 4, 5 and 9 draw them.
 
@@ -440,7 +457,8 @@ LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
           'error': DiagnosticStatus.ERROR}
 
 
-def diagnostic_array(stamp_ns, name, hardware_id, level, message, values):
+def diagnostic_array(stamp_ns: int, name: str, hardware_id: str, level: str, message: str,
+                     values: dict) -> DiagnosticArray:
     """One DiagnosticStatus (level 'ok' | 'warn' | 'error', values a dict) in an array."""
     status = DiagnosticStatus(level=LEVELS[level], name=name, hardware_id=hardware_id,
                               message=message,
@@ -458,11 +476,11 @@ def _text(value):
 
 # --- logs --------------------------------------------------------------------------------------
 
-def pose_arrays(poses):
+def pose_arrays(poses: list[Pose]) -> tuple[np.ndarray, np.ndarray]:
     """geometry_msgs/Pose list -> positions (n, 3) m, orientations (n, 4) wxyz."""
     return _split_poses([_pose_row(pose) for pose in poses])
 
 
-def vector_arrays(vectors):
+def vector_arrays(vectors: list) -> np.ndarray:
     """geometry_msgs/Vector3 list -> array (n, 3)."""
     return np.array([(v.x, v.y, v.z) for v in vectors], dtype=float).reshape(-1, 3)

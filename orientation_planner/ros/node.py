@@ -29,7 +29,7 @@ instead (its sampled first block moves with it). A newer input replaces a pendin
 subscriptions keep only the newest unread message, so a flood of inputs is coalesced at the
 reader. After a plan is accepted the executor thread waits for its first tick to go out (at
 most TAKE_OVER_WAIT; holding the GIL it made that tick late), frees the plan it replaced (the
-tick thread leaves that to it: ~0.1 ms), then publishes its planned_path and markers and works
+tick thread leaves that to it), then publishes its planned_path and markers and works
 out its figures.
 
 Work per tick. Samples come from rows computed ahead in blocks of ticks; pose, twist and accel
@@ -96,7 +96,6 @@ FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan la
 BLOCK = 256                 # ticks sampled at a time afterwards
 REFILL = 32                 # sample the next block when fewer rows than this are left
 DISPLAY_SAMPLES = 1000      # plan samples for planned_path, markers and max |omega|
-_OMEGA = slice(messages.ROW_FIELDS.index('wx'), messages.ROW_FIELDS.index('wz') + 1)
 PATH_POSES = 100            # poses in planned_path
 FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
@@ -376,7 +375,7 @@ class _Plan:
         """Sample ``count`` ticks from tick j (fewer near the end); return the rows."""
         count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
         times = (grid.stamps(j, count) - self.start_ns) / NS
-        if check_knots:         # one sampling pass for both: its fixed cost is ~0.1 ms
+        if check_knots:         # one sampling pass for both (bench/results/costs.md)
             knot_times = self.trajectory.knot_times
             knots = len(knot_times)
             sample = self.trajectory.sample(np.concatenate([knot_times, times]))
@@ -384,7 +383,7 @@ class _Plan:
             if not np.isfinite(array[:knots]).all():        # name the waypoint and the value
                 require_finite_at_knots(sample.part(slice(knots)))
             rows = messages.SampleRows(array[knots:])
-            omega = array[knots:, _OMEGA]
+            omega = array[knots:, messages.OMEGA]
         else:
             sample = self.trajectory.sample(times)
             rows, omega = messages.sample_rows(sample), sample.omega
@@ -684,7 +683,7 @@ class PlannerNode(Node):
             self._tick_safely(self._on_tick)    # planning overran a tick of the timer
         elif self._ticker is not None:
             # Leave the GIL to the tick thread until the plan's first tick is out (the display
-            # work below held it and made that tick 0.1 ms late); not for a plan starting later.
+            # work below held it and made that tick late); not for a plan starting later.
             period = self._grid.period_ns
             ahead = plan.start_ns - self._now_ns()
             if ahead <= 2 * period:
@@ -844,7 +843,7 @@ class PlannerNode(Node):
             self._tick = j
             pending = self._pending
             switched = pending is not None and stamp >= pending.start_ns
-            if switched:    # the replaced plan is freed by the executor (~0.1 ms: its rows)
+            if switched:    # the replaced plan is freed by the executor (its rows)
                 self._retired.append(self._plan)
                 self._plan, self._pending = pending, None
                 self._counts['replans'] += pending.previous is not None

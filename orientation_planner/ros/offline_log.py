@@ -8,6 +8,7 @@ keeps the waypoint file, so ``verify`` can plan it again and compare.
 """
 
 import functools
+import os
 from pathlib import Path
 import shutil
 import tempfile
@@ -19,6 +20,8 @@ from . import messages
 from ..errors import PlanningError
 from ..bag.records import PLAN_METADATA
 from ..bag.recorder import BagRecorder
+from ..core.trajectory import PoseTrajectory, TrajectorySample
+from ..core.waypoints import WaypointRequest
 
 #: Poses of planned_path.
 PATH_POSES = 100
@@ -26,7 +29,9 @@ PATH_POSES = 100
 RUN_TICKS = 1000
 
 
-def write_plan_mcap(output, source_file, request, trajectory, sample):
+def write_plan_mcap(output: str | os.PathLike, source_file: str | os.PathLike,
+                    request: WaypointRequest, trajectory: PoseTrajectory,
+                    sample: TrajectorySample) -> None:
     """Record ``sample`` of ``trajectory`` (planned from ``request``) into one MCAP file."""
     output = Path(output)
     start_ns = time.time_ns()

@@ -1,13 +1,18 @@
 """``orientation-planner replay``: republish a recorded log with its original timing."""
 
 import math
+import os
 import sys
 import time
+from typing import TextIO, TYPE_CHECKING
 
 import yaml
 
 from ..errors import PlanningError
-from ..bag.reader import Log, message_class, read_log, topic_matches
+from ..bag.reader import Log, LogMessage, message_class, read_log, topic_matches
+
+if TYPE_CHECKING:
+    import rclpy
 
 NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
@@ -70,7 +75,8 @@ def _qos(metadata):
     return profile
 
 
-def select(log, topics=None, start=0.0, end=None):
+def select(log: Log, topics: list[str] | None = None, start: float = 0.0,
+           end: float | None = None) -> list[LogMessage]:
     """
     Pick the messages to replay by log time: ``topics`` (None: all) in [start, end] s.
 
@@ -90,8 +96,10 @@ def select(log, topics=None, start=0.0, end=None):
             and m.log_time >= low and (high is None or m.log_time <= high)]
 
 
-def replay(path, rate=1.0, loop=False, topics=None, remaps=None, start=0.0, end=None,
-           delay=1.0, progress=sys.stderr, context=None):
+def replay(path: str | os.PathLike, rate: float = 1.0, loop: bool = False,
+           topics: list[str] | None = None, remaps: list[str] | None = None, start: float = 0.0,
+           end: float | None = None, delay: float = 1.0, progress: TextIO = sys.stderr,
+           context: 'rclpy.Context | None' = None) -> int:
     """
     Publish the messages of the log at ``path`` as they were recorded, ``rate`` times as fast.
 

@@ -2,12 +2,12 @@
 The node's published ticks into its bag, in runs: the tick thread only notes what it published.
 
 Per tick the tick thread appends the row index, the stamp and the log time of what it just
-published to three lists (about 0.5 us). A run of ticks whose rows come from one sampled block
+published to three lists. A run of ticks whose rows come from one sampled block
 (messages.SampleRows) goes to :meth:`BagRecorder.write_columns` as one item when the rows change
 (the next block, a new plan, the final pose), when it holds RUN_TICKS ticks or spans RUN_SPAN_NS
 of stamps, and when the plan goes idle or the node stops (:meth:`TickLog.hand_over`). The
 writer thread then packs the run's pose, twist and accel with StateCdr.pack_columns, the same
-bytes the tick thread published, in some 30 numpy calls for the whole run.
+bytes the tick thread published, in a few numpy calls for the whole run.
 
 A run waits at most RUN_SPAN_NS and a period before it is queued, so the node gives its recorder
 a flush period shorter than a second by twice RUN_SPAN_NS (BAG_FLUSH_PERIOD, 0.6 s): ticks are
@@ -15,9 +15,11 @@ on disk within a second of being published.
 """
 
 import functools
+from typing import Sequence
 
 import numpy as np
 
+from ..bag.recorder import BagRecorder
 from . import messages
 
 __all__ = ['BAG_FLUSH_PERIOD', 'RUN_SPAN_NS', 'RUN_TICKS', 'TickLog']
@@ -38,7 +40,7 @@ class TickLog:
     of the messages. One thread at a time calls :meth:`add` and :meth:`hand_over`.
     """
 
-    def __init__(self, recorder, topics, frame_id):
+    def __init__(self, recorder: BagRecorder, topics: Sequence[str], frame_id: str) -> None:
         """Group ``topics`` in ``recorder``."""
         self._recorder = recorder
         self._group = recorder.group(topics)
@@ -47,7 +49,8 @@ class TickLog:
         self._indexes, self._stamps, self._log_times = [], [], []
         self._span = (0, 0)         # the run's stamps are in [first, first + RUN_SPAN_NS)
 
-    def add(self, rows, index, stamp_ns, log_time_ns):
+    def add(self, rows: messages.SampleRows, index: int, stamp_ns: int,
+            log_time_ns: int) -> None:
         """Note a published tick: ``rows[index]`` (SampleRows) stamped and logged at ns."""
         first, until = self._span
         if (rows is not self._rows or not first <= stamp_ns < until or
@@ -59,7 +62,7 @@ class TickLog:
         self._stamps.append(stamp_ns)
         self._log_times.append(log_time_ns)
 
-    def hand_over(self):
+    def hand_over(self) -> None:
         """Queue the run noted so far, if any (the ticks stop: idle, shutdown)."""
         if not self._stamps:
             return
