@@ -3,8 +3,8 @@
 
 The logged poses are read a chunk at a time and compared with the plans as they come, so the
 memory taken is the plans' (and one chunk's), not the log's. A node's log is planned again with
-the node's own rule (``node.plan_input``), its parameters at start and every run-time change it
-logged, applied to the inputs planned after it.
+the node's own rule (``core.replan.plan_input``), its parameters at start and every run-time
+change it logged, applied to the inputs planned after it.
 """
 
 from dataclasses import dataclass
@@ -12,13 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .core import quaternion as quat
+from .core.config import Config, DEFAULTS, make_config
+from .core.replan import initial_hold, NS, plan_input
 from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
                           SWITCH_METADATA)
 from .bag.reader import input_lines, INPUT_TOPICS, LogFiles, MessageBatch, stamped_values
-
-NS = 1_000_000_000
 
 
 class CannotVerify(PlanningError):
@@ -91,10 +91,9 @@ class _NodePlans:
         self._inputs = self._read_inputs(log, switches)
         self._configs = {}                  # parameter changes applied -> Config
         self._plans = {}                    # plan number -> (start_ns, trajectory)
-        config = self._config(0, switches[0])
-        if config.initial_pose:
-            pose = np.asarray(config.initial_pose, dtype=float)
-            self._plans[0] = (0, _held(pose[:3], quat.normalize(quat.from_xyzw(pose[3:]))))
+        hold = initial_hold(self._config(0, switches[0]))
+        if hold is not None:
+            self._plans[0] = (0, hold)
         used = max(self._changes_before(switch) for switch in switches)
         self.notes = (f'parameter changes applied: {used} of {len(self._changes)}' + ''.join(
             f'; {self._when(change.time_ns)}: {change.describe()}'
@@ -117,9 +116,8 @@ class _NodePlans:
                     inputs[key] = bytes(batch.data[start:start + batch.sizes[i]])
         return inputs
 
-    def _config(self, count, switch):
+    def _config(self, count: int, switch: Switch) -> Config:
         """Return the node's Config after its first ``count`` run-time parameter changes."""
-        from .ros.node import make_config, PARAMETERS
         if count not in self._configs:
             values = dict(self._start)
             for number in range(1, count + 1):
@@ -128,7 +126,7 @@ class _NodePlans:
                     raise CannotVerify(
                         f'switch {switch.number} ({self._when(switch.switch_ns)}) was planned '
                         f'after parameter change {number}, which is not in the log')
-                unknown = sorted(set(change.values) - {name for name, *_ in PARAMETERS})
+                unknown = sorted(set(change.values) - set(DEFAULTS))
                 if unknown:
                     raise CannotVerify(f'parameter change {number} '
                                        f'({self._when(change.time_ns)}) sets {unknown[0]!r}, '
@@ -151,7 +149,6 @@ class _NodePlans:
     def _plan(self, number):
         """(start_ns, trajectory) of switch ``number``, planned again (and its origins)."""
         from .ros.messages import read_path, read_pose_array
-        from .ros.node import plan_input
         chain = [number]
         while chain[-1] not in self._plans:
             continues = self._switches[chain[-1]].continues
@@ -175,9 +172,8 @@ class _NodePlans:
             reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
             changes = self._changes_before(switch)
             try:
-                trajectory, _, _ = plan_input(self._config(changes, switch),
-                                              reader(self._inputs[key]), key[1],
-                                              switch.next_tick_ns, commanded)
+                trajectory = plan_input(self._config(changes, switch), reader(self._inputs[key]),
+                                        key[1], switch.next_tick_ns, commanded).trajectory
             except CannotVerify:
                 raise
             except PlanningError as error:
@@ -214,13 +210,6 @@ class _NodePlans:
         for number in [n for n in self._plans if n != 0]:
             if self._index[number] < current and self._continued.get(number, 0) <= planned:
                 del self._plans[number]
-
-
-def _held(position, orientation):
-    from .core.position import HoldPath
-    from .core.orientation import PointToPoint
-    from .core.trajectory import PoseTrajectory
-    return PoseTrajectory(HoldPath(position, 1e-9), PointToPoint(orientation, orientation, 1e-9))
 
 
 def verify_log(path) -> VerifyReport:

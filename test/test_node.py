@@ -21,9 +21,10 @@ from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
 from orientation_planner.bag.reader import read_log
-from orientation_planner.ros.node import (FRAMES, LATCHED, make_config, MAX_FRAME_ID_BYTES,
-                                          PARAMETERS, PATH_POSES, PlannerNode, refusal,
-                                          reuse_large_blocks, send_waypoint_file, WaypointSender)
+from orientation_planner.core.config import make_config
+from orientation_planner.ros.node import (FRAMES, LATCHED, MAX_FRAME_ID_BYTES, PARAMETERS,
+                                          PATH_POSES, PlannerNode, refusal, reuse_large_blocks,
+                                          send_waypoint_file, WaypointSender)
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                                 validate_request, WaypointRequest)
 import pytest

@@ -22,10 +22,10 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
+from ..core.replan import NS, Waypoints
 from ..errors import PlanningError
 from ..core.trajectory import StartState, TrajectorySample
 
-NS = 1_000_000_000
 #: Columns of a sample row (see :func:`sample_rows`).
 ROW_FIELDS = ('px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'wx', 'wy', 'wz',
               'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
@@ -79,28 +79,6 @@ def seconds_ns(text: str) -> int:
 
 
 # --- inputs ------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Waypoints:
-    """
-    Waypoints as received.
-
-    stamp_ns: header stamp; frame_id: header frame; positions (n, 3) m; orientations (n, 4)
-    wxyz, as sent (not normalised); pose_stamps_ns (n,) int and pose_frames (n,) str for a
-    Path, None for a PoseArray.
-    """
-
-    stamp_ns: int
-    frame_id: str
-    positions: np.ndarray
-    orientations: np.ndarray
-    pose_stamps_ns: np.ndarray = None
-    pose_frames: tuple = None
-
-    def __len__(self):
-        """Return the number of waypoints n."""
-        return len(self.positions)
-
 
 def _split_poses(rows):
     """Rows (n, 7) of x, y, z, qx, qy, qz, qw -> positions (n, 3), orientations (n, 4) wxyz."""

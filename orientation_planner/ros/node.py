@@ -48,7 +48,7 @@ Shared between the threads: the served and pending plans and the grid, handed ov
 """
 
 import ctypes
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 import gc
 import math
 import os
@@ -75,21 +75,18 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages
-from ..core import quaternion as quat
 from .delivery import check_topic_name, wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
 from ..errors import clip, PlanningError
+from ..core.config import Config, LIMIT_NAMES, make_config, REPLAN_MODES
+from ..core.replan import Continuity, initial_hold, NS, plan_input
 from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from ..bag.recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from ..core.timing import LAWS
-from ..core.trajectory import Limits, TrajectorySample
-from ..core.waypoints import (ArcOptions, build_trajectory, HelixOptions, load_waypoint_file,
-                              require_finite_at_knots, ORIENTATION_METHODS, PlanOptions,
-                              POSITION_PATHS, validate_request, WaypointRequest)
+from ..core.waypoints import (load_waypoint_file, require_finite_at_knots, ORIENTATION_METHODS,
+                              POSITION_PATHS, WaypointRequest)
 
-NS = messages.NS
-REPLAN_MODES = ('continuous', 'restart')
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
 CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
 FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan latency)
@@ -129,7 +126,6 @@ def _one_of(choices):
     return {'additional_constraints': 'one of: ' + ', '.join(choices)}
 
 
-_LIMITS = tuple(Limits.__dataclass_fields__)
 _READ_ONLY = {'read_only': True}
 
 #: name, default (or type when empty by default), description, descriptor fields
@@ -159,7 +155,7 @@ PARAMETERS = (
     ('replan', 'continuous', 'continuous: a new plan starts from the commanded state; restart: '
      'at its first waypoint', _one_of(REPLAN_MODES)),
     *((f'limits.{name}', 0.0, f'{name}, 0: no limit (met by slowing the plan down)',
-       _range(0.0, 1e6)) for name in _LIMITS),
+       _range(0.0, 1e6)) for name in LIMIT_NAMES),
     ('hold_after_end', True, 'after the end keep publishing the final pose at rest', {}),
     ('initial_pose', Parameter.Type.DOUBLE_ARRAY, 'x y z qx qy qz qw held before the first '
      'plan; empty: publish nothing until then', _READ_ONLY),
@@ -185,76 +181,6 @@ PARAMETERS = (
 
 
 @dataclass(frozen=True)
-class Config:
-    """The node's parameters, checked, with the planning options built from them."""
-
-    rate_hz: float
-    frame_id: str
-    segment_duration: float
-    waypoint_times: tuple
-    options: PlanOptions
-    replan: str
-    hold_after_end: bool
-    initial_pose: tuple
-    max_waypoints: int
-    max_knot_time: float
-    max_start_delay: float
-    record: bool
-    record_dir: str
-    tick_priority: int
-    record_max_bytes: int
-    record_max_duration: float
-
-
-def _choice(name, value, allowed):
-    if value not in allowed:
-        raise PlanningError(f'{name}: must be one of {", ".join(allowed)}, '
-                            f'got {clip(repr(value))}')
-
-
-def _point(values, name, optional=False):
-    """Parameter ``name`` as a tuple of 3 finite numbers (or None when optional and empty)."""
-    point = tuple(values[name] or ())
-    if optional and not point:
-        return None
-    if len(point) != 3 or not np.all(np.isfinite(point)):
-        raise PlanningError(f'{name}: must be 3 finite numbers x y z, '
-                            f'got {clip(str(list(point)))}')
-    return point
-
-
-def make_config(values):
-    """Check parameter values (a dict by name) -> Config; PlanningError naming the parameter."""
-    times = tuple(values['waypoint_times'] or ())
-    steps = np.diff(times)
-    if times and (times[0] != 0.0 or not np.all(np.isfinite(times)) or np.any(steps <= 0)):
-        raise PlanningError('waypoint_times: must start at 0 and increase, got '
-                            f'{clip(str(list(times)))}')
-    arc = ArcOptions(_point(values, 'arc.center', True), _point(values, 'arc.via', True))
-    if values['position_path'] == 'arc' and (arc.center is None) == (arc.via is None):
-        raise PlanningError('position_path: arc needs exactly one of arc.center and arc.via')
-    pose = tuple(values['initial_pose'] or ())
-    if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
-        raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
-                            f' got {clip(str(list(pose)))}')
-    for name, allowed in (('orientation_method', ORIENTATION_METHODS), ('timing_law', LAWS),
-                          ('position_path', POSITION_PATHS), ('replan', REPLAN_MODES)):
-        _choice(name, values[name], allowed)
-    helix = HelixOptions(_point(values, 'helix.center'), *(
-        values[f'helix.{key}'] for key in ('radius', 'angular_rate', 'climb_rate', 'phase')))
-    options = PlanOptions(orientation_method=values['orientation_method'],
-                          timing_law=values['timing_law'],
-                          shortest_path=values['shortest_path'],
-                          position_path=values['position_path'], helix=helix, arc=arc,
-                          limits=Limits(**{name: values[f'limits.{name}'] for name in _LIMITS}))
-    return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
-                  options, values['replan'], values['hold_after_end'], pose,
-                  values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
-                  values['record'], values['record_dir'], values['tick_priority'],
-                  values['record_max_bytes'], values['record_max_duration'])
-
-
-@dataclass(frozen=True)
 class _Grid:
     """Tick j is at epoch_ns + j * period_ns on the node clock."""
 
@@ -276,22 +202,6 @@ class _Grid:
         return -((self.epoch_ns - stamp_ns) // self.period_ns)
 
 
-class _Hold:
-    """A pose held at rest (``initial_pose``), with the trajectory interface the node uses."""
-
-    duration = 0.0
-    time_scale = 1.0
-    knot_times = None
-
-    def __init__(self, position, orientation):
-        self._pose = np.concatenate([position, orientation])
-
-    def sample(self, times):
-        t = np.atleast_1d(np.asarray(times, dtype=float))
-        pose, zeros = np.tile(self._pose, (len(t), 1)), np.zeros((len(t), 3))
-        return TrajectorySample(t, pose[:, :3], zeros, zeros, pose[:, 3:], zeros, zeros)
-
-
 class _Plan:
     """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
 
@@ -305,7 +215,7 @@ class _Plan:
         self.max_omega = None               # figures, filled in by the display job
         self.sampled_omega = 0.0            # max |omega| of the rows sampled for ticks so far
         self.planning_s = None              # receipt to hand-over, s (an input's plan)
-        self.continuity = {}
+        self.continuity = None              # Continuity at its start (previous is not None)
         self.done = False                   # its end sample went out (hold_after_end false)
         # (grid, first tick, rows): one tuple, replaced whole, since the input thread reads it
         # (state) while the tick thread samples the next block.
@@ -392,24 +302,6 @@ class _Plan:
         return rows
 
 
-def _continuity(before, after):
-    """Jumps between two StartStates: m, rad, m/s, rad/s."""
-    turn = quat.multiply(quat.conjugate(before.orientation), after.orientation)
-    return {'position': float(np.linalg.norm(after.position - before.position)),
-            'orientation': 2.0 * math.atan2(float(np.linalg.norm(turn[1:])), abs(turn[0])),
-            'velocity': float(np.linalg.norm(after.velocity - before.velocity)),
-            'omega': float(np.linalg.norm(after.omega - before.omega))}
-
-
-def _duplicate(waypoints, times):
-    """Index k of the first waypoint equal to waypoint k - 1 (a Path: at the same stamp)."""
-    same = (np.all(waypoints.positions[1:] == waypoints.positions[:-1], axis=1) &
-            np.all(waypoints.orientations[1:] == waypoints.orientations[:-1], axis=1))
-    if waypoints.pose_stamps_ns is not None:
-        same &= times[1:] == times[:-1]
-    return int(np.argmax(same)) + 1 if np.any(same) else None
-
-
 def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | None:
     """
     Say why an input is refused before it is read, or return None.
@@ -430,55 +322,6 @@ def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | N
             else f'{poses} waypoints')
     return (f'waypoints: {extent.size} bytes are more than {what} take (at most {largest} '
             f'with frame ids of up to {frame_bytes} bytes)')
-
-
-def plan_input(config, waypoints, now_ns, next_tick_ns, commanded_state, check_knots=True):
-    """
-    Check and plan one input as the node does -> (PoseTrajectory, start_ns, log note).
-
-    ``waypoints``: messages.Waypoints as received at ``now_ns``; the plan starts at the next tick
-    ``next_tick_ns`` or at a later requested stamp. ``commanded_state(start_ns)`` gives the
-    state of the plan being served (None: nothing served); with ``replan: continuous`` the new
-    plan starts from it. Shared with ``orientation-planner verify``, which plans a log again.
-    PlanningError names what is wrong with a bad input. ``check_knots``: see build_trajectory.
-    """
-    frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
-    if frames:
-        raise PlanningError(f'frame_id: {clip(repr(sorted(frames)[0]))} is not the planner '
-                            f'frame {clip(repr(config.frame_id))} (no tf lookups)')
-    n = len(waypoints)
-    if waypoints.pose_stamps_ns is not None:            # Path: the stamps are the knots
-        stamps = waypoints.pose_stamps_ns
-        requested = int(stamps[0]) if n else 0
-        times = (stamps - requested) / NS
-    else:                                               # PoseArray
-        requested = waypoints.stamp_ns
-        times = (np.array(config.waypoint_times) if len(config.waypoint_times) == n
-                 else config.segment_duration * np.arange(n))
-    duplicate = _duplicate(waypoints, times) if n > 1 else None
-    if duplicate is not None:
-        raise PlanningError(f'waypoint {duplicate}: duplicates waypoint {duplicate - 1}')
-    request = validate_request(WaypointRequest(
-        times, waypoints.orientations, waypoints.positions, config.frame_id,
-        config.options), config.max_waypoints)
-    if times[-1] > config.max_knot_time:
-        raise PlanningError(f'waypoint {n - 1}: t = {times[-1]:g} s exceeds max_knot_time '
-                            f'= {config.max_knot_time:g} s')
-    if requested - now_ns > config.max_start_delay * NS:
-        raise PlanningError(f'header.stamp: start {(requested - now_ns) / NS:g} s in the '
-                            f'future exceeds max_start_delay = {config.max_start_delay:g} s')
-    start = next_tick_ns
-    note = ''
-    if requested > start:
-        start = requested
-    elif requested:
-        note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
-    previous = (commanded_state(start) if commanded_state is not None
-                and config.replan == 'continuous' else None)
-    trajectory = build_trajectory(request, previous, check_knots)
-    for warning in request.warnings:
-        note += f'; {warning}'
-    return trajectory, start, note
 
 
 class PlannerNode(Node):
@@ -522,9 +365,8 @@ class PlannerNode(Node):
         self._plan = None                   # the plan being served
         self._pending = None                # the plan that takes over at its start_ns
         self._retired = []                  # replaced plans, freed by the executor thread
-        if self._config.initial_pose:
-            pose = np.asarray(self._config.initial_pose)
-            hold = _Hold(pose[:3], quat.normalize(quat.from_xyzw(pose[3:])))
+        hold = initial_hold(self._config)
+        if hold is not None:
             self._plan = _Plan(hold, 0, 'initial_pose', 1, None)
         self._state = 'idle'
         self._counts = dict.fromkeys(('ticks_published', 'ticks_missed', 'inputs_accepted',
@@ -776,18 +618,20 @@ class PlannerNode(Node):
         """
         served, grid, next_tick, switches = self._served() if basis is None else basis
         waypoints = self._inputs[topic][1](data)
-        trajectory, start, note = plan_input(
+        replan = plan_input(
             self._config, waypoints, now, next_tick,
             None if served is None else (lambda stamp: served.state(grid, stamp)),
             check_knots=False)      # done with its first block, below
         # The commanded state at the switch, in either replan mode: continuity is reported.
-        previous = None if served is None else served.state(grid, start)
-        plan = _Plan(trajectory, start, topic, len(waypoints), previous)
-        plan.first_block(grid, grid.first_at(start))    # sample its first ticks now
+        previous = replan.start_state
+        if previous is None and served is not None:
+            previous = served.state(grid, replan.start_ns)
+        plan = _Plan(replan.trajectory, replan.start_ns, topic, len(waypoints), previous)
+        plan.first_block(grid, grid.first_at(replan.start_ns))    # sample its first ticks now
         plan.received_ns, plan.next_tick_ns = now, next_tick
         plan.continues = switches if served is not None else None
         plan.parameter_changes = self._parameter_changes
-        return plan, note
+        return plan, replan.note
 
     def _every_second(self):
         """Executor thread, 1 Hz: free replaced plans no input freed, publish diagnostics."""
@@ -900,7 +744,7 @@ class PlannerNode(Node):
         p, q = sample.p, sample.q
         plan.max_omega = float(np.linalg.norm(sample.omega, axis=1).max())
         if plan.previous is not None:
-            plan.continuity = _continuity(plan.previous, sample.state(0))
+            plan.continuity = Continuity.between(plan.previous, sample.state(0))
         stamps = plan.start_ns + np.round(times * NS).astype(np.int64)
         pick = np.linspace(0, DISPLAY_SAMPLES - 1, PATH_POSES).round().astype(int)
         now = self._now_ns()
@@ -931,8 +775,9 @@ class PlannerNode(Node):
                 values['planning_ms'] = 1e3 * plan.planning_s
             if plan.previous is not None:
                 values['switch_instant'] = messages.seconds_text(plan.start_ns)
-                values.update((f'continuity_{key}', value)
-                              for key, value in plan.continuity.items())
+                if plan.continuity is not None:
+                    values.update((f'continuity_{key}', value)
+                                  for key, value in asdict(plan.continuity).items())
         pending = self._pending             # the tick thread may take it meanwhile
         if pending is not None:
             values['pending_start'] = messages.seconds_text(pending.start_ns)

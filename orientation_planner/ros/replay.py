@@ -8,13 +8,13 @@ from typing import TextIO, TYPE_CHECKING
 
 import yaml
 
+from ..core.replan import NS
 from ..errors import PlanningError
 from ..bag.reader import Log, LogMessage, message_class, read_log, topic_matches
 
 if TYPE_CHECKING:
     import rclpy
 
-NS = 1_000_000_000
 PROGRESS_PERIOD = 1.0        # s between progress lines
 SPIN_AHEAD = 0.002           # s before a message is due, stop sleeping and spin-wait
 VOLATILE_DEPTH = 1000        # history depth of replayed volatile topics

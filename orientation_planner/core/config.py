@@ -1,0 +1,123 @@
+"""
+The planner node's parameters as plain values: every name with its default, and ``Config``.
+
+``make_config`` checks a set of values as the node takes them (by name, dotted as ROS names
+them) and builds the planning options; the node declares the same names to ROS with their
+descriptions and ranges (``orientation_planner.ros.parameters``), and ``verify`` rebuilds the
+Config of a log from its logged values.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Mapping
+
+import numpy as np
+
+from ..errors import clip, PlanningError
+from .timing import LAWS
+from .trajectory import Limits
+from .waypoints import (_choice, ArcOptions, HelixOptions, ORIENTATION_METHODS, PlanOptions,
+                        POSITION_PATHS)
+
+REPLAN_MODES = ('continuous', 'restart')
+#: The parameters whose value is one of a list: the list.
+CHOICES = {'orientation_method': ORIENTATION_METHODS, 'timing_law': LAWS,
+           'position_path': POSITION_PATHS, 'replan': REPLAN_MODES}
+#: The fields of Limits; parameter ``limits.<name>`` sets each.
+LIMIT_NAMES = tuple(Limits.__dataclass_fields__)
+
+#: Every parameter and its default, in the order the node declares them; ``()`` is a list of
+#: numbers that is empty by default (unset: its value is None).
+DEFAULTS = {
+    'rate_hz': 100.0,
+    'frame_id': 'world',
+    'segment_duration': 1.0,
+    'waypoint_times': (),
+    'orientation_method': 'spline',
+    'timing_law': 'cubic',
+    'position_path': 'spline',
+    'helix.center': (0.0, 0.0, 0.0),
+    'helix.radius': 0.5,
+    'helix.angular_rate': math.pi,
+    'helix.climb_rate': 0.2,
+    'helix.phase': 0.0,
+    'arc.center': (),
+    'arc.via': (),
+    'shortest_path': True,
+    'replan': 'continuous',
+    **{f'limits.{name}': 0.0 for name in LIMIT_NAMES},
+    'hold_after_end': True,
+    'initial_pose': (),
+    'max_waypoints': 1000,
+    'max_knot_time': 3600.0,
+    'max_start_delay': 60.0,
+    'tick_priority': 0,
+    'record': True,
+    'record_dir': '~/.ros/orientation_planner',
+    'record_max_bytes': 0,
+    'record_max_duration': 0.0,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """The node's parameters, checked, with the planning options built from them."""
+
+    rate_hz: float
+    frame_id: str
+    segment_duration: float
+    waypoint_times: tuple[float, ...]
+    options: PlanOptions
+    replan: str
+    hold_after_end: bool
+    initial_pose: tuple[float, ...]     # x y z qx qy qz qw, or empty
+    max_waypoints: int
+    max_knot_time: float
+    max_start_delay: float
+    record: bool
+    record_dir: str
+    tick_priority: int
+    record_max_bytes: int
+    record_max_duration: float
+
+
+def _point(values: Mapping, name: str, optional: bool = False) -> tuple[float, ...] | None:
+    """Parameter ``name`` as a tuple of 3 finite numbers (or None when optional and empty)."""
+    point = tuple(values[name] or ())
+    if optional and not point:
+        return None
+    if len(point) != 3 or not np.all(np.isfinite(point)):
+        raise PlanningError(f'{name}: must be 3 finite numbers x y z, '
+                            f'got {clip(str(list(point)))}')
+    return point
+
+
+def make_config(values: Mapping) -> Config:
+    """Check parameter values (by name, all of DEFAULTS') -> Config; PlanningError names one."""
+    times = tuple(values['waypoint_times'] or ())
+    steps = np.diff(times)
+    if times and (times[0] != 0.0 or not np.all(np.isfinite(times)) or np.any(steps <= 0)):
+        raise PlanningError('waypoint_times: must start at 0 and increase, got '
+                            f'{clip(str(list(times)))}')
+    arc = ArcOptions(_point(values, 'arc.center', True), _point(values, 'arc.via', True))
+    if values['position_path'] == 'arc' and (arc.center is None) == (arc.via is None):
+        raise PlanningError('position_path: arc needs exactly one of arc.center and arc.via')
+    pose = tuple(values['initial_pose'] or ())
+    if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
+        raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
+                            f' got {clip(str(list(pose)))}')
+    for name, allowed in CHOICES.items():
+        _choice(name, values[name], allowed)
+    helix = HelixOptions(_point(values, 'helix.center'), *(
+        values[f'helix.{key}'] for key in ('radius', 'angular_rate', 'climb_rate', 'phase')))
+    options = PlanOptions(orientation_method=values['orientation_method'],
+                          timing_law=values['timing_law'],
+                          shortest_path=values['shortest_path'],
+                          position_path=values['position_path'], helix=helix, arc=arc,
+                          limits=Limits(**{name: values[f'limits.{name}']
+                                           for name in LIMIT_NAMES}))
+    return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
+                  options, values['replan'], values['hold_after_end'], pose,
+                  values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
+                  values['record'], values['record_dir'], values['tick_priority'],
+                  values['record_max_bytes'], values['record_max_duration'])
