@@ -75,7 +75,7 @@ def node_log(directory, seconds, rate):
     node = subprocess.Popen([sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args',
                              '-p', f'rate_hz:={rate}', '-p', f'record_dir:={directory}'],
                             env=env, stderr=subprocess.DEVNULL)
-    from orientation_planner.ros.node import WaypointSender
+    from orientation_planner.ros.send import WaypointSender
     try:
         with WaypointSender() as sender:
             for k in range(int(seconds)):

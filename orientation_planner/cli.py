@@ -163,7 +163,7 @@ def _send(args):
     request = load_waypoint_file(args.file, require_positions=False)
     for warning in request.warnings:
         print(f'warning: {warning}', file=sys.stderr)
-    from .ros.node import send_waypoint_file, unsent
+    from .ros.send import send_waypoint_file, unsent
     parts = unsent(request, args.topic)
     if parts:
         print(f'note: the node plans with its own parameters; not sent from {args.file}: '

@@ -65,7 +65,7 @@ def graph(duration):
     from geometry_msgs.msg import PoseStamped, TwistStamped
 
     from .bag.reader import logged_sample, read_log
-    from .ros.node import WaypointSender
+    from .ros.send import WaypointSender
     from .verification import verify_log
 
     environment = dict(os.environ)

@@ -29,7 +29,8 @@ import numpy as np
 from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
-from orientation_planner.ros.node import PlannerNode, refusal
+from orientation_planner.ros.inputs import refusal
+from orientation_planner.ros.node import PlannerNode
 from orientation_planner.core.timing import LAWS
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file,
                                                 ORIENTATION_FORMS, ORIENTATION_METHODS,

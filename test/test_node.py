@@ -21,10 +21,9 @@ from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
 from orientation_planner.bag.reader import read_log
-from orientation_planner.core.config import make_config
-from orientation_planner.ros.node import (FRAMES, LATCHED, MAX_FRAME_ID_BYTES, PARAMETERS,
-                                          PATH_POSES, PlannerNode, refusal, reuse_large_blocks,
-                                          send_waypoint_file, WaypointSender)
+from orientation_planner.ros.node import (FRAMES, LATCHED, PARAMETERS, PATH_POSES, PlannerNode,
+                                          reuse_large_blocks)
+from orientation_planner.ros.send import send_waypoint_file
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                                 validate_request, WaypointRequest)
 import pytest
@@ -196,56 +195,6 @@ def test_paper_helix_end_to_end(ros):
     assert len(knots) == 1 and len(knots[0].points) == 5
     assert knots[0].points[2].x == pytest.approx(-0.5) and knots[0].points[2].z == (
         pytest.approx(0.2))
-
-
-SUBSCRIBER = """
-import rclpy
-from nav_msgs.msg import Path
-rclpy.init()
-node = rclpy.create_node('stopped_subscriber')
-node.create_subscription(Path, '/sender/waypoint_path', lambda msg: print('got', flush=True), 10)
-print('ready', flush=True)
-rclpy.spin(node)
-"""
-
-
-def test_a_send_waiting_for_its_acknowledgement_lets_the_process_keep_receiving(ros):
-    # A subscriber that never acknowledges (its process is stopped) makes the send wait for its
-    # whole timeout. Meanwhile this process's own executor must keep delivering messages: a
-    # probe listens to a planner holding a pose. rclpy's wait_for_all_acked held the interpreter
-    # lock for the whole wait, and the probe received nothing in it.
-    process = subprocess.Popen([sys.executable, '-c', SUBSCRIBER], env=dict(os.environ),
-                               stdout=subprocess.PIPE, text=True)
-    try:
-        assert process.stdout.readline().strip() == 'ready'
-        ros.planner('/sender_probe', rate_hz=100.0, initial_pose=[0.0] * 6 + [1.0])
-        poses = ros.probe('/sender_probe').listen(PoseStamped, 'pose')
-        assert wait_until(lambda: len(poses) > 10)
-        with WaypointSender() as sender:
-            assert sender.send(HELIX, '/sender/waypoint_path', timeout=10.0) == 5
-            assert process.stdout.readline().strip() == 'got'     # matched and delivered
-            process.send_signal(signal.SIGSTOP)
-            start = time.monotonic_ns()
-            with pytest.raises(TimeoutError, match='not acknowledged'):
-                sender.send(HELIX, '/sender/waypoint_path', timeout=2.0)
-            end = time.monotonic_ns()
-        quarter = (end - start) // 4
-        during = [t for t, _ in poses if start + quarter < t < end - quarter]
-        assert during, 'the probe received nothing while the send waited'
-    finally:
-        process.send_signal(signal.SIGCONT)
-        process.kill()
-        process.wait()
-
-
-def test_one_sender_sends_twice_and_the_second_is_delivered(ros):
-    planner = ros.planner('/twice', rate_hz=100.0)
-    diagnostics = ros.probe('/twice').listen(DiagnosticArray, '/diagnostics')
-    with WaypointSender() as sender:
-        for count in (1, 2):
-            assert sender.send(HELIX, '/twice/waypoint_path', timeout=10.0) == 5
-            assert wait_until(lambda: (diagnostics_of(diagnostics, planner) or {}).get(
-                'inputs_accepted') == str(count), timeout=10.0), count
 
 
 def test_pose_array_timing_rules(ros, capfd):
@@ -700,35 +649,6 @@ def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
     assert not log.truncated and len(log.on('pose')) >= 160
     stamps = np.array(sorted(m.publish_time for m in log.on('pose')))
     assert missed_ticks(stamps, NS // 100) == counts['ticks_missed']    # none lost at a split
-
-
-def _config(**changes):
-    values = {name: None if isinstance(default, Parameter.Type) else default
-              for name, default, *_ in PARAMETERS}
-    return make_config({**values, **changes})
-
-
-def test_inputs_over_the_limits_are_refused_from_their_length_and_count():
-    config = _config(max_waypoints=10)
-    ten = serialize_message(_pose_array(np.zeros((10, 3)), np.tile(ORIENTATIONS[:1], (10, 1))))
-    assert refusal(config, messages.input_extent(ten), False) is None
-    eleven = serialize_message(_pose_array(np.zeros((11, 3)), np.tile(ORIENTATIONS[:1], (11, 1))))
-    assert refusal(config, messages.input_extent(eleven), False) == (
-        'waypoints: 11 waypoints exceed max_waypoints = 10')
-    padded = ten + bytes(100_000)               # 10 poses in 100 kB: refused by length
-    assert 'waypoints: 100' in refusal(config, messages.input_extent(padded), False)
-    long_frame = serialize_message(_pose_array(frame='f' * 10_000))
-    assert 'bytes are more than 3 waypoints take' in refusal(
-        config, messages.input_extent(long_frame), False)
-    named = serialize_message(_pose_array(frame='f' * MAX_FRAME_ID_BYTES))
-    assert refusal(config, messages.input_extent(named), False) is None     # read: wrong frame
-    path = serialize_message(_path(np.arange(3), pose_frame='f' * MAX_FRAME_ID_BYTES))
-    assert refusal(config, messages.input_extent(path), True) is None
-    # Bytes without a readable count (not plain CDR): only their length is checked.
-    xcdr2 = b'\x00\x07\x00\x00' + bytes(60)
-    assert refusal(config, messages.input_extent(xcdr2), False) is None
-    assert 'more than max_waypoints = 10 waypoints take' in refusal(
-        config, messages.input_extent(xcdr2 + bytes(100_000)), True)
 
 
 def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(ros, tmp_path):

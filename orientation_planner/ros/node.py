@@ -70,22 +70,21 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages
-from .delivery import check_topic_name, wait_for_acknowledgement, wait_for_subscribers
 from .environment import ensure_ament_prefix
+from .inputs import NEWEST, refusal
 from ..errors import clip, PlanningError
-from ..core.config import Config, LIMIT_NAMES, make_config, REPLAN_MODES
+from ..core.config import LIMIT_NAMES, make_config, REPLAN_MODES
 from ..core.replan import Continuity, initial_hold, NS, plan_input
 from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from ..bag.recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
 from ..core.timing import LAWS
-from ..core.waypoints import (load_waypoint_file, require_finite_at_knots, ORIENTATION_METHODS,
-                              POSITION_PATHS, WaypointRequest)
+from ..core.waypoints import require_finite_at_knots, ORIENTATION_METHODS, POSITION_PATHS
 
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
 CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
@@ -109,13 +108,8 @@ SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (ma
 #: and freed memory up to twice that stays there (glibc's own adaptive bounds, fixed).
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 LARGE_BLOCK = 32 << 20
-#: Bytes of an input's frame ids beyond which it is refused unread (or the planner frame's, if
-#: longer): frames are the planner's or empty, this leaves room to name a wrong one.
-MAX_FRAME_ID_BYTES = 255
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
-NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                    reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _range(low, high):
@@ -300,28 +294,6 @@ class _Plan:
         self.sampled_omega = max(self.sampled_omega, float(np.linalg.norm(omega, axis=1).max()))
         self._block = (grid, j, rows)
         return rows
-
-
-def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | None:
-    """
-    Say why an input is refused before it is read, or return None.
-
-    Refused: more poses than max_waypoints, or more bytes than its poses take (a PoseArray; a
-    Path if ``path``) with frame ids up to MAX_FRAME_ID_BYTES. Such an input is neither decoded
-    nor recorded.
-    """
-    limit = config.max_waypoints
-    if extent.poses is not None and extent.poses > limit:
-        return f'waypoints: {extent.poses} waypoints exceed max_waypoints = {limit}'
-    frame_bytes = max(MAX_FRAME_ID_BYTES, len(config.frame_id.encode('utf-8')))
-    poses = limit if extent.poses is None else extent.poses
-    largest = messages.largest_input(poses, frame_bytes, path)
-    if extent.size <= largest:
-        return None
-    what = (f'max_waypoints = {limit} waypoints' if extent.poses is None
-            else f'{poses} waypoints')
-    return (f'waypoints: {extent.size} bytes are more than {what} take (at most {largest} '
-            f'with frame ids of up to {frame_bytes} bytes)')
 
 
 class PlannerNode(Node):
@@ -848,109 +820,6 @@ class PlannerNode(Node):
     def _now_ns(self):
         """Return the node clock's time, ns (the system clock read directly without sim time)."""
         return self.get_clock().now().nanoseconds if self._sim_time else time.time_ns()
-
-
-class WaypointSender:
-    """
-    Publishes waypoint files to running planner nodes from an rclpy context of its own.
-
-    One sender serves any number of sends (its publishers stay matched, so a second send to
-    the same topic is delivered at once); close it, or use it as a context manager. Its waits
-    release the interpreter lock, so the other threads of the process (a user's own executor
-    and its subscriptions) keep running while it waits for a subscriber or an acknowledgement.
-    """
-
-    def __init__(self) -> None:
-        """Initialise a context and a node of its own."""
-        self._context = rclpy.Context()
-        rclpy.init(args=[], context=self._context)
-        try:
-            self._node = rclpy.create_node('orientation_planner_send', context=self._context,
-                                           start_parameter_services=False)
-        except BaseException:
-            rclpy.try_shutdown(context=self._context)
-            raise
-        self._publishers = {}
-
-    def send(self, source: str | os.PathLike | WaypointRequest, topic: str = 'waypoint_path',
-             timeout: float = 10.0) -> int:
-        """
-        Publish a waypoint file (a path, or a WaypointRequest) on ``topic``; return its count.
-
-        On a topic ending in ``waypoint_path`` a Path whose stamps are the file's knot times from
-        zero (relative: the node starts it on receipt); on any other (``waypoints``) a PoseArray
-        stamped zero, which the node times by its own ``waypoint_times`` or
-        ``segment_duration``. The node plans with its parameters: what of the file a message
-        does not carry is in :func:`unsent`. A file without positions loads (zeros are sent).
-        Waits up to ``timeout`` s for a subscriber and for the delivery to be acknowledged.
-        Raises PlanningError for a bad file or topic name, TimeoutError.
-        """
-        check_topic_name(topic, 'topic')
-        request = (source if isinstance(source, WaypointRequest)
-                   else load_waypoint_file(source, require_positions=False))
-        positions = (np.zeros((len(request.times), 3)) if request.positions is None
-                     else request.positions)
-        if sends_path(topic):
-            stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
-            msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
-                '', stamps, positions, request.orientations))
-        else:
-            msg = messages.pose_array_message(request.frame_id, positions, request.orientations)
-        key = (type(msg), topic)
-        if key not in self._publishers:
-            self._publishers[key] = self._node.create_publisher(type(msg), topic, NEWEST)
-        publisher = self._publishers[key]
-        deadline = time.monotonic() + timeout
-        if not wait_for_subscribers([publisher], deadline):
-            raise TimeoutError(f'no subscriber on {publisher.topic_name} within {timeout:g} s')
-        publisher.publish(msg)
-        if not wait_for_acknowledgement(publisher, max(deadline, time.monotonic() + 0.1)):
-            raise TimeoutError(f'{publisher.topic_name}: delivery not acknowledged within '
-                               f'{timeout:g} s')
-        return len(request.times)
-
-    def close(self) -> None:
-        """Destroy the node and shut the context down (idempotent)."""
-        if self._node is not None:
-            self._node.destroy_node()
-            self._node = None
-        rclpy.try_shutdown(context=self._context)
-
-    def __enter__(self) -> 'WaypointSender':
-        """Return the sender itself."""
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        """Close the sender."""
-        self.close()
-
-
-def sends_path(topic: str) -> bool:
-    """Tell whether WaypointSender.send publishes a Path (knot times kept) on ``topic``."""
-    return topic.rstrip('/').endswith('waypoint_path')
-
-
-def unsent(request: WaypointRequest, topic: str) -> list[str]:
-    """
-    List what of a waypoint file a message on ``topic`` leaves out (the node has parameters).
-
-    The file's planning options (orientation, position path, limits: as ``key=value``), its knot
-    times on a PoseArray topic, and the positions of a file without them.
-    """
-    parts = [f'{key}={value}' for key, value in request.file_options]
-    if not sends_path(topic):
-        parts.append('the knot times t (a PoseArray is timed by the node\'s waypoint_times or '
-                     'segment_duration; send on waypoint_path to keep them)')
-    if request.positions is None:
-        parts.append('positions (the file has none: 0, 0, 0 is sent)')
-    return parts
-
-
-def send_waypoint_file(source: str | os.PathLike | WaypointRequest,
-                       topic: str = 'waypoint_path', timeout: float = 10.0) -> int:
-    """Publish a waypoint file once from a sender of its own (see WaypointSender.send)."""
-    with WaypointSender() as sender:
-        return sender.send(source, topic, timeout)
 
 
 def reuse_large_blocks() -> bool:
