@@ -461,7 +461,8 @@ def test_inputs_refused_unread_are_those_the_reader_finds_too_long(still_node, c
     # count reads (if at all) as more.
     CASES['refusal'] += 1
     topic, data = case
-    reason = refusal(still_node._config, messages.input_extent(data), topic == 'waypoint_path')
+    reason = refusal(still_node._params.config, messages.input_extent(data),
+                     topic == 'waypoint_path')
     try:
         waypoints = READERS[topic](data)
     except PlanningError:
@@ -478,7 +479,8 @@ def test_well_formed_inputs_are_refused_unread_only_over_max_waypoints(still_nod
     CASES['refusal_well_formed'] += 1
     topic, msg = case
     data = serialize_message(msg)
-    reason = refusal(still_node._config, messages.input_extent(data), topic == 'waypoint_path')
+    reason = refusal(still_node._params.config, messages.input_extent(data),
+                     topic == 'waypoint_path')
     assert (reason is None) == (len(msg.poses) <= MAX_WAYPOINTS), reason
 
 

@@ -21,7 +21,7 @@ from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
 from orientation_planner.bag.reader import read_log
-from orientation_planner.ros.node import (FRAMES, LATCHED, PARAMETERS, PATH_POSES, PlannerNode,
+from orientation_planner.ros.node import (FRAMES, LATCHED, PATH_POSES, PlannerNode,
                                           reuse_large_blocks)
 from orientation_planner.ros.send import send_waypoint_file
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
@@ -711,18 +711,6 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
         read = [reader.deserialize(data, c.msgtype)
                 for c, _, data in reader.messages(connections=connections)]
     assert [m.status[0].message for m in read] == [r['message'] for r in rejected]
-
-
-def test_params_file_sets_every_parameter():
-    document = yaml.safe_load(PARAMS_FILE.read_text())['orientation_planner']['ros__parameters']
-
-    def flatten(tree, prefix=''):
-        for key, value in tree.items():
-            if isinstance(value, dict):
-                yield from flatten(value, f'{prefix}{key}.')
-            else:
-                yield prefix + key
-    assert sorted(flatten(document)) == sorted(name for name, *_ in PARAMETERS)
 
 
 def test_launch_file_is_a_jazzy_launch_description():

@@ -50,7 +50,6 @@ Shared between the threads: the served and pending plans and the grid, handed ov
 import ctypes
 from dataclasses import asdict, dataclass
 import gc
-import math
 import os
 import signal
 import sys
@@ -62,14 +61,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseArray, PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
@@ -77,14 +73,13 @@ from visualization_msgs.msg import MarkerArray
 from . import messages
 from .environment import ensure_ament_prefix
 from .inputs import NEWEST, refusal
+from .parameters import NodeParameters
 from ..errors import clip, PlanningError
-from ..core.config import LIMIT_NAMES, make_config, REPLAN_MODES
 from ..core.replan import Continuity, initial_hold, NS, plan_input
 from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from ..bag.recorder import BagRecorder, msg_type_of
 from .tick_log import BAG_FLUSH_PERIOD, TickLog
-from ..core.timing import LAWS
-from ..core.waypoints import require_finite_at_knots, ORIENTATION_METHODS, POSITION_PATHS
+from ..core.waypoints import require_finite_at_knots
 
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
 CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
@@ -110,68 +105,6 @@ M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 LARGE_BLOCK = 32 << 20
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _range(low, high):
-    return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high)]}
-
-
-def _one_of(choices):
-    return {'additional_constraints': 'one of: ' + ', '.join(choices)}
-
-
-_READ_ONLY = {'read_only': True}
-
-#: name, default (or type when empty by default), description, descriptor fields
-PARAMETERS = (
-    ('rate_hz', 100.0, 'output rate of pose, twist and accel, Hz; a change takes effect at '
-     'the next tick', _range(1.0, 2000.0)),
-    ('frame_id', 'world', 'fixed frame of inputs and outputs; inputs in another frame are '
-     'rejected (no tf lookups)', _READ_ONLY),
-    ('segment_duration', 1.0, 'PoseArray: s between waypoints, unless waypoint_times matches',
-     _range(0.001, 3600.0)),
-    ('waypoint_times', Parameter.Type.DOUBLE_ARRAY, 'PoseArray: knot times, s from the start '
-     '(0 first, increasing), used when their count matches the poses', {}),
-    ('orientation_method', 'spline', 'orientation planner', _one_of(ORIENTATION_METHODS)),
-    ('timing_law', 'cubic', 'timing law s(t) of point-to-point segments and lines',
-     _one_of(LAWS)),
-    ('position_path', 'spline', 'position path', _one_of(POSITION_PATHS)),
-    ('helix.center', [0.0, 0.0, 0.0], 'helix axis point x y z, m', {}),
-    ('helix.radius', 0.5, 'helix radius, m', _range(1e-6, 1e3)),
-    ('helix.angular_rate', math.pi, 'helix turn rate, rad/s', _range(-1e3, 1e3)),
-    ('helix.climb_rate', 0.2, 'helix climb rate along z, m/s', _range(-1e3, 1e3)),
-    ('helix.phase', 0.0, 'helix angle at the start, rad', _range(-10.0, 10.0)),
-    ('arc.center', Parameter.Type.DOUBLE_ARRAY, 'arc path: center x y z, m (this or arc.via)',
-     {}),
-    ('arc.via', Parameter.Type.DOUBLE_ARRAY, 'arc path: a point x y z on the arc, m', {}),
-    ('shortest_path', True, 'flip quaternion signs so that every segment turns the short way',
-     {}),
-    ('replan', 'continuous', 'continuous: a new plan starts from the commanded state; restart: '
-     'at its first waypoint', _one_of(REPLAN_MODES)),
-    *((f'limits.{name}', 0.0, f'{name}, 0: no limit (met by slowing the plan down)',
-       _range(0.0, 1e6)) for name in LIMIT_NAMES),
-    ('hold_after_end', True, 'after the end keep publishing the final pose at rest', {}),
-    ('initial_pose', Parameter.Type.DOUBLE_ARRAY, 'x y z qx qy qz qw held before the first '
-     'plan; empty: publish nothing until then', _READ_ONLY),
-    ('max_waypoints', 1000, 'inputs with more waypoints are rejected',
-     {'integer_range': [IntegerRange(from_value=2, to_value=100000)]}),
-    ('max_knot_time', 3600.0, 'inputs whose last knot is later than this, s after the first, '
-     'are rejected', _range(0.001, 1e7)),
-    ('max_start_delay', 60.0, 'inputs stamped to start further than this in the future, s, '
-     'are rejected', _range(0.0, 1e7)),
-    ('tick_priority', 0, 'SCHED_FIFO priority (1-99) of the thread that publishes the ticks, '
-     'as ros2_control\'s thread_priority; needs CAP_SYS_NICE or an rtprio limit (refused: a '
-     'warning and normal scheduling); 0: normal scheduling. Not used with use_sim_time',
-     {'integer_range': [IntegerRange(from_value=0, to_value=99)], **_READ_ONLY}),
-    ('record', True, 'record inputs and outputs to a rosbag2 MCAP bag under record_dir',
-     _READ_ONLY),
-    ('record_dir', '~/.ros/orientation_planner', 'parent directory of the bags', _READ_ONLY),
-    ('record_max_bytes', 0, 'start the next file of the bag once a file holds this many bytes, '
-     'as rosbag2 splits bags (max_bagfile_size); 0: no limit',
-     {'integer_range': [IntegerRange(from_value=0, to_value=2 ** 62)], **_READ_ONLY}),
-    ('record_max_duration', 0.0, 'start the next file of the bag once a file spans this many '
-     'seconds (max_bagfile_duration); 0: no limit', {**_range(0.0, 1e7), **_READ_ONLY}),
-)
 
 
 @dataclass(frozen=True)
@@ -302,12 +235,9 @@ class PlannerNode(Node):
     def __init__(self, **kwargs):
         """Declare parameters, create topics, start the timer (PlanningError: bad parameter)."""
         super().__init__('orientation_planner', **kwargs)
-        for name, default, description, extra in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(
-                name=name, description=description, **extra))
-        self._config = make_config(self._values())
+        self._params = NodeParameters(self, self._on_parameters)
         self._sim_time = self.get_parameter('use_sim_time').value
-        frame = self._config.frame_id
+        frame = self._params.config.frame_id
         self._state_cdr = messages.StateCdr(frame)
         # The periodic outputs go without rclpy's default QoS-event handlers: every handler is a
         # waitable that the executor rebuilds its wait set with at each tick (twice the CPU).
@@ -330,14 +260,14 @@ class PlannerNode(Node):
                 lambda data, info, topic=topic: self._on_input(topic, data, info),
                 NEWEST, raw=True)
             self._inputs[topic] = (sub, read)
-        self._recorder = self._open_recorder() if self._config.record else None
+        self._recorder = self._open_recorder() if self._params.config.record else None
         self._tick_log = (None if self._recorder is None else
                           TickLog(self._recorder, self._state_topics, frame))
 
         self._plan = None                   # the plan being served
         self._pending = None                # the plan that takes over at its start_ns
         self._retired = []                  # replaced plans, freed by the executor thread
-        hold = initial_hold(self._config)
+        hold = initial_hold(self._params.config)
         if hold is not None:
             self._plan = _Plan(hold, 0, 'initial_pose', 1, None)
         self._state = 'idle'
@@ -349,7 +279,6 @@ class PlannerNode(Node):
         # (replaced whole): misses since the first are reported, so for a period at least.
         self._missed_marks = ((0, self._now_ns()),) * 2
         self._switches = 0                  # plans that took over, numbered in the log
-        self._parameter_changes = 0         # run-time changes applied, numbered in the log
         self._error = False                 # the last input was rejected
         self._diagnostics_due = False       # a plan took over: the tick thread publishes them
         self._lock = threading.Lock()       # plan hand-over between input and tick threads
@@ -358,13 +287,11 @@ class PlannerNode(Node):
         self._grid_stale = False            # rate_hz changed: the tick thread restarts the grid
         self._stopping = False              # destroy_node: the tick thread ends
         self._lead = INITIAL_LEAD           # s, see _served
-        self._timer = (self.create_timer(1.0 / self._config.rate_hz,
+        self._timer = (self.create_timer(1.0 / self._params.config.rate_hz,
                                          lambda: self._tick_safely(self._on_tick))
                        if self._sim_time else None)
         self._start_grid()
         self.create_timer(1.0, self._every_second)
-        self.add_on_set_parameters_callback(self._check_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
         if self._plan is not None:
             self._display(self._plan)
         self._ticker = None
@@ -372,42 +299,24 @@ class PlannerNode(Node):
             self._ticker = threading.Thread(target=self._run_ticks, daemon=True,
                                             name='orientation_planner-ticks')
             self._ticker.start()
+        config = self._params.config
         self.get_logger().info(
-            f'serving {self.get_namespace().rstrip("/")}/pose at {self._config.rate_hz:g} Hz in '
-            f'frame {clip(repr(frame))}, replan {self._config.replan}, ticks from '
+            f'serving {self.get_namespace().rstrip("/")}/pose at {config.rate_hz:g} Hz in '
+            f'frame {clip(repr(frame))}, replan {config.replan}, ticks from '
             f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
 
-    # --- parameters ----------------------------------------------------------------------------
-
-    def _values(self, changes=()):
-        values = {name: self.get_parameter_or(name, Parameter(name)).value    # unset: None
-                  for name, *_ in PARAMETERS}
-        values.update((p.name, p.value) for p in changes)
-        return values
-
-    def _check_parameters(self, parameters):
-        if any(p.name == 'use_sim_time' for p in parameters):
-            return SetParametersResult(successful=False, reason='use_sim_time: fixed at start-up '
-                                       '(it chooses where the ticks come from)')
-        try:
-            make_config(self._values(parameters))
-        except PlanningError as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        return SetParametersResult(successful=True)
-
-    def _apply_parameters(self, parameters):
-        self._config = make_config(self._values())
-        self._parameter_changes += 1        # inputs planned from now on record this number
-        if self._recorder is not None:      # for verify, which applies it to those inputs
+    def _on_parameters(self, parameters):
+        """Executor: a run-time change was applied; log it for verify, restart the grid."""
+        if self._recorder is not None:      # verify applies it to the inputs planned after it
             self._recorder.add_metadata(*ParameterChange(
-                self._parameter_changes, self._now_ns(),
+                self._params.changes, self._now_ns(),
                 {p.name: p.value for p in parameters}).record())
         if any(p.name == 'rate_hz' for p in parameters):
             if self._ticker is None:
                 self._start_grid()
             else:
                 self._grid_stale = True
-            self.get_logger().info(f'rate_hz now {self._config.rate_hz:g}')
+            self.get_logger().info(f'rate_hz now {self._params.config.rate_hz:g}')
 
     def _start_grid(self):
         """
@@ -416,7 +325,7 @@ class PlannerNode(Node):
         If the clock is more than JUMP_NS behind the old grid's next tick (it jumped back), the
         plans move with the clock, so the next tick samples them where the old grid's would have.
         """
-        period = round(NS / self._config.rate_hz)
+        period = round(NS / self._params.config.rate_hz)
         now = self._now_ns()
         with self._lock:
             if self._timer is None:
@@ -436,7 +345,7 @@ class PlannerNode(Node):
 
     def _run_ticks(self):
         """Tick thread (no use_sim_time): sleep to each tick's deadline, then publish it."""
-        priority = self._config.tick_priority
+        priority = self._params.config.tick_priority
         if priority:
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -475,7 +384,7 @@ class PlannerNode(Node):
         now = self._now_ns()
         self._count_coalesced(topic, info.get('publication_sequence_number'))
         extent = messages.input_extent(data)
-        refused = refusal(self._config, extent, topic == 'waypoint_path')
+        refused = refusal(self._params.config, extent, topic == 'waypoint_path')
         if refused is not None:             # not decoded, not recorded: a record says why
             self._reject(topic, refused, now, extent, unread=True)
             return
@@ -507,7 +416,7 @@ class PlannerNode(Node):
             self.get_logger().info(
                 f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} '
                 f's from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
-                f'{self._config.replan}{note}')
+                f'{self._params.config.replan}{note}')
             self._display(plan)
             self._publish_diagnostics()
         except Exception:                   # noqa: B902 - the plan is taken; report the bug
@@ -525,7 +434,7 @@ class PlannerNode(Node):
             served, grid, switches = self._plan, self._grid, self._switches
             next_tick = grid.stamp(self._tick + 1)
         if (served is not None and self._ticker is not None and
-                self._config.replan == 'continuous'):
+                self._params.config.replan == 'continuous'):
             lead = grid.stamp(grid.first_at(self._now_ns() + round(self._lead * NS)))
             next_tick = max(next_tick, lead)
         return served, grid, next_tick, switches
@@ -566,7 +475,7 @@ class PlannerNode(Node):
                     continue
                 first_free = grid.stamp(self._tick + 1)
                 if plan.start_ns < first_free:
-                    continuing = served is not None and self._config.replan == 'continuous'
+                    continuing = served is not None and self._params.config.replan == 'continuous'
                     if continuing and attempt < PLAN_ATTEMPTS:
                         continue            # again, with the longer lead
                     # It starts at the first tick still to go out; a continuing plan does so
@@ -591,7 +500,7 @@ class PlannerNode(Node):
         served, grid, next_tick, switches = self._served() if basis is None else basis
         waypoints = self._inputs[topic][1](data)
         replan = plan_input(
-            self._config, waypoints, now, next_tick,
+            self._params.config, waypoints, now, next_tick,
             None if served is None else (lambda stamp: served.state(grid, stamp)),
             check_knots=False)      # done with its first block, below
         # The commanded state at the switch, in either replan mode: continuity is reported.
@@ -602,7 +511,7 @@ class PlannerNode(Node):
         plan.first_block(grid, grid.first_at(replan.start_ns))    # sample its first ticks now
         plan.received_ns, plan.next_tick_ns = now, next_tick
         plan.continues = switches if served is not None else None
-        plan.parameter_changes = self._parameter_changes
+        plan.parameter_changes = self._params.changes
         return plan, replan.note
 
     def _every_second(self):
@@ -678,7 +587,7 @@ class PlannerNode(Node):
             return
         if stamp <= plan.end_ns:
             self._state = 'moving'
-        elif self._config.hold_after_end or plan.source == 'initial_pose':
+        elif self._params.config.hold_after_end or plan.source == 'initial_pose':
             self._state = 'holding'
         elif plan.done:
             if self._tick_log is not None:  # no more ticks: queue the last run now
@@ -710,7 +619,7 @@ class PlannerNode(Node):
 
     def _display(self, plan):
         """Publish planned_path and markers of ``plan`` and work out its figures."""
-        trajectory, frame = plan.trajectory, self._config.frame_id
+        trajectory, frame = plan.trajectory, self._params.config.frame_id
         times = np.linspace(0.0, trajectory.duration, DISPLAY_SAMPLES)
         sample = trajectory.sample(times)
         p, q = sample.p, sample.q
@@ -732,8 +641,8 @@ class PlannerNode(Node):
     def _publish_diagnostics(self):
         self._diagnostics_due = False
         now = self._now_ns()
-        values = {'state': self._state, 'rate_hz': self._config.rate_hz,
-                  'replan': self._config.replan, **self._counts}
+        values = {'state': self._state, 'rate_hz': self._params.config.rate_hz,
+                  'replan': self._params.config.replan, **self._counts}
         plan = self._plan
         if plan is not None:
             values.update(plan_source=plan.source, plan_waypoints=plan.waypoints,
@@ -774,7 +683,7 @@ class PlannerNode(Node):
     # --- recording -----------------------------------------------------------------------------
 
     def _open_recorder(self):
-        config = self._config
+        config = self._params.config
         recorder = BagRecorder(os.path.expanduser(config.record_dir), self.get_name(),
                                max_bytes=config.record_max_bytes,
                                max_duration=config.record_max_duration,
@@ -791,7 +700,7 @@ class PlannerNode(Node):
                                publisher.qos_profile)
         for sub, _ in self._inputs.values():
             recorder.add_topic(sub.topic_name, msg_type_of(sub.msg_type))
-        recorder.add_metadata(PARAMETERS_METADATA, parameters_record(self._values()))
+        recorder.add_metadata(PARAMETERS_METADATA, parameters_record(self._params.values()))
         if not recorder.error:
             self.get_logger().info(f'recording to {recorder.path}')
         return recorder
