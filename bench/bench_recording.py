@@ -22,7 +22,7 @@ import time
 
 from bench import bench_node
 import numpy as np
-from orientation_planner.ros import messages, node
+from orientation_planner.ros import messages, plan
 from orientation_planner.bag.recorder import BagRecorder
 from orientation_planner.ros.tick_log import BAG_FLUSH_PERIOD, TickLog
 from orientation_planner.core.trajectory import TrajectorySample
@@ -57,9 +57,9 @@ def recorder_alone(seconds, rate):
     period = 1.0 / rate
     topics = ('/pose', '/twist', '/accel')
     state = messages.StateCdr('world')
-    zeros = np.zeros((node.BLOCK, 3))
+    zeros = np.zeros((plan.BLOCK, 3))
     block = messages.sample_rows(TrajectorySample(
-        np.zeros(node.BLOCK), zeros + 0.1, zeros, zeros, np.tile([1.0, 0, 0, 0], (node.BLOCK, 1)),
+        np.zeros(plan.BLOCK), zeros + 0.1, zeros, zeros, np.tile([1.0, 0, 0, 0], (plan.BLOCK, 1)),
         zeros, zeros))
     with tempfile.TemporaryDirectory() as scratch:
         recorder = BagRecorder(scratch, 'alone', flush_period=BAG_FLUSH_PERIOD)   # the node's
@@ -71,12 +71,12 @@ def recorder_alone(seconds, rate):
         writer_before = time.clock_gettime(writer)
         start = time.monotonic()
         for k in range(int(seconds * rate)):
-            rows = block if k % node.BLOCK else messages.SampleRows(block.array)  # a new block
+            rows = block if k % plan.BLOCK else messages.SampleRows(block.array)  # a new block
             stamp = time.time_ns()
-            state.pack(stamp, rows[k % node.BLOCK])
+            state.pack(stamp, rows[k % plan.BLOCK])
             before = time.thread_time()
             between = time.thread_time()
-            log.add(rows, k % node.BLOCK, stamp, time.time_ns())
+            log.add(rows, k % plan.BLOCK, stamp, time.time_ns())
             after = time.thread_time()
             block = rows
             clock_cost += between - before

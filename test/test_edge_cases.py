@@ -329,9 +329,9 @@ def test_node_plans_knot_stamps_one_nanosecond_apart(ros, first):
     q = np.array([IDENTITY, Q1, Q1, IDENTITY])
     probe.publish('waypoint_path', _path([0, first, first + 1, first + NS // 5],
                                          np.zeros((4, 3)), q))
-    assert wait_until(lambda: planner._counts['inputs_accepted']
-                      + planner._counts['inputs_rejected'] == 1)
-    assert planner._counts['inputs_accepted'] == 1, planner._rejection
+    assert wait_until(lambda: planner._counts.inputs_accepted
+                      + planner._counts.inputs_rejected == 1)
+    assert planner._counts.inputs_accepted == 1, planner._rejection
 
 
 @pytest.mark.ros
@@ -377,7 +377,7 @@ def test_a_long_plan_with_limits_does_not_stall_the_timer(ros):
     sent = time.monotonic_ns()
     probe.publish('waypoints', messages.pose_array_message('', np.zeros((2, 3)),
                                                            np.array([IDENTITY, Q1])))
-    assert wait_until(lambda: planner._counts['inputs_accepted'] == 1, timeout=30.0)
+    assert wait_until(lambda: planner._counts.inputs_accepted == 1, timeout=30.0)
     assert wait_until(lambda: poses[-1][0] > time.monotonic_ns() - NS // 10, timeout=10.0)
     received = np.array([t for t, _ in poses if t > sent - NS // 10])
     gap = np.diff(received).max() / NS

@@ -301,9 +301,9 @@ def _keeps_publishing(planner, seconds):
     # The node's own counts: ticks go out, and those that do not are counted missed (a tick
     # thread stuck on the failed disk would do neither). How many it misses is the host's.
     counts = planner._counts
-    published, missed = counts['ticks_published'], counts['ticks_missed']
+    published, missed = counts.ticks_published, counts.ticks_missed
     time.sleep(seconds)
-    published, missed = counts['ticks_published'] - published, counts['ticks_missed'] - missed
+    published, missed = counts.ticks_published - published, counts.ticks_missed - missed
     assert published > 0 and missed <= MISSED_SHARE * (published + missed), (published, missed)
 
 
@@ -413,7 +413,7 @@ def _sim_planner(ros, namespace):
     clock.run(0.2)
     probe.publish('waypoints', _pose_array())
     clock.run(0.6)
-    assert planner._counts['inputs_accepted'] == 1
+    assert planner._counts.inputs_accepted == 1
     return planner, poses, clock
 
 
@@ -450,7 +450,7 @@ def test_a_large_clock_jump_back_restarts_the_grid_and_keeps_the_pose(ros):
 
 
 def _plan_start(planner):
-    return planner._plan.start_ns
+    return planner._ticker.served.start_ns
 
 
 def test_a_stall_of_the_executor_does_not_stop_the_output(ros):
@@ -464,13 +464,13 @@ def test_a_stall_of_the_executor_does_not_stop_the_output(ros):
 
     def block():
         timer.cancel()
-        before = planner._counts['ticks_published']
+        before = planner._counts.ticks_published
         time.sleep(1.5)
-        during.append(planner._counts['ticks_published'] - before)
+        during.append(planner._counts.ticks_published - before)
     timer = probe.node.create_timer(0.01, block)
     assert wait_until(lambda: during, timeout=5.0)
     assert during[0] >= 0.9 * 150, f'{during[0]} ticks published during a 1.5 s stall at 100 Hz'
-    assert planner._counts['ticks_missed'] <= 2
+    assert planner._counts.ticks_missed <= 2
     assert wait_until(lambda: poses[-1][0] > time.monotonic_ns() - NS // 10)   # caught up
     stamps = np.array(header_stamps(poses))
     assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % (NS // 100) == 0)
@@ -484,24 +484,24 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
     poses = probe.listen(PoseStamped, 'pose')
     diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
     assert wait_until(lambda: len(poses) >= 10)
-    pack, stalls = planner._state_cdr.pack, []
+    pack, stalls = planner._ticker._cdr.pack, []
 
     def slow_pack(stamp_ns, row):
         if not stalls:
             stalls.append(stamp_ns)
             time.sleep(1.5)
         return pack(stamp_ns, row)
-    planner._state_cdr.pack = slow_pack
+    planner._ticker._cdr.pack = slow_pack
     time.sleep(2.0)
     assert poses[-1][0] > time.monotonic_ns() - NS // 10          # publishing again
     stamps = np.array(header_stamps(poses))
     assert np.all(np.diff(stamps) > 0)
     gap = np.diff(stamps).max() / NS
     assert gap >= 1.4
-    assert planner._counts['ticks_missed'] >= 0.9 * gap * 100, (
-        f'{planner._counts["ticks_missed"]} ticks counted missed over a {gap:.2f} s stall')
+    assert planner._counts.ticks_missed >= 0.9 * gap * 100, (
+        f'{planner._counts.ticks_missed} ticks counted missed over a {gap:.2f} s stall')
     values = _stall_reported(diagnostics, planner, 0.9 * gap * 100)
-    assert int(values['ticks_missed_recently']) <= planner._counts['ticks_missed']
+    assert int(values['ticks_missed_recently']) <= planner._counts.ticks_missed
 
 
 def _stall_reported(diagnostics, planner, at_least):

@@ -418,8 +418,8 @@ def still_node():
     topic, msg = 'waypoints', messages.pose_array_message(
         '', np.array([[0.0, 0, 0], [0.3, 0.1, 0], [0.5, 0.4, 0.2]]),
         quat.from_rotvec([[0.0, 0, 0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]]))
-    plan, _ = node._plan_input(topic, serialize_message(msg), node._now_ns())
-    node._plan = plan                   # replans continue from a moving state
+    plan, _ = node._replanner.plan(topic, serialize_message(msg), node._now_ns())
+    node._ticker._served = plan         # replans continue from a moving state
     yield node
     node.destroy_node()
     rclpy.try_shutdown(context=context)
@@ -427,20 +427,20 @@ def still_node():
 
 def check_node_plan(node, topic, data):
     """Run the node's parse-check-plan step on ``data``; True if it planned (validly)."""
-    running = node._plan
+    running = node._ticker.served
     try:
         with bounded_sampling():
-            plan, note = node._plan_input(topic, data, node._now_ns())
-            j = node._grid.first_at(plan.start_ns)
-            after = node._grid.first_at(plan.end_ns) + 1
-            rows = np.array([block[k] for block, k in (plan.rows_at(node._grid, i)
+            plan, note = node._replanner.plan(topic, data, node._now_ns())
+            j = node._ticker.grid.first_at(plan.start_ns)
+            after = node._ticker.grid.first_at(plan.end_ns) + 1
+            rows = np.array([block[k] for block, k in (plan.rows_at(node._ticker.grid, i)
                                                        for i in (j, j + 1, j + 2, after))])
             assert_valid_plan(plan.trajectory)
     except PlanningError as error:
         assert str(error)
         return False
     finally:
-        assert node._plan is running and node._pending is None
+        assert node._ticker.served is running and node._ticker.pending is None
     assert np.all(np.isfinite(rows)), rows
     assert isinstance(plan.end_ns, int) and plan.end_ns >= plan.start_ns
     return True
@@ -527,18 +527,18 @@ def test_live_node_accepts_or_rejects_and_keeps_publishing(ros):
     def send(case):
         CASES['live_node'] += 1
         topic, msg = case
-        accepted, rejected = counts['inputs_accepted'], counts['inputs_rejected']
-        plan, pending, published = planner._plan, planner._pending, len(poses)
+        accepted, rejected = counts.inputs_accepted, counts.inputs_rejected
+        plan, pending, published = planner._ticker.served, planner._ticker.pending, len(poses)
         probe.publish(topic, msg)
-        assert wait_until(lambda: counts['inputs_accepted'] + counts['inputs_rejected']
+        assert wait_until(lambda: counts.inputs_accepted + counts.inputs_rejected
                           > accepted + rejected, timeout=5.0), 'input neither taken nor refused'
-        if counts['inputs_rejected'] > rejected:
+        if counts.inputs_rejected > rejected:
             outcomes['rejected'] += 1
             CASES['live_node_rejected'] += 1
             # untouched: the plan served (or the pending one, if it has started meanwhile)
-            assert planner._plan in (plan, pending)
-            assert planner._pending in (pending, None)
-            assert planner._pending is pending or planner._plan is pending
+            assert planner._ticker.served in (plan, pending)
+            assert planner._ticker.pending in (pending, None)
+            assert planner._ticker.pending is pending or planner._ticker.served is pending
 
             def error_reported():
                 values = diagnostics_of(diagnostics, planner)
@@ -558,7 +558,7 @@ def test_live_node_accepts_or_rejects_and_keeps_publishing(ros):
     stamps = np.array(header_stamps(poses))
     # On the grid, and every tick absent from what the probe got is one the node counted missed
     # (how many it misses is the host's: bench/soak.py measures it).
-    assert missed_ticks(stamps, round(NS / RATE)) <= counts['ticks_missed']
+    assert missed_ticks(stamps, round(NS / RATE)) <= counts.ticks_missed
     values = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z,
                         m.pose.orientation.w] for _, m in poses])
     assert np.all(np.isfinite(values))

@@ -124,7 +124,7 @@ def test_nothing_before_a_plan_then_rate_and_stamps(ros):
     assert stamps == header_stamps(twists)[:n] == header_stamps(accels)[:n]
     # On the grid, and every tick absent from what the probe got is one the node counted missed
     # (the rate itself is bench/bench_node.py's: it depends on the host).
-    assert missed_ticks(stamps, NS // 200) <= planner._counts['ticks_missed']
+    assert missed_ticks(stamps, NS // 200) <= planner._counts.ticks_missed
     assert planner.count_subscribers('pose') == 1
 
 
@@ -154,8 +154,8 @@ def test_paper_helix_end_to_end(ros):
         angle = helix.angular_rate * knot_time
         np.testing.assert_allclose(p[at[0]], [0.5 * math.cos(angle), 0.5 * math.sin(angle),
                                               0.2 * knot_time], atol=1e-9)
-    assert absent <= planner._counts['ticks_missed'] and absent < len(request.times)
-    assert missed_ticks(stamps, NS // 200) <= planner._counts['ticks_missed']
+    assert absent <= planner._counts.ticks_missed and absent < len(request.times)
+    assert missed_ticks(stamps, NS // 200) <= planner._counts.ticks_missed
     by_stamp = {s: k for k, s in enumerate(header_stamps(twists))}
     v, omega = (column[[by_stamp[s] for s in stamps]] for column in _vectors(twists, 'twist'))
     inner = np.flatnonzero((t[1:-1] > 0) & (t[1:-1] < 2.0) & (np.diff(stamps, 2) == 0)) + 1
@@ -175,7 +175,8 @@ def test_paper_helix_end_to_end(ros):
     assert 0.0 < float(values['planning_ms']) < 1000.0     # receipt to hand-over
     # It starts at the first tick not yet out when its input came: on the grid; and on a loaded
     # host, where the tick thread runs late, that tick's stamp may lie before the receipt.
-    assert (start - planner._grid.epoch_ns) % planner._grid.period_ns == 0
+    grid = planner._ticker.grid
+    assert (start - grid.epoch_ns) % grid.period_ns == 0
     assert _ns(values['plan_received']) > 0
 
     late = ros.probe('/helix')              # transient local: a late subscriber gets the plan
@@ -297,24 +298,23 @@ def test_a_continuing_plan_that_keeps_missing_its_start_starts_late_and_says_so(
     poses, _, _, diagnostics = _listen_outputs(probe)
     probe.publish('waypoints', _pose_array())
     assert wait_until(lambda: len(poses) >= 20)
-    plan_input, delays = planner._plan_input, iter([0.03, 0.09, 0.3])
+    plan_input, delays = planner._replanner.plan, iter([0.03, 0.09, 0.3])
 
     def slow(*args):
         time.sleep(next(delays))
         return plan_input(*args)
-    planner._plan_input = slow
+    planner._replanner.plan = slow
     counts = planner._counts
-    published, missed = counts['ticks_published'], counts['ticks_missed']
+    published, missed = counts.ticks_published, counts.ticks_missed
     probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
     values = _diagnostics(diagnostics, planner, replans='1', continuity_position=lambda _: True)
-    published, missed = counts['ticks_published'] - published, counts['ticks_missed'] - missed
+    published, missed = counts.ticks_published - published, counts.ticks_missed - missed
     # The ticks went on meanwhile, from their own thread: a sanity bound (ticks that waited on
     # the 0.42 s of slow planning would all be missed; a loaded host misses far fewer).
     assert published > 0 and missed <= 0.5 * (published + missed), (published, missed)
     assert next(delays, None) is None                         # planned three times
-    late = planner._plan
-    assert late.start_ns % planner._grid.period_ns == planner._grid.epoch_ns % (
-        planner._grid.period_ns)                              # on the grid
+    late, grid = planner._ticker.served, planner._ticker.grid
+    assert late.start_ns % grid.period_ns == grid.epoch_ns % grid.period_ns     # on the grid
     assert float(values['continuity_position']) > 0.01       # the jump is reported, not hidden
 
 
@@ -349,7 +349,7 @@ def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
     changed = len(poses)
     assert wait_until(lambda: len(poses) >= changed + 60)
     after = header_stamps(poses)[changed + 2:]
-    assert missed_ticks(after, NS // 250) <= planner._counts['ticks_missed']
+    assert missed_ticks(after, NS // 250) <= planner._counts.ticks_missed
 
     refused = [('rate_hz', 0.0), ('orientation_method', 'bogus'), ('replan', 'sometimes'),
                ('timing_law', 'linear'), ('position_path', 'teleport'),
@@ -397,8 +397,8 @@ def _fifo_allowed():
 
 def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
     planner = ros.planner('/fifo', tick_priority=7, initial_pose=[0.0] * 6 + [1.0])
-    assert wait_until(lambda: planner._counts['ticks_published'] >= 5)
-    thread = planner._ticker.native_id
+    assert wait_until(lambda: planner._counts.ticks_published >= 5)
+    thread = planner._ticker._thread.native_id
     if _fifo_allowed():
         assert os.sched_getscheduler(thread) == os.SCHED_FIFO
         assert os.sched_getparam(thread).sched_priority == 7
@@ -406,8 +406,8 @@ def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
         assert os.sched_getscheduler(thread) == os.SCHED_OTHER
     assert os.sched_getscheduler(threading.get_native_id()) == os.SCHED_OTHER
     default = ros.planner('/not_fifo', initial_pose=[0.0] * 6 + [1.0])
-    assert wait_until(lambda: default._counts['ticks_published'] >= 5)
-    assert os.sched_getscheduler(default._ticker.native_id) == os.SCHED_OTHER
+    assert wait_until(lambda: default._counts.ticks_published >= 5)
+    assert os.sched_getscheduler(default._ticker._thread.native_id) == os.SCHED_OTHER
 
 
 def test_bad_parameters_at_start_up_are_errors(ros):
@@ -466,9 +466,9 @@ def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
     capfd.readouterr()
     cases = _bad_inputs(probe.now_ns())
     for name, topic, msg, expected in cases:
-        rejected = planner._counts['inputs_rejected']
+        rejected = planner._counts.inputs_rejected
         probe.publish(topic, msg)
-        assert wait_until(lambda: planner._counts['inputs_rejected'] > rejected), name
+        assert wait_until(lambda: planner._counts.inputs_rejected > rejected), name
         values = _diagnostics(diagnostics, planner, inputs_rejected=str(rejected + 1))
         assert values['level'] == DiagnosticStatus.ERROR, name
         assert expected in values['message'] and expected in values['last_rejected'], (
@@ -477,7 +477,7 @@ def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
     log = [line for line in capfd.readouterr().err.splitlines() if 'rejected' in line]
     assert len(log) == len(cases)
     assert all(case[-1] in line for line, case in zip(log, cases))
-    assert planner._counts['inputs_accepted'] == 1 and planner._pending is None
+    assert planner._counts.inputs_accepted == 1 and planner._ticker.pending is None
 
     stamps, p, q = _poses(poses)                      # the stream is plan A's, untouched
     sample = _trajectory(segment=1.5).sample((stamps - start) / NS)
@@ -510,23 +510,23 @@ def test_a_flood_of_replans_does_not_stall_the_timer(ros):
     poses = probe.listen(PoseStamped, 'pose')
     probe.publish('waypoints', _pose_array())
     assert wait_until(lambda: len(poses) >= 10)
-    begin, ticks = len(poses), planner._counts['ticks_published']
+    begin, ticks = len(poses), planner._counts.ticks_published
     rng = np.random.default_rng(3)
     for _ in range(300):
         probe.publish('waypoints', _pose_array(POSITIONS + rng.normal(0.0, 0.01, (3, 3))))
         time.sleep(0.002)
     counts = planner._counts
-    assert wait_until(lambda: counts['inputs_accepted'] + counts['inputs_coalesced'] == 301)
-    assert counts['inputs_rejected'] == 0       # every input sent: planned or coalesced
+    assert wait_until(lambda: counts.inputs_accepted + counts.inputs_coalesced == 301)
+    assert counts.inputs_rejected == 0       # every input sent: planned or coalesced
     sent = len(poses)
     assert wait_until(lambda: len(poses) >= sent + 10)      # the ticks go on after the flood
     during = header_stamps(poses[begin:])
-    missed = counts['ticks_missed']
+    missed = counts.ticks_missed
     assert missed_ticks(during, NS // 200) <= missed    # the probe lost none the node sent
     # Not stalled: a sanity bound, not a figure (bench/bench_node.py measures those). The ticks
     # run on a thread of their own; one that waited on the planning of 300 inputs would miss
     # most ticks, while on a loaded 2-core machine it still keeps far more than half.
-    assert missed <= 0.5 * (counts['ticks_published'] - ticks + missed)
+    assert missed <= 0.5 * (counts.ticks_published - ticks + missed)
 
 
 def test_initial_pose_then_no_hold_after_the_end(ros):
@@ -648,7 +648,7 @@ def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
     log = read_log(bag)
     assert not log.truncated and len(log.on('pose')) >= 160
     stamps = np.array(sorted(m.publish_time for m in log.on('pose')))
-    assert missed_ticks(stamps, NS // 100) == counts['ticks_missed']    # none lost at a split
+    assert missed_ticks(stamps, NS // 100) == counts.ticks_missed    # none lost at a split
 
 
 def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(ros, tmp_path):
@@ -672,8 +672,8 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
             raw.publish(msg)
         else:
             probe.publish(topic, msg)
-        assert wait_until(lambda: sum(planner._counts[key] for key in (
-            'inputs_accepted', 'inputs_rejected')) == count), topic
+        assert wait_until(lambda: planner._counts.inputs_accepted
+                          + planner._counts.inputs_rejected == count), topic
     assert wait_until(lambda: len(records) == 4 and len(poses) >= 10)
     rejected = [{kv.key: kv.value for kv in msg.status[0].values} | {
         'level': msg.status[0].level, 'message': msg.status[0].message} for _, msg in records]
@@ -741,34 +741,13 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
     # The same run claimed with other parameters no longer matches.
     from orientation_planner.bag.reader import LogFiles
-    from orientation_planner.ros.node import PARAMETERS_METADATA
+    from orientation_planner.bag.records import PARAMETERS_METADATA
     from orientation_planner.verification import verify
     log = LogFiles(bag)
     assert log.metadata[PARAMETERS_METADATA]['segment_duration'] == '0.3'
     log.metadata[PARAMETERS_METADATA]['segment_duration'] = '0.31'
     tampered = verify(log)
     assert tampered.position_error > 1e-3 or tampered.orientation_error > 1e-3
-
-
-def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
-    """A plan that missed its tick starts later without sampling its first block again."""
-    from orientation_planner.ros.node import _Grid, _Plan
-    trajectory = build_trajectory(load_waypoint_file(HELIX))
-    grid = _Grid(epoch_ns=1_000_000_000, period_ns=1_000_000)
-    moved = _Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)
-    moved.first_block(grid, 10)
-    rows = moved._block[2]
-    moved.shift(3 * grid.period_ns)
-    assert moved._block == (grid, 13, rows)
-    fresh = _Plan(trajectory, grid.stamp(13), 'waypoints', 5, None)
-    fresh.first_block(grid, 13)
-    assert [moved.rows_at(grid, j) for j in range(13, 29)] == [(rows, k) for k in range(16)]
-    assert rows == fresh._block[2]
-    moved.shift(1)                                  # not a whole period: sampled again
-    assert moved._block[0] is None
-    expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
-    rows, k = moved.rows_at(grid, 14)
-    assert rows[k] == expected[0]
 
 
 def test_large_blocks_are_reused_instead_of_mapped_afresh():

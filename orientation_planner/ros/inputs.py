@@ -1,9 +1,16 @@
-"""The node's waypoint inputs: their QoS and the check before reading one."""
+"""The node's waypoint inputs: their topics, the check before reading one, coalesced inputs."""
 
+from dataclasses import dataclass
+from typing import Callable
+
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Path
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 from . import messages
 from ..core.config import Config
+from ..core.replan import Waypoints
 
 #: The inputs' QoS: the reader keeps only the newest unread message (a sender uses it too).
 NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -11,6 +18,48 @@ NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 #: Bytes of an input's frame ids beyond which it is refused unread (or the planner frame's, if
 #: longer): frames are the planner's or empty, this leaves room to name a wrong one.
 MAX_FRAME_ID_BYTES = 255
+#: Each input topic (relative), its message type and the reader of its CDR bytes.
+INPUT_TOPICS = (('waypoints', PoseArray, messages.read_pose_array),
+                ('waypoint_path', Path, messages.read_path))
+
+
+@dataclass(slots=True)
+class InputTopic:
+    """
+    One input: its subscription and the reader of its CDR bytes (executor thread only).
+
+    ``last_sequence``: the publication sequence number of the last message taken.
+    """
+
+    subscription: Subscription
+    read: Callable[[bytes], Waypoints]
+    last_sequence: int | None = None
+
+    @property
+    def is_path(self) -> bool:
+        """Tell whether the input is a nav_msgs/Path (its poses have stamps)."""
+        return self.subscription.msg_type is Path
+
+    def coalesced(self, sequence: int | None) -> int:
+        """
+        Count the inputs the reader replaced by newer ones before this one was taken.
+
+        The subscriptions keep only the newest unread message; a gap in the sender's publication
+        sequence numbers is what they dropped. Exact for one sender per topic; the numbers of
+        several senders on one topic interleave, and the count then overstates.
+        """
+        if sequence is None:
+            return 0
+        last, self.last_sequence = self.last_sequence, sequence
+        return sequence - last - 1 if last is not None and sequence > last + 1 else 0
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """The last rejected input: what the log and the diagnostics say, and when it came."""
+
+    message: str
+    received_ns: int
 
 
 def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | None:
