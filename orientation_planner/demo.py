@@ -66,7 +66,7 @@ def graph(duration):
 
     from .bag.reader import read_log
     from .ros.log_messages import logged_sample
-    from .ros.node import WaypointSender
+    from .ros.send import WaypointSender
     from .verification import verify_log
 
     environment = dict(os.environ)

@@ -21,9 +21,9 @@ from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
 from orientation_planner.bag.reader import read_log
-from orientation_planner.ros.node import (FRAMES, LATCHED, make_config, MAX_FRAME_ID_BYTES,
-                                          PARAMETERS, PATH_POSES, PlannerNode, refusal,
-                                          reuse_large_blocks, send_waypoint_file, WaypointSender)
+from orientation_planner.ros.node import (FRAMES, LATCHED, PATH_POSES, PlannerNode,
+                                          reuse_large_blocks)
+from orientation_planner.ros.send import send_waypoint_file
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                                 validate_request, WaypointRequest)
 import pytest
@@ -124,7 +124,7 @@ def test_nothing_before_a_plan_then_rate_and_stamps(ros):
     assert stamps == header_stamps(twists)[:n] == header_stamps(accels)[:n]
     # On the grid, and every tick absent from what the probe got is one the node counted missed
     # (the rate itself is bench/bench_node.py's: it depends on the host).
-    assert missed_ticks(stamps, NS // 200) <= planner._counts['ticks_missed']
+    assert missed_ticks(stamps, NS // 200) <= planner._counts.ticks_missed
     assert planner.count_subscribers('pose') == 1
 
 
@@ -154,8 +154,8 @@ def test_paper_helix_end_to_end(ros):
         angle = helix.angular_rate * knot_time
         np.testing.assert_allclose(p[at[0]], [0.5 * math.cos(angle), 0.5 * math.sin(angle),
                                               0.2 * knot_time], atol=1e-9)
-    assert absent <= planner._counts['ticks_missed'] and absent < len(request.times)
-    assert missed_ticks(stamps, NS // 200) <= planner._counts['ticks_missed']
+    assert absent <= planner._counts.ticks_missed and absent < len(request.times)
+    assert missed_ticks(stamps, NS // 200) <= planner._counts.ticks_missed
     by_stamp = {s: k for k, s in enumerate(header_stamps(twists))}
     v, omega = (column[[by_stamp[s] for s in stamps]] for column in _vectors(twists, 'twist'))
     inner = np.flatnonzero((t[1:-1] > 0) & (t[1:-1] < 2.0) & (np.diff(stamps, 2) == 0)) + 1
@@ -175,7 +175,8 @@ def test_paper_helix_end_to_end(ros):
     assert 0.0 < float(values['planning_ms']) < 1000.0     # receipt to hand-over
     # It starts at the first tick not yet out when its input came: on the grid; and on a loaded
     # host, where the tick thread runs late, that tick's stamp may lie before the receipt.
-    assert (start - planner._grid.epoch_ns) % planner._grid.period_ns == 0
+    grid = planner._ticker.grid
+    assert (start - grid.epoch_ns) % grid.period_ns == 0
     assert _ns(values['plan_received']) > 0
 
     late = ros.probe('/helix')              # transient local: a late subscriber gets the plan
@@ -195,56 +196,6 @@ def test_paper_helix_end_to_end(ros):
     assert len(knots) == 1 and len(knots[0].points) == 5
     assert knots[0].points[2].x == pytest.approx(-0.5) and knots[0].points[2].z == (
         pytest.approx(0.2))
-
-
-SUBSCRIBER = """
-import rclpy
-from nav_msgs.msg import Path
-rclpy.init()
-node = rclpy.create_node('stopped_subscriber')
-node.create_subscription(Path, '/sender/waypoint_path', lambda msg: print('got', flush=True), 10)
-print('ready', flush=True)
-rclpy.spin(node)
-"""
-
-
-def test_a_send_waiting_for_its_acknowledgement_lets_the_process_keep_receiving(ros):
-    # A subscriber that never acknowledges (its process is stopped) makes the send wait for its
-    # whole timeout. Meanwhile this process's own executor must keep delivering messages: a
-    # probe listens to a planner holding a pose. rclpy's wait_for_all_acked held the interpreter
-    # lock for the whole wait, and the probe received nothing in it.
-    process = subprocess.Popen([sys.executable, '-c', SUBSCRIBER], env=dict(os.environ),
-                               stdout=subprocess.PIPE, text=True)
-    try:
-        assert process.stdout.readline().strip() == 'ready'
-        ros.planner('/sender_probe', rate_hz=100.0, initial_pose=[0.0] * 6 + [1.0])
-        poses = ros.probe('/sender_probe').listen(PoseStamped, 'pose')
-        assert wait_until(lambda: len(poses) > 10)
-        with WaypointSender() as sender:
-            assert sender.send(HELIX, '/sender/waypoint_path', timeout=10.0) == 5
-            assert process.stdout.readline().strip() == 'got'     # matched and delivered
-            process.send_signal(signal.SIGSTOP)
-            start = time.monotonic_ns()
-            with pytest.raises(TimeoutError, match='not acknowledged'):
-                sender.send(HELIX, '/sender/waypoint_path', timeout=2.0)
-            end = time.monotonic_ns()
-        quarter = (end - start) // 4
-        during = [t for t, _ in poses if start + quarter < t < end - quarter]
-        assert during, 'the probe received nothing while the send waited'
-    finally:
-        process.send_signal(signal.SIGCONT)
-        process.kill()
-        process.wait()
-
-
-def test_one_sender_sends_twice_and_the_second_is_delivered(ros):
-    planner = ros.planner('/twice', rate_hz=100.0)
-    diagnostics = ros.probe('/twice').listen(DiagnosticArray, '/diagnostics')
-    with WaypointSender() as sender:
-        for count in (1, 2):
-            assert sender.send(HELIX, '/twice/waypoint_path', timeout=10.0) == 5
-            assert wait_until(lambda: (diagnostics_of(diagnostics, planner) or {}).get(
-                'inputs_accepted') == str(count), timeout=10.0), count
 
 
 def test_pose_array_timing_rules(ros, capfd):
@@ -347,24 +298,23 @@ def test_a_continuing_plan_that_keeps_missing_its_start_starts_late_and_says_so(
     poses, _, _, diagnostics = _listen_outputs(probe)
     probe.publish('waypoints', _pose_array())
     assert wait_until(lambda: len(poses) >= 20)
-    plan_input, delays = planner._plan_input, iter([0.03, 0.09, 0.3])
+    plan_input, delays = planner._replanner.plan, iter([0.03, 0.09, 0.3])
 
     def slow(*args):
         time.sleep(next(delays))
         return plan_input(*args)
-    planner._plan_input = slow
+    planner._replanner.plan = slow
     counts = planner._counts
-    published, missed = counts['ticks_published'], counts['ticks_missed']
+    published, missed = counts.ticks_published, counts.ticks_missed
     probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
     values = _diagnostics(diagnostics, planner, replans='1', continuity_position=lambda _: True)
-    published, missed = counts['ticks_published'] - published, counts['ticks_missed'] - missed
+    published, missed = counts.ticks_published - published, counts.ticks_missed - missed
     # The ticks went on meanwhile, from their own thread: a sanity bound (ticks that waited on
     # the 0.42 s of slow planning would all be missed; a loaded host misses far fewer).
     assert published > 0 and missed <= 0.5 * (published + missed), (published, missed)
     assert next(delays, None) is None                         # planned three times
-    late = planner._plan
-    assert late.start_ns % planner._grid.period_ns == planner._grid.epoch_ns % (
-        planner._grid.period_ns)                              # on the grid
+    late, grid = planner._ticker.served, planner._ticker.grid
+    assert late.start_ns % grid.period_ns == grid.epoch_ns % grid.period_ns     # on the grid
     assert float(values['continuity_position']) > 0.01       # the jump is reported, not hidden
 
 
@@ -399,7 +349,7 @@ def test_parameters_change_at_run_time_and_bad_values_are_refused(ros):
     changed = len(poses)
     assert wait_until(lambda: len(poses) >= changed + 60)
     after = header_stamps(poses)[changed + 2:]
-    assert missed_ticks(after, NS // 250) <= planner._counts['ticks_missed']
+    assert missed_ticks(after, NS // 250) <= planner._counts.ticks_missed
 
     refused = [('rate_hz', 0.0), ('orientation_method', 'bogus'), ('replan', 'sometimes'),
                ('timing_law', 'linear'), ('position_path', 'teleport'),
@@ -448,8 +398,8 @@ def _fifo_allowed():
 
 def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
     planner = ros.planner('/fifo', tick_priority=7, initial_pose=[0.0] * 6 + [1.0])
-    assert wait_until(lambda: planner._counts['ticks_published'] >= 5)
-    thread = planner._ticker.native_id
+    assert wait_until(lambda: planner._counts.ticks_published >= 5)
+    thread = planner._ticker._thread.native_id
     if _fifo_allowed():
         assert os.sched_getscheduler(thread) == os.SCHED_FIFO
         assert os.sched_getparam(thread).sched_priority == 7
@@ -457,8 +407,8 @@ def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
         assert os.sched_getscheduler(thread) == os.SCHED_OTHER
     assert os.sched_getscheduler(threading.get_native_id()) == os.SCHED_OTHER
     default = ros.planner('/not_fifo', initial_pose=[0.0] * 6 + [1.0])
-    assert wait_until(lambda: default._counts['ticks_published'] >= 5)
-    assert os.sched_getscheduler(default._ticker.native_id) == os.SCHED_OTHER
+    assert wait_until(lambda: default._counts.ticks_published >= 5)
+    assert os.sched_getscheduler(default._ticker._thread.native_id) == os.SCHED_OTHER
 
 
 def test_bad_parameters_at_start_up_are_errors(ros):
@@ -517,9 +467,9 @@ def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
     capfd.readouterr()
     cases = _bad_inputs(probe.now_ns())
     for name, topic, msg, expected in cases:
-        rejected = planner._counts['inputs_rejected']
+        rejected = planner._counts.inputs_rejected
         probe.publish(topic, msg)
-        assert wait_until(lambda: planner._counts['inputs_rejected'] > rejected), name
+        assert wait_until(lambda: planner._counts.inputs_rejected > rejected), name
         values = _diagnostics(diagnostics, planner, inputs_rejected=str(rejected + 1))
         assert values['level'] == DiagnosticStatus.ERROR, name
         assert expected in values['message'] and expected in values['last_rejected'], (
@@ -528,7 +478,7 @@ def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
     log = [line for line in capfd.readouterr().err.splitlines() if 'rejected' in line]
     assert len(log) == len(cases)
     assert all(case[-1] in line for line, case in zip(log, cases))
-    assert planner._counts['inputs_accepted'] == 1 and planner._pending is None
+    assert planner._counts.inputs_accepted == 1 and planner._ticker.pending is None
 
     stamps, p, q = _poses(poses)                      # the stream is plan A's, untouched
     sample = _trajectory(segment=1.5).sample((stamps - start) / NS)
@@ -561,23 +511,23 @@ def test_a_flood_of_replans_does_not_stall_the_timer(ros):
     poses = probe.listen(PoseStamped, 'pose')
     probe.publish('waypoints', _pose_array())
     assert wait_until(lambda: len(poses) >= 10)
-    begin, ticks = len(poses), planner._counts['ticks_published']
+    begin, ticks = len(poses), planner._counts.ticks_published
     rng = np.random.default_rng(3)
     for _ in range(300):
         probe.publish('waypoints', _pose_array(POSITIONS + rng.normal(0.0, 0.01, (3, 3))))
         time.sleep(0.002)
     counts = planner._counts
-    assert wait_until(lambda: counts['inputs_accepted'] + counts['inputs_coalesced'] == 301)
-    assert counts['inputs_rejected'] == 0       # every input sent: planned or coalesced
+    assert wait_until(lambda: counts.inputs_accepted + counts.inputs_coalesced == 301)
+    assert counts.inputs_rejected == 0       # every input sent: planned or coalesced
     sent = len(poses)
     assert wait_until(lambda: len(poses) >= sent + 10)      # the ticks go on after the flood
     during = header_stamps(poses[begin:])
-    missed = counts['ticks_missed']
+    missed = counts.ticks_missed
     assert missed_ticks(during, NS // 200) <= missed    # the probe lost none the node sent
     # Not stalled: a sanity bound, not a figure (bench/bench_node.py measures those). The ticks
     # run on a thread of their own; one that waited on the planning of 300 inputs would miss
     # most ticks, while on a loaded 2-core machine it still keeps far more than half.
-    assert missed <= 0.5 * (counts['ticks_published'] - ticks + missed)
+    assert missed <= 0.5 * (counts.ticks_published - ticks + missed)
 
 
 def test_initial_pose_then_no_hold_after_the_end(ros):
@@ -699,36 +649,7 @@ def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
     log = read_log(bag)
     assert not log.truncated and len(log.on('pose')) >= 160
     stamps = np.array(sorted(m.publish_time for m in log.on('pose')))
-    assert missed_ticks(stamps, NS // 100) == counts['ticks_missed']    # none lost at a split
-
-
-def _config(**changes):
-    values = {name: None if isinstance(default, Parameter.Type) else default
-              for name, default, *_ in PARAMETERS}
-    return make_config({**values, **changes})
-
-
-def test_inputs_over_the_limits_are_refused_from_their_length_and_count():
-    config = _config(max_waypoints=10)
-    ten = serialize_message(_pose_array(np.zeros((10, 3)), np.tile(ORIENTATIONS[:1], (10, 1))))
-    assert refusal(config, messages.input_extent(ten), False) is None
-    eleven = serialize_message(_pose_array(np.zeros((11, 3)), np.tile(ORIENTATIONS[:1], (11, 1))))
-    assert refusal(config, messages.input_extent(eleven), False) == (
-        'waypoints: 11 waypoints exceed max_waypoints = 10')
-    padded = ten + bytes(100_000)               # 10 poses in 100 kB: refused by length
-    assert 'waypoints: 100' in refusal(config, messages.input_extent(padded), False)
-    long_frame = serialize_message(_pose_array(frame='f' * 10_000))
-    assert 'bytes are more than 3 waypoints take' in refusal(
-        config, messages.input_extent(long_frame), False)
-    named = serialize_message(_pose_array(frame='f' * MAX_FRAME_ID_BYTES))
-    assert refusal(config, messages.input_extent(named), False) is None     # read: wrong frame
-    path = serialize_message(_path(np.arange(3), pose_frame='f' * MAX_FRAME_ID_BYTES))
-    assert refusal(config, messages.input_extent(path), True) is None
-    # Bytes without a readable count (not plain CDR): only their length is checked.
-    xcdr2 = b'\x00\x07\x00\x00' + bytes(60)
-    assert refusal(config, messages.input_extent(xcdr2), False) is None
-    assert 'more than max_waypoints = 10 waypoints take' in refusal(
-        config, messages.input_extent(xcdr2 + bytes(100_000)), True)
+    assert missed_ticks(stamps, NS // 100) == counts.ticks_missed    # none lost at a split
 
 
 def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(ros, tmp_path):
@@ -752,8 +673,8 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
             raw.publish(msg)
         else:
             probe.publish(topic, msg)
-        assert wait_until(lambda: sum(planner._counts[key] for key in (
-            'inputs_accepted', 'inputs_rejected')) == count), topic
+        assert wait_until(lambda: planner._counts.inputs_accepted
+                          + planner._counts.inputs_rejected == count), topic
     assert wait_until(lambda: len(records) == 4 and len(poses) >= 10)
     rejected = [{kv.key: kv.value for kv in msg.status[0].values} | {
         'level': msg.status[0].level, 'message': msg.status[0].message} for _, msg in records]
@@ -795,18 +716,6 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
     assert [m.status[0].message for m in read] == [r['message'] for r in rejected]
 
 
-def test_params_file_sets_every_parameter():
-    document = yaml.safe_load(PARAMS_FILE.read_text())['orientation_planner']['ros__parameters']
-
-    def flatten(tree, prefix=''):
-        for key, value in tree.items():
-            if isinstance(value, dict):
-                yield from flatten(value, f'{prefix}{key}.')
-            else:
-                yield prefix + key
-    assert sorted(flatten(document)) == sorted(name for name, *_ in PARAMETERS)
-
-
 def test_launch_file_is_a_jazzy_launch_description():
     source = (REPOSITORY / 'launch' / 'planner_launch.py').read_text()
     tree = ast.parse(source)
@@ -835,7 +744,7 @@ def test_verify_plans_a_recorded_run_again_and_catches_tampering(ros, tmp_path):
     assert 'poses compared  ' in report.lines[1] and int(report.lines[1].split()[-1]) >= 200
     # The same run claimed with other parameters no longer matches.
     from orientation_planner.bag.reader import LogFiles
-    from orientation_planner.ros.node import PARAMETERS_METADATA
+    from orientation_planner.bag.records import PARAMETERS_METADATA
     from orientation_planner.verification import verify
     log = LogFiles(bag)
     assert log.metadata[PARAMETERS_METADATA]['segment_duration'] == '0.3'
@@ -866,27 +775,6 @@ def test_optimal_retiming_replans_continuously_within_the_limits_and_verifies(ro
     from orientation_planner.verification import verify_log
     report = verify_log(bag)
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
-
-
-def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
-    """A plan that missed its tick starts later without sampling its first block again."""
-    from orientation_planner.ros.node import _Grid, _Plan
-    trajectory = build_trajectory(load_waypoint_file(HELIX))
-    grid = _Grid(epoch_ns=1_000_000_000, period_ns=1_000_000)
-    moved = _Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)
-    moved.first_block(grid, 10)
-    rows = moved._block[2]
-    moved.shift(3 * grid.period_ns)
-    assert moved._block == (grid, 13, rows)
-    fresh = _Plan(trajectory, grid.stamp(13), 'waypoints', 5, None)
-    fresh.first_block(grid, 13)
-    assert [moved.rows_at(grid, j) for j in range(13, 29)] == [(rows, k) for k in range(16)]
-    assert rows == fresh._block[2]
-    moved.shift(1)                                  # not a whole period: sampled again
-    assert moved._block[0] is None
-    expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
-    rows, k = moved.rows_at(grid, 14)
-    assert rows[k] == expected[0]
 
 
 def test_large_blocks_are_reused_instead_of_mapped_afresh():
