@@ -82,7 +82,7 @@ class PlannerNode(Node):
         config = self._params.config
         self._sim_time = self.get_parameter('use_sim_time').value
         # The periodic outputs go without rclpy's default QoS-event handlers: every handler is a
-        # waitable that the executor rebuilds its wait set with at each tick (twice the CPU).
+        # waitable that the executor rebuilds its wait set with (bench/results/costs.md).
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         state_pubs = tuple(self.create_publisher(msg_type, topic, 10, event_callbacks=quiet)
                            for msg_type, topic in ((PoseStamped, 'pose'),
