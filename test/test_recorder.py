@@ -661,7 +661,10 @@ def test_sigkill_loses_at_most_a_flush_period(tmp_path):
     try:
         assert child.stdout.readline() == 'ready\n'
         reader.start()
-        time.sleep(2.5)
+        # Kill after 200 writes (2 s at 100 Hz), however long a loaded host takes for them.
+        assert wait_for(lambda: sum(line.startswith('written') for line in list(lines)) >= 200,
+                        timeout=60.0), lines[-3:]
+        time.sleep(random.uniform(0.0, 1.0))    # at any phase of the 1 s flushes
     finally:
         child.kill()                    # SIGKILL: no close, no atexit
         child.wait(10)
