@@ -622,7 +622,9 @@ def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
     time.sleep(0.3)
     assert len(read_tolerant(rec.files[0])) < count        # the last chunk is still open
-    time.sleep(1.2)                                        # no further message arrives
+    # No further message arrives: the open chunk closes by its age (flush_period 1 s; a loaded
+    # host's writer thread may take longer to get there, hence the wait).
+    assert wait_for(lambda: len(read_tolerant(rec.files[0])) == count, timeout=30.0)
     recovered = read_tolerant(rec.files[0])
     assert [(topic, name, log) for topic, name, log, _, _ in recovered] == [
         ('/pose', 'geometry_msgs/msg/PoseStamped', T0 + i * PERIOD) for i in range(count)]
