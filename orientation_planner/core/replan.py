@@ -15,10 +15,9 @@ import numpy as np
 from . import quaternion as quat
 from .config import Config
 from ..errors import clip, PlanningError
+from .timing import NS
 from .trajectory import PoseTrajectory, StartState, TrajectorySample
 from .waypoints import build_trajectory, validate_request, WaypointRequest
-
-NS = 1_000_000_000
 
 
 @dataclass(frozen=True, slots=True)
