@@ -23,6 +23,9 @@ orientation_planner:
       via: []                       # a point x y z the arc passes through, m; []: none
     shortest_path: true             # flip quaternion signs so each segment turns the short way
     replan: continuous              # continuous: from the commanded state | restart
+    start_tolerance:                # continuous: a waypoint 0 replaced by the commanded state
+      position: 0.01                #   further than this from it, m, or rad, is warned about
+      orientation: 0.01             #   (log, diagnostics WARN); the plan is taken all the same
     limits:                         # 0: no limit; met as retime says
       max_angular_velocity: 0.0     # rad/s
       max_angular_acceleration: 0.0  # rad/s^2

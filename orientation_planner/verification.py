@@ -191,13 +191,13 @@ class _NodePlans:
 
     def sample(self, stamps):
         """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
-        owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1
-        if np.any(owner < 0):
-            raise PlanningError('the log has poses before its first plan (initial_pose): only '
-                                'planned poses can be verified')
+        owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1     # -1: held
+        if np.any(owner < 0) and 0 not in self._plans:
+            raise PlanningError('the log has poses before its first plan and no initial_pose '
+                                'held them')
         p, q = np.empty((len(stamps), 3)), np.empty((len(stamps), 4))
         for k in np.unique(owner):
-            start, trajectory = self._plan(self._order[k])
+            start, trajectory = self._plans[0] if k < 0 else self._plan(self._order[k])
             where = owner == k
             sample = trajectory.sample((stamps[where] - start) / NS)
             p[where], q[where] = sample.p, sample.q

@@ -218,12 +218,13 @@ def test_pose_array_timing_rules(ros, capfd):
     probe.publish('waypoints', _pose_array(four, np.vstack([ORIENTATIONS, ORIENTATIONS[:1]])))
     _diagnostics(diagnostics, planner, plan_waypoints='4', plan_duration='0.75')
 
-    requested = probe.now_ns() + 350_000_000                   # a start in the future
+    requested = probe.now_ns() + 350_000_000                   # a start in the future...
     probe.publish('waypoints', _pose_array(stamp_ns=requested))
-    _diagnostics(diagnostics, planner, pending_start=messages.seconds_text(requested))
-    _diagnostics(diagnostics, planner, plan_start=messages.seconds_text(requested))
-    assert wait_until(lambda: header_stamps(poses)[-1] > requested)
-    assert int(np.count_nonzero(np.array(header_stamps(poses)) >= requested)) >= 1
+    values = _diagnostics(diagnostics, planner, inputs_accepted='3')
+    start = _ns(values['plan_start'])       # ... while holding: it sets off now, towards
+    assert start < requested                # waypoint 0 at its stamp (test_future_start.py)
+    assert float(values['plan_duration']) == pytest.approx((requested - start) / NS + 0.5,
+                                                           abs=1e-8)
 
     sent = probe.now_ns()                                     # a start in the past: now
     probe.publish('waypoints', _pose_array(OTHER_POSITIONS, stamp_ns=sent - 5 * NS))
@@ -459,7 +460,9 @@ def _bad_inputs(now_ns):
 
 
 def test_bad_inputs_are_rejected_and_the_trajectory_goes_on(ros, capfd):
-    planner = ros.planner('/bad', rate_hz=100.0, segment_duration=1.5, max_waypoints=10)
+    planner = ros.planner('/bad', rate_hz=100.0, segment_duration=1.5, max_waypoints=10,
+                          start_tolerance__position=10.0,   # OK: no start-offset warning
+                          start_tolerance__orientation=10.0)
     probe = ros.probe('/bad')
     poses, _, _, diagnostics = _listen_outputs(probe)
     probe.publish('waypoints', _pose_array())

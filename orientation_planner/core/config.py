@@ -46,6 +46,8 @@ DEFAULTS = {
     'arc.via': (),
     'shortest_path': True,
     'replan': 'continuous',
+    'start_tolerance.position': 0.01,
+    'start_tolerance.orientation': 0.01,
     **{f'limits.{name}': 0.0 for name in LIMIT_NAMES},
     'limits.retime': 'uniform',
     'hold_after_end': True,
@@ -81,6 +83,8 @@ class Config:
     tick_priority: int
     record_max_bytes: int
     record_max_duration: float
+    start_tolerance_position: float     # m, see core/replan.StartOffset
+    start_tolerance_orientation: float  # rad
 
 
 def _point(values: Mapping, name: str, optional: bool = False) -> tuple[float, ...] | None:
@@ -121,8 +125,11 @@ def make_config(values: Mapping) -> Config:
                           limits=Limits(**{name: values[f'limits.{name}']
                                            for name in LIMIT_NAMES},
                                         retime=choices['limits.retime']))
+    # start_tolerance.* is absent from older logs; it only words warnings, so its default.
     return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
                   values['record'], values['record_dir'], values['tick_priority'],
-                  values['record_max_bytes'], values['record_max_duration'])
+                  values['record_max_bytes'], values['record_max_duration'],
+                  *(values.get(f'start_tolerance.{part}', DEFAULTS[f'start_tolerance.{part}'])
+                    for part in ('position', 'orientation')))

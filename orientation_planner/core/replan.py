@@ -4,9 +4,18 @@ The replanning rule: when a new plan starts, from which state, through which kno
 The node applies it to every input it takes and ``orientation-planner verify`` applies it again
 to the inputs of a log: the same input, parameters and served state give the same plan. Times
 here are int nanoseconds of the node clock, as the inputs' stamps are.
+
+The rule (design.md, "Timing rule", as ros2_control's joint_trajectory_controller does): a
+plan's knots are its waypoints at their stamps. With ``replan: continuous`` and a plan being
+served, the new plan takes over at the next tick S (the node's planning lead included), and the
+commanded state at the switch is its first knot: it replaces waypoint 0 when waypoint 0 lies at
+the switch (less than one tick period after S, or before it), and is added before it when
+waypoint 0 lies later, so that the motion sets off at S and reaches waypoint 0 at its stamp.
+With nothing served, or ``replan: restart``, the plan starts at waypoint 0 (at its stamp, or at
+S if that is later); until then the node serves what it had.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from typing import Callable
 
@@ -85,11 +94,49 @@ class Continuity:
     @classmethod
     def between(cls, before: StartState, after: StartState) -> 'Continuity':
         """Return the jumps from ``before`` to ``after``."""
-        turn = quat.multiply(quat.conjugate(before.orientation), after.orientation)
         return cls(float(np.linalg.norm(after.position - before.position)),
-                   2.0 * math.atan2(float(np.linalg.norm(turn[1:])), abs(turn[0])),
+                   _angle(before.orientation, after.orientation),
                    float(np.linalg.norm(after.velocity - before.velocity)),
                    float(np.linalg.norm(after.omega - before.omega)))
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Return the rotation angle from unit quaternion ``a`` to ``b`` (4,) wxyz, rad in [0, pi]."""
+    turn = quat.multiply(quat.conjugate(a), b)
+    return 2.0 * math.atan2(float(np.linalg.norm(turn[1:])), abs(turn[0]))
+
+
+@dataclass(frozen=True, slots=True)
+class StartOffset:
+    """
+    A waypoint 0 that the commanded state replaced: how far it was from that state.
+
+    position m (None: the position path does not go through the waypoints' positions, the
+    helix), orientation rad; ``far``: beyond ``start_tolerance.position`` or ``.orientation``,
+    the first pose sent was not where the robot is (the plan is taken all the same).
+    """
+
+    position: float | None
+    orientation: float
+    far: bool
+
+    @classmethod
+    def of(cls, request: WaypointRequest, state: StartState, config: Config) -> 'StartOffset':
+        """Return the offset of ``request``'s (validated) waypoint 0 from ``state``."""
+        position = (None if request.positions is None
+                    or request.options.position_path == 'helix'
+                    else float(np.linalg.norm(request.positions[0] - state.position)))
+        orientation = _angle(state.orientation, request.orientations[0])
+        far = (orientation > config.start_tolerance_orientation or position is not None
+               and position > config.start_tolerance_position)
+        return cls(position, orientation, far)
+
+    def describe(self) -> str:
+        """Say how far waypoint 0 was from the commanded pose that replaced it."""
+        where = '' if self.position is None else f'{self.position:.3g} m and '
+        return (f'waypoint 0 was {where}{self.orientation:.3g} rad from the commanded pose '
+                'that replaced it: the plan starts where the robot is, not at the first pose '
+                'sent')
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,13 +144,15 @@ class Replan:
     """
     An input planned: its trajectory, the instant it starts at and a note for the log.
 
-    ``start_state``: the commanded state it continues (``replan: continuous``), else None.
+    ``start_state``: the commanded state it continues (``replan: continuous``), else None;
+    ``start_offset``: how far waypoint 0 was from it when it replaced waypoint 0, else None.
     """
 
     trajectory: PoseTrajectory
     start_ns: int
     note: str
     start_state: StartState | None
+    start_offset: StartOffset | None = None
 
 
 def _duplicate(waypoints: Waypoints, times: np.ndarray) -> int | None:
@@ -121,11 +170,13 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
     """
     Check and plan one input as the node does -> Replan.
 
-    ``waypoints`` as received at ``now_ns``; the plan starts at the next tick ``next_tick_ns``
-    or at a later requested stamp. ``commanded_state(start_ns)`` gives the state of the plan
-    being served (None: nothing served); with ``replan: continuous`` the new plan starts from
-    it. PlanningError names what is wrong with a bad input. ``check_knots``: see
-    build_trajectory.
+    ``waypoints`` as received at ``now_ns``; ``next_tick_ns`` is the first tick S the plan can
+    start at. ``commanded_state(stamp_ns)`` gives the state of the plan being served (None:
+    nothing served). With ``replan: continuous`` and a plan served, the plan starts at S from
+    the commanded state, added as a knot before a waypoint 0 that lies a tick period or more
+    after S (at its stamp), else in place of waypoint 0 (module docstring). Otherwise it starts
+    at S or at waypoint 0's later stamp, from waypoint 0. PlanningError names what is wrong
+    with a bad input. ``check_knots``: see build_trajectory.
     """
     frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
     if frames:
@@ -154,13 +205,33 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
                             f'future exceeds max_start_delay = {config.max_start_delay:g} s')
     start = next_tick_ns
     note = ''
-    if requested > start:
-        start = requested
-    elif requested:
-        note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
-    previous = (commanded_state(start) if commanded_state is not None
-                and config.replan == 'continuous' else None)
-    trajectory = build_trajectory(request, previous, check_knots)
+    continuing = commanded_state is not None and config.replan == 'continuous'
+    offset = None
+    if continuing and requested - start >= round(NS / config.rate_hz):
+        # Waypoint 0 lies later than the switch: the commanded state there is added before it.
+        previous = commanded_state(start)
+        lead = (requested - start) / NS
+        note = f'; from the commanded state now, waypoint 0 at its stamp in {lead:.3f} s'
+        trajectory = build_trajectory(_after_state(request, previous, lead), previous,
+                                      check_knots)
+    else:
+        if requested > start:
+            start = requested
+        elif requested:
+            note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
+        previous = commanded_state(start) if continuing else None
+        if previous is not None:
+            offset = StartOffset.of(request, previous, config)
+        trajectory = build_trajectory(request, previous, check_knots)
     for warning in request.warnings:
         note += f'; {warning}'
-    return Replan(trajectory, start, note, previous)
+    return Replan(trajectory, start, note, previous, offset)
+
+
+def _after_state(request: WaypointRequest, state: StartState, lead: float) -> WaypointRequest:
+    """Return ``request`` with ``state``'s pose as knot 0 at t = 0, its waypoints ``lead`` s on."""
+    positions = (None if request.positions is None
+                 else np.vstack([state.position, request.positions]))
+    return replace(request, times=np.concatenate([[0.0], lead + request.times]),
+                   orientations=np.vstack([state.orientation, request.orientations]),
+                   positions=positions)

@@ -167,6 +167,8 @@ class PlannerNode(Node):
                 f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} '
                 f's from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
                 f'{self._params.config.replan}{note}')
+            if plan.start_offset is not None and plan.start_offset.far:
+                self.get_logger().warning(f'{topic}: {plan.start_offset.describe()}')
             self._display(plan)
             self._publish_diagnostics()
         except Exception:                   # noqa: B902 - the plan is taken; report the bug
@@ -268,6 +270,11 @@ class PlannerNode(Node):
                 if figures.continuity is not None:
                     values.update((f'continuity_{key}', value)
                                   for key, value in asdict(figures.continuity).items())
+            offset = plan.start_offset      # waypoint 0 replaced: how far it was
+            if offset is not None:
+                values['start_offset_orientation'] = offset.orientation
+                if offset.position is not None:
+                    values['start_offset_position'] = offset.position
         pending = self._ticker.pending
         if pending is not None:
             values['pending_start'] = messages.seconds_text(pending.start_ns)
@@ -278,6 +285,8 @@ class PlannerNode(Node):
         warnings = []
         if self._recorder is not None and self._recorder.error:
             warnings.append(f'recording stopped: {self._recorder.error}')
+        if plan is not None and plan.start_offset is not None and plan.start_offset.far:
+            warnings.append(plan.start_offset.describe())
         since = self._missed_since
         missed = self._counts.ticks_missed - since.count
         if missed:                          # a stall: for at least one diagnostics period

@@ -55,6 +55,11 @@ PARAMETERS = {
     'shortest_path': ('flip quaternion signs so that every segment turns the short way', {}),
     'replan': ('continuous: a new plan starts from the commanded state; restart: at its first '
                'waypoint', _one_of('replan')),
+    'start_tolerance.position': ('continuous replan: a waypoint 0 that the commanded state '
+                                 'replaces further than this from it, m, is warned about (log '
+                                 'and diagnostics); the plan is taken all the same',
+                                 _range(0.0, 1e6)),
+    'start_tolerance.orientation': ('the same for the orientation, rad', _range(0.0, 10.0)),
     **{f'limits.{name}': (f'{name}, 0: no limit (met as limits.retime says)',
                           _range(0.0, 1e6)) for name in LIMIT_NAMES},
     'limits.retime': ('how plans meet the limits: uniform slows the whole plan down by one '

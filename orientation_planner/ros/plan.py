@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import messages
-from ..core.replan import Continuity, NS, Trajectory
+from ..core.replan import Continuity, NS, StartOffset, Trajectory
 from ..core.trajectory import StartState
 from ..core.waypoints import require_finite_at_knots
 
@@ -95,15 +95,17 @@ class Plan:
     """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
 
     __slots__ = ('trajectory', 'start_ns', 'end_ns', 'source', 'waypoints', 'previous',
-                 'origin', 'figures', 'ended', 'block', '_end_rows')
+                 'origin', 'start_offset', 'figures', 'ended', 'block', '_end_rows')
 
     def __init__(self, trajectory: Trajectory, start_ns: int, source: str, waypoints: int,
-                 previous: StartState | None, origin: Origin | None = None) -> None:
+                 previous: StartState | None, origin: Origin | None = None,
+                 start_offset: StartOffset | None = None) -> None:
         """
         Serve ``trajectory`` from ``start_ns``: ``source`` is an input topic or INITIAL_POSE.
 
         ``waypoints``: their count; ``previous``: the commanded state of the plan it replaces
-        at its start (None: nothing to continue).
+        at its start (None: nothing to continue); ``start_offset``: how far the waypoint 0 that
+        ``previous`` replaced was from it (None: none replaced).
         """
         self.trajectory = trajectory
         self.start_ns = start_ns
@@ -112,6 +114,7 @@ class Plan:
         self.waypoints = waypoints
         self.previous = previous
         self.origin = origin
+        self.start_offset = start_offset
         self.figures = Figures()
         self.ended = False              # its end sample went out (hold_after_end false)
         self.block = SampleBlock(None, 0, [], 0.0)

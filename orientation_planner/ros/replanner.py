@@ -2,14 +2,15 @@
 Replanning in the node: an input planned beside the ticks and offered to them as the next plan.
 
 An input is parsed, checked and planned in its subscription callback (the executor thread) by
-``core.replan.plan_input``, while the ticks go on. The plan starts at instant S, the next tick
-or a later header stamp, from the commanded state at S (``replan: continuous``) or at its first
-waypoint (``restart``). A plan that continues the served one while the ticks have a thread of
-their own starts a planning lead later, where the served plan will be when planning is done,
-so that it takes over exactly at S and velocity and omega carry on. If the served plan or the
-grid changed meanwhile it is planned again. A newer input replaces a pending plan, and the
-subscriptions keep only the newest unread message, so a flood of inputs is coalesced at the
-reader. See ros/ticker.py for the hand-over.
+``core.replan.plan_input``, while the ticks go on; its docstring has the rule. A plan that
+continues the served one (``replan: continuous``) starts at the next tick S from the commanded
+state there, added as a knot before a waypoint 0 stamped later, else in its place; any other
+starts at S or at waypoint 0's later stamp, from waypoint 0. While the ticks have a thread of
+their own, S is a planning lead later, where the served plan will be when planning is done,
+so that the new plan takes over exactly at S and velocity and omega carry on. If the served
+plan or the grid changed meanwhile it is planned again. A newer input replaces a pending plan,
+and the subscriptions keep only the newest unread message, so a flood of inputs is coalesced
+at the reader. See ros/ticker.py for the hand-over.
 """
 
 from dataclasses import replace
@@ -114,6 +115,7 @@ class Replanner:
             previous = served.state(grid, replan.start_ns)
         origin = Origin(now_ns, basis.next_tick_ns,
                         None if served is None else basis.switches, self._parameters.changes)
-        plan = Plan(replan.trajectory, replan.start_ns, topic, len(waypoints), previous, origin)
+        plan = Plan(replan.trajectory, replan.start_ns, topic, len(waypoints), previous, origin,
+                    replan.start_offset)
         plan.first_block(grid, grid.first_at(replan.start_ns))    # sample its first ticks now
         return plan, replan.note
