@@ -3,7 +3,8 @@ Inputs stamped to start in the future, over real DDS on loopback (issue 16, part
 
 With ``replan: continuous`` and a plan served (held or moving), the new plan takes over at the
 next tick from the commanded state and reaches every waypoint, the first one included, at its
-own stamp; a replaced waypoint 0 far from the commanded pose is warned about.
+own stamp; a replaced waypoint 0 far from the commanded pose is warned about. With ``replan:
+restart`` the node holds what it had until waypoint 0's stamp. Every run's bag verifies.
 """
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -48,7 +49,7 @@ def _plan_b(topic, first_ns):
     return messages.pose_array_message('', B_POSITIONS, B_ORIENTATIONS, first_ns), stamps
 
 
-def _future_start_run(ros, tmp_path, namespace, topic, moving):
+def _future_start_run(ros, tmp_path, namespace, topic, moving, **parameters):
     """
     Send plan B stamped LEAD ahead (on a tick) while the node holds or moves; return its record.
 
@@ -57,7 +58,7 @@ def _future_start_run(ros, tmp_path, namespace, topic, moving):
     """
     held = {} if moving else {'initial_pose': INITIAL}
     planner = ros.planner(namespace, rate_hz=RATE_HZ, segment_duration=0.25, record=True,
-                          record_dir=str(tmp_path), **held)
+                          record_dir=str(tmp_path), **held, **parameters)
     probe = ros.probe(namespace)
     poses = probe.listen(PoseStamped, 'pose')
     if moving:
@@ -80,6 +81,27 @@ def _future_start_run(ros, tmp_path, namespace, topic, moving):
     return planner, bag, stamps, plan_b
 
 
+def _published(bag, planner, stamps):
+    """
+    Return the logged ticks (TrajectorySample, stamps ns), having checked plan B's waypoints.
+
+    Each waypoint is published at its stamp within 1e-9 m and 1e-6 rad; its tick may be absent
+    only if the node counted ticks missed.
+    """
+    log = read_log(bag)
+    sample = logged_sample(log)
+    first_stamp = min(m.publish_time for m in log.on('pose'))
+    published = first_stamp + np.round(sample.t * NS).astype(np.int64)
+    missed = missed_ticks(published, PERIOD)
+    assert missed <= planner._counts.ticks_missed
+    seen = np.isin(stamps, published)
+    assert np.all(seen) or missed > 0
+    at = np.searchsorted(published, stamps[seen])
+    np.testing.assert_allclose(sample.p[at], B_POSITIONS[seen], rtol=0, atol=1e-9)
+    assert np.all(_angles(sample.q[at], B_ORIENTATIONS[seen]) < 1e-6)
+    return sample, published
+
+
 @pytest.mark.parametrize('moving', [False, True], ids=['holding', 'moving'])
 @pytest.mark.parametrize('topic', ['waypoint_path', 'waypoints'])
 def test_a_future_start_reaches_every_waypoint_at_its_stamp(ros, tmp_path, topic, moving):
@@ -96,17 +118,7 @@ def test_a_future_start_reaches_every_waypoint_at_its_stamp(ros, tmp_path, topic
     np.testing.assert_allclose(planned.p, B_POSITIONS, rtol=0, atol=1e-9)
     assert np.all(_angles(planned.q, B_ORIENTATIONS) < 1e-6)
 
-    log = read_log(bag)
-    sample = logged_sample(log)
-    first_stamp = min(m.publish_time for m in log.on('pose'))
-    published = first_stamp + np.round(sample.t * NS).astype(np.int64)
-    missed = missed_ticks(published, PERIOD)
-    assert missed <= planner._counts.ticks_missed
-    seen = np.isin(stamps, published)           # a waypoint's tick is only absent if missed
-    assert np.all(seen) or missed > 0
-    at = np.searchsorted(published, stamps[seen])
-    np.testing.assert_allclose(sample.p[at], B_POSITIONS[seen], rtol=0, atol=1e-9)
-    assert np.all(_angles(sample.q[at], B_ORIENTATIONS[seen]) < 1e-6)
+    sample, published = _published(bag, planner, stamps)
     switch = int(np.searchsorted(published, plan_b.start_ns))
     assert published[switch] == plan_b.start_ns
     if moving:                                  # it switched while moving, and kept on
@@ -125,6 +137,20 @@ def test_a_future_start_reaches_every_waypoint_at_its_stamp(ros, tmp_path, topic
                   <= bound(sample.alpha))
 
     report = verify_log(bag)                    # verify plans it again by the same rule
+    assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
+
+
+def test_a_restart_stamped_in_the_future_holds_until_waypoint_0s_stamp(ros, tmp_path):
+    planner, bag, stamps, plan_b = _future_start_run(ros, tmp_path, '/future_restart',
+                                                     'waypoints', False, replan='restart')
+    assert plan_b.start_ns == stamps[0] and plan_b.start_offset is None
+    sample, published = _published(bag, planner, stamps)    # waypoint 0 too, at its stamp
+    held = published < stamps[0]                # until then it held what it had
+    assert np.count_nonzero(held) >= 20
+    np.testing.assert_allclose(sample.p[held], np.tile(INITIAL[:3], (held.sum(), 1)),
+                               rtol=0, atol=1e-12)
+    assert np.all(_angles(sample.q[held], quat.from_xyzw(INITIAL[3:])[None]) < 1e-12)
+    report = verify_log(bag)
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
 
 
