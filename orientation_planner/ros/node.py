@@ -385,10 +385,10 @@ class _StopSignals:
             signal.signal(signum, signal.SIG_IGN)
 
     def _on_signal(self, number, _frame):
-        self.count += 1
-        if self.count == 1:
+        if self.first is None:      # before the count: a stop is asked for once it is named
             self.first = signal.Signals(number).name
-        elif self.count == 2:
+        self.count += 1
+        if self.count == 2:
             rclpy.logging.get_logger('orientation_planner').warning(
                 f'{signal.Signals(number).name} while stopping on {self.first}: the bag is '
                 'finished first, then the node exits (status 0)')
