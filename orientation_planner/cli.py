@@ -14,12 +14,17 @@ import numpy as np
 
 from .ros.environment import ensure_ament_prefix
 from .errors import PlanningError
+from .core import quaternion as quat
 from .core.trajectory import Peaks, PoseTrajectory, TrajectorySample
 from .core.waypoints import build_trajectory, load_waypoint_file
 
-#: The CSV columns of ``plan`` (README, design.md): w = omega, fixed frame.
-CSV_COLUMNS = ('t', 'px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz',
-               'wx', 'wy', 'wz', 'ax', 'ay', 'az', 'alpha_x', 'alpha_y', 'alpha_z')
+#: The fixed-frame vectors of a sample, by column name: v, omega (w), a, alpha.
+_VECTOR_COLUMNS = ('vx', 'vy', 'vz', 'wx', 'wy', 'wz', 'ax', 'ay', 'az',
+                   'alpha_x', 'alpha_y', 'alpha_z')
+#: The CSV columns of ``plan`` (README, design.md): w = omega, fixed frame; then the same
+#: vectors in body axes (R(q)^T times them: what twist_frame body publishes), named ``*_body``.
+CSV_COLUMNS = ('t', 'px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', *_VECTOR_COLUMNS,
+               *(f'{name}_body' for name in _VECTOR_COLUMNS))
 
 
 #: Most samples ``plan`` and ``plot`` take of a plan (about 0.4 GB of memory a million).
@@ -30,8 +35,10 @@ CSV_BLOCK = 10_000
 
 def write_csv(sample, path):
     """Write a TrajectorySample as CSV with CSV_COLUMNS, one row a sample."""
-    table = np.column_stack([sample.t, sample.p, sample.q, sample.v, sample.omega, sample.a,
-                             sample.alpha])
+    vectors = (sample.v, sample.omega, sample.a, sample.alpha)
+    inverse = quat.conjugate(sample.q)
+    table = np.column_stack([sample.t, sample.p, sample.q, *vectors,
+                             *(quat.rotate(inverse, vector) for vector in vectors)])
     with open(path, 'w', newline='', encoding='utf-8') as stream:
         writer = csv.writer(stream)
         writer.writerow(CSV_COLUMNS)

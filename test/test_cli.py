@@ -11,6 +11,7 @@ from orientation_planner.cli import CSV_COLUMNS
 from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
 import pytest
 from ros_fixtures import diagnostics_of, wait_until
+from scipy.spatial.transform import Rotation
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 HELIX = REPOSITORY / 'config' / 'paper_helix.yaml'
@@ -30,7 +31,10 @@ def test_plan_writes_the_documented_csv_columns(tmp_path):
         rows = list(csv.reader(stream))
     assert tuple(rows[0]) == CSV_COLUMNS
     table = np.array(rows[1:], dtype=float)
-    assert table.shape == (101, 20)
+    assert table.shape == (101, 32)
+    assert CSV_COLUMNS[:20] == ('t', 'px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz',
+                                'wx', 'wy', 'wz', 'ax', 'ay', 'az', 'alpha_x', 'alpha_y',
+                                'alpha_z')      # the documented columns first, as they were
     np.testing.assert_allclose(np.diff(table[:, 0]), 0.02, atol=1e-12)
     # The CSV carries exactly what the core samples (no rounding, columns in the named order).
     expected = build_trajectory(load_waypoint_file(HELIX)).sample(table[:, 0])
@@ -41,6 +45,15 @@ def test_plan_writes_the_documented_csv_columns(tmp_path):
                                                    columns['wz']]), expected.omega)
     np.testing.assert_array_equal(np.column_stack([columns['alpha_x'], columns['alpha_y'],
                                                    columns['alpha_z']]), expected.alpha)
+    # Then each vector in body axes, R(q)^T times it (scipy: the inverse rotation applied).
+    inverse = Rotation.from_quat(expected.q[:, [1, 2, 3, 0]]).inv()
+    for fixed, names in ((expected.v, ('vx', 'vy', 'vz')), (expected.omega, ('wx', 'wy', 'wz')),
+                         (expected.a, ('ax', 'ay', 'az')),
+                         (expected.alpha, ('alpha_x', 'alpha_y', 'alpha_z'))):
+        body = np.column_stack([columns[f'{name}_body'] for name in names])
+        scale = np.abs(fixed).max()
+        assert scale > 0.1, names       # the helix moves and turns: a test that can fail
+        np.testing.assert_allclose(body, inverse.apply(fixed), rtol=0, atol=1e-12 * scale)
     assert 'max |omega|' in run.stdout and 'min raw norm' in run.stdout
     assert 'normalised to 1' in run.stderr   # the paper's 4-digit quaternions
 

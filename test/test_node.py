@@ -171,7 +171,7 @@ def test_paper_helix_end_to_end(ros):
     assert _ok_unless_ticks_were_missed(values)
     assert float(values['plan_duration']) == 2.0 and float(values['time_scale']) == 1.0
     assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
-    assert values['plan_waypoints'] == '5' and values['plan_source'] == 'waypoint_path'
+    assert values['plan_waypoints'] == '5' and values['plan_source'] == '/helix/waypoint_path'
     assert 0.0 < float(values['planning_ms']) < 1000.0     # receipt to hand-over
     # It starts at the first tick not yet out when its input came: on the grid; and on a loaded
     # host, where the tick thread runs late, that tick's stamp may lie before the receipt.
@@ -545,7 +545,7 @@ def test_initial_pose_then_no_hold_after_the_end(ros):
     _diagnostics(diagnostics, planner, state='holding', plan_source='initial_pose')
 
     probe.publish('waypoints', _pose_array())
-    _diagnostics(diagnostics, planner, plan_source='waypoints')
+    _diagnostics(diagnostics, planner, plan_source='/hold/waypoints')
     assert wait_until(lambda: len(poses) > 10 and time.monotonic_ns() - poses[-1][0] > 0.3 * NS,
                       timeout=3.0)
     stamps, p, q = _poses(poses)
@@ -688,8 +688,8 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
     assert 'must be finite' in rejected[2]['message']
     assert rejected[3]['topic'] == '/refuse/waypoint_path' and rejected[3]['waypoints'] == '20'
     values = _diagnostics(diagnostics, planner, inputs_accepted='1', inputs_rejected='4')
-    assert values['last_rejected'] == ('rejected input on waypoint_path: waypoints: 20 waypoints '
-                                       'exceed max_waypoints = 10')
+    assert values['last_rejected'] == ('rejected input on /refuse/waypoint_path: waypoints: 20 '
+                                       'waypoints exceed max_waypoints = 10')
     ros.remove(planner)
     bag, = tmp_path.iterdir()
     log = read_log(bag)

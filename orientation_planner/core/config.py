@@ -20,18 +20,23 @@ from .waypoints import (ArcOptions, check_choice, HelixOptions, ORIENTATION_METH
                         PlanOptions, POSITION_PATHS)
 
 REPLAN_MODES = ('continuous', 'restart')
+#: twist_frame: fixed publishes twist and accel in frame_id's axes, body in the body's
+#: (body_frame_id), R(q)^T times the fixed-frame vectors.
+TWIST_FRAMES = ('fixed', 'body')
 #: The parameters whose value is one of a list: the list.
 CHOICES = {'orientation_method': ORIENTATION_METHODS, 'timing_law': LAWS,
            'position_path': POSITION_PATHS, 'replan': REPLAN_MODES,
-           'limits.retime': RETIME_METHODS}
+           'limits.retime': RETIME_METHODS, 'twist_frame': TWIST_FRAMES}
 #: The magnitudes of Limits; parameter ``limits.<name>`` sets each.
 LIMIT_NAMES = LIMIT_MAGNITUDES
 
 #: Every parameter and its default, in the order the node declares them; ``()`` is a list of
-#: numbers that is empty by default (unset: its value is None).
+#: numbers that is empty by default (unset).
 DEFAULTS = {
     'rate_hz': 100.0,
     'frame_id': 'world',
+    'twist_frame': 'fixed',
+    'body_frame_id': 'tool0',
     'segment_duration': 1.0,
     'waypoint_times': (),
     'orientation_method': 'spline',
@@ -67,6 +72,8 @@ class Config:
 
     rate_hz: float
     frame_id: str
+    twist_frame: str
+    body_frame_id: str
     segment_duration: float
     waypoint_times: tuple[float, ...]
     options: PlanOptions
@@ -81,6 +88,11 @@ class Config:
     tick_priority: int
     record_max_bytes: int
     record_max_duration: float
+
+    @property
+    def body_frame(self) -> str | None:
+        """Return the frame of twist and accel when they are in body axes, else None."""
+        return self.body_frame_id if self.twist_frame == 'body' else None
 
 
 def _point(values: Mapping, name: str, optional: bool = False) -> tuple[float, ...] | None:
@@ -108,7 +120,8 @@ def make_config(values: Mapping) -> Config:
     if pose and (len(pose) != 7 or not np.all(np.isfinite(pose)) or not any(pose[3:])):
         raise PlanningError('initial_pose: must be x y z qx qy qz qw with a non-zero quaternion,'
                             f' got {clip(str(list(pose)))}')
-    # limits.retime is absent from logs written before it was a parameter: uniform, as then.
+    # limits.retime and twist_frame are absent from logs written before they were parameters:
+    # their defaults, as then.
     choices = {name: values.get(name, DEFAULTS[name]) for name in CHOICES}
     for name, allowed in CHOICES.items():
         check_choice(name, choices[name], allowed)
@@ -121,7 +134,11 @@ def make_config(values: Mapping) -> Config:
                           limits=Limits(**{name: values[f'limits.{name}']
                                            for name in LIMIT_NAMES},
                                         retime=choices['limits.retime']))
-    return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
+    body_frame_id = values.get('body_frame_id', DEFAULTS['body_frame_id'])
+    if choices['twist_frame'] == 'body' and not body_frame_id:
+        raise PlanningError('body_frame_id: twist_frame body needs the name of the body frame')
+    return Config(values['rate_hz'], values['frame_id'], choices['twist_frame'], body_frame_id,
+                  values['segment_duration'], times,
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
                   values['record'], values['record_dir'], values['tick_priority'],

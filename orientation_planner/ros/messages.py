@@ -38,7 +38,7 @@ def _columns(first: str, last: str) -> slice:
 
 POSITION, ORIENTATION = _columns('px', 'pz'), _columns('qw', 'qz')
 VELOCITY, OMEGA = _columns('vx', 'vz'), _columns('wx', 'wz')
-TWIST, ACCEL = _columns('vx', 'wz'), _columns('ax', 'alpha_z')
+VECTORS = _columns('vx', 'alpha_z')      # twist (v, omega), then accel (a, alpha)
 #: The columns of a geometry_msgs/Pose in its order: position, then orientation x, y, z, w.
 POSE = [ROW_FIELDS.index(name) for name in ('px', 'py', 'pz', 'qx', 'qy', 'qz', 'qw')]
 _pose_values = itemgetter(*POSE)
@@ -266,6 +266,35 @@ STATE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/TwistStamped'
                'geometry_msgs/msg/AccelStamped')
 
 
+def _frame_header(frame_id: str) -> bytes:
+    """Return a header's frame_id in CDR (length, NUL), padded to 8 bytes from the payload."""
+    frame = frame_id.encode('utf-8') + b'\x00'
+    header = struct.pack('<I', len(frame)) + frame
+    return header + bytes(-(8 + len(header)) % 8)
+
+
+def _in_body_axes(row):
+    """
+    R(q)^T v, R(q)^T omega, R(q)^T a, R(q)^T alpha of a sample row -> 12 values.
+
+    ``row`` is one sample row (its q: wxyz) or the transpose (19, m) of many, whose columns
+    come back as (m,) arrays: the same operations in the same order either way, so one tick
+    packs to the same bytes alone and in a run.
+    """
+    w, x, y, z = row[ORIENTATION]
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, \
+        w * y, w * z
+    m00, m01, m02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy + wz), 2.0 * (xz - wy)    # rows of R^T
+    m10, m11, m12 = 2.0 * (xy - wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz + wx)
+    m20, m21, m22 = 2.0 * (xz + wy), 2.0 * (yz - wx), 1.0 - 2.0 * (xx + yy)
+    body = []
+    for first in range(VECTORS.start, VECTORS.stop, 3):
+        u, v, s = row[first], row[first + 1], row[first + 2]
+        body += (m00 * u + m01 * v + m02 * s, m10 * u + m11 * v + m12 * s,
+                 m20 * u + m21 * v + m22 * s)
+    return body
+
+
 class StateCdr:
     """
     The CDR bytes of a sample's PoseStamped, TwistStamped and AccelStamped, packed directly.
@@ -275,28 +304,33 @@ class StateCdr:
     publish, once to record). The layout is plain CDR: the header (stamp
     sec int32, nanosec uint32, frame_id as uint32 length with its NUL, padded to 8 bytes from the
     start of the payload), then 7 (pose: position xyz, orientation xyzw) or 6 float64.
+
+    With ``body_frame_id`` the twist and accel are in the body's axes (twist_frame body): the
+    fixed-frame v, omega, a, alpha each times R(q)^T, stamped with that frame. The accel is
+    then the fixed-frame derivatives in body axes, not the derivatives of the body twist.
     """
 
-    def __init__(self, frame_id: str) -> None:
-        """Precompute the three layouts for ``frame_id``."""
-        frame = frame_id.encode('utf-8') + b'\x00'
-        header = struct.pack('<I', len(frame)) + frame
-        header += bytes(-(8 + len(header)) % 8)          # pad the payload to 8 bytes
-        self._header = header
+    def __init__(self, frame_id: str, body_frame_id: str | None = None) -> None:
+        """Precompute the layouts for ``frame_id`` (and ``body_frame_id``: twist and accel)."""
+        header = _frame_header(frame_id)
+        vector_header = header if body_frame_id is None else _frame_header(body_frame_id)
+        self._header, self._vector_header = header, vector_header
+        self._body = body_frame_id is not None
         self._pose = struct.Struct(f'<4siI{len(header)}s7d')
-        self._vectors = struct.Struct(f'<4siI{len(header)}s6d')
-        self._head, self._frame = np.void(CDR_LE), np.void(header)
+        self._vectors = struct.Struct(f'<4siI{len(vector_header)}s6d')
+        self._head = np.void(CDR_LE)
         self._pose_columns, self._vector_columns = (np.dtype([
-            ('head', 'V4'), ('sec', '<i4'), ('nanosec', '<u4'), ('frame', f'V{len(header)}'),
-            ('values', '<f8', (count,))]) for count in (7, 6))
+            ('head', 'V4'), ('sec', '<i4'), ('nanosec', '<u4'), ('frame', f'V{len(frame)}'),
+            ('values', '<f8', (count,))]) for frame, count in ((header, 7), (vector_header, 6)))
 
     def pack(self, stamp_ns: int, row: list[float]) -> tuple[bytes, bytes, bytes]:
         """One sample row (see :func:`sample_rows`) stamped ``stamp_ns`` -> 3 bytes objects."""
         sec, nanosec = divmod(stamp_ns, NS)
-        header = self._header
+        header, vector_header = self._header, self._vector_header
+        vectors = _in_body_axes(row) if self._body else row[VECTORS]
         return (self._pose.pack(CDR_LE, sec, nanosec, header, *_pose_values(row)),
-                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[TWIST]),
-                self._vectors.pack(CDR_LE, sec, nanosec, header, *row[ACCEL]))
+                self._vectors.pack(CDR_LE, sec, nanosec, vector_header, *vectors[:6]),
+                self._vectors.pack(CDR_LE, sec, nanosec, vector_header, *vectors[6:]))
 
     def pack_columns(self, stamps_ns: np.ndarray,
                      rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -308,12 +342,15 @@ class StateCdr:
         """
         sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS)
         rows = np.asarray(rows, dtype=np.float64)
+        vectors = (np.column_stack(_in_body_axes(rows.T)) if self._body and len(rows)
+                   else rows[:, VECTORS])
         columns = []
-        for dtype, values in ((self._pose_columns, rows[:, POSE]),
-                              (self._vector_columns, rows[:, TWIST]),
-                              (self._vector_columns, rows[:, ACCEL])):
+        for dtype, header, values in (
+                (self._pose_columns, self._header, rows[:, POSE]),
+                (self._vector_columns, self._vector_header, vectors[:, :6]),
+                (self._vector_columns, self._vector_header, vectors[:, 6:])):
             packed = np.empty(len(sec), dtype)
-            packed['head'], packed['frame'] = self._head, self._frame
+            packed['head'], packed['frame'] = self._head, np.void(header)
             packed['sec'], packed['nanosec'], packed['values'] = sec, nanosec, values
             columns.append(packed.view(f'V{dtype.itemsize}'))
         return tuple(columns)

@@ -99,7 +99,8 @@ class PlannerNode(Node):
             NEWEST, raw=True), read) for topic, msg_type, read in INPUT_TOPICS}
         self._recorder = self._open_recorder(state_pubs) if config.record else None
         tick_log = (None if self._recorder is None else TickLog(
-            self._recorder, tuple(p.topic_name for p in state_pubs), config.frame_id))
+            self._recorder, tuple(p.topic_name for p in state_pubs), config.frame_id,
+            config.body_frame))
         self._counts = Counts()
         self._rejection = None              # the last rejected input
         self._error = None                  # the same, while no input was accepted since
@@ -116,9 +117,11 @@ class PlannerNode(Node):
         if hold is not None:
             self._display(self._ticker.served)
         self._ticker.start()
+        twist = ('' if config.body_frame is None
+                 else f', twist and accel in {clip(repr(config.body_frame))} axes')
         self.get_logger().info(
-            f'serving {self.get_namespace().rstrip("/")}/pose at {config.rate_hz:g} Hz in '
-            f'frame {clip(repr(config.frame_id))}, replan {config.replan}, ticks from '
+            f'serving {state_pubs[0].topic_name} at {config.rate_hz:g} Hz in frame '
+            f'{clip(repr(config.frame_id))}{twist}, replan {config.replan}, ticks from '
             f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
 
     def _on_parameters(self, parameters: list[Parameter]) -> None:
@@ -164,8 +167,8 @@ class PlannerNode(Node):
         self._ticker.free_retired()
         try:
             self.get_logger().info(
-                f'{topic}: {plan.waypoints} waypoints accepted, {plan.trajectory.duration:.3f} '
-                f's from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
+                f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '
+                f'{plan.trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
                 f'{self._params.config.replan}{note}')
             self._display(plan)
             self._publish_diagnostics()
@@ -181,12 +184,13 @@ class PlannerNode(Node):
         count and whether it was refused ``unread`` (then the bag holds the record only).
         """
         self._counts.inputs_rejected += 1
-        self._rejection = self._error = Rejection(f'rejected input on {topic}: {reason}', now)
+        resolved = self._inputs[topic].subscription.topic_name
+        self._rejection = self._error = Rejection(f'rejected input on {resolved}: {reason}', now)
         self.get_logger().error(f'{self._rejection.message}; the running trajectory goes on')
         name = self.get_fully_qualified_name()
         self._publish(self._rejected_pub, messages.diagnostic_array(
             now, f'{name}: rejected input', name, 'error', reason, {
-                'topic': self._inputs[topic].subscription.topic_name, 'bytes': extent.size,
+                'topic': resolved, 'bytes': extent.size,
                 'waypoints': '' if extent.poses is None else extent.poses,
                 'received': messages.seconds_text(now), 'unread': str(unread).lower()}))
         self._publish_diagnostics()
@@ -254,7 +258,9 @@ class PlannerNode(Node):
         plan = self._ticker.served
         if plan is not None:
             figures = plan.figures
-            values.update(plan_source=plan.source, plan_waypoints=plan.waypoints,
+            source = self._inputs.get(plan.source)        # None: initial_pose
+            values.update(plan_source=plan.source if source is None
+                          else source.subscription.topic_name, plan_waypoints=plan.waypoints,
                           plan_start=messages.seconds_text(plan.start_ns),
                           plan_duration=plan.trajectory.duration,
                           time_scale=plan.trajectory.time_scale)

@@ -37,6 +37,11 @@ PARAMETERS = {
                 'tick', _range(1.0, 2000.0)),
     'frame_id': ('fixed frame of inputs and outputs; inputs in another frame are rejected (no '
                  'tf lookups)', _READ_ONLY),
+    'twist_frame': ('axes of twist and accel: fixed (frame_id) or body (body_frame_id: '
+                    'R(q)^T v, R(q)^T omega, R(q)^T a, R(q)^T alpha of the fixed-frame vectors)',
+                    {**_one_of('twist_frame'), **_READ_ONLY}),
+    'body_frame_id': ('header.frame_id of twist and accel with twist_frame body: the frame of '
+                      'the planned pose (the tool)', _READ_ONLY),
     'segment_duration': ('PoseArray: s between waypoints, unless waypoint_times matches',
                          _range(0.001, 3600.0)),
     'waypoint_times': ('PoseArray: knot times, s from the start (0 first, increasing), used '
@@ -83,11 +88,33 @@ PARAMETERS = {
 }
 
 
-def _declared(default: object) -> object:
-    """Return a DEFAULTS value as rclpy declares it (an empty list of numbers by its type)."""
-    if isinstance(default, tuple):
-        return list(default) or Parameter.Type.DOUBLE_ARRAY
-    return default
+#: The parameters of type DOUBLE (a float default) or DOUBLE_ARRAY (a tuple default).
+DOUBLES = {name: Parameter.Type.DOUBLE_ARRAY if isinstance(default, tuple)
+           else Parameter.Type.DOUBLE
+           for name, default in DEFAULTS.items() if isinstance(default, (float, tuple))}
+
+
+#: The types an empty list may arrive as.
+_EMPTY_LIST_TYPES = (Parameter.Type.NOT_SET, Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY,
+                     Parameter.Type.STRING_ARRAY)
+
+
+def _as_double(parameter: Parameter) -> Parameter:
+    """
+    Return a parameter of DOUBLES with integers as floats, as users type numbers.
+
+    ``rate_hz:=200`` is 200.0, ``[0, 0, 1]`` is [0.0, 0.0, 1.0]; an empty or unset list (YAML
+    ``[]`` arrives unset, ``ros2 param set ... "[]"`` as an empty list of bools) is an empty
+    DOUBLE_ARRAY. Any other value is returned as it is, for rclpy to refuse by its type.
+    """
+    value, kind = parameter.value, parameter.type_
+    if DOUBLES[parameter.name] == Parameter.Type.DOUBLE:
+        if kind == Parameter.Type.INTEGER:
+            return Parameter(parameter.name, Parameter.Type.DOUBLE, float(value))
+    elif kind == Parameter.Type.INTEGER_ARRAY or (kind in _EMPTY_LIST_TYPES and not value):
+        return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY,
+                         [float(v) for v in value or ()])
+    return parameter
 
 
 class NodeParameters:
@@ -102,22 +129,58 @@ class NodeParameters:
     def __init__(self, node: Node, on_change: Callable[[list[Parameter]], None]) -> None:
         """Declare the parameters on ``node`` (PlanningError: a bad value), add the callbacks."""
         self._node = node
+        # rclpy takes the overrides (-p, --params-file) at declaration and calls no pre-set
+        # callback there: they are read here and declared as the value, integers for doubles
+        # made floats as at run time.
+        overrides = node._parameter_overrides
         for name, default in DEFAULTS.items():
             description, extra = PARAMETERS[name]
-            node.declare_parameter(name, _declared(default), ParameterDescriptor(
-                name=name, description=description, **extra))
+            descriptor = ParameterDescriptor(name=name, description=description, **extra)
+            override = overrides.get(name)
+            if override is not None and name in DOUBLES:
+                override = _as_double(override)
+            value = default if override is None else override.value
+            if isinstance(default, tuple):
+                self._declare_list(name, value, descriptor)
+            else:
+                node.declare_parameter(name, value, descriptor, ignore_override=True)
         self.config: Config = make_config(self.values())
         self.changes = 0
         self._on_change = on_change
+        node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._apply)
 
-    def values(self, changes: list[Parameter] = ()) -> dict:
-        """Return the values by name (unset: None), with ``changes`` applied."""
+    def _declare_list(self, name: str, value: list | tuple,
+                      descriptor: ParameterDescriptor) -> None:
+        """
+        Declare a DOUBLE_ARRAY parameter with ``value``, which may be empty but never unset.
+
+        rclpy declares a list by the type of its items, so an empty one only by its type and
+        then without a value, which ``ros2 param get`` and ``dump`` cannot show: the empty list
+        is set after the declaration, before ``read_only`` applies.
+        """
         node = self._node
-        values = {name: node.get_parameter_or(name, Parameter(name)).value for name in DEFAULTS}
+        value = list(value) if isinstance(value, (list, tuple)) else value
+        writable = ParameterDescriptor(name=name, description=descriptor.description)
+        node.declare_parameter(name, value or Parameter.Type.DOUBLE_ARRAY, writable,
+                               ignore_override=True)
+        if value == []:
+            node.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])])
+        descriptor.type = Parameter.Type.DOUBLE_ARRAY.value
+        node.set_descriptor(name, descriptor)
+
+    def values(self, changes: list[Parameter] = ()) -> dict:
+        """Return the values by name, with ``changes`` applied."""
+        node = self._node
+        values = {name: node.get_parameter(name).value for name in DEFAULTS}
         values.update((p.name, p.value) for p in changes)
         return values
+
+    @staticmethod
+    def _coerce(parameters: list[Parameter]) -> list[Parameter]:
+        """Pre-set callback: integers for the doubles as floats (see :func:`_as_double`)."""
+        return [_as_double(p) if p.name in DOUBLES else p for p in parameters]
 
     def _check(self, parameters: list[Parameter]) -> SetParametersResult:
         if any(p.name == 'use_sim_time' for p in parameters):

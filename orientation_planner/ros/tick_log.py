@@ -37,14 +37,16 @@ class TickLog:
     Record a node's pose, twist and accel ticks through ``recorder`` (a BagRecorder).
 
     ``topics``: the three topic names, declared with the recorder, grouped here; ``frame_id``
-    of the messages. One thread at a time calls :meth:`add` and :meth:`hand_over`.
+    of the messages (and ``body_frame_id`` of twist and accel in body axes: StateCdr's). One
+    thread at a time calls :meth:`add` and :meth:`hand_over`.
     """
 
-    def __init__(self, recorder: BagRecorder, topics: Sequence[str], frame_id: str) -> None:
+    def __init__(self, recorder: BagRecorder, topics: Sequence[str], frame_id: str,
+                 body_frame_id: str | None = None) -> None:
         """Group ``topics`` in ``recorder``."""
         self._recorder = recorder
         self._group = recorder.group(topics)
-        self._state = messages.StateCdr(frame_id)
+        self._state = messages.StateCdr(frame_id, body_frame_id)
         self._rows = None           # SampleRows of the run
         self._indexes, self._stamps, self._log_times = [], [], []
         self._span = (0, 0)         # the run's stamps are in [first, first + RUN_SPAN_NS)

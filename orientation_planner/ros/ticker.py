@@ -121,7 +121,7 @@ class Ticker:
         self._context = node.context
         self._counts = counts
         self._publishers = publishers
-        self._cdr = messages.StateCdr(config.frame_id)
+        self._cdr = messages.StateCdr(config.frame_id, config.body_frame)
         self._tick_log = tick_log
         self._on_switch = on_switch
         self._after_tick = after_tick
