@@ -1,11 +1,17 @@
 # Parameters of planner_node (node name orientation_planner); every one it declares.
 #   ros2 run orientation_planner planner_node --ros-args --params-file config/planner.yaml
-# Read-only parameters (frame_id, initial_pose, tick_priority, record*) are fixed at start-up;
-# the others can change at run time (ros2 param set) and take effect at the next tick or plan.
-orientation_planner:
+# Read-only parameters (frame_id, twist_frame, body_frame_id, initial_pose, tick_priority,
+# record*) are fixed at start-up; the others can change at run time (ros2 param set) and take
+# effect at the next tick or plan. Numbers may be typed as integers (rate_hz: 50, [0, 0, 1]).
+# The key /** matches the node under any namespace and name (ros2 launch ... namespace:=/l1);
+# a key orientation_planner: would match only the node at the root namespace.
+/**:
   ros__parameters:
     rate_hz: 100.0                  # output rate of pose, twist and accel, Hz (1 to 2000)
     frame_id: world                 # fixed frame of inputs and outputs; others are rejected
+    twist_frame: fixed              # axes of twist and accel: fixed (frame_id) | body: R(q)^T
+                                    #   v, omega, a, alpha (fixed-frame vectors in body axes)
+    body_frame_id: tool0            # header.frame_id of twist and accel with twist_frame body
     segment_duration: 1.0           # PoseArray: s between waypoints unless waypoint_times fits
     waypoint_times: []              # PoseArray: knot times, s from the start (0 first), used
                                     #   when their count equals the poses; [] (unset): unused

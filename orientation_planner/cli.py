@@ -133,7 +133,7 @@ def _verify(args):
         print(f'cannot verify: {error}', file=sys.stderr)
         return 3
     print('\n'.join(report.lines))
-    worst = max(report.position_error, report.orientation_error)
+    worst = report.worst
     if worst > args.tolerance:
         print(f'FAILED: deviation {worst:.3g} above the tolerance {args.tolerance:g}')
         return 1

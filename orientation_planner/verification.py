@@ -4,7 +4,9 @@
 The logged poses are read a chunk at a time and compared with the plans as they come, so the
 memory taken is the plans' (and one chunk's), not the log's. A node's log is planned again with
 the node's own rule (``core.replan.plan_input``), its parameters at start and every run-time
-change it logged, applied to the inputs planned after it.
+change it logged, applied to the inputs planned after it. The logged twists are compared too,
+in the axes the node published them in (its ``twist_frame``: fixed, or body: R(q)^T v and
+R(q)^T omega).
 """
 
 from dataclasses import dataclass
@@ -18,7 +20,7 @@ from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
                           SWITCH_METADATA)
-from .bag.reader import LogFiles, MessageBatch, stamped_values
+from .bag.reader import LogFiles, MessageBatch, stamped_values, topic_matches
 from .bag.summary import input_lines, INPUT_TOPICS
 
 
@@ -28,11 +30,33 @@ class CannotVerify(PlanningError):
 
 @dataclass(frozen=True)
 class VerifyReport:
-    """Largest deviations of the logged poses from the re-planned ones: m and rad."""
+    """
+    Largest deviations of the logged poses from the re-planned ones: m and rad.
+
+    ``velocity_error`` (m/s) and ``omega_error`` (rad/s): of the logged twists (0: none logged).
+    """
 
     position_error: float
     orientation_error: float
     lines: tuple
+    velocity_error: float = 0.0
+    omega_error: float = 0.0
+
+    @property
+    def worst(self) -> float:
+        """Return the largest of the four deviations (the one a tolerance is held against)."""
+        return max(self.position_error, self.orientation_error, self.velocity_error,
+                   self.omega_error)
+
+
+@dataclass(frozen=True, slots=True)
+class Expected:
+    """The re-planned state at m stamps: p, v (m, 3) m, m/s; q (m, 4) wxyz; omega (m, 3) rad/s."""
+
+    p: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
 
 
 def logged_poses(batch: MessageBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -53,11 +77,12 @@ class _OfflinePlan:
             record['waypoint_file'])))
         self._start = int(record['start_ns'])
         self.notes = ()
+        self.body_axes = False          # plan -o OUT.mcap writes fixed-frame twists
 
-    def sample(self, stamps):
-        """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
+    def sample(self, stamps) -> Expected:
+        """Return the re-planned state at stamps (m,) ns."""
         sample = self._trajectory.sample((stamps - self._start) / NS)
-        return sample.p, sample.q
+        return Expected(sample.p, sample.q, sample.v, sample.omega)
 
 
 class _NodePlans:
@@ -92,6 +117,7 @@ class _NodePlans:
         self._inputs = self._read_inputs(log, switches)
         self._configs = {}                  # parameter changes applied -> Config
         self._plans = {}                    # plan number -> (start_ns, trajectory)
+        self.body_axes = self._config(0, switches[0]).body_frame is not None   # read-only
         hold = initial_hold(self._config(0, switches[0]))
         if hold is not None:
             self._plans[0] = (0, hold)
@@ -189,21 +215,24 @@ class _NodePlans:
             self._plans[k] = (switch.start_ns, trajectory)
         return self._plans[number]
 
-    def sample(self, stamps):
-        """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
+    def sample(self, stamps) -> Expected:
+        """Return the re-planned state at stamps (m,) ns."""
         owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1
         if np.any(owner < 0):
             raise PlanningError('the log has poses before its first plan (initial_pose): only '
                                 'planned poses can be verified')
-        p, q = np.empty((len(stamps), 3)), np.empty((len(stamps), 4))
+        count = len(stamps)
+        expected = Expected(np.empty((count, 3)), np.empty((count, 4)), np.empty((count, 3)),
+                            np.empty((count, 3)))
         for k in np.unique(owner):
             start, trajectory = self._plan(self._order[k])
             where = owner == k
             sample = trajectory.sample((stamps[where] - start) / NS)
-            p[where], q[where] = sample.p, sample.q
+            expected.p[where], expected.q[where] = sample.p, sample.q
+            expected.v[where], expected.omega[where] = sample.v, sample.omega
         if len(owner):
             self._drop(int(owner.min()))
-        return p, q
+        return expected
 
     def _drop(self, current):
         """Forget the plans before switch index ``current`` that no later switch continues."""
@@ -234,14 +263,20 @@ def verify(log: LogFiles) -> VerifyReport:
         raise PlanningError(f'{log.path}: no planner metadata record; was it written by '
                             'orientation_planner?')
     count, position_error, orientation_error, worst = 0, 0.0, 0.0, 0
-    for batch in log.batches(['pose']):
+    twists, velocity_error, omega_error = 0, 0.0, 0.0
+    for batch in log.batches(['pose', 'twist']):
         if not len(batch):
             continue
+        if topic_matches(batch.topic, 'twist'):
+            velocity, omega = _twist_deviations(batch, plans)
+            velocity_error, omega_error = max(velocity_error, velocity), max(omega_error, omega)
+            twists += len(batch)
+            continue
         stamps, positions, orientations = logged_poses(batch)
-        p, q = plans.sample(stamps)
-        distance = np.linalg.norm(positions - p, axis=1)
-        angle = np.linalg.norm(quat.to_rotvec(quat.multiply(orientations, quat.conjugate(q))),
-                               axis=1)
+        expected = plans.sample(stamps)
+        distance = np.linalg.norm(positions - expected.p, axis=1)
+        angle = np.linalg.norm(quat.to_rotvec(quat.multiply(orientations,
+                                                            quat.conjugate(expected.q))), axis=1)
         position_error = max(position_error, float(distance.max()))
         if angle.max() > orientation_error or not count:
             orientation_error, worst = float(angle.max()), count + int(np.argmax(angle))
@@ -249,9 +284,24 @@ def verify(log: LogFiles) -> VerifyReport:
     if not count:
         raise PlanningError('the log has no pose messages to verify')
     truncated = ' (TRUNCATED: read up to the cut)' if log.truncated else ''
+    axes = 'body axes' if plans.body_axes else 'fixed frame'
     lines = (f'log             {log.path}{truncated}',
              f'poses compared  {count}',
              f'max position deviation     {position_error:.3g} m',
              f'max orientation deviation  {orientation_error:.3g} rad (at pose {worst})',
+             f'max twist deviation        {velocity_error:.3g} m/s, {omega_error:.3g} rad/s '
+             f'({twists} twists, {axes})',
              *input_lines(log, decode), *plans.notes)
-    return VerifyReport(position_error, orientation_error, lines)
+    return VerifyReport(position_error, orientation_error, lines, velocity_error, omega_error)
+
+
+def _twist_deviations(batch: MessageBatch, plans) -> tuple[float, float]:
+    """Largest |v| and |omega| deviations (m/s, rad/s) of a batch of twists from ``plans``."""
+    values = stamped_values(batch, 6)
+    expected = plans.sample(batch.publish_times)
+    v, omega = expected.v, expected.omega
+    if plans.body_axes:                 # as the node packs them: R(q)^T times each
+        inverse = quat.conjugate(expected.q)
+        v, omega = quat.rotate(inverse, v), quat.rotate(inverse, omega)
+    return (float(np.linalg.norm(values[:, :3] - v, axis=1).max()),
+            float(np.linalg.norm(values[:, 3:] - omega, axis=1).max()))

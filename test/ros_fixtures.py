@@ -7,6 +7,7 @@ rclpy reads them at ``rclpy.init``.
 """
 
 import os
+from pathlib import Path
 import sys
 import threading
 import time
@@ -26,6 +27,15 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def planner_executable():
+    """Return the command of the installed planner_node (as ``ros2 run`` finds it) or module."""
+    for path in (Path(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
+                 Path(sys.executable).parent / 'planner_node'):
+        if path.exists():
+            return [str(path)]
+    return [sys.executable, '-m', 'orientation_planner.ros.node']
 
 
 def wait_until(predicate, timeout=5.0, period=0.005):

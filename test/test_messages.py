@@ -13,6 +13,7 @@ from orientation_planner.bag.rosbag2 import msg_type_of
 from orientation_planner.core.trajectory import TrajectorySample
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from scipy.spatial.transform import Rotation
 from visualization_msgs.msg import Marker
 
 RNG = np.random.default_rng(7)
@@ -138,6 +139,33 @@ def test_state_cdr_equals_rclpy_serialisation_of_the_messages(frame_id):
         assert data[:text_end] == reference[:text_end] and data[values:] == reference[values:]
         assert data[text_end:values] == bytes(values - text_end)
         assert deserialize_message(data, type(msg)) == msg
+
+
+@pytest.mark.parametrize('body_frame', ['tool0', 'a_much_longer_tool_frame_name'])
+def test_state_cdr_in_body_axes_is_r_transpose_of_the_fixed_vectors(body_frame):
+    """twist_frame body: each vector R(q)^T times the fixed one (scipy), stamped body_frame."""
+    sample = _sample(50)
+    rows = messages.sample_rows(sample)
+    state = messages.StateCdr('world', body_frame)
+    stamps = 10 ** 9 + np.arange(50, dtype=np.int64) * 10 ** 7
+    inverse = Rotation.from_quat(sample.q[:, [1, 2, 3, 0]]).inv()
+    columns = state.pack_columns(stamps, rows.array)
+    for k in range(50):
+        pose, twist, accel = (deserialize_message(data, kind) for data, kind in zip(
+            state.pack(int(stamps[k]), rows[k]), (PoseStamped, TwistStamped, AccelStamped)))
+        assert pose.header.frame_id == 'world'
+        assert twist.header.frame_id == accel.header.frame_id == body_frame
+        assert messages.to_ns(twist.header.stamp) == stamps[k]
+        for vector, fixed in ((twist.twist.linear, sample.v), (twist.twist.angular, sample.omega),
+                              (accel.accel.linear, sample.a),
+                              (accel.accel.angular, sample.alpha)):
+            np.testing.assert_allclose([vector.x, vector.y, vector.z],
+                                       inverse[k].apply(fixed[k]), rtol=0, atol=1e-12)
+        # The pose is as in the fixed frame; a run packs every tick to the same bytes.
+        assert state.pack(int(stamps[k]), rows[k])[0] == messages.StateCdr('world').pack(
+            int(stamps[k]), rows[k])[0]
+        assert [bytes(column[k]) for column in columns] == list(
+            state.pack(int(stamps[k]), rows[k]))
     assert messages.STATE_TYPES == tuple(msg_type_of(m) for m in (pose, twist, accel))
 
 

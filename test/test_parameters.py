@@ -15,7 +15,7 @@ def test_every_parameter_has_a_description_and_descriptor():
 
 
 def test_params_file_sets_every_parameter():
-    document = yaml.safe_load(PARAMS_FILE.read_text())['orientation_planner']['ros__parameters']
+    document = yaml.safe_load(PARAMS_FILE.read_text())['/**']['ros__parameters']
 
     def flatten(tree, prefix=''):
         for key, value in tree.items():

@@ -98,9 +98,11 @@ class PlannerNode(Node):
             msg_type, topic, lambda data, info, topic=topic: self._on_input(topic, data, info),
             NEWEST, raw=True), read) for topic, msg_type, read in INPUT_TOPICS}
         self._recorder = self._open_recorder(state_pubs) if config.record else None
+        # The names as resolved in the graph (namespace, remappings), as logs and diagnostics
+        # give them.
+        self._state_topics = tuple(p.topic_name for p in state_pubs)
         tick_log = (None if self._recorder is None else TickLog(
-            self._recorder, tuple(p.topic_name for p in state_pubs), config.frame_id,
-            config.body_frame))
+            self._recorder, self._state_topics, config.frame_id, config.body_frame))
         self._counts = Counts()
         self._rejection = None              # the last rejected input
         self._error = None                  # the same, while no input was accepted since
@@ -120,7 +122,7 @@ class PlannerNode(Node):
         twist = ('' if config.body_frame is None
                  else f', twist and accel in {clip(repr(config.body_frame))} axes')
         self.get_logger().info(
-            f'serving {state_pubs[0].topic_name} at {config.rate_hz:g} Hz in frame '
+            f'serving {self._state_topics[0]} at {config.rate_hz:g} Hz in frame '
             f'{clip(repr(config.frame_id))}{twist}, replan {config.replan}, ticks from '
             f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
 
@@ -254,6 +256,7 @@ class PlannerNode(Node):
         config = self._params.config
         state = self._ticker.state.value
         values = {'state': state, 'rate_hz': config.rate_hz, 'replan': config.replan,
+                  **dict(zip(('pose_topic', 'twist_topic', 'accel_topic'), self._state_topics)),
                   **asdict(self._counts)}
         plan = self._ticker.served
         if plan is not None:
