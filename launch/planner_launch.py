@@ -15,7 +15,8 @@ def generate_launch_description():
                                   'planner.yaml')
     arguments = [
         DeclareLaunchArgument('params_file', default_value=default_params,
-                              description='planner parameters (YAML)'),
+                              description='planner parameters (YAML), keyed /** as the shipped '
+                              'file is, so that they apply under any namespace'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the node and its topics'),
         DeclareLaunchArgument('use_sim_time', default_value='false',

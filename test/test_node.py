@@ -8,7 +8,6 @@ import re
 import resource
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -31,8 +30,8 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rclpy.serialization import serialize_message
-from ros_fixtures import (diagnostics_of, header_stamps, missed_ticks, planner_executable,
-                          RELIABLE, wait_until)
+from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, RELIABLE, wait_until
+from ros_fixtures import planner_executable as _executable
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -580,7 +579,7 @@ def test_use_sim_time_runs_on_clock(ros):
 def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
     namespace = f'/process_{signum.name.lower()}'
     process = subprocess.Popen(
-        planner_executable() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
+        _executable() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
                          f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
                          f'record_dir:={tmp_path}'],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

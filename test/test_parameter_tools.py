@@ -200,7 +200,7 @@ def _launched_node(monkeypatch, **arguments):
 
 
 def _ros_arguments(node):
-    """The arguments launch_ros gives a Node action's process (a dict: its -p equivalents)."""
+    """Return the arguments launch_ros gives a Node action's process (a dict: as -p)."""
     arguments = ['--ros-args', '-r', f'__node:={node["name"]}']
     if node['namespace']:
         arguments += ['-r', f'__ns:={node["namespace"]}']

@@ -170,7 +170,8 @@ class PlannerNode(Node):
         try:
             self.get_logger().info(
                 f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '
-                f'{plan.trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} (in {(plan.start_ns - now) / NS:.3f} s), '
+                f'{plan.trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} '
+                f'(in {(plan.start_ns - now) / NS:.3f} s), '
                 f'{self._params.config.replan}{note}')
             self._display(plan)
             self._publish_diagnostics()
