@@ -499,8 +499,8 @@ def test_a_long_frame_id_is_echoed_cut_short(ros, capfd):
     probe.publish('waypoints', _pose_array(frame='f' * 200))
     values = _diagnostics(diagnostics, planner, inputs_rejected='1')
     shown = "'" + 'f' * 79 + '... (202 characters) is not the planner frame'
-    for text in (values['message'], values['last_rejected']):
-        assert shown in text and len(text) < 200, text
+    for text in (values['message'], values['last_rejected']):     # with the resolved topic
+        assert shown in text and len(text) < 250, text
     log = [line for line in capfd.readouterr().err.splitlines() if 'rejected' in line]
     assert len(log) == 1 and shown in log[0] and len(log[0]) < 300, log
 
