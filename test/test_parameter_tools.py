@@ -20,11 +20,14 @@ import numpy as np
 from orientation_planner.bag.reader import read_log
 from orientation_planner.bag.records import PARAMETERS_METADATA, read_parameters
 from orientation_planner.core.config import DEFAULTS
+from orientation_planner.errors import PlanningError
 from orientation_planner.ros import messages
+from orientation_planner.ros.node import PlannerNode
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterTypes,
                                 ListParameters)
+from rclpy.parameter import Parameter
 from ros_fixtures import header_stamps, missed_ticks, planner_executable, wait_until
 import yaml
 
@@ -105,6 +108,13 @@ def test_integers_are_taken_for_doubles_at_start_and_at_run_time(ros):
     assert not any(r.successful for r in refused), refused
     assert all('Wrong parameter type' in r.reason for r in refused), refused
     assert planner.get_parameter('rate_hz').value == 50.0
+
+
+def test_a_number_given_no_value_is_a_bad_parameter(ros):
+    # YAML `rate_hz: []` (or `~`) arrives without a type: refused by name, not a traceback.
+    with pytest.raises(PlanningError, match=r'rate_hz: no value given .*float like 100\.0'):
+        PlannerNode(namespace='/no_value', context=ros.context,
+                    parameter_overrides=[Parameter('rate_hz')])
 
 
 def _run_planner(ros, arguments, listen_to, record_dir=None):

@@ -140,6 +140,9 @@ class NodeParameters:
             if override is not None and name in DOUBLES:
                 override = _as_double(override)
             value = default if override is None else override.value
+            if value is None:               # YAML [] or ~ for a single value: it has no type
+                raise PlanningError(f'{name}: no value given (an empty list?), expecting '
+                                    f'{type(default).__name__} like {default!r}')
             if isinstance(default, tuple):
                 self._declare_list(name, value, descriptor)
             else:
