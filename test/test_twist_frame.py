@@ -9,7 +9,7 @@ from orientation_planner.core import quaternion as quat
 from orientation_planner.core.waypoints import (build_trajectory, PlanOptions, validate_request,
                                                 WaypointRequest)
 from orientation_planner.ros import messages
-from orientation_planner.ros.log_messages import decode
+from orientation_planner.ros.log_messages import decode, logged_sample
 from orientation_planner.verification import verify
 import pytest
 from ros_fixtures import diagnostics_of, header_stamps, wait_until
@@ -71,6 +71,14 @@ def test_body_twist_and_accel_are_r_transpose_of_the_fixed_ones(ros, tmp_path):
               for msg in map(decode, log.on('twist'))}
     for stamp, (_, msg) in zip(stamps, twists):
         assert logged[stamp] == msg
+    # plot LOG reads it back in the fixed frame.
+    replayed = logged_sample(log)
+    first = min(m.publish_time for m in log.on('pose'))
+    again = reference.sample((np.round(replayed.t * NS).astype(np.int64) + first - start) / NS)
+    assert len(replayed) >= len(stamps)
+    for name in ('v', 'omega', 'a', 'alpha'):
+        np.testing.assert_allclose(getattr(replayed, name), getattr(again, name), rtol=0,
+                                   atol=1e-9, err_msg=name)
     report = verify(LogFiles(bag))
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
     assert report.velocity_error < 1e-9 and report.omega_error < 1e-9, report.lines

@@ -14,6 +14,8 @@ from rclpy.serialization import deserialize_message
 
 from .messages import pose_arrays, vector_arrays
 from ..bag.reader import Log, LogMessage
+from ..bag.records import PARAMETERS_METADATA, read_parameters
+from ..core import quaternion as quat
 from ..core.trajectory import TrajectorySample
 from ..errors import PlanningError
 
@@ -39,7 +41,9 @@ def logged_sample(log: Log) -> TrajectorySample:
     Collect the log's ``pose``, ``twist`` and ``accel`` samples into a TrajectorySample.
 
     Matched by header stamp (samples missing on one topic are left out); t is seconds from the
-    first pose. PlanningError if the log has no poses.
+    first pose. The vectors are in the fixed frame, as a TrajectorySample's are: a node's log
+    with ``twist_frame: body`` has them in body axes, and they are turned back by R(q).
+    PlanningError if the log has no poses.
     """
     decoded = {}
     for topic in ('pose', 'twist', 'accel'):
@@ -51,7 +55,9 @@ def logged_sample(log: Log) -> TrajectorySample:
     twists = [decoded['twist'][s].twist for s in stamps]
     accels = [decoded['accel'][s].accel for s in stamps]
     t = (np.array(stamps, dtype=np.int64) - stamps[0]) * 1e-9
-    return TrajectorySample(t, p, vector_arrays(tw.linear for tw in twists),
-                            vector_arrays(ac.linear for ac in accels), q,
-                            vector_arrays(tw.angular for tw in twists),
-                            vector_arrays(ac.angular for ac in accels))
+    v, a, omega, alpha = (vector_arrays(getattr(x, part) for x in items) for items, part in (
+        (twists, 'linear'), (accels, 'linear'), (twists, 'angular'), (accels, 'angular')))
+    record = log.metadata.get(PARAMETERS_METADATA)
+    if record is not None and read_parameters(record).get('twist_frame') == 'body':
+        v, a, omega, alpha = (quat.rotate(q, x) for x in (v, a, omega, alpha))
+    return TrajectorySample(t, p, v, a, q, omega, alpha)
