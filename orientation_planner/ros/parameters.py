@@ -3,9 +3,12 @@ The node's parameters as ROS declares them: descriptions and ranges, the set cal
 
 The names, defaults and the checks of a set of values are ``core.config``'s (DEFAULTS,
 make_config); here each name gets its description and the descriptor fields rclpy enforces
-before a change reaches :class:`NodeParameters`'s callbacks.
+before a change reaches :class:`NodeParameters`'s callbacks. Every parameter has a typed value
+(an unset list is an empty DOUBLE_ARRAY), so ``ros2 param get``, ``dump`` and rqt read them
+all; a double takes an integer, at start-up and at run time.
 """
 
+from array import array
 from typing import Callable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -164,7 +167,7 @@ class NodeParameters:
         is set after the declaration, before ``read_only`` applies.
         """
         node = self._node
-        value = list(value) if isinstance(value, (list, tuple)) else value
+        value = list(value) if isinstance(value, (list, tuple, array)) else value
         writable = ParameterDescriptor(name=name, description=descriptor.description)
         node.declare_parameter(name, value or Parameter.Type.DOUBLE_ARRAY, writable,
                                ignore_override=True)
