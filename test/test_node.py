@@ -8,7 +8,6 @@ import re
 import resource
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -32,6 +31,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rclpy.serialization import serialize_message
 from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, RELIABLE, wait_until
+from ros_fixtures import planner_executable as _executable
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -171,7 +171,7 @@ def test_paper_helix_end_to_end(ros):
     assert _ok_unless_ticks_were_missed(values)
     assert float(values['plan_duration']) == 2.0 and float(values['time_scale']) == 1.0
     assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
-    assert values['plan_waypoints'] == '5' and values['plan_source'] == 'waypoint_path'
+    assert values['plan_waypoints'] == '5' and values['plan_source'] == '/helix/waypoint_path'
     assert 0.0 < float(values['planning_ms']) < 1000.0     # receipt to hand-over
     # It starts at the first tick not yet out when its input came: on the grid; and on a loaded
     # host, where the tick thread runs late, that tick's stamp may lie before the receipt.
@@ -502,8 +502,8 @@ def test_a_long_frame_id_is_echoed_cut_short(ros, capfd):
     probe.publish('waypoints', _pose_array(frame='f' * 200))
     values = _diagnostics(diagnostics, planner, inputs_rejected='1')
     shown = "'" + 'f' * 79 + '... (202 characters) is not the planner frame'
-    for text in (values['message'], values['last_rejected']):
-        assert shown in text and len(text) < 200, text
+    for text in (values['message'], values['last_rejected']):     # with the resolved topic
+        assert shown in text and len(text) < 250, text
     log = [line for line in capfd.readouterr().err.splitlines() if 'rejected' in line]
     assert len(log) == 1 and shown in log[0] and len(log[0]) < 300, log
 
@@ -548,7 +548,7 @@ def test_initial_pose_then_no_hold_after_the_end(ros):
     _diagnostics(diagnostics, planner, state='holding', plan_source='initial_pose')
 
     probe.publish('waypoints', _pose_array())
-    _diagnostics(diagnostics, planner, plan_source='waypoints')
+    _diagnostics(diagnostics, planner, plan_source='/hold/waypoints')
     assert wait_until(lambda: len(poses) > 10 and time.monotonic_ns() - poses[-1][0] > 0.3 * NS,
                       timeout=3.0)
     stamps, p, q = _poses(poses)
@@ -576,15 +576,6 @@ def test_use_sim_time_runs_on_clock(ros):
     assert len(stamps) >= 20
     assert np.all((stamps >= start) & (stamps < start + NS))
     assert np.all(np.diff(stamps) % (NS // 100) == 0)
-
-
-def _executable():
-    """Return the command of the installed planner_node (as ``ros2 run`` finds it) or module."""
-    for path in (FilePath(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
-                 FilePath(sys.executable).parent / 'planner_node'):
-        if path.exists():
-            return [str(path)]
-    return [sys.executable, '-m', 'orientation_planner.ros.node']
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
@@ -691,8 +682,8 @@ def test_inputs_refused_unread_leave_a_record_and_every_input_is_accounted_for(r
     assert 'must be finite' in rejected[2]['message']
     assert rejected[3]['topic'] == '/refuse/waypoint_path' and rejected[3]['waypoints'] == '20'
     values = _diagnostics(diagnostics, planner, inputs_accepted='1', inputs_rejected='4')
-    assert values['last_rejected'] == ('rejected input on waypoint_path: waypoints: 20 waypoints '
-                                       'exceed max_waypoints = 10')
+    assert values['last_rejected'] == ('rejected input on /refuse/waypoint_path: waypoints: 20 '
+                                       'waypoints exceed max_waypoints = 10')
     ros.remove(planner)
     bag, = tmp_path.iterdir()
     log = read_log(bag)
