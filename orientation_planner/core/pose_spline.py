@@ -30,20 +30,23 @@ class PoseSpline:
     quats_wxyz : array_like, shape (n, 4)
         Unit quaternions at the knots.
     start_velocity, start_omega : array_like, shape (3,), optional
-        m/s and rad/s (fixed frame) at the first knot; None means zero. Both are zero at the
-        last knot.
+        m/s and rad/s (fixed frame) at the first knot; None means zero.
     shortest_path : bool
         Flip waypoint signs so that consecutive dot products are >= 0.
+    end_velocity, end_omega : array_like, shape (3,), optional
+        m/s and rad/s (fixed frame) at the last knot; None means zero.
 
     """
 
     def __init__(self, times: ArrayLike, points: ArrayLike, quats_wxyz: ArrayLike,
                  start_velocity: ArrayLike | None = None, start_omega: ArrayLike | None = None,
-                 shortest_path: bool = True) -> None:
+                 shortest_path: bool = True, end_velocity: ArrayLike | None = None,
+                 end_omega: ArrayLike | None = None) -> None:
         """Validate the waypoints as the two classes do, solve once, check the norm."""
         times, quats, *quat_slopes = QuaternionSpline.knots(times, quats_wxyz, start_omega,
-                                                            None, shortest_path)
-        times, points, *velocities = SplinePath.knots(times, points, start_velocity)
+                                                            end_omega, shortest_path)
+        times, points, *velocities = SplinePath.knots(times, points, start_velocity,
+                                                      end_velocity)
         spline = ClampedCubicSpline(times - times[0], np.hstack([points, quats]),
                                     *(np.concatenate(pair) for pair in zip(velocities,
                                                                            quat_slopes)))

@@ -17,7 +17,7 @@ from .config import Config
 from ..errors import clip, PlanningError
 from .timing import NS
 from .trajectory import PoseTrajectory, StartState, TrajectorySample
-from .waypoints import build_trajectory, validate_request, WaypointRequest
+from .waypoints import build_trajectory, EndRates, validate_request, WaypointRequest
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,7 +27,9 @@ class Waypoints:
 
     stamp_ns: header stamp; frame_id: header frame; positions (n, 3) m; orientations (n, 4)
     wxyz, as sent (not normalised); pose_stamps_ns (n,) int and pose_frames (n,) str for a
-    Path, None for a PoseArray.
+    Path, None for a PoseArray. A MultiDOFJointTrajectory gives ``knot_times`` (n,) s from the
+    stamp (its ``time_from_start``) and the motion given on its first and last point,
+    ``start_rates`` and ``end_rates`` (None: at rest).
     """
 
     stamp_ns: int
@@ -36,6 +38,9 @@ class Waypoints:
     orientations: np.ndarray
     pose_stamps_ns: np.ndarray | None = None
     pose_frames: tuple[str, ...] | None = None
+    knot_times: np.ndarray | None = None
+    start_rates: EndRates | None = None
+    end_rates: EndRates | None = None
 
     def __len__(self) -> int:
         """Return the number of waypoints n."""
@@ -107,10 +112,10 @@ class Replan:
 
 
 def _duplicate(waypoints: Waypoints, times: np.ndarray) -> int | None:
-    """Index k of the first waypoint equal to waypoint k - 1 (a Path: at the same stamp)."""
+    """Index k of the first waypoint equal to waypoint k - 1 (timed inputs: at the same time)."""
     same = (np.all(waypoints.positions[1:] == waypoints.positions[:-1], axis=1) &
             np.all(waypoints.orientations[1:] == waypoints.orientations[:-1], axis=1))
-    if waypoints.pose_stamps_ns is not None:
+    if waypoints.pose_stamps_ns is not None or waypoints.knot_times is not None:
         same &= times[1:] == times[:-1]
     return int(np.argmax(same)) + 1 if np.any(same) else None
 
@@ -136,6 +141,8 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
         stamps = waypoints.pose_stamps_ns
         requested = int(stamps[0]) if n else 0
         times = (stamps - requested) / NS
+    elif waypoints.knot_times is not None:              # MultiDOFJointTrajectory
+        requested, times = waypoints.stamp_ns, waypoints.knot_times
     else:                                               # PoseArray
         requested = waypoints.stamp_ns
         times = (np.array(config.waypoint_times) if len(config.waypoint_times) == n
@@ -145,7 +152,8 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
         raise PlanningError(f'waypoint {duplicate}: duplicates waypoint {duplicate - 1}')
     request = validate_request(WaypointRequest(
         times, waypoints.orientations, waypoints.positions, config.frame_id,
-        config.options), config.max_waypoints)
+        config.options, start_rates=waypoints.start_rates, end_rates=waypoints.end_rates),
+        config.max_waypoints)
     if times[-1] > config.max_knot_time:
         raise PlanningError(f'waypoint {n - 1}: t = {times[-1]:g} s exceeds max_knot_time '
                             f'= {config.max_knot_time:g} s')

@@ -86,13 +86,27 @@ class PlanOptions:
         check_law(self.timing_law)
 
 
+@dataclass(frozen=True, slots=True)
+class EndRates:
+    """The motion at one end of a request: velocity (3,) m/s, omega (3,) rad/s (fixed frame)."""
+
+    velocity: np.ndarray
+    omega: np.ndarray
+
+    def moving(self) -> bool:
+        """Tell whether either rate is nonzero."""
+        return bool(np.any(self.velocity) or np.any(self.omega))
+
+
 @dataclass(frozen=True)
 class WaypointRequest:
     """
     Timed waypoints: times (n,) s, orientations (n, 4) wxyz, positions (n, 3) m or None.
 
     ``warnings`` lists what validation repaired (e.g. quaternions normalised); ``file_options``
-    the planning options a waypoint file set, as (dotted key, value) pairs.
+    the planning options a waypoint file set, as (dotted key, value) pairs. ``start_rates`` and
+    ``end_rates``: the motion at the first and the last waypoint (None: at rest); a commanded
+    start state (replanning, see build_trajectory) takes the place of ``start_rates``.
     """
 
     times: np.ndarray
@@ -102,6 +116,8 @@ class WaypointRequest:
     options: PlanOptions = field(default_factory=PlanOptions)
     warnings: tuple = ()
     file_options: tuple = ()
+    start_rates: EndRates | None = None
+    end_rates: EndRates | None = None
 
 
 def check_choice(name: str, value: object, allowed: Sequence[str]) -> None:
@@ -118,8 +134,9 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
 
     Rejects (PlanningError): fewer than 2 waypoints, more than ``max_waypoints``, non-finite or
     non-increasing times, non-finite or zero quaternions, norms further than
-    quaternion.UNIT_NORM_TOLERANCE from 1, non-finite positions. Normalises quaternions whose norm
-    is off by more than SILENT_NORM_DEVIATION and says so in ``warnings``.
+    quaternion.UNIT_NORM_TOLERANCE from 1, non-finite positions, end rates that are not finite
+    or that the options cannot plan (see _check_rates). Normalises quaternions whose norm is off
+    by more than SILENT_NORM_DEVIATION and says so in ``warnings``.
     """
     times = np.asarray(request.times, dtype=float)
     quats = np.asarray(request.orientations, dtype=float)
@@ -140,6 +157,7 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
             and (positions is None or positions.shape == (n, 3)
                  and (np.abs(positions) <= MAX_COORDINATE).all())):
         warnings += tuple(_scan(times, quats, norms, positions))
+    _check_rates(request, n)
     return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
                    warnings=warnings)
 
@@ -190,6 +208,33 @@ def _scan(times, quats, norms, positions):
             raise PlanningError(f'waypoint {k}: position must be finite and within '
                                 f'+-{MAX_COORDINATE:g} m, got {format_numbers(positions[k])}')
     return warnings
+
+
+def _check_rates(request, n):
+    """
+    Refuse end rates that are not finite, or that the position path or orientation cannot plan.
+
+    The ``spline`` and ``line`` paths and the ``spline`` and ``point_to_point`` orientations
+    take any; ``arc``, ``helix`` and ``hold`` make their own velocities and ``slerp`` its own
+    omega, so these take zero only.
+    """
+    options = request.options
+    for k, rates in ((0, request.start_rates), (n - 1, request.end_rates)):
+        if rates is None:
+            continue
+        for name, value in (('velocity', rates.velocity), ('omega', rates.omega)):
+            value = np.asarray(value, dtype=float)
+            if value.shape != (3,) or not np.all(np.abs(value) <= MAX_COORDINATE):
+                raise PlanningError(f'waypoint {k}: {name} must be 3 finite numbers within '
+                                    f'+-{MAX_COORDINATE:g}, got {format_numbers(value)}')
+        if np.any(rates.velocity) and options.position_path not in ('spline', 'line'):
+            raise PlanningError(f'waypoint {k}: velocity {format_numbers(rates.velocity)}: '
+                                f'position path {options.position_path!r} makes its own '
+                                'velocities (spline and line take given ones)')
+        if np.any(rates.omega) and options.orientation_method == 'slerp':
+            raise PlanningError(f'waypoint {k}: omega {format_numbers(rates.omega)}: '
+                                "orientation method 'slerp' makes its own omega (spline and "
+                                'point_to_point take given ones)')
 
 
 # --- files -----------------------------------------------------------------------------------
@@ -382,9 +427,14 @@ def load_waypoint_file(path: str | PathLike, max_waypoints: int | None = None,
 
 # --- building --------------------------------------------------------------------------------
 
-def _orientation(options, times, quats, start_omega):
+def _moving(rate):
+    """Tell whether an end's velocity or omega (3,), None for at rest, is nonzero."""
+    return rate is not None and bool(np.any(rate))
+
+
+def _orientation(options, times, quats, start_omega, end_omega):
     if options.orientation_method == 'spline':
-        return QuaternionSpline(times, quats, start_omega=start_omega,
+        return QuaternionSpline(times, quats, start_omega=start_omega, end_omega=end_omega,
                                 shortest_path=options.shortest_path)
     if options.orientation_method == 'slerp':
         return PiecewiseSlerp(times, quats, shortest_path=options.shortest_path)
@@ -393,10 +443,18 @@ def _orientation(options, times, quats, start_omega):
     steps = np.diff(times)
     segments = [PointToPoint(quats[k], quats[k + 1], steps[k], options.timing_law,
                              shortest_path=False) for k in range(len(steps))]
-    if start_omega is not None and np.any(start_omega):
-        # Rest-to-rest laws cannot start turning: a two-knot spline leaves the current omega.
-        segments[0] = QuaternionSpline(times[:2], quats[:2], start_omega=start_omega,
+    # Rest-to-rest laws cannot start or end turning: a two-knot spline leaves or reaches the
+    # given omega (one spline for both ends of a single segment).
+    ends = [start_omega if _moving(start_omega) else None,
+            end_omega if _moving(end_omega) else None]
+    if len(segments) == 1 and any(w is not None for w in ends):
+        return Chain([QuaternionSpline(times, quats, *ends, shortest_path=False)])
+    if ends[0] is not None:
+        segments[0] = QuaternionSpline(times[:2], quats[:2], start_omega=ends[0],
                                        shortest_path=False)
+    if ends[1] is not None:
+        segments[-1] = QuaternionSpline(times[-2:], quats[-2:], end_omega=ends[1],
+                                        shortest_path=False)
     return Chain(segments)
 
 
@@ -439,28 +497,41 @@ def _helix(helix, times, start_state):
     return Chain([blend, rest])
 
 
-def _position(options, times, positions, start_state):
+def _position(options, times, positions, start_state, velocities):
+    """The position path; ``velocities``: (start, end) (3,) m/s or None for at rest."""
     duration = float(times[-1])
     path = options.position_path
-    velocity = None if start_state is None else start_state.velocity
     if path == 'hold':
         return HoldPath(np.zeros(3) if positions is None else positions[0], duration)
     if path == 'helix':
         return _helix(options.helix, times, start_state)
     positions = _require_positions(positions, path)
     if path == 'spline':
-        return SplinePath(times, positions, start_velocity=velocity)
+        return SplinePath(times, positions, *velocities)
     if path == 'arc':
         return ArcPath(positions[0], positions[-1], duration, options.timing_law,
                        center=options.arc.center, via=options.arc.via)
-    if velocity is None or not np.any(velocity):
-        return PiecewiseLinePath(times, positions, options.timing_law)
-    # Moving when the plan starts: a cubic leaves the current velocity, then the lines.
-    first = SplinePath(times[:2], positions[:2], start_velocity=velocity)
+    return _lines(times, positions, options.timing_law, *velocities)
+
+
+def _lines(times, positions, law, start_velocity, end_velocity):
+    """Straight lines between the waypoints; a moving end's segment is a cubic leaving it."""
+    moving = _moving(start_velocity), _moving(end_velocity)
+    if not any(moving):
+        return PiecewiseLinePath(times, positions, law)
     if len(times) == 2:
-        return first
-    return Chain([first, PiecewiseLinePath(times[1:] - times[1], positions[1:],
-                                           options.timing_law)])
+        return SplinePath(times, positions, start_velocity, end_velocity)
+    first, last = int(moving[0]), len(times) - 1 - int(moving[1])
+    pieces = []
+    if moving[0]:
+        pieces.append(SplinePath(times[:2], positions[:2], start_velocity=start_velocity))
+    if last > first:
+        pieces.append(PiecewiseLinePath(times[first:last + 1] - times[first],
+                                        positions[first:last + 1], law))
+    if moving[1]:
+        pieces.append(SplinePath(times[-2:] - times[-2], positions[-2:],
+                                 end_velocity=end_velocity))
+    return Chain(pieces)
 
 
 def build_trajectory(request: WaypointRequest, start_state: StartState | None = None,
@@ -478,7 +549,10 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
     first waypoint: its position and orientation replace waypoint 0, its velocity and omega
     become the start derivatives, so pose and twist are continuous at the switch (for the
     ``spline``, ``line`` and ``helix`` paths; ``arc`` and ``hold`` start at rest; the ``slerp``
-    orientation keeps its constant-omega segments, so omega jumps there).
+    orientation keeps its constant-omega segments, so omega jumps there). Without one, the
+    request's ``start_rates`` are the start derivatives; its ``end_rates`` are the end's. Limits
+    keep the path and slow its clock: a time-scaled or retimed plan moves at these rates times
+    the rate its clock runs at there (1 without limits, at most 1 with them).
 
     With ``limits.retime`` ``optimal`` the new path's start derivatives are the state's divided
     by a start rate r (1 first) and its timing starts at sdot = r, which keeps the state. When
@@ -508,22 +582,26 @@ def _plan(request, start_state, start_rate):
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
     positions = None if request.positions is None else np.array(request.positions)
-    start_omega = None
+    start = request.start_rates
+    start_velocity, start_omega = (None, None) if start is None else (start.velocity,
+                                                                      start.omega)
     if start_state is not None:
         quats[0] = start_state.orientation
-        start_omega = start_state.omega
+        start_velocity, start_omega = start_state.velocity, start_state.omega
         if positions is not None:
             positions[0] = start_state.position
+    end = request.end_rates
+    end_velocity, end_omega = (None, None) if end is None else (end.velocity, end.omega)
     options, joint = request.options, None
     if (options.position_path, options.orientation_method) == ('spline', 'spline') and (
             positions is not None):         # the default: both on one spline
-        joint = PoseSpline(times, positions, quats,
-                           None if start_state is None else start_state.velocity, start_omega,
-                           options.shortest_path)
+        joint = PoseSpline(times, positions, quats, start_velocity, start_omega,
+                           options.shortest_path, end_velocity, end_omega)
         position, orientation = joint.position, joint.orientation
     else:
-        orientation = _orientation(options, times, quats, start_omega)
-        position = _position(options, times, positions, start_state)
+        orientation = _orientation(options, times, quats, start_omega, end_omega)
+        position = _position(options, times, positions, start_state,
+                             (start_velocity, end_velocity))
     return PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
                           joint=joint, start_rate=start_rate)
 

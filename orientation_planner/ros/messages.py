@@ -9,6 +9,7 @@ Times are int nanoseconds of the node clock at this edge (bench/results/costs.md
 """
 
 from dataclasses import dataclass
+from enum import Enum
 from operator import itemgetter
 import struct
 
@@ -18,13 +19,16 @@ from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
+from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
 from ..core.replan import NS, Waypoints
 from ..errors import PlanningError
 from ..core.trajectory import StartState, TrajectorySample
+from ..core.waypoints import EndRates
 
 #: Columns of a sample row (see :func:`sample_rows`).
 ROW_FIELDS = ('px', 'py', 'pz', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'wx', 'wy', 'wz',
@@ -132,6 +136,9 @@ class _Cdr:
         start = self._take(8, count)
         return np.frombuffer(self.data, self.order + 'f8', count, start)
 
+    def duration_ns(self):
+        return self.stamp_ns()              # builtin_interfaces/Duration: int32 sec, uint32 ns
+
 
 def _deserialize(data, msg_type):
     """Let rclpy deserialise bytes of another encapsulation; PlanningError if it cannot."""
@@ -142,41 +149,70 @@ def _deserialize(data, msg_type):
                             f'({type(error).__name__})') from None
 
 
+class InputKind(Enum):
+    """The message type of an input, as its CDR bytes are sized and read."""
+
+    POSE_ARRAY = 'geometry_msgs/msg/PoseArray'
+    PATH = 'nav_msgs/msg/Path'
+    TRAJECTORY = 'trajectory_msgs/msg/MultiDOFJointTrajectory'
+
+
 @dataclass(frozen=True)
 class InputExtent:
     """
-    The size of a PoseArray or Path as its CDR bytes give it, read without decoding it.
+    The size of an input as its CDR bytes give it, read without decoding it.
 
-    size: bytes, the encapsulation header included; poses: the length of its ``poses`` sequence,
-    None when the bytes are not plain CDR or end before it.
+    size: bytes, the encapsulation header included; poses: the length of its ``poses`` (a
+    MultiDOFJointTrajectory: ``points``) sequence, None when the bytes are not plain CDR or end
+    before it; joints: a MultiDOFJointTrajectory's ``joint_names`` count, else None.
     """
 
     size: int
     poses: int | None = None
+    joints: int | None = None
 
 
-def input_extent(data: bytes) -> InputExtent:
-    """Read the pose count of PoseArray or Path CDR bytes after their header (never raises)."""
+def input_extent(data: bytes, kind: InputKind = InputKind.POSE_ARRAY) -> InputExtent:
+    """Read the pose (point) count of an input's CDR bytes after their header (never raises)."""
+    joints = None
     try:
         cdr = _Cdr(data)
         cdr.stamp_ns()
         cdr.skip_string()
-        return InputExtent(len(data), cdr.uint32())
+        if kind is InputKind.TRAJECTORY:
+            joints = cdr.uint32()
+            for _ in range(min(joints, 1)):         # more are refused: their count is enough
+                cdr.skip_string()
+            if joints > 1:
+                return InputExtent(len(data), None, joints)
+        return InputExtent(len(data), cdr.uint32(), joints)
     except (_Cdr.Unsupported, PlanningError):
-        return InputExtent(len(data))
+        return InputExtent(len(data), None, joints)
 
 
-def largest_input(poses: int, frame_bytes: int, path: bool) -> int:
+#: Bytes of a MultiDOFJointTrajectoryPoint of one joint at most (it starts 4-aligned): for
+#: transforms, velocities and accelerations a count, padding to 8 and one Transform (7 float64)
+#: or Twist (6), then time_from_start.
+_POINT_BYTES = (4 + 4 + 7 * 8) + 2 * (4 + 4 + 6 * 8) + 8
+
+
+def largest_input(poses: int, frame_bytes: int, path: bool | InputKind) -> int:
     """
-    Bytes that a PoseArray (a Path if ``path``) of ``poses`` poses takes at most as plain CDR.
+    Bytes that an input of ``poses`` poses (points) takes at most as plain CDR.
 
-    With every frame id at most ``frame_bytes`` long: the encapsulation header, the header (stamp,
-    frame id), the count, 7 float64 a pose and for a Path each pose's header, with the largest
+    ``path``: the InputKind, or True for a Path and False for a PoseArray. With every frame id
+    (and a trajectory's one joint name) at most ``frame_bytes`` long: the encapsulation header,
+    the header (stamp, frame id), the count, 7 float64 a pose and for a Path each pose's header,
+    or a trajectory's joint name and its points of one joint (_POINT_BYTES), with the largest
     alignment padding before each part and after the end.
     """
+    kind = path if isinstance(path, InputKind) else (
+        InputKind.PATH if path else InputKind.POSE_ARRAY)
     string = 4 + frame_bytes + 1                    # length, text, NUL
     header = 3 + 8 + string                         # padding to 4, stamp, frame_id
-    pose = 7 * 8 + (header + 7 if path else 0)      # a Path's pose: header, padding to 8
+    if kind is InputKind.TRAJECTORY:                # joint count and name, point count
+        return len(CDR_LE) + header + 3 + 4 + string + 3 + 4 + poses * _POINT_BYTES + 3
+    pose = 7 * 8 + (header + 7 if kind is InputKind.PATH else 0)    # Path: header, pad to 8
     return len(CDR_LE) + header + 4 + 7 + poses * pose + 3      # count, padding to 8
 
 
@@ -224,6 +260,51 @@ def read_path(data: bytes | Path) -> Waypoints:
         frames = tuple(frames)
     positions, quats = _split_poses(rows)
     return Waypoints(stamp, frame, positions, quats, np.array(stamps, dtype=np.int64), frames)
+
+
+def read_trajectory(data: bytes | MultiDOFJointTrajectory) -> Waypoints:
+    """
+    trajectory_msgs/MultiDOFJointTrajectory of one joint, as CDR bytes or a message -> Waypoints.
+
+    Each point's one transform is a waypoint, its ``time_from_start`` the knot time; the
+    velocities (a Twist, fixed frame) of the first and the last point are ``start_rates`` and
+    ``end_rates`` (absent: at rest). Accelerations, and velocities of the other points, are
+    not read: the spline sets them. PlanningError: not one joint name, a point without one
+    transform or with more than one velocity or acceleration, or a negative time_from_start.
+    """
+    if isinstance(data, MultiDOFJointTrajectory):
+        data = serialize_message(data)
+    try:
+        cdr = _Cdr(data)
+    except _Cdr.Unsupported:
+        return read_trajectory(_deserialize(data, MultiDOFJointTrajectory))
+    stamp, frame = cdr.stamp_ns(), cdr.string()
+    joints = [cdr.string() for _ in range(cdr.uint32())]
+    if len(joints) != 1:
+        raise PlanningError(f'joint_names: need exactly one joint (the planned frame), got '
+                            f'{len(joints)}')
+    count = cdr.uint32()
+    rows, times, twists = [], np.empty(count, dtype=np.int64), {}
+    for k in range(count):
+        for field, size in (('transforms', 7), ('velocities', 6), ('accelerations', 6)):
+            n = cdr.uint32()
+            if n > 1 or (n == 0 and field == 'transforms'):
+                raise PlanningError(f'waypoint {k}: {field}: {n} for one joint (need '
+                                    f'{"exactly" if size == 7 else "at most"} one)')
+            values = cdr.doubles(size * n)
+            if field == 'transforms':
+                rows.append(values)
+            elif n and field == 'velocities' and k in (0, count - 1):
+                twists[k] = values.copy()
+        times[k] = cdr.duration_ns()
+    if count and times[0] < 0:
+        raise PlanningError(f'waypoint 0: time_from_start {times[0] / NS:g} s is before the start '
+                            '(header.stamp)')
+    positions, quats = _split_poses(rows)
+    first, last = (None if k not in twists else EndRates(twists[k][:3], twists[k][3:])
+                   for k in (0, count - 1))
+    return Waypoints(stamp, frame, positions, quats, knot_times=times / NS, start_rates=first,
+                     end_rates=last)
 
 
 # --- outputs -----------------------------------------------------------------------------------
@@ -349,6 +430,26 @@ def path_message(frame_id: str, stamp_ns: int, poses: list[PoseStamped]) -> Path
     return msg
 
 
+class _CdrOut:
+    """Plain little-endian CDR bytes written part by part (alignment from the payload start)."""
+
+    def __init__(self) -> None:
+        self.out = bytearray(CDR_LE)
+
+    def align(self, size: int) -> None:
+        self.out.extend(bytes(-(len(self.out) - len(CDR_LE)) % size))
+
+    def pack(self, size: int, layout: str, *values) -> None:
+        """Pack ``values`` by struct ``layout`` (no padding inside) after aligning to ``size``."""
+        self.align(size)
+        self.out.extend(struct.pack('<' + layout, *values))
+
+    def header(self, ns: int, frame: bytes) -> None:
+        """A std_msgs/Header: the stamp and ``frame`` (its text with the NUL)."""
+        self.pack(4, 'iII', *divmod(int(ns), NS), len(frame))
+        self.out.extend(frame)
+
+
 def path_cdr(frame_id: str, stamp_ns: int, stamps_ns: np.ndarray, positions: np.ndarray,
              orientations: np.ndarray) -> bytes:
     """
@@ -359,25 +460,40 @@ def path_cdr(frame_id: str, stamp_ns: int, stamps_ns: np.ndarray, positions: np.
     delay the tick thread.
     """
     frame = frame_id.encode('utf-8') + b'\x00'
-    out = bytearray(CDR_LE)
-
-    def align(size):                    # CDR aligns from the start of the payload
-        out.extend(bytes(-(len(out) - len(CDR_LE)) % size))
-
-    def header(ns):
-        align(4)
-        out.extend(struct.pack('<iII', *divmod(int(ns), NS), len(frame)))
-        out.extend(frame)
-
-    header(stamp_ns)
-    align(4)
-    out.extend(struct.pack('<I', len(stamps_ns)))
+    cdr = _CdrOut()
+    cdr.header(stamp_ns, frame)
+    cdr.pack(4, 'I', len(stamps_ns))
     for stamp, xyz, xyzw in zip(np.asarray(stamps_ns).tolist(), np.asarray(positions).tolist(),
                                 np.asarray(orientations)[:, _XYZW].tolist()):
-        header(stamp)
-        align(8)
-        out.extend(struct.pack('<7d', *xyz, *xyzw))
-    return bytes(out)
+        cdr.header(stamp, frame)
+        cdr.pack(8, '7d', *xyz, *xyzw)
+    return bytes(cdr.out)
+
+
+def trajectory_cdr(frame_id: str, joint: str, stamp_ns: int, offsets_ns: np.ndarray,
+                   sample: TrajectorySample) -> bytes:
+    """
+    Pack a trajectory_msgs/MultiDOFJointTrajectory of one joint as CDR bytes.
+
+    Header ``stamp_ns`` and ``frame_id``, joint_names ``[joint]``; point k at time_from_start
+    ``offsets_ns[k]`` (int ns, (m,)) holds sample k of ``sample`` (m samples): the transform
+    (position, orientation), the velocity (v, omega) and the acceleration (a, alpha), fixed
+    frame. Packed directly, as :func:`path_cdr`.
+    """
+    name = joint.encode('utf-8') + b'\x00'
+    cdr = _CdrOut()
+    cdr.header(stamp_ns, frame_id.encode('utf-8') + b'\x00')
+    cdr.pack(4, 'II', 1, len(name))
+    cdr.out.extend(name)
+    cdr.pack(4, 'I', len(offsets_ns))
+    rows = np.hstack([sample.p, sample.q[:, _XYZW], sample.v, sample.omega, sample.a,
+                      sample.alpha]).tolist()
+    for offset, row in zip(np.asarray(offsets_ns).tolist(), rows):
+        for start, count in ((0, 7), (7, 6), (13, 6)):      # transform, velocity, acceleration
+            cdr.pack(4, 'I', 1)
+            cdr.pack(8, f'{count}d', *row[start:start + count])
+        cdr.pack(4, 'iI', *divmod(offset, NS))
+    return bytes(cdr.out)
 
 
 def pose_array_message(frame_id: str, positions: np.ndarray, orientations: np.ndarray,
