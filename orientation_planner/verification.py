@@ -149,7 +149,8 @@ class _NodePlans:
 
     def _plan(self, number):
         """(start_ns, trajectory) of switch ``number``, planned again (and its origins)."""
-        from .ros.messages import read_path, read_pose_array
+        from .ros.inputs import INPUT_TOPICS as READERS
+        readers = {topic: read for topic, _, read in READERS}
         chain = [number]
         while chain[-1] not in self._plans:
             continues = self._switches[chain[-1]].continues
@@ -170,7 +171,7 @@ class _NodePlans:
                                    'in the log')
             commanded = None if origin is None else (
                 lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
-            reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
+            reader = readers[key[0].rsplit('/', 1)[-1]]
             changes = self._changes_before(switch)
             try:
                 trajectory = plan_input(self._config(changes, switch), reader(self._inputs[key]),

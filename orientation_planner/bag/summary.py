@@ -26,7 +26,7 @@ Decode = Callable[[LogMessage], Any]
 
 
 #: Input topics of the planner node (their messages are plan requests).
-INPUT_TOPICS = ('waypoints', 'waypoint_path')
+INPUT_TOPICS = ('waypoints', 'waypoint_path', 'waypoint_trajectory')
 #: The planner node's record of each rejected input (diagnostic_msgs/DiagnosticArray).
 REJECTED_TOPIC = 'rejected_inputs'
 #: Parameter changes listed by ``info`` (the rest are counted).

@@ -7,6 +7,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from . import messages
 from ..core.config import Config
@@ -20,7 +21,11 @@ NEWEST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 MAX_FRAME_ID_BYTES = 255
 #: Each input topic (relative), its message type and the reader of its CDR bytes.
 INPUT_TOPICS = (('waypoints', PoseArray, messages.read_pose_array),
-                ('waypoint_path', Path, messages.read_path))
+                ('waypoint_path', Path, messages.read_path),
+                ('waypoint_trajectory', MultiDOFJointTrajectory, messages.read_trajectory))
+#: The InputKind of each input message type.
+KINDS = {PoseArray: messages.InputKind.POSE_ARRAY, Path: messages.InputKind.PATH,
+         MultiDOFJointTrajectory: messages.InputKind.TRAJECTORY}
 
 
 @dataclass(slots=True)
@@ -36,9 +41,13 @@ class InputTopic:
     last_sequence: int | None = None
 
     @property
-    def is_path(self) -> bool:
-        """Tell whether the input is a nav_msgs/Path (its poses have stamps)."""
-        return self.subscription.msg_type is Path
+    def kind(self) -> messages.InputKind:
+        """Return the input's InputKind."""
+        return KINDS[self.subscription.msg_type]
+
+    def extent(self, data: bytes) -> messages.InputExtent:
+        """Read the size and pose count of this input's CDR bytes (never raises)."""
+        return messages.input_extent(data, self.kind)
 
     def coalesced(self, sequence: int | None) -> int:
         """
@@ -62,14 +71,19 @@ class Rejection:
     received_ns: int
 
 
-def refusal(config: Config, extent: messages.InputExtent, path: bool) -> str | None:
+def refusal(config: Config, extent: messages.InputExtent,
+            path: bool | messages.InputKind) -> str | None:
     """
     Say why an input is refused before it is read, or return None.
 
-    Refused: more poses than max_waypoints, or more bytes than its poses take (a PoseArray; a
-    Path if ``path``) with frame ids up to MAX_FRAME_ID_BYTES. Such an input is neither decoded
-    nor recorded.
+    Refused: more poses than max_waypoints, more bytes than its poses take (``path``: its
+    InputKind; False a PoseArray, True a Path) with frame ids up to MAX_FRAME_ID_BYTES, a
+    MultiDOFJointTrajectory of more than one joint. Such an input is neither decoded nor
+    recorded.
     """
+    if extent.joints is not None and extent.joints > 1:
+        return (f'joint_names: {extent.joints} joints; waypoint_trajectory plans one (the '
+                'planned frame)')
     limit = config.max_waypoints
     if extent.poses is not None and extent.poses > limit:
         return f'waypoints: {extent.poses} waypoints exceed max_waypoints = {limit}'

@@ -34,6 +34,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from . import messages
@@ -90,6 +91,8 @@ class PlannerNode(Node):
                                                    (TwistStamped, 'twist'),
                                                    (AccelStamped, 'accel')))
         self._path_pub = self.create_publisher(Path, 'planned_path', LATCHED)
+        self._trajectory_pub = self.create_publisher(MultiDOFJointTrajectory,
+                                                     'planned_trajectory', LATCHED)
         self._markers_pub = self.create_publisher(MarkerArray, 'markers', LATCHED)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                       event_callbacks=quiet)
@@ -141,8 +144,8 @@ class PlannerNode(Node):
         now = self._now_ns()
         source = self._inputs[topic]
         self._counts.inputs_coalesced += source.coalesced(info.get('publication_sequence_number'))
-        extent = messages.input_extent(data)
-        refused = refusal(self._params.config, extent, source.is_path)
+        extent = source.extent(data)
+        refused = refusal(self._params.config, extent, source.kind)
         if refused is not None:             # not decoded, not recorded: a record says why
             self._reject(topic, refused, now, extent, unread=True)
             return
@@ -236,6 +239,13 @@ class PlannerNode(Node):
         now = self._now_ns()
         self._publish(self._path_pub, messages.path_cdr(frame, now, stamps[pick], p[pick],
                                                         q[pick]), now)
+        # planned_trajectory: the planned_path instants and the knots, joint named as the node.
+        knot_ns = np.round(NS * (trajectory.knot_times if trajectory.knot_times is not None
+                                 else [])).astype(np.int64)
+        instants = np.unique(np.concatenate([stamps[pick] - plan.start_ns, knot_ns]))
+        self._publish(self._trajectory_pub, messages.trajectory_cdr(
+            frame, self.get_name(), plan.start_ns, instants, trajectory.sample(instants / NS)),
+            plan.start_ns)
         frames = np.linspace(0, DISPLAY_SAMPLES - 1, FRAMES).round().astype(int)
         knots = (None if trajectory.knot_times is None
                  else trajectory.sample(trajectory.knot_times).p)
@@ -301,8 +311,8 @@ class PlannerNode(Node):
                                flush_period=BAG_FLUSH_PERIOD, serialize=serialize_message)
         if recorder.error:      # it declares the topics all the same, and writes nothing
             self.get_logger().error(f'record: {recorder.error}')
-        for publisher in (*state_pubs, self._path_pub, self._markers_pub, self._diagnostics_pub,
-                          self._rejected_pub):
+        for publisher in (*state_pubs, self._path_pub, self._trajectory_pub, self._markers_pub,
+                          self._diagnostics_pub, self._rejected_pub):
             recorder.add_topic(publisher.topic_name, msg_type_of(publisher.msg_type),
                                publisher.qos_profile)
         for source in self._inputs.values():
