@@ -50,7 +50,7 @@ def _twist(rates):
 
 def _trajectory_msg(times=KNOTS, positions=POSITIONS, orientations=ORIENTATIONS, start=None,
                     end=None, frame='', joints=('tool0',), stamp_ns=0):
-    """A MultiDOFJointTrajectory of one transform a point; ``start``/``end`` EndRates or None."""
+    """Make a MultiDOFJointTrajectory, a transform a point; ``start``, ``end``: EndRates or None."""
     msg = MultiDOFJointTrajectory(joint_names=list(joints))
     msg.header.frame_id = frame
     msg.header.stamp = messages.to_stamp(stamp_ns)
@@ -163,7 +163,7 @@ def test_more_joints_than_one_and_too_many_points_are_refused_unread():
 # --- the core's end rates ----------------------------------------------------------------------
 
 def _omega_by_differences(trajectory, t, step=1e-6):
-    """omega (fixed frame) at t from central differences of R(t) (scipy), rad/s."""
+    """Return omega (fixed frame) at t from central differences of R(t) (scipy), rad/s."""
     r = [Rotation.from_quat(quat.to_xyzw(trajectory.sample([t + d]).q[0])) for d in (-step, step)]
     return (r[1] * r[0].inv()).as_rotvec() / (2 * step)
 
@@ -331,7 +331,7 @@ def _hermite(s, h, f0, m0, f1, m1):
 
 
 def _plan_arrays(plan):
-    """Times (m,) s from header.stamp, p, v (m, 3), q (m, 4) wxyz, omega (m, 3) of a plan."""
+    """Return t (m,) s from header.stamp, p, v (m, 3), q (m, 4) wxyz, omega (m, 3) of a plan."""
     t = np.array([messages.to_ns(point.time_from_start) for point in plan.points]) / NS
     transforms = [point.transforms[0] for point in plan.points]
     p = messages.vector_arrays(tf.translation for tf in transforms)

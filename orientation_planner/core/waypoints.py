@@ -498,7 +498,7 @@ def _helix(helix, times, start_state):
 
 
 def _position(options, times, positions, start_state, velocities):
-    """The position path; ``velocities``: (start, end) (3,) m/s or None for at rest."""
+    """Build the position path; ``velocities``: (start, end) (3,) m/s or None for at rest."""
     duration = float(times[-1])
     path = options.position_path
     if path == 'hold':

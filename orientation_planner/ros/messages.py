@@ -445,7 +445,7 @@ class _CdrOut:
         self.out.extend(struct.pack('<' + layout, *values))
 
     def header(self, ns: int, frame: bytes) -> None:
-        """A std_msgs/Header: the stamp and ``frame`` (its text with the NUL)."""
+        """Pack a std_msgs/Header: the stamp and ``frame`` (its text with the NUL)."""
         self.pack(4, 'iII', *divmod(int(ns), NS), len(frame))
         self.out.extend(frame)
 
