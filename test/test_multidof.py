@@ -50,7 +50,7 @@ def _twist(rates):
 
 def _trajectory_msg(times=KNOTS, positions=POSITIONS, orientations=ORIENTATIONS, start=None,
                     end=None, frame='', joints=('tool0',), stamp_ns=0):
-    """Make a MultiDOFJointTrajectory, a transform a point; ``start``, ``end``: EndRates or None."""
+    """Make a MultiDOFJointTrajectory, a transform a point; ``start``, ``end``: EndRates, None."""
     msg = MultiDOFJointTrajectory(joint_names=list(joints))
     msg.header.frame_id = frame
     msg.header.stamp = messages.to_stamp(stamp_ns)
