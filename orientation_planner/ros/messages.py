@@ -470,6 +470,16 @@ def path_cdr(frame_id: str, stamp_ns: int, stamps_ns: np.ndarray, positions: np.
     return bytes(cdr.out)
 
 
+#: A MultiDOFJointTrajectoryPoint of one joint that starts on the 8-byte grid of the payload:
+#: each sequence's count (1), padding to 8, its float64; then time_from_start. Every point after
+#: the first starts there (a point of this layout is 184 bytes; one 4 bytes off it, 180).
+_POINT = np.dtype({'names': ['transforms', 'transform', 'velocities', 'velocity',
+                             'accelerations', 'acceleration', 'sec', 'nanosec'],
+                   'formats': ['<u4', ('<f8', 7), '<u4', ('<f8', 6), '<u4', ('<f8', 6), '<i4',
+                               '<u4'],
+                   'offsets': [0, 8, 64, 72, 120, 128, 176, 180], 'itemsize': 184})
+
+
 def trajectory_cdr(frame_id: str, joint: str, stamp_ns: int, offsets_ns: np.ndarray,
                    sample: TrajectorySample) -> bytes:
     """
@@ -478,21 +488,32 @@ def trajectory_cdr(frame_id: str, joint: str, stamp_ns: int, offsets_ns: np.ndar
     Header ``stamp_ns`` and ``frame_id``, joint_names ``[joint]``; point k at time_from_start
     ``offsets_ns[k]`` (int ns, (m,)) holds sample k of ``sample`` (m samples): the transform
     (position, orientation), the velocity (v, omega) and the acceleration (a, alpha), fixed
-    frame. Packed directly, as :func:`path_cdr`.
+    frame. Packed directly, as :func:`path_cdr`; the points (but a first one off the 8-byte
+    grid) as one array of _POINT.
     """
     name = joint.encode('utf-8') + b'\x00'
     cdr = _CdrOut()
     cdr.header(stamp_ns, frame_id.encode('utf-8') + b'\x00')
     cdr.pack(4, 'II', 1, len(name))
     cdr.out.extend(name)
-    cdr.pack(4, 'I', len(offsets_ns))
+    offsets = np.asarray(offsets_ns, dtype=np.int64)
+    cdr.pack(4, 'I', len(offsets))
     rows = np.hstack([sample.p, sample.q[:, _XYZW], sample.v, sample.omega, sample.a,
-                      sample.alpha]).tolist()
-    for offset, row in zip(np.asarray(offsets_ns).tolist(), rows):
+                      sample.alpha])
+    first = 0
+    if len(offsets) and (len(cdr.out) - len(CDR_LE)) % 8:
+        first = 1
+        row = rows[0].tolist()
         for start, count in ((0, 7), (7, 6), (13, 6)):      # transform, velocity, acceleration
             cdr.pack(4, 'I', 1)
             cdr.pack(8, f'{count}d', *row[start:start + count])
-        cdr.pack(4, 'iI', *divmod(offset, NS))
+        cdr.pack(4, 'iI', *divmod(int(offsets[0]), NS))
+    points = np.zeros(len(offsets) - first, _POINT)
+    points['transforms'] = points['velocities'] = points['accelerations'] = 1
+    points['transform'], points['velocity'], points['acceleration'] = (
+        rows[first:, :7], rows[first:, 7:13], rows[first:, 13:])
+    points['sec'], points['nanosec'] = np.divmod(offsets[first:], NS)
+    cdr.out.extend(points.tobytes())
     return bytes(cdr.out)
 
 
