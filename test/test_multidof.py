@@ -12,6 +12,7 @@ import math
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, Transform, Twist, TwistStamped
+from hypothesis import given, HealthCheck, settings, strategies as st
 from mcap.reader import make_reader
 import numpy as np
 from orientation_planner.bag.reader import LogFiles, read_log
@@ -562,3 +563,74 @@ def test_the_log_holds_both_verify_plans_them_again_and_replay_republishes(ros, 
     counts = other._counts
     assert wait_until(lambda: counts.inputs_accepted + counts.inputs_coalesced == 2)
     assert counts.inputs_rejected == 0
+
+
+# --- fuzz ----------------------------------------------------------------------------------------
+
+FUZZ = settings(deadline=None, database=None, max_examples=300,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+MAX_POINTS = 10
+_names = st.text(st.characters(codec='utf-8', exclude_categories=['Cs']), max_size=255).filter(
+    lambda text: '\x00' not in text and len(text.encode('utf-8')) <= 255)
+
+
+@st.composite
+def one_joint_trajectories(draw):
+    """Well-formed one-joint trajectories: any names, 0 to 2 x MAX_POINTS points, each point
+    with one transform and none or one velocity and acceleration."""
+    n = draw(st.integers(0, 2 * MAX_POINTS))
+    msg = _trajectory_msg(np.arange(n, dtype=float), np.zeros((n, 3)),
+                          np.tile(ORIENTATIONS[:1], (n, 1)), frame=draw(_names),
+                          joints=(draw(_names),))
+    for point in msg.points:
+        if draw(st.booleans()):
+            point.velocities = [Twist()]
+        if draw(st.booleans()):
+            point.accelerations = [Twist()]
+    return msg
+
+
+@st.composite
+def damaged_trajectories(draw):
+    """CDR bytes of a trajectory with bytes changed, cut off or added."""
+    data = bytearray(serialize_message(draw(one_joint_trajectories())))
+    for _ in range(draw(st.integers(0, 4))):
+        at = draw(st.integers(0, len(data) - 1))
+        data[at] = draw(st.integers(0, 255))
+    cut = draw(st.integers(0, len(data)))
+    return bytes(data[:cut]) + draw(st.binary(max_size=64))
+
+
+@FUZZ
+@given(one_joint_trajectories())
+def test_well_formed_trajectories_are_refused_unread_only_over_max_waypoints(msg):
+    config = make_config({**DEFAULTS, 'max_waypoints': MAX_POINTS})
+    kind = messages.InputKind.TRAJECTORY
+    data = serialize_message(msg)
+    reason = refusal(config, messages.input_extent(data, kind), kind)
+    assert (reason is None) == (len(msg.points) <= MAX_POINTS), reason
+    assert len(messages.read_trajectory(data)) == len(msg.points)
+
+
+@FUZZ
+@given(damaged_trajectories())
+def test_damaged_trajectories_give_waypoints_or_planning_errors(data):
+    config = make_config({**DEFAULTS, 'max_waypoints': MAX_POINTS})
+    kind = messages.InputKind.TRAJECTORY
+    reason = refusal(config, messages.input_extent(data, kind), kind)
+    try:
+        waypoints = messages.read_trajectory(data)
+    except PlanningError:
+        return
+    if reason is None and data[:2] in (b'\x00\x00', b'\x00\x01'):         # plain CDR
+        assert len(waypoints) <= MAX_POINTS
+    elif reason is not None and 'exceed max_waypoints' in reason:
+        assert len(waypoints) > MAX_POINTS
+
+
+def test_a_point_count_beyond_the_bytes_is_a_truncated_message_not_an_allocation():
+    head = serialize_message(_trajectory_msg(KNOTS[:0], POSITIONS[:0], ORIENTATIONS[:0]))
+    data = head[:-4] + (4_000_000_000).to_bytes(4, 'little')        # the point count
+    assert messages.input_extent(data, messages.InputKind.TRAJECTORY).poses == 4_000_000_000
+    with pytest.raises(PlanningError, match='message truncated'):
+        messages.read_trajectory(data)

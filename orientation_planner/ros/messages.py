@@ -284,7 +284,7 @@ def read_trajectory(data: bytes | MultiDOFJointTrajectory) -> Waypoints:
         raise PlanningError(f'joint_names: need exactly one joint (the planned frame), got '
                             f'{len(joints)}')
     count = cdr.uint32()
-    rows, times, twists = [], np.empty(count, dtype=np.int64), {}
+    rows, times, twists = [], [], {}             # not sized by the count: the bytes end first
     for k in range(count):
         for field, size in (('transforms', 7), ('velocities', 6), ('accelerations', 6)):
             n = cdr.uint32()
@@ -296,7 +296,8 @@ def read_trajectory(data: bytes | MultiDOFJointTrajectory) -> Waypoints:
                 rows.append(values)
             elif n and field == 'velocities' and k in (0, count - 1):
                 twists[k] = values.copy()
-        times[k] = cdr.duration_ns()
+        times.append(cdr.duration_ns())
+    times = np.array(times, dtype=np.int64)
     if count and times[0] < 0:
         raise PlanningError(f'waypoint 0: time_from_start {times[0] / NS:g} s is before the start '
                             '(header.stamp)')
