@@ -228,8 +228,9 @@ def _parser():
     send = verbs.add_parser('send', help='publish a waypoint file to a running planner_node')
     send.add_argument('file', help='waypoint file (YAML)')
     send.add_argument('--topic', default='waypoint_path',
-                      help='waypoint_path (a Path with the file\'s knot times; the default) or '
-                      'waypoints (a PoseArray: the node times it)')
+                      help='waypoint_path (a Path with the file\'s knot times; the default), '
+                      'waypoint_trajectory (a MultiDOFJointTrajectory with them) or waypoints '
+                      '(a PoseArray: the node times it)')
     send.add_argument('--timeout', type=_NON_NEGATIVE, default=10.0,
                       help='s to wait for the node to subscribe (10)')
     send.set_defaults(run=_send)

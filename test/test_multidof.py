@@ -100,8 +100,8 @@ def test_trajectory_cdr_is_the_message_rclpy_sends_and_reads_back(frame, joint, 
         assert [acceleration.linear.x, acceleration.linear.y, acceleration.linear.z] == (
             sample.a[k].tolist())
         assert messages.to_ns(point.time_from_start) == offsets[k]
-    for given in (data, msg):
-        read = messages.read_trajectory(given)
+    for source in (data, msg):
+        read = messages.read_trajectory(source)
         np.testing.assert_array_equal(read.positions, sample.p)
         np.testing.assert_array_equal(read.orientations, sample.q)
         np.testing.assert_array_equal(read.knot_times, offsets / NS)
@@ -576,8 +576,7 @@ _names = st.text(st.characters(codec='utf-8', exclude_categories=['Cs']), max_si
 
 @st.composite
 def one_joint_trajectories(draw):
-    """Well-formed one-joint trajectories: any names, 0 to 2 x MAX_POINTS points, each point
-    with one transform and none or one velocity and acceleration."""
+    """Draw one-joint trajectories: any names, up to 2 MAX_POINTS points, 0 or 1 twists each."""
     n = draw(st.integers(0, 2 * MAX_POINTS))
     msg = _trajectory_msg(np.arange(n, dtype=float), np.zeros((n, 3)),
                           np.tile(ORIENTATIONS[:1], (n, 1)), frame=draw(_names),
@@ -634,3 +633,24 @@ def test_a_point_count_beyond_the_bytes_is_a_truncated_message_not_an_allocation
     assert messages.input_extent(data, messages.InputKind.TRAJECTORY).poses == 4_000_000_000
     with pytest.raises(PlanningError, match='message truncated'):
         messages.read_trajectory(data)
+
+
+@pytest.mark.ros
+def test_send_on_waypoint_trajectory_keeps_the_files_knot_times(ros, tmp_path):
+    from orientation_planner.ros.send import send_waypoint_file, unsent
+    from orientation_planner.core.waypoints import load_waypoint_file
+    path = tmp_path / 'three.yaml'
+    path.write_text('waypoints:\n' + ''.join(
+        f'  - {{t: {t}, position: [{t}, 0, 0], orientation: {{rpy: [0, 0, {t}]}}}}\n'
+        for t in (0.5, 0.8, 1.7)))
+    assert unsent(load_waypoint_file(path), 'waypoint_trajectory') == []
+    planner = ros.planner('/send_multidof', rate_hz=100.0, segment_duration=5.0)
+    probe = ros.probe('/send_multidof')
+    plans = probe.listen(MultiDOFJointTrajectory, 'planned_trajectory', LATCHED)
+    assert send_waypoint_file(path, '/send_multidof/waypoint_trajectory', timeout=10.0) == 3
+    assert wait_until(lambda: planner._counts.inputs_accepted == 1 and plans)
+    assert planner._ticker.served.trajectory.duration == pytest.approx(1.2, abs=1e-9)
+    points = {messages.to_ns(point.time_from_start): point for point in plans[-1][1].points}
+    for t in (0.0, 0.3, 1.2):                       # the knots from the first, as planned
+        translation = points[round(t * NS)].transforms[0].translation
+        assert translation.x == pytest.approx(t + 0.5, abs=1e-12)

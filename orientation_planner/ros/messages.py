@@ -15,13 +15,13 @@ import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Transform
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA
-from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
@@ -516,6 +516,27 @@ def trajectory_cdr(frame_id: str, joint: str, stamp_ns: int, offsets_ns: np.ndar
     points['sec'], points['nanosec'] = np.divmod(offsets[first:], NS)
     cdr.out.extend(points.tobytes())
     return bytes(cdr.out)
+
+
+def trajectory_message(frame_id: str, joint: str, offsets_ns: np.ndarray,
+                       positions: np.ndarray, orientations: np.ndarray) -> MultiDOFJointTrajectory:
+    """
+    Make a trajectory_msgs/MultiDOFJointTrajectory of one joint from waypoints, stamped zero.
+
+    offsets_ns (n,) int: each point's time_from_start; positions (n, 3); orientations (n, 4)
+    wxyz. No velocities: both ends at rest.
+    """
+    msg = MultiDOFJointTrajectory(joint_names=[joint])
+    msg.header.frame_id = frame_id
+    for offset, xyz, xyzw in zip(np.asarray(offsets_ns).tolist(), np.asarray(positions).tolist(),
+                                 np.asarray(orientations)[:, _XYZW].tolist()):
+        point = MultiDOFJointTrajectoryPoint(transforms=[Transform()])
+        translation, rotation = point.transforms[0].translation, point.transforms[0].rotation
+        translation.x, translation.y, translation.z = xyz
+        rotation.x, rotation.y, rotation.z, rotation.w = xyzw
+        point.time_from_start.sec, point.time_from_start.nanosec = divmod(int(offset), NS)
+        msg.points.append(point)
+    return msg
 
 
 def pose_array_message(frame_id: str, positions: np.ndarray, orientations: np.ndarray,

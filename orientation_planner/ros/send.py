@@ -12,6 +12,9 @@ from ..core.waypoints import load_waypoint_file, WaypointRequest
 from .delivery import check_topic_name, wait_for_acknowledgement, wait_for_subscribers
 from .inputs import NEWEST
 
+#: The joint name of a MultiDOFJointTrajectory sent (the planner takes any).
+SENT_JOINT = 'orientation_planner'
+
 
 class WaypointSender:
     """
@@ -41,7 +44,10 @@ class WaypointSender:
         Publish a waypoint file (a path, or a WaypointRequest) on ``topic``; return its count.
 
         On a topic ending in ``waypoint_path`` a Path whose stamps are the file's knot times from
-        zero (relative: the node starts it on receipt); on any other (``waypoints``) a PoseArray
+        zero (relative: the node starts it on receipt); on one ending in ``waypoint_trajectory``
+        a MultiDOFJointTrajectory of one joint (SENT_JOINT) stamped zero (the next tick), its
+        time_from_start the knot times from zero, at rest at both ends; on any other
+        (``waypoints``) a PoseArray
         stamped zero, which the node times by its own ``waypoint_times`` or
         ``segment_duration``. The node plans with its parameters: what of the file a message
         does not carry is in :func:`unsent`. A file without positions loads (zeros are sent).
@@ -53,10 +59,13 @@ class WaypointSender:
                    else load_waypoint_file(source, require_positions=False))
         positions = (np.zeros((len(request.times), 3)) if request.positions is None
                      else request.positions)
+        stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
         if sends_path(topic):
-            stamps = np.round((request.times - request.times[0]) * NS).astype(np.int64)
             msg = messages.path_message(request.frame_id, 0, messages.stamped_poses(
                 '', stamps, positions, request.orientations))
+        elif sends_trajectory(topic):
+            msg = messages.trajectory_message(request.frame_id, SENT_JOINT, stamps, positions,
+                                              request.orientations)
         else:
             msg = messages.pose_array_message(request.frame_id, positions, request.orientations)
         key = (type(msg), topic)
@@ -93,6 +102,11 @@ def sends_path(topic: str) -> bool:
     return topic.rstrip('/').endswith('waypoint_path')
 
 
+def sends_trajectory(topic: str) -> bool:
+    """Tell whether WaypointSender.send publishes a MultiDOFJointTrajectory on ``topic``."""
+    return topic.rstrip('/').endswith('waypoint_trajectory')
+
+
 def unsent(request: WaypointRequest, topic: str) -> list[str]:
     """
     List what of a waypoint file a message on ``topic`` leaves out (the node has parameters).
@@ -101,7 +115,7 @@ def unsent(request: WaypointRequest, topic: str) -> list[str]:
     times on a PoseArray topic, and the positions of a file without them.
     """
     parts = [f'{key}={value}' for key, value in request.file_options]
-    if not sends_path(topic):
+    if not (sends_path(topic) or sends_trajectory(topic)):
         parts.append('the knot times t (a PoseArray is timed by the node\'s waypoint_times or '
                      'segment_duration; send on waypoint_path to keep them)')
     if request.positions is None:
