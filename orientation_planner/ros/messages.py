@@ -539,6 +539,20 @@ def trajectory_message(frame_id: str, joint: str, offsets_ns: np.ndarray,
     return msg
 
 
+def plan_trajectory_cdr(frame_id: str, joint: str, start_ns: int, trajectory,
+                        times: np.ndarray) -> bytes:
+    """
+    Pack planned_trajectory: ``trajectory`` at ``times`` (s, (m,)) and at its knots, from start_ns.
+
+    ``trajectory``: what the node serves (``sample(t)``, ``knot_times`` or None). The points'
+    time_from_start are the times and knots rounded to ns, sorted, once each; see
+    :func:`trajectory_cdr`.
+    """
+    knots = [] if trajectory.knot_times is None else trajectory.knot_times
+    offsets = np.unique(np.round(np.concatenate([times, knots]) * NS).astype(np.int64))
+    return trajectory_cdr(frame_id, joint, start_ns, offsets, trajectory.sample(offsets / NS))
+
+
 def pose_array_message(frame_id: str, positions: np.ndarray, orientations: np.ndarray,
                        stamp_ns: int = 0) -> PoseArray:
     """Positions (n, 3), orientations (n, 4) wxyz -> geometry_msgs/PoseArray."""

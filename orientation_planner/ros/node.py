@@ -239,13 +239,8 @@ class PlannerNode(Node):
         now = self._now_ns()
         self._publish(self._path_pub, messages.path_cdr(frame, now, stamps[pick], p[pick],
                                                         q[pick]), now)
-        # planned_trajectory: the planned_path instants and the knots, joint named as the node.
-        knot_ns = np.round(NS * (trajectory.knot_times if trajectory.knot_times is not None
-                                 else [])).astype(np.int64)
-        instants = np.unique(np.concatenate([stamps[pick] - plan.start_ns, knot_ns]))
-        self._publish(self._trajectory_pub, messages.trajectory_cdr(
-            frame, self.get_name(), plan.start_ns, instants, trajectory.sample(instants / NS)),
-            plan.start_ns)
+        self._publish(self._trajectory_pub, messages.plan_trajectory_cdr(   # joint: the node
+            frame, self.get_name(), plan.start_ns, trajectory, times[pick]), plan.start_ns)
         frames = np.linspace(0, DISPLAY_SAMPLES - 1, FRAMES).round().astype(int)
         knots = (None if trajectory.knot_times is None
                  else trajectory.sample(trajectory.knot_times).p)
