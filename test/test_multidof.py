@@ -654,4 +654,3 @@ def test_send_on_waypoint_trajectory_keeps_the_files_knot_times(ros, tmp_path):
     for t in (0.0, 0.3, 1.2):                       # the knots from the first, as planned
         translation = points[round(t * NS)].transforms[0].translation
         assert translation.x == pytest.approx(t + 0.5, abs=1e-12)
-
