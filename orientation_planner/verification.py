@@ -149,8 +149,8 @@ class _NodePlans:
 
     def _plan(self, number):
         """(start_ns, trajectory) of switch ``number``, planned again (and its origins)."""
-        from .ros.inputs import INPUT_TOPICS as READERS
-        readers = {topic: read for topic, _, read in READERS}
+        from .ros.inputs import INPUT_TOPICS, KINDS
+        readers = {KINDS[msg_type].value: read for _, msg_type, read in INPUT_TOPICS}
         chain = [number]
         while chain[-1] not in self._plans:
             continues = self._switches[chain[-1]].continues
@@ -171,7 +171,7 @@ class _NodePlans:
                                    'in the log')
             commanded = None if origin is None else (
                 lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
-            reader = readers[key[0].rsplit('/', 1)[-1]]
+            reader = readers[self._log.topics[key[0]]]      # by the logged type
             changes = self._changes_before(switch)
             try:
                 trajectory = plan_input(self._config(changes, switch), reader(self._inputs[key]),
