@@ -72,11 +72,11 @@ class Rejection:
 
 
 def refusal(config: Config, extent: messages.InputExtent,
-            path: bool | messages.InputKind) -> str | None:
+            kind: bool | messages.InputKind) -> str | None:
     """
     Say why an input is refused before it is read, or return None.
 
-    Refused: more poses than max_waypoints, more bytes than its poses take (``path``: its
+    Refused: more poses than max_waypoints, more bytes than its poses take (``kind``: its
     InputKind; False a PoseArray, True a Path) with frame ids up to MAX_FRAME_ID_BYTES, a
     MultiDOFJointTrajectory of more than one joint. Such an input is neither decoded nor
     recorded.
@@ -89,7 +89,7 @@ def refusal(config: Config, extent: messages.InputExtent,
         return f'waypoints: {extent.poses} waypoints exceed max_waypoints = {limit}'
     frame_bytes = max(MAX_FRAME_ID_BYTES, len(config.frame_id.encode('utf-8')))
     poses = limit if extent.poses is None else extent.poses
-    largest = messages.largest_input(poses, frame_bytes, path)
+    largest = messages.largest_input(poses, frame_bytes, kind)
     if extent.size <= largest:
         return None
     what = (f'max_waypoints = {limit} waypoints' if extent.poses is None

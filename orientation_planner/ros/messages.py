@@ -4,7 +4,8 @@ ROS messages <-> numpy arrays: the one module that knows ROS's x, y, z, w quater
 Inside the project a quaternion is (w, x, y, z); ROS messages carry x, y, z, w. Inputs are read
 straight from their CDR bytes (a raw subscription: rclpy's deserialisation is far slower). The
 per-tick pose, twist and accel are packed straight into CDR bytes (:class:`StateCdr`), since the
-node publishes them up to 1000 times a second; the other outputs are built as message objects.
+node publishes them up to 1000 times a second; planned_path and planned_trajectory are packed
+as CDR too (:func:`path_cdr`, :func:`trajectory_cdr`), the other outputs built as message objects.
 Times are int nanoseconds of the node clock at this edge (bench/results/costs.md: the costs).
 """
 
@@ -18,8 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Transform
 from nav_msgs.msg import Path
 import numpy as np
-from rclpy.serialization import deserialize_message
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -196,18 +196,18 @@ def input_extent(data: bytes, kind: InputKind = InputKind.POSE_ARRAY) -> InputEx
 _POINT_BYTES = (4 + 4 + 7 * 8) + 2 * (4 + 4 + 6 * 8) + 8
 
 
-def largest_input(poses: int, frame_bytes: int, path: bool | InputKind) -> int:
+def largest_input(poses: int, frame_bytes: int, kind: bool | InputKind) -> int:
     """
     Bytes that an input of ``poses`` poses (points) takes at most as plain CDR.
 
-    ``path``: the InputKind, or True for a Path and False for a PoseArray. With every frame id
+    ``kind``: the InputKind, or True for a Path and False for a PoseArray. With every frame id
     (and a trajectory's one joint name) at most ``frame_bytes`` long: the encapsulation header,
     the header (stamp, frame id), the count, 7 float64 a pose and for a Path each pose's header,
     or a trajectory's joint name and its points of one joint (_POINT_BYTES), with the largest
     alignment padding before each part and after the end.
     """
-    kind = path if isinstance(path, InputKind) else (
-        InputKind.PATH if path else InputKind.POSE_ARRAY)
+    if not isinstance(kind, InputKind):
+        kind = InputKind.PATH if kind else InputKind.POSE_ARRAY
     string = 4 + frame_bytes + 1                    # length, text, NUL
     header = 3 + 8 + string                         # padding to 4, stamp, frame_id
     if kind is InputKind.TRAJECTORY:                # joint count and name, point count
