@@ -616,15 +616,19 @@ def test_well_formed_trajectories_are_refused_unread_only_over_max_waypoints(msg
 def test_damaged_trajectories_give_waypoints_or_planning_errors(data):
     config = make_config({**DEFAULTS, 'max_waypoints': MAX_POINTS})
     kind = messages.InputKind.TRAJECTORY
-    reason = refusal(config, messages.input_extent(data, kind), kind)
+    reason = refusal(config, messages.input_extent(data, kind), kind) or ''
     try:
-        waypoints = messages.read_trajectory(data)
+        count = len(messages.read_trajectory(data))
     except PlanningError:
-        return
-    if reason is None and data[:2] in (b'\x00\x00', b'\x00\x01'):         # plain CDR
-        assert len(waypoints) <= MAX_POINTS
-    elif reason is not None and 'exceed max_waypoints' in reason:
-        assert len(waypoints) > MAX_POINTS
+        count = None                    # refused when read: the node would reject it too
+    # What is refused unread for its counts would be refused or as long when read; what is let
+    # through as plain CDR reads as at most max_waypoints points.
+    if reason.startswith('joint_names'):
+        assert count is None
+    elif 'exceed max_waypoints' in reason:
+        assert count is None or count > MAX_POINTS
+    elif not reason and data[:2] in (b'\x00\x00', b'\x00\x01'):
+        assert count is None or count <= MAX_POINTS
 
 
 def test_a_point_count_beyond_the_bytes_is_a_truncated_message_not_an_allocation():
