@@ -266,7 +266,8 @@ class Run:
         self.plans = probe.listen(MultiDOFJointTrajectory, 'planned_trajectory', LATCHED)
         self.start, self.end = start, end
         probe.publish('waypoint_trajectory', _trajectory_msg(start=start, end=end))
-        values = _wait_diagnostics(diagnostics, self.planner, plan_source='waypoint_trajectory')
+        values = _wait_diagnostics(diagnostics, self.planner,
+                                   plan_source=f'{namespace}/waypoint_trajectory')
         self.start_ns = messages.seconds_ns(values['plan_start'])
         self.end_ns = self.start_ns + round(KNOTS[-1] * NS)
         assert wait_until(lambda: len(self.accels) and header_stamps(self.accels)[-1] > (
@@ -505,7 +506,7 @@ def test_the_log_holds_both_verify_plans_them_again_and_replay_republishes(ros, 
                              start=START, end=END)
     probe.publish('waypoint_trajectory', second)
     values = _wait_diagnostics(diagnostics, planner, inputs_accepted='2',
-                               plan_source='waypoint_trajectory')
+                               plan_source='/log_multidof/waypoint_trajectory')
     values = wait_until(lambda: (lambda d: d if 'continuity_velocity' in d else None)(
         diagnostics_of(diagnostics, planner) or {}))
     assert float(values['continuity_velocity']) < 1e-9
