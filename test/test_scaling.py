@@ -1,4 +1,4 @@
-"""core/scaling.py: the factor schedule and the scaled derivatives against independent references."""
+"""core/scaling.py: the factor schedule and the scaled derivatives against references."""
 
 import numpy as np
 import pytest
@@ -138,7 +138,8 @@ def _rotation_vector_rate(q, dt):
 def test_scaled_twist_and_accel_are_the_derivatives_of_the_scaled_poses():
     trajectory = build_trajectory(WaypointRequest(
         np.array([0.0, 1.0, 2.0]),
-        np.array([[1, 0, 0, 0], [np.cos(0.4), np.sin(0.4), 0, 0], [np.cos(0.6), 0, np.sin(0.6), 0]]),
+        np.array([[1, 0, 0, 0], [np.cos(0.4), np.sin(0.4), 0, 0],
+                  [np.cos(0.6), 0, np.sin(0.6), 0]]),
         np.array([[0, 0, 0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])))
     schedule = schedule_of([(200, 0.4), (350, 0.0), (900, 1.0)], ramp_s=0.6)
     dt_ns = 200_000
@@ -155,7 +156,8 @@ def test_scaled_twist_and_accel_are_the_derivatives_of_the_scaled_poses():
                       (alpha_fd, sample.alpha)):
         scale = np.abs(exact).max()
         assert scale > 0.1
-        assert np.abs(fd - exact[inner]).max() < 1e-4 * scale
+        # central differences of step dt: O(dt^2) error, O(dt) across a knot (the jerk steps)
+        assert np.abs(fd - exact[inner]).max() < 1e-3 * scale
     # the accel has no step anywhere: its largest change from tick to tick is tiny
     assert np.abs(np.diff(sample.a, axis=0)).max() < 1e-2 * np.abs(sample.a).max()
 

@@ -1,5 +1,5 @@
 """
-Live speed scaling: the plan's own clock tau(t) runs at the factor f(t) in [0, 1] of the node clock.
+Live speed scaling: the plan's own clock tau(t) runs at the factor f(t) in [0, 1] of the node's.
 
 A plan P(tau) is published as p(t) = P(tau(t)) with dtau/dt = f(t), so (' = d/dtau, dots d/dt)
 
