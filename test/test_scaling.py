@@ -18,7 +18,7 @@ MS = 1_000_000
 
 
 def schedule_of(changes, start=1.0, ramp_s=0.5):
-    """A schedule from (ms after BASE, target) changes, each ramp starting at its instant."""
+    """Return the schedule of (ms after BASE, target) changes, each ramp from its instant."""
     schedule = SpeedSchedule.start(start, BASE)
     for at_ms, target in changes:
         schedule = schedule.retarget(target, BASE + at_ms * MS, ramp_s)
@@ -130,7 +130,7 @@ def test_shifting_moves_the_schedule_with_the_clock():
 
 
 def _rotation_vector_rate(q, dt):
-    """omega of unit quaternions (n, 4) wxyz on a grid of dt: fixed frame, central differences."""
+    """Return omega of unit quaternions (n, 4) wxyz on a grid of dt: central differences."""
     r = Rotation.from_quat(q[:, [1, 2, 3, 0]])
     return (r[2:] * r[:-2].inv()).as_rotvec() / (2 * dt)
 
