@@ -23,6 +23,9 @@ orientation_planner:
       via: []                       # a point x y z the arc passes through, m; []: none
     shortest_path: true             # flip quaternion signs so each segment turns the short way
     replan: continuous              # continuous: from the commanded state | restart
+    speed_scaling: 1.0              # speed factor in [0, 1] at start (the plan's clock rate);
+                                    #   a run-time set is a new target, as on the topic
+    speed_scaling_ramp: 0.5         # s for a full 0 to 1 change of the factor (> 0)
     limits:                         # 0: no limit; met as retime says
       max_angular_velocity: 0.0     # rad/s
       max_angular_acceleration: 0.0  # rad/s^2

@@ -14,6 +14,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import clip, PlanningError
+from .scaling import check_factor
 from .timing import LAWS
 from .trajectory import LIMIT_MAGNITUDES, Limits, RETIME_METHODS
 from .waypoints import (ArcOptions, check_choice, HelixOptions, ORIENTATION_METHODS,
@@ -46,6 +47,8 @@ DEFAULTS = {
     'arc.via': (),
     'shortest_path': True,
     'replan': 'continuous',
+    'speed_scaling': 1.0,
+    'speed_scaling_ramp': 0.5,
     **{f'limits.{name}': 0.0 for name in LIMIT_NAMES},
     'limits.retime': 'uniform',
     'hold_after_end': True,
@@ -81,6 +84,8 @@ class Config:
     tick_priority: int
     record_max_bytes: int
     record_max_duration: float
+    speed_scaling: float = 1.0          # the factor at start (core/scaling.py)
+    speed_scaling_ramp: float = 0.5     # s for a full 0 to 1 change of the factor
 
 
 def _point(values: Mapping, name: str, optional: bool = False) -> tuple[float, ...] | None:
@@ -121,8 +126,14 @@ def make_config(values: Mapping) -> Config:
                           limits=Limits(**{name: values[f'limits.{name}']
                                            for name in LIMIT_NAMES},
                                         retime=choices['limits.retime']))
+    # The speed_scaling parameters are absent from logs written before they were parameters.
+    factor = check_factor('speed_scaling', values.get('speed_scaling', 1.0))
+    ramp = values.get('speed_scaling_ramp', DEFAULTS['speed_scaling_ramp'])
+    if not (isinstance(ramp, (int, float)) and math.isfinite(ramp) and ramp > 0):
+        raise PlanningError(f'speed_scaling_ramp: must be > 0 s, got {clip(repr(ramp))}')
     return Config(values['rate_hz'], values['frame_id'], values['segment_duration'], times,
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
                   values['record'], values['record_dir'], values['tick_priority'],
-                  values['record_max_bytes'], values['record_max_duration'])
+                  values['record_max_bytes'], values['record_max_duration'],
+                  speed_scaling=factor, speed_scaling_ramp=float(ramp))

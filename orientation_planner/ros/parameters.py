@@ -55,6 +55,11 @@ PARAMETERS = {
     'shortest_path': ('flip quaternion signs so that every segment turns the short way', {}),
     'replan': ('continuous: a new plan starts from the commanded state; restart: at its first '
                'waypoint', _one_of('replan')),
+    'speed_scaling': ('speed factor in [0, 1] at start: the plan\'s clock runs at this rate (a '
+                      'run-time change is a new target, as on the speed_scaling topic)',
+                      _range(0.0, 1.0)),
+    'speed_scaling_ramp': ('s a change of the speed factor takes for a full 0 to 1 step (a '
+                           'smaller step, its share)', _range(1e-3, 3600.0)),
     **{f'limits.{name}': (f'{name}, 0: no limit (met as limits.retime says)',
                           _range(0.0, 1e6)) for name in LIMIT_NAMES},
     'limits.retime': ('how plans meet the limits: uniform slows the whole plan down by one '
