@@ -4,7 +4,8 @@
 The logged poses are read a chunk at a time and compared with the plans as they come, so the
 memory taken is the plans' (and one chunk's), not the log's. A node's log is planned again with
 the node's own rule (``core.replan.plan_input``), its parameters at start and every run-time
-change it logged, applied to the inputs planned after it.
+change it logged, applied to the inputs planned after it; under speed scaling, on the plan clocks
+of the factor schedule built again from its speed_scaling records (core/scaling.py).
 """
 
 from dataclasses import dataclass
@@ -14,10 +15,11 @@ import numpy as np
 from .core import quaternion as quat
 from .core.config import Config, DEFAULTS, make_config
 from .core.replan import initial_hold, NS, plan_input
+from .core.scaling import SpeedSchedule
 from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
-                          PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
-                          SWITCH_METADATA)
+                          PARAMETERS_METADATA, PLAN_METADATA, read_parameters,
+                          SPEED_SCALING_METADATA, SpeedScaling, Switch, SWITCH_METADATA)
 from .bag.reader import LogFiles, MessageBatch, stamped_values
 from .bag.summary import input_lines, INPUT_TOPICS
 
@@ -92,6 +94,7 @@ class _NodePlans:
         self._inputs = self._read_inputs(log, switches)
         self._configs = {}                  # parameter changes applied -> Config
         self._plans = {}                    # plan number -> (start_ns, trajectory)
+        self._schedule = self._speed_schedule(log, self._config(0, switches[0]).speed_scaling)
         hold = initial_hold(self._config(0, switches[0]))
         if hold is not None:
             self._plans[0] = (0, hold)
@@ -103,6 +106,25 @@ class _NodePlans:
 
     def _when(self, ns):
         return f'{(ns - self._origin) / NS:.3f} s into the log'
+
+    def _speed_schedule(self, log, factor):
+        """The node's factor schedule from its start factor and its speed_scaling records."""
+        records = sorted((SpeedScaling.read(name, data) for name, data in log.metadata.items()
+                          if numbered(name, SPEED_SCALING_METADATA) is not None),
+                         key=lambda record: record.number)
+        if [record.number for record in records] != list(range(1, len(records) + 1)):
+            raise CannotVerify('speed_scaling records are missing from the log: the factor '
+                               'schedule cannot be built again')
+        schedule = SpeedSchedule.start(factor, self._origin)
+        for record in records:      # kept whole (no folding): any stamp of the log is on it
+            schedule = schedule.retarget(record.target, record.start_ns, record.ramp_s,
+                                         fold_ns=self._origin)
+        return schedule
+
+    def _times(self, start_ns, stamps):
+        """The plan times, s, at ``stamps`` (n,) ns of a plan starting at ``start_ns``."""
+        start_tau = float(self._schedule.tau([start_ns])[0])
+        return self._schedule.plan_times(stamps, start_ns, start_tau)
 
     @staticmethod
     def _read_inputs(log, switches):
@@ -169,7 +191,7 @@ class _NodePlans:
                 raise CannotVerify(f'switch {k} continues plan {switch.continues}, which is not '
                                    'in the log')
             commanded = None if origin is None else (
-                lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
+                lambda stamp, o=origin: o[1].sample(self._times(o[0], [stamp])).state(0))
             reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
             changes = self._changes_before(switch)
             try:
@@ -199,7 +221,7 @@ class _NodePlans:
         for k in np.unique(owner):
             start, trajectory = self._plan(self._order[k])
             where = owner == k
-            sample = trajectory.sample((stamps[where] - start) / NS)
+            sample = trajectory.sample(self._times(start, stamps[where]))
             p[where], q[where] = sample.p, sample.q
         if len(owner):
             self._drop(int(owner.min()))

@@ -433,7 +433,8 @@ def check_node_plan(node, topic, data):
             plan, note = node._replanner.plan(topic, data, node._now_ns())
             j = node._ticker.grid.first_at(plan.start_ns)
             after = node._ticker.grid.first_at(plan.end_ns) + 1
-            rows = np.array([block[k] for block, k in (plan.rows_at(node._ticker.grid, i)
+            rows = np.array([block[k] for block, k in (plan.rows_at(node._ticker.grid, i,
+                                                                    node._ticker.schedule)
                                                        for i in (j, j + 1, j + 2, after))])
             assert_valid_plan(plan.trajectory)
     except PlanningError as error:

@@ -2,11 +2,15 @@
 
 from pathlib import Path
 
+import numpy as np
+
+from orientation_planner.core.scaling import SpeedSchedule
 from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
 from orientation_planner.ros import messages
 from orientation_planner.ros.plan import Grid, Plan
 
 HELIX = Path(__file__).resolve().parent.parent / 'config' / 'paper_helix.yaml'
+UNSCALED = SpeedSchedule.start(1.0, 0)
 
 
 def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
@@ -14,16 +18,41 @@ def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
     trajectory = build_trajectory(load_waypoint_file(HELIX))
     grid = Grid(epoch_ns=1_000_000_000, period_ns=1_000_000)
     moved = Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)
-    moved.first_block(grid, 10)
+    moved.first_block(grid, 10, UNSCALED)
     rows = moved.block.rows
-    moved.shift(3 * grid.period_ns)
+    moved.shift(3 * grid.period_ns, UNSCALED, with_schedule=False)
     assert (moved.block.grid, moved.block.first, moved.block.rows) == (grid, 13, rows)
     fresh = Plan(trajectory, grid.stamp(13), 'waypoints', 5, None)
-    fresh.first_block(grid, 13)
-    assert [moved.rows_at(grid, j) for j in range(13, 29)] == [(rows, k) for k in range(16)]
+    fresh.first_block(grid, 13, UNSCALED)
+    assert [moved.rows_at(grid, j, UNSCALED)
+            for j in range(13, 29)] == [(rows, k) for k in range(16)]
     assert rows == fresh.block.rows
-    moved.shift(1)                                  # not a whole period: sampled again
+    moved.shift(1, UNSCALED, False)                 # not a whole period: sampled again
     assert moved.block.grid is None
     expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
-    rows, k = moved.rows_at(grid, 14)
+    rows, k = moved.rows_at(grid, 14, UNSCALED)
     assert rows[k] == expected[0]
+
+
+def test_a_scaled_plan_is_sampled_on_its_own_clock_and_ends_in_plan_time():
+    """Rows at tau(stamp) - tau(start), scaled; a new schedule or a late start samples again."""
+    trajectory = build_trajectory(load_waypoint_file(HELIX))
+    grid = Grid(epoch_ns=1_000_000_000, period_ns=10_000_000)
+    half = SpeedSchedule.start(0.5, grid.epoch_ns)
+    plan = Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)
+    plan.first_block(grid, 10, half)
+    stamps = grid.stamps(10, 16)
+    expected = trajectory.sample((stamps - plan.start_ns) / 1e9 * 0.5)
+    array = plan.block.rows.array
+    assert np.allclose(array[:, messages.POSITION], expected.p, rtol=0, atol=1e-12)
+    assert np.allclose(array[:, messages.VELOCITY], 0.5 * expected.v, rtol=0, atol=1e-12)
+    assert np.allclose(array[:, messages.ACCEL][:, :3], 0.25 * expected.a, rtol=0, atol=1e-12)
+    assert plan.rows_at(grid, 12, half) == (plan.block.rows, 2)
+    other = half.retarget(1.0, grid.stamp(11), 0.5)
+    rows, k = plan.rows_at(grid, 12, other)           # another schedule: sampled again
+    assert (rows, k) == (plan.block.rows, 0) and plan.block.schedule is other
+    end_tick = grid.first_at(plan.start_ns + round(2 * trajectory.duration * 1e9))
+    assert not plan.past_end(grid, end_tick - 1, half) and plan.past_end(grid, end_tick + 1, half)
+    assert plan.end_ns < grid.stamp(end_tick - 1)     # past its unscaled end, not its own
+    plan.shift(grid.period_ns, half, with_schedule=False)
+    assert plan.block.grid is None

@@ -4,7 +4,8 @@ The planner node's metadata records in its logs: written by the node, read by in
 MCAP metadata records are string maps. A node's log holds its parameters at start
 (``orientation_planner/parameters``, JSON values), each input that took over
 (``orientation_planner/switch/<n>``, numbered from 1) and each run-time parameter change it
-accepted (``orientation_planner/parameter_change/<n>``, numbered from 1); an offline plan's
+accepted (``orientation_planner/parameter_change/<n>``, numbered from 1), each speed factor it
+accepted (``orientation_planner/speed_scaling/<n>``, numbered from 1); an offline plan's
 log, the waypoint file it planned (``orientation_planner.plan``). Each record is defined once
 here: its name, and a dataclass that writes and reads it.
 """
@@ -17,6 +18,7 @@ PARAMETERS_METADATA = 'orientation_planner/parameters'
 PLAN_METADATA = 'orientation_planner.plan'
 SWITCH_METADATA = 'orientation_planner/switch'
 PARAMETER_CHANGE_METADATA = 'orientation_planner/parameter_change'
+SPEED_SCALING_METADATA = 'orientation_planner/speed_scaling'
 
 
 def parameters_record(values: dict) -> dict[str, str]:
@@ -96,3 +98,34 @@ class ParameterChange:
     def describe(self) -> str:
         """Return the new values as ``name=value`` pairs."""
         return ', '.join(f'{name}={json.dumps(value)}' for name, value in self.values.items())
+
+
+@dataclass(frozen=True)
+class SpeedScaling:
+    """
+    A speed factor the node accepted: its ramp, as verify builds the factor schedule again.
+
+    ``received_ns``: when it came (node clock); ``start_ns``: the tick its ramp starts at;
+    ``ramp_s``: speed_scaling_ramp then; ``source``: the topic, or the parameter's name.
+    """
+
+    number: int
+    received_ns: int
+    target: float
+    start_ns: int
+    ramp_s: float
+    source: str
+
+    def record(self) -> tuple[str, dict[str, str]]:
+        """Return the metadata record: (name, string map); floats as exact reprs."""
+        return (f'{SPEED_SCALING_METADATA}/{self.number}',
+                {'received_ns': str(self.received_ns), 'target': repr(self.target),
+                 'start_ns': str(self.start_ns), 'ramp_s': repr(self.ramp_s),
+                 'source': self.source})
+
+    @classmethod
+    def read(cls, name: str, data: dict[str, str]) -> 'SpeedScaling':
+        """Read a SpeedScaling from its metadata record (KeyError, ValueError if malformed)."""
+        return cls(numbered(name, SPEED_SCALING_METADATA), int(data['received_ns']),
+                   float(data['target']), int(data['start_ns']), float(data['ramp_s']),
+                   data['source'])

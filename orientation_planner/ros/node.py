@@ -34,12 +34,15 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
 
 from . import messages
-from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
+from ..bag.records import (PARAMETERS_METADATA, ParameterChange, parameters_record,
+                           SpeedScaling, Switch)
 from ..bag.recorder import BagRecorder, msg_type_of
 from ..core.replan import Continuity, initial_hold, NS
+from ..core.scaling import check_factor
 from .environment import ensure_ament_prefix
 from ..errors import clip, PlanningError
 from .inputs import InputTopic, INPUT_TOPICS, NEWEST, refusal, Rejection
@@ -97,6 +100,10 @@ class PlannerNode(Node):
         self._inputs = {topic: InputTopic(self.create_subscription(
             msg_type, topic, lambda data, info, topic=topic: self._on_input(topic, data, info),
             NEWEST, raw=True), read) for topic, msg_type, read in INPUT_TOPICS}
+        self._scaling_sub = self.create_subscription(Float64, 'speed_scaling',
+                                                     self._on_speed_scaling, 10)
+        self._factors = 0                   # speed factors accepted (their records' numbers)
+        self._factor_error = False          # the error in the diagnostics is a bad factor's
         self._recorder = self._open_recorder(state_pubs) if config.record else None
         tick_log = (None if self._recorder is None else TickLog(
             self._recorder, tuple(p.topic_name for p in state_pubs), config.frame_id))
@@ -129,6 +136,8 @@ class PlannerNode(Node):
                 self._params.changes, self._now_ns(),
                 {p.name: p.value for p in parameters}).record())
         self._ticker.hold_after_end = config.hold_after_end
+        if any(p.name == 'speed_scaling' for p in parameters):     # a new target
+            self._set_factor('speed_scaling parameter', config.speed_scaling, self._now_ns())
         if any(p.name == 'rate_hz' for p in parameters):
             self._ticker.set_rate(config.rate_hz)
             self.get_logger().info(f'rate_hz now {config.rate_hz:g}')
@@ -172,6 +181,34 @@ class PlannerNode(Node):
         except Exception:                   # noqa: B902 - the plan is taken; report the bug
             self.get_logger().error(traceback.format_exc())
 
+    def _on_speed_scaling(self, msg: Float64) -> None:
+        """Executor: a speed factor on the topic; recorded, then taken or refused."""
+        now = self._now_ns()
+        if self._recorder is not None:
+            self._recorder.write(self._scaling_sub.topic_name, msg, now)
+        self._set_factor(self._scaling_sub.topic_name, msg.data, now)
+
+    def _set_factor(self, source: str, value: float, now: int) -> None:
+        """Ramp the speed factor to ``value`` from the next tick, or refuse a bad one."""
+        try:
+            target = check_factor('speed_scaling', value)
+        except PlanningError as error:
+            self._reject('speed_scaling', str(error), now, messages.InputExtent(
+                len(messages.CDR_LE) + 8))
+            self._factor_error = True
+            return
+        ramp = self._params.config.speed_scaling_ramp
+        start = self._ticker.retarget(target, ramp)
+        self._factors += 1
+        if self._recorder is not None:      # verify builds the factor schedule from these
+            self._recorder.add_metadata(*SpeedScaling(
+                self._factors, now, target, start, ramp, source).record())
+        if self._factor_error:
+            self._error, self._factor_error = None, False
+        self.get_logger().info(f'speed_scaling {target:g} from {source}: ramp from t = '
+                               f'{start / NS:.3f}')
+        self._publish_diagnostics()
+
     def _reject(self, topic: str, reason: str, now: int, extent: messages.InputExtent,
                 unread: bool = False) -> None:
         """
@@ -181,12 +218,14 @@ class PlannerNode(Node):
         count and whether it was refused ``unread`` (then the bag holds the record only).
         """
         self._counts.inputs_rejected += 1
+        self._factor_error = False
         self._rejection = self._error = Rejection(f'rejected input on {topic}: {reason}', now)
         self.get_logger().error(f'{self._rejection.message}; the running trajectory goes on')
         name = self.get_fully_qualified_name()
         self._publish(self._rejected_pub, messages.diagnostic_array(
             now, f'{name}: rejected input', name, 'error', reason, {
-                'topic': self._inputs[topic].subscription.topic_name, 'bytes': extent.size,
+                'topic': (self._inputs[topic].subscription if topic in self._inputs
+                          else self._scaling_sub).topic_name, 'bytes': extent.size,
                 'waypoints': '' if extent.poses is None else extent.poses,
                 'received': messages.seconds_text(now), 'unread': str(unread).lower()}))
         self._publish_diagnostics()
@@ -249,8 +288,10 @@ class PlannerNode(Node):
         now = self._now_ns()
         config = self._params.config
         state = self._ticker.state.value
+        schedule = self._ticker.schedule
         values = {'state': state, 'rate_hz': config.rate_hz, 'replan': config.replan,
-                  **asdict(self._counts)}
+                  'speed_scaling': float(schedule.at([now]).factor[0]),
+                  'speed_scaling_target': schedule.target, **asdict(self._counts)}
         plan = self._ticker.served
         if plan is not None:
             figures = plan.figures
@@ -305,9 +346,9 @@ class PlannerNode(Node):
                           self._rejected_pub):
             recorder.add_topic(publisher.topic_name, msg_type_of(publisher.msg_type),
                                publisher.qos_profile)
-        for source in self._inputs.values():
-            recorder.add_topic(source.subscription.topic_name,
-                               msg_type_of(source.subscription.msg_type))
+        for subscription in (*(source.subscription for source in self._inputs.values()),
+                             self._scaling_sub):
+            recorder.add_topic(subscription.topic_name, msg_type_of(subscription.msg_type))
         recorder.add_metadata(PARAMETERS_METADATA, parameters_record(self._params.values()))
         if not recorder.error:
             self.get_logger().info(f'recording to {recorder.path}')

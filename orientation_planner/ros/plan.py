@@ -1,7 +1,11 @@
 """
 A plan as the node serves it: a trajectory on the node clock, sampled ahead in blocks of ticks.
 
-Which thread writes what of a Plan, and when, is in the docstring of ``ros/ticker.py``.
+Which thread writes what of a Plan, and when, is in the docstring of ``ros/ticker.py``. Under
+speed scaling (core/scaling.py) a plan runs on its own clock: tick j samples it at the plan time
+tau(stamp_j) - tau(start), and its velocities and accelerations are scaled; the block sampled
+ahead is valid for one SpeedSchedule (replaced whole at each new factor), and the plan's end is
+decided in plan time.
 """
 
 from dataclasses import dataclass
@@ -10,6 +14,7 @@ import numpy as np
 
 from . import messages
 from ..core.replan import Continuity, NS, Trajectory
+from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
 from ..core.waypoints import require_finite_at_knots
 
@@ -46,7 +51,7 @@ class Grid:
 @dataclass(frozen=True, slots=True)
 class SampleBlock:
     """
-    Rows sampled for ticks ``first`` to ``first + len(rows) - 1`` of ``grid``.
+    Rows sampled for ticks ``first`` to ``first + len(rows) - 1`` of ``grid``, under ``schedule``.
 
     ``peak_omega``: max |omega| of all the rows the plan sampled for ticks so far, these too.
     """
@@ -55,11 +60,13 @@ class SampleBlock:
     first: int
     rows: messages.SampleRows | list
     peak_omega: float
+    schedule: SpeedSchedule | None = None
 
-    def row(self, grid: Grid, j: int) -> int | None:
+    def row(self, grid: Grid, j: int, schedule: SpeedSchedule) -> int | None:
         """Return the index in ``rows`` of tick j of ``grid``, or None if not sampled."""
         k = j - self.first
-        return k if grid is self.grid and 0 <= k < len(self.rows) else None
+        valid = grid is self.grid and schedule is self.schedule
+        return k if valid and 0 <= k < len(self.rows) else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,7 +102,7 @@ class Plan:
     """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
 
     __slots__ = ('trajectory', 'start_ns', 'end_ns', 'source', 'waypoints', 'previous',
-                 'origin', 'figures', 'ended', 'block', '_end_rows')
+                 'origin', 'figures', 'ended', 'block', 'start_tau', '_end_rows')
 
     def __init__(self, trajectory: Trajectory, start_ns: int, source: str, waypoints: int,
                  previous: StartState | None, origin: Origin | None = None) -> None:
@@ -115,7 +122,22 @@ class Plan:
         self.figures = Figures()
         self.ended = False              # its end sample went out (hold_after_end false)
         self.block = SampleBlock(None, 0, [], 0.0)
+        self.start_tau = None           # tau(start_ns), fixed when it takes over
         self._end_rows = None
+
+    def times(self, stamps: np.ndarray, schedule: SpeedSchedule) -> np.ndarray:
+        """Return the plan's own times, s, at ``stamps`` (n,) int ns."""
+        start_tau = self.start_tau
+        if start_tau is None and schedule.scaled:   # not served yet: no ramp has passed it
+            start_tau = float(schedule.tau([self.start_ns])[0])
+        return schedule.plan_times(stamps, self.start_ns, start_tau)
+
+    def past_end(self, grid: Grid, j: int, schedule: SpeedSchedule) -> bool:
+        """Tell whether tick j of ``grid`` is past the plan's end (in plan time)."""
+        stamp = grid.stamp(j)
+        if not schedule.scaled:
+            return stamp > self.end_ns
+        return bool(self.times(np.array([stamp]), schedule)[0] > self.trajectory.duration)
 
     def _end(self) -> messages.SampleRows:
         """Return the final pose at rest, as SampleRows of one row (sampled once)."""
@@ -124,78 +146,105 @@ class Plan:
                 self.trajectory.sample([self.trajectory.duration + 1.0]))
         return self._end_rows
 
-    def rows_at(self, grid: Grid, j: int) -> tuple[messages.SampleRows, int]:
+    def rows_at(self, grid: Grid, j: int,
+                schedule: SpeedSchedule) -> tuple[messages.SampleRows, int]:
         """
         Return (SampleRows, k): tick j's sample row is rows[k] (the final pose after the end).
 
         A block is sampled from tick j if it is not in the sampled block.
         """
-        if grid.stamp(j) > self.end_ns:
+        if self.past_end(grid, j, schedule):
             return self._end(), 0
         block = self.block
-        k = block.row(grid, j)
+        k = block.row(grid, j, schedule)
         if k is None:
-            return self._sample(grid, j, FIRST_BLOCK), 0
+            return self._sample(grid, j, FIRST_BLOCK, schedule), 0
         return block.rows, k
 
-    def refill(self, grid: Grid, j: int) -> bool:
+    def refill(self, grid: Grid, j: int, schedule: SpeedSchedule) -> bool:
         """Sample a block from tick j when fewer than REFILL rows are left; tell if it did."""
         block = self.block
         end = block.first + len(block.rows)
-        if grid is block.grid and (end - j >= REFILL or grid.stamp(end) > self.end_ns):
+        if (grid is block.grid and schedule is block.schedule and
+                (end - j >= REFILL or self.past_end(grid, end, schedule))):
             return False
-        self._sample(grid, j, BLOCK)
+        self._sample(grid, j, BLOCK, schedule)
         return True
 
-    def state(self, grid: Grid, stamp_ns: int) -> StartState:
-        """Return the commanded StartState at ``stamp_ns``."""
+    def state(self, grid: Grid, stamp_ns: int, schedule: SpeedSchedule) -> StartState:
+        """
+        Return the commanded StartState at ``stamp_ns``, on the plan's own clock.
+
+        Under scaling that is the plan's unscaled state at its time there: a plan continuing
+        from it, published at the same factor, carries on the published velocity and omega
+        (at factor 0 it starts paused, as this one is).
+        """
+        if schedule.scaled:
+            time = self.times(np.array([stamp_ns]), schedule)
+            if time[0] > self.trajectory.duration:
+                return messages.row_state(self._end()[0])
+            return self.trajectory.sample(time).state(0)
         j = grid.index(stamp_ns)
         if grid.stamp(j) == stamp_ns:
             if stamp_ns > self.end_ns:
                 return messages.row_state(self._end()[0])
             block = self.block
-            k = block.row(grid, j)
+            k = block.row(grid, j, schedule)
             if k is not None:
                 return messages.row_state(block.rows[k])
         return self.trajectory.sample([(stamp_ns - self.start_ns) / NS]).state(0)
 
-    def shift(self, ns: int) -> None:
+    def shift(self, ns: int, schedule: SpeedSchedule, with_schedule: bool) -> None:
         """
         Move the plan by ``ns`` on the node clock: to a later tick, or with a clock jump.
 
-        By whole periods of its sampled block's grid the rows stay valid, one tick on per period
-        (a plan started late keeps the first block sampled while it was planned).
+        ``schedule``: the one in force after the move, moved along with the plan
+        (``with_schedule``: a clock jump) or not. By whole periods of its sampled block's grid
+        the rows stay valid, one tick on per period (a plan started late keeps the first block
+        sampled while it was planned), unless it moved against a scaled schedule.
         """
         self.start_ns += ns
         self.end_ns += ns
         block = self.block
         ticks, rest = divmod(ns, block.grid.period_ns) if block.grid is not None else (0, 1)
-        if rest == 0:
-            self.block = SampleBlock(block.grid, block.first + ticks, block.rows, block.peak_omega)
+        if rest == 0 and (with_schedule or not schedule.scaled):
+            self.block = SampleBlock(block.grid, block.first + ticks, block.rows, block.peak_omega,
+                                     schedule)
         else:
             self.block = SampleBlock(None, 0, [], block.peak_omega)
 
-    def first_block(self, grid: Grid, j: int) -> None:
+    def first_block(self, grid: Grid, j: int, schedule: SpeedSchedule) -> None:
         """Sample the first ticks from tick j and check the plan finite at its knots, together."""
-        self._sample(grid, j, FIRST_BLOCK, check_knots=True)
+        self._sample(grid, j, FIRST_BLOCK, schedule, check_knots=True)
 
-    def _sample(self, grid: Grid, j: int, count: int,
+    def _sample(self, grid: Grid, j: int, count: int, schedule: SpeedSchedule,
                 check_knots: bool = False) -> messages.SampleRows:
         """Sample ``count`` ticks from tick j (fewer near the end); return the rows."""
-        count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
-        times = (grid.stamps(j, count) - self.start_ns) / NS
+        if schedule.scaled:         # up to the first tick past the end, in plan time
+            stamps = grid.stamps(j, count)
+            times = self.times(stamps, schedule)
+            past = np.flatnonzero(times > self.trajectory.duration)
+            if len(past):
+                count = max(1, int(past[0]) + 1)
+                stamps, times = stamps[:count], times[:count]
+            scaling = schedule.at(stamps)
+        else:
+            count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
+            times = (grid.stamps(j, count) - self.start_ns) / NS
+            scaling = None
         if check_knots:         # one sampling pass for both (bench/results/costs.md)
             knot_times = self.trajectory.knot_times
             knots = len(knot_times)
             sample = self.trajectory.sample(np.concatenate([knot_times, times]))
-            array = messages.sample_array(sample)
-            if not np.isfinite(array[:knots]).all():        # name the waypoint and the value
-                require_finite_at_knots(sample.part(slice(knots)))
-            rows = messages.SampleRows(array[knots:])
-            omega = array[knots:, messages.OMEGA]
+            if not np.isfinite(messages.sample_array(sample.part(slice(knots)))).all():
+                require_finite_at_knots(sample.part(slice(knots)))  # name waypoint and value
+            sample = sample.part(slice(knots, None))
         else:
             sample = self.trajectory.sample(times)
-            rows, omega = messages.sample_rows(sample), sample.omega
+        if scaling is not None:
+            sample = scale_sample(sample, scaling)
+        rows = messages.sample_rows(sample)
+        omega = rows.array[:, messages.OMEGA]
         peak = max(self.block.peak_omega, float(np.linalg.norm(omega, axis=1).max()))
-        self.block = SampleBlock(grid, j, rows, peak)
+        self.block = SampleBlock(grid, j, rows, peak, schedule)
         return rows

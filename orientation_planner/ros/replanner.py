@@ -102,18 +102,18 @@ class Replanner:
         PlanningError if the input is bad.
         """
         basis = self.basis() if basis is None else basis
-        served, grid = basis.served, basis.grid
+        served, grid, schedule = basis.served, basis.grid, basis.schedule
         waypoints = self._inputs[topic].read(data)
         replan = plan_input(
             self._parameters.config, waypoints, now_ns, basis.next_tick_ns,
-            None if served is None else (lambda stamp: served.state(grid, stamp)),
+            None if served is None else (lambda stamp: served.state(grid, stamp, schedule)),
             check_knots=False)      # done with its first block, below
         # The commanded state at the switch, in either replan mode: continuity is reported.
         previous = replan.start_state
         if previous is None and served is not None:
-            previous = served.state(grid, replan.start_ns)
+            previous = served.state(grid, replan.start_ns, schedule)
         origin = Origin(now_ns, basis.next_tick_ns,
                         None if served is None else basis.switches, self._parameters.changes)
         plan = Plan(replan.trajectory, replan.start_ns, topic, len(waypoints), previous, origin)
-        plan.first_block(grid, grid.first_at(replan.start_ns))    # sample its first ticks now
+        plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks now
         return plan, replan.note

@@ -28,7 +28,11 @@ Which thread owns what:
   those it was planned from, and moves a late one to the first tick still to go out), the
   period for the next grid, the shift of both plans when the grid restarts, and the replaced
   plans (``_retired``: the tick thread leaves them there, the executor frees them, so that
-  freeing their rows never delays a tick).
+  freeing their rows never delays a tick), and the SpeedSchedule: the executor replaces it
+  whole (``retarget``: its ramp starts at the first tick still to go out, so the change takes
+  effect from the next tick; the tick thread resamples the served plan's block there, since a
+  block is valid for one schedule), the tick thread moves it with the plans when the grid
+  restarts, and fixes a new plan's ``start_tau`` under the lock when it takes over.
 - Events: ``_took_over`` (set by the tick thread after the first tick of a new plan; the
   executor waits on it before its display work, which holding the interpreter lock would make
   that tick late), ``_regrid`` (rate_hz changed: the tick thread restarts the grid), ``_stop``;
@@ -55,6 +59,7 @@ from rclpy.publisher import Publisher
 from . import messages
 from ..core.config import Config
 from ..core.replan import NS
+from ..core.scaling import SpeedSchedule
 from .plan import Grid, INITIAL_POSE, Plan
 from .tick_log import TickLog
 
@@ -85,12 +90,13 @@ class Counts:
 
 @dataclass(frozen=True, slots=True)
 class Basis:
-    """What a new plan is planned from: the served plan, its grid, the next tick, the switches."""
+    """What a new plan is planned from: served plan, grid, next tick, switches, factor schedule."""
 
     served: Plan | None
     grid: Grid
     next_tick_ns: int
     switches: int
+    schedule: SpeedSchedule
 
 
 class Offer(Enum):
@@ -135,6 +141,7 @@ class Ticker:
         self._switches = 0
         self._period_ns = round(NS / config.rate_hz)
         self._grid, self._tick = None, 0
+        self._schedule = SpeedSchedule.start(config.speed_scaling, self._now())
         self._took_over = threading.Event()
         self._regrid = threading.Event()
         self._stop = threading.Event()
@@ -159,6 +166,11 @@ class Ticker:
     def grid(self) -> Grid:
         """Return the tick grid."""
         return self._grid
+
+    @property
+    def schedule(self) -> SpeedSchedule:
+        """Return the speed factor schedule in force."""
+        return self._schedule
 
     @property
     def state(self) -> ServingState:
@@ -205,7 +217,7 @@ class Ticker:
         """Return the served plan, the grid, the first tick still to go out and the switches."""
         with self._lock:
             return Basis(self._served, self._grid, self._grid.stamp(self._tick + 1),
-                         self._switches)
+                         self._switches, self._schedule)
 
     def offer(self, plan: Plan, basis: Basis, late_ok: bool) -> Offer:
         """
@@ -216,15 +228,16 @@ class Ticker:
         """
         with self._lock:
             current = (self._served, self._grid, self._switches)
-            if current != (basis.served, basis.grid, basis.switches):
+            if (current != (basis.served, basis.grid, basis.switches) or
+                    self._schedule is not basis.schedule):
                 return Offer.STALE
             first_free = self._grid.stamp(self._tick + 1)
             if plan.start_ns < first_free:
                 if not late_ok:
                     return Offer.LATE
-                plan.shift(first_free - plan.start_ns)
-                plan.previous = (None if basis.served is None
-                                 else basis.served.state(basis.grid, first_free))
+                plan.shift(first_free - plan.start_ns, self._schedule, with_schedule=False)
+                plan.previous = (None if basis.served is None else basis.served.state(
+                    basis.grid, first_free, self._schedule))
             self._pending = plan
             self._took_over.clear()
             return Offer.PENDING
@@ -244,6 +257,20 @@ class Ticker:
         ahead = plan.start_ns - self._now()
         if ahead <= 2 * period:
             self._took_over.wait(min(TAKE_OVER_WAIT, (ahead + period) / NS))
+
+    def retarget(self, target: float, ramp_s: float) -> int:
+        """
+        Ramp the speed factor to ``target`` from the first tick still to go out; return its stamp.
+
+        ``ramp_s``: s for a full 0 to 1 change. Ramps that ended are folded into the schedule,
+        up to the pending plan's start (its tau there is not fixed yet).
+        """
+        with self._lock:
+            start = self._grid.stamp(self._tick + 1)
+            pending = self._pending
+            fold = start if pending is None else min(start, pending.start_ns)
+            self._schedule = self._schedule.retarget(target, start, ramp_s, fold)
+            return start
 
     def free_retired(self) -> None:
         """Free the plans that were replaced (their rows), in the calling thread."""
@@ -272,9 +299,10 @@ class Ticker:
             old = self._grid
             if old is not None and old.stamp(self._tick + 1) - now > JUMP_NS:
                 shift = grid.stamp(1) - old.stamp(self._tick + 1)
+                self._schedule = self._schedule.shifted(shift)
                 for plan in (self._served, self._pending):
                     if plan is not None:
-                        plan.shift(shift)
+                        plan.shift(shift, self._schedule, with_schedule=True)
             self._grid = grid
             self._tick = 0                  # the last tick published (or skipped)
 
@@ -328,7 +356,7 @@ class Ticker:
         for j in range(first, due + 1):
             self._publish_tick(grid, j)
         plan = self._served
-        if plan is None or not plan.refill(self._grid, self._tick + 1):
+        if plan is None or not plan.refill(self._grid, self._tick + 1, self._schedule):
             self._after_tick()
 
     def _publish_tick(self, grid: Grid, j: int) -> None:
@@ -336,24 +364,26 @@ class Ticker:
         with self._lock:                    # a new plan can take over from tick j + 1 on
             self._tick = j
             pending = self._pending
+            schedule = self._schedule
             switched = pending is not None and stamp >= pending.start_ns
-            if switched:
+            if switched:        # no later ramp changes tau at its start: fixed
+                pending.start_tau = float(schedule.tau([pending.start_ns])[0])
                 self._retired.append(self._served)
                 self._served, self._pending = pending, None
                 self._counts.replans += pending.previous is not None
                 self._switches += 1
                 self._on_switch(pending, self._switches, stamp)
         try:
-            self._publish_state(grid, j, stamp)
+            self._publish_state(grid, j, stamp, schedule)
         finally:
             if switched:    # after the tick: waking the waiting executor costs the GIL
                 self._took_over.set()
 
-    def _publish_state(self, grid: Grid, j: int, stamp: int) -> None:
+    def _publish_state(self, grid: Grid, j: int, stamp: int, schedule: SpeedSchedule) -> None:
         plan = self._served
         if plan is None:
             return
-        if stamp <= plan.end_ns:
+        if not plan.past_end(grid, j, schedule):
             self._state = ServingState.MOVING
         elif self.hold_after_end or plan.source == INITIAL_POSE:
             self._state = ServingState.HOLDING
@@ -364,7 +394,7 @@ class Ticker:
             return
         else:
             plan.ended = True
-        rows, k = plan.rows_at(grid, j)
+        rows, k = plan.rows_at(grid, j, schedule)
         for publisher, data in zip(self._publishers, self._cdr.pack(stamp, rows[k])):
             publisher.publish(data)
         if self._tick_log is not None:      # the writer thread packs them again, in runs
