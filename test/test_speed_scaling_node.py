@@ -1,0 +1,210 @@
+"""Live speed scaling over real DDS on loopback: ramps, the hold at 0, replans, refusal, verify."""
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from std_msgs.msg import Float64
+
+from orientation_planner.core import quaternion as quat
+from orientation_planner.ros import messages
+from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, wait_until
+
+pytestmark = pytest.mark.ros
+
+NS = messages.NS
+RATE = 200.0
+PERIOD = round(NS / RATE)
+POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
+ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
+OTHER_POSITIONS = np.array([[0.5, 0.4, 0.2], [0.2, 0.5, 0.1], [0.0, 0.2, 0.3]])
+OTHER_ORIENTATIONS = quat.from_rotvec([[0.1, 0.6, 1.0], [-0.4, 0.2, 0.4], [0.0, -0.5, 0.2]])
+
+
+def _pose_array(positions=POSITIONS, orientations=ORIENTATIONS):
+    return messages.pose_array_message('', positions, orientations, 0)
+
+
+class Outputs:
+    """What the planner published, as arrays: stamps, poses, twists, accels (matched stamps)."""
+
+    def __init__(self, probe):
+        """Listen to pose, twist, accel and the diagnostics."""
+        self.poses = probe.listen(PoseStamped, 'pose')
+        self.twists = probe.listen(TwistStamped, 'twist')
+        self.accels = probe.listen(AccelStamped, 'accel')
+        self.diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+
+    def arrays(self):
+        """Return stamps (n,), p (n, 3), q (n, 4) wxyz, v, omega, a, alpha (n, 3)."""
+        count = min(len(self.poses), len(self.twists), len(self.accels))
+        poses, twists, accels = (log[:count] for log in (self.poses, self.twists, self.accels))
+        stamps = np.array(header_stamps(poses))
+        assert header_stamps(twists) == stamps.tolist() == header_stamps(accels)
+
+        def xyz(values):
+            return np.array([[v.x, v.y, v.z] for v in values])
+        p = xyz(msg.pose.position for _, msg in poses)
+        q = quat.from_xyzw(np.array([[o.x, o.y, o.z, o.w] for o in (
+            msg.pose.orientation for _, msg in poses)]))
+        return (stamps, p, q, xyz(m.twist.linear for _, m in twists),
+                xyz(m.twist.angular for _, m in twists), xyz(m.accel.linear for _, m in accels),
+                xyz(m.accel.angular for _, m in accels))
+
+
+def _wait_diagnostics(outputs, planner, **expected):
+    """Wait for diagnostics of ``planner`` whose values contain ``expected``; return them."""
+    def matching():
+        values = diagnostics_of(outputs.diagnostics, planner)
+        if values and all(values.get(key) == value for key, value in expected.items()):
+            return values
+        return None
+    values = wait_until(matching, timeout=10.0)
+    assert values, f'no diagnostics with {expected}; last: ' \
+                   f'{diagnostics_of(outputs.diagnostics, planner)}'
+    return values
+
+
+def _more_poses(outputs, count):
+    """Wait until ``count`` more poses came."""
+    target = len(outputs.poses) + count
+    assert wait_until(lambda: len(outputs.poses) >= target, timeout=20.0)
+
+
+def _check_derivatives(stamps, p, q, v, omega, a, alpha, switches=()):
+    """
+    Twist and accel are the derivatives of the received poses (central differences).
+
+    Up to the plan's end (where its own accel steps to the rest after it, scaled or not), at
+    ticks whose neighbours both came (a missed tick on a loaded machine is no error). At the
+    ``switches`` (stamps, ns) of continuous replans the accel may step (a replan continues
+    pose, velocity and omega, scaled or not): the accel is not checked across them.
+    The differences' own error is O(dt^2) of the third derivative, O(dt) where the jerk steps
+    (at the plan's knots): bounded by 2 % of each quantity's largest value.
+    """
+    dt = PERIOD / NS
+    end = _hold_runs(stamps, p, q, v, omega, a, alpha)[-1][0]
+    inner = np.flatnonzero((stamps[1:-1] - stamps[:-2] == PERIOD) &
+                           (stamps[2:] - stamps[1:-1] == PERIOD)) + 1
+    inner = inner[inner < end - 1]
+    assert len(inner) > 0.8 * end
+    r = Rotation.from_quat(q[:, [1, 2, 3, 0]])
+    checks = {
+        'velocity': ((p[inner + 1] - p[inner - 1]) / (2 * dt), v[inner]),
+        'omega': ((r[inner + 1] * r[inner - 1].inv()).as_rotvec() / (2 * dt), omega[inner]),
+        'acceleration': ((v[inner + 1] - v[inner - 1]) / (2 * dt), a[inner]),
+        'alpha': ((omega[inner + 1] - omega[inner - 1]) / (2 * dt), alpha[inner]),
+    }
+    across = np.isin(stamps[inner], [s + k * PERIOD for s in switches for k in (-1, 0)])
+    for name, (difference, published) in checks.items():
+        if name in ('acceleration', 'alpha'):
+            difference, published = difference[~across], published[~across]
+        scale = np.abs(published).max()
+        error = np.abs(difference - published).max()
+        assert error < 0.02 * scale, (name, error, scale)
+
+
+def _hold_runs(stamps, p, q, v, omega, a, alpha):
+    """Return the (first, last) index of each run of >= 10 ticks at exactly zero twist+accel."""
+    still = np.all(np.hstack([v, omega, a, alpha]) == 0.0, axis=1)
+    runs, start = [], None
+    for i, flag in enumerate([*still, False]):
+        if flag and start is None:
+            start = i
+        elif not flag and start is not None:
+            if i - start >= 10:
+                runs.append((start, i - 1))
+            start = None
+    return runs
+
+
+def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_end(
+        ros, tmp_path):
+    planner = ros.planner('/scaling', rate_hz=RATE, segment_duration=0.6, speed_scaling_ramp=0.3,
+                          record=True, record_dir=str(tmp_path))
+    probe = ros.probe('/scaling')
+    outputs = Outputs(probe)
+    probe.publish('waypoints', _pose_array())
+    _more_poses(outputs, 30)
+    probe.publish('speed_scaling', Float64(data=0.5))
+    _more_poses(outputs, 40)
+    probe.publish('speed_scaling', Float64(data=0.0))
+    _wait_diagnostics(outputs, planner, speed_scaling='0', speed_scaling_target='0',
+                      state='moving')
+    _more_poses(outputs, 40)                             # held at 0 at least this long
+    for bad in (float('nan'), 1.5, -0.25):              # refused: the hold goes on
+        probe.publish('speed_scaling', Float64(data=bad))
+    values = _wait_diagnostics(outputs, planner, inputs_rejected='3')
+    assert values['level'] == DiagnosticStatus.ERROR
+    assert values['message'] == 'rejected input on speed_scaling: speed_scaling: -0.25 is not ' \
+                                'in [0, 1]'
+    assert values['speed_scaling'] == '0'
+    probe.publish('speed_scaling', Float64(data=1.0))
+    values = _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1')
+    assert values['level'] == DiagnosticStatus.OK               # a good factor clears it
+    _more_poses(outputs, 5)
+    stamps, p, q, v, omega, a, alpha = outputs.arrays()
+    missed_ticks(stamps, PERIOD)                        # on the tick grid, increasing
+    _check_derivatives(stamps, p, q, v, omega, a, alpha)
+    runs = _hold_runs(stamps, p, q, v, omega, a, alpha)
+    assert len(runs) == 2, runs                         # the hold at 0 and the end's
+    first, last = runs[0]
+    assert last - first >= 40 and np.all(p[first:last + 1] == p[first])
+    assert np.all(q[first:last + 1] == q[first])
+    assert runs[1][1] == len(stamps) - 1
+    assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
+    assert abs(q[-1] @ ORIENTATIONS[-1]) > 1.0 - 1e-12
+    # the plan took longer than its 1.2 s: 30 ticks at 1, a ramp to 0.5, a hold, the rest at 1
+    moving = stamps[runs[1][0]] - stamps[0]
+    assert moving > 1.2 * NS + (last - first) * PERIOD
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    from orientation_planner.bag.reader import LogFiles, read_log
+    from orientation_planner.bag.records import SPEED_SCALING_METADATA
+    from orientation_planner.verification import verify
+    log = read_log(bag)
+    assert len(log.on('speed_scaling')) == 6            # every factor recorded, bad ones too
+    report = verify(LogFiles(bag))
+    assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
+    tampered = LogFiles(bag)
+    record = tampered.metadata[f'{SPEED_SCALING_METADATA}/1']
+    assert record['target'] == '0.5'
+    record['target'] = '0.6'
+    report = verify(tampered)
+    assert report.position_error > 1e-3 or report.orientation_error > 1e-3, report.lines
+
+
+def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_factor(ros):
+    planner = ros.planner('/scaled_replan', rate_hz=RATE, segment_duration=0.6,
+                          speed_scaling=0.5, speed_scaling_ramp=0.3)
+    probe = ros.probe('/scaled_replan')
+    outputs = Outputs(probe)
+    probe.publish('waypoints', _pose_array())
+    _more_poses(outputs, 60)
+    probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
+    values = _wait_diagnostics(outputs, planner, replans='1')
+    for key in ('position', 'velocity', 'orientation', 'omega'):
+        assert float(values[f'continuity_{key}']) < 1e-6, values
+    assert values['speed_scaling'] == '0.5'
+    switches = [messages.seconds_ns(values['switch_instant'])]
+    _more_poses(outputs, 40)
+    probe.publish('speed_scaling', Float64(data=0.0))      # stopped, then a replan
+    _wait_diagnostics(outputs, planner, speed_scaling='0')
+    _more_poses(outputs, 10)
+    probe.publish('waypoints', _pose_array())
+    values = _wait_diagnostics(outputs, planner, replans='2')
+    switches.append(messages.seconds_ns(values['switch_instant']))
+    _more_poses(outputs, 20)
+    count = len(outputs.poses)
+    held = outputs.arrays()
+    assert np.all(held[3][-15:] == 0.0)                     # still stopped: zero twist
+    probe.publish('speed_scaling', Float64(data=1.0))
+    _wait_diagnostics(outputs, planner, state='holding')
+    _more_poses(outputs, 5)
+    stamps, p, q, v, omega, a, alpha = outputs.arrays()
+    assert len(stamps) > count
+    missed_ticks(stamps, PERIOD)
+    assert set(switches) <= set(stamps.tolist())
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, switches)
+    assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
