@@ -126,7 +126,7 @@ def _verify(args):
         print(f'cannot verify: {error}', file=sys.stderr)
         return 3
     print('\n'.join(report.lines))
-    worst = max(report.position_error, report.orientation_error)
+    worst = max(report.position_error, report.orientation_error, report.derivative_error)
     if worst > args.tolerance:
         print(f'FAILED: deviation {worst:.3g} above the tolerance {args.tolerance:g}')
         return 1
@@ -237,10 +237,11 @@ def _parser():
     info.add_argument('log', help='bag directory or .mcap file')
     info.set_defaults(run=_info)
     verify = verbs.add_parser('verify', help='plan a log\'s waypoints again and compare with its '
-                              'recorded poses')
+                              'recorded poses, twists and accels')
     verify.add_argument('log', help='bag directory or .mcap file')
     verify.add_argument('--tolerance', type=_NON_NEGATIVE, default=1e-6,
-                        help='largest deviation accepted, m and rad (1e-6)')
+                        help='largest deviation accepted, m and rad (and per s, s^2: twist, '
+                        'accel) (1e-6)')
     verify.set_defaults(run=_verify)
     plot = verbs.add_parser('plot', help="the paper's figures of a log or a waypoint file")
     plot.add_argument('source', metavar='LOG|FILE.yaml', help='log, or waypoint file to plan')

@@ -15,7 +15,8 @@ import numpy as np
 from .core import quaternion as quat
 from .core.config import Config, DEFAULTS, make_config
 from .core.replan import initial_hold, NS, plan_input
-from .core.scaling import SpeedSchedule
+from .core.scaling import scale_sample, SpeedSchedule
+from .core.trajectory import TrajectorySample
 from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters,
@@ -30,11 +31,16 @@ class CannotVerify(PlanningError):
 
 @dataclass(frozen=True)
 class VerifyReport:
-    """Largest deviations of the logged poses from the re-planned ones: m and rad."""
+    """
+    Largest deviations of the logged outputs from the re-planned ones: m and rad.
+
+    ``derivative_error``: of the twists and accels (m/s, rad/s, m/s^2, rad/s^2), as logged.
+    """
 
     position_error: float
     orientation_error: float
     lines: tuple
+    derivative_error: float = 0.0
 
 
 def logged_poses(batch: MessageBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -57,9 +63,8 @@ class _OfflinePlan:
         self.notes = ()
 
     def sample(self, stamps):
-        """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
-        sample = self._trajectory.sample((stamps - self._start) / NS)
-        return sample.p, sample.q
+        """The TrajectorySample at stamps (m,) ns."""
+        return self._trajectory.sample((stamps - self._start) / NS)
 
 
 class _NodePlans:
@@ -212,20 +217,25 @@ class _NodePlans:
         return self._plans[number]
 
     def sample(self, stamps):
-        """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""
+        """The TrajectorySample at stamps (m,) ns, its derivatives on the node clock."""
         owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1
         if np.any(owner < 0):
             raise PlanningError('the log has poses before its first plan (initial_pose): only '
                                 'planned poses can be verified')
-        p, q = np.empty((len(stamps), 3)), np.empty((len(stamps), 4))
+        columns = {name: np.empty((len(stamps), 4 if name == 'q' else 3))
+                   for name in ('p', 'v', 'a', 'q', 'omega', 'alpha')}
         for k in np.unique(owner):
             start, trajectory = self._plan(self._order[k])
             where = owner == k
             sample = trajectory.sample(self._times(start, stamps[where]))
-            p[where], q[where] = sample.p, sample.q
+            for name, values in columns.items():
+                values[where] = getattr(sample, name)
         if len(owner):
             self._drop(int(owner.min()))
-        return p, q
+        sample = TrajectorySample(stamps, **columns)
+        if self._schedule.scaled:
+            sample = scale_sample(sample, self._schedule.at(stamps))
+        return sample
 
     def _drop(self, current):
         """Forget the plans before switch index ``current`` that no later switch continues."""
@@ -256,11 +266,22 @@ def verify(log: LogFiles) -> VerifyReport:
         raise PlanningError(f'{log.path}: no planner metadata record; was it written by '
                             'orientation_planner?')
     count, position_error, orientation_error, worst = 0, 0.0, 0.0, 0
-    for batch in log.batches(['pose']):
+    derivative_error, derivatives = 0.0, 0
+    for batch in log.batches(['pose', 'twist', 'accel']):
         if not len(batch):
             continue
+        kind = batch.topic.rpartition('/')[2]
+        if kind != 'pose':          # linear, angular: v, omega or a, alpha
+            sample = plans.sample(batch.publish_times)
+            fields = ('v', 'omega') if kind == 'twist' else ('a', 'alpha')
+            planned = np.hstack([getattr(sample, name) for name in fields])
+            derivative_error = max(derivative_error, float(np.abs(
+                stamped_values(batch, 6) - planned).max()))
+            derivatives += len(batch)
+            continue
         stamps, positions, orientations = logged_poses(batch)
-        p, q = plans.sample(stamps)
+        sample = plans.sample(stamps)
+        p, q = sample.p, sample.q
         distance = np.linalg.norm(positions - p, axis=1)
         angle = np.linalg.norm(quat.to_rotvec(quat.multiply(orientations, quat.conjugate(q))),
                                axis=1)
@@ -275,5 +296,7 @@ def verify(log: LogFiles) -> VerifyReport:
              f'poses compared  {count}',
              f'max position deviation     {position_error:.3g} m',
              f'max orientation deviation  {orientation_error:.3g} rad (at pose {worst})',
+             f'max twist/accel deviation  {derivative_error:.3g} (m, rad)/s^k over '
+             f'{derivatives} twists and accels',
              *input_lines(log, decode), *plans.notes)
-    return VerifyReport(position_error, orientation_error, lines)
+    return VerifyReport(position_error, orientation_error, lines, derivative_error)

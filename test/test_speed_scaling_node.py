@@ -167,6 +167,7 @@ def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_e
     assert len(log.on('speed_scaling')) == 6            # every factor recorded, bad ones too
     report = verify(LogFiles(bag))
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
+    assert report.derivative_error < 1e-9, report.lines     # twist and accel under scaling
     tampered = LogFiles(bag)
     record = tampered.metadata[f'{SPEED_SCALING_METADATA}/1']
     assert record['target'] == '0.5'
