@@ -15,7 +15,7 @@ import numpy as np
 from .core import quaternion as quat
 from .core.config import Config, DEFAULTS, make_config
 from .core.replan import initial_hold, NS, plan_input
-from .core.scaling import scale_sample, SpeedSchedule
+from .core.scaling import scale_sample, ScalingAt, SpeedSchedule
 from .core.trajectory import TrajectorySample
 from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
@@ -99,10 +99,10 @@ class _NodePlans:
         self._inputs = self._read_inputs(log, switches)
         self._configs = {}                  # parameter changes applied -> Config
         self._plans = {}                    # plan number -> (start_ns, trajectory)
-        self._schedule = self._speed_schedule(log, self._config(0, switches[0]).speed_scaling)
+        self._schedules = self._speed_schedules(log, self._config(0, switches[0]).speed_scaling)
         hold = initial_hold(self._config(0, switches[0]))
         if hold is not None:
-            self._plans[0] = (0, hold)
+            self._plans[0] = (0, hold, 0.0)
         used = max(self._changes_before(switch) for switch in switches)
         self.notes = (f'parameter changes applied: {used} of {len(self._changes)}' + ''.join(
             f'; {self._when(change.time_ns)}: {change.describe()}'
@@ -112,24 +112,47 @@ class _NodePlans:
     def _when(self, ns):
         return f'{(ns - self._origin) / NS:.3f} s into the log'
 
-    def _speed_schedule(self, log, factor):
-        """The node's factor schedule from its start factor and its speed_scaling records."""
+    def _speed_schedules(self, log, factor):
+        """
+        Every version of the node's factor schedule, from its speed_scaling records.
+
+        Record 0 is the schedule at start (absent in older logs: the log's start); record k
+        made version k, in force from its ramp's start tick.
+        """
         records = sorted((SpeedScaling.read(name, data) for name, data in log.metadata.items()
                           if numbered(name, SPEED_SCALING_METADATA) is not None),
                          key=lambda record: record.number)
+        if records and records[0].number == 0:
+            first, records = records[0], records[1:]
+            factor, base = first.target, first.start_ns
+        else:
+            base = self._origin
         if [record.number for record in records] != list(range(1, len(records) + 1)):
             raise CannotVerify('speed_scaling records are missing from the log: the factor '
                                'schedule cannot be built again')
-        schedule = SpeedSchedule.start(factor, self._origin)
-        for record in records:      # kept whole (no folding): any stamp of the log is on it
-            schedule = schedule.retarget(record.target, record.start_ns, record.ramp_s,
-                                         fold_ns=self._origin)
-        return schedule
+        schedules = [SpeedSchedule.start(factor, base)]
+        for record in records:      # the node's retargets, its folds included
+            schedules.append(schedules[-1].retarget(record.target, record.start_ns,
+                                                    record.ramp_s, record.fold_ns))
+        self._ramp_starts = np.array([record.start_ns for record in records], dtype=np.int64)
+        return schedules
 
-    def _times(self, start_ns, stamps):
-        """The plan times, s, at ``stamps`` (n,) ns of a plan starting at ``start_ns``."""
-        start_tau = float(self._schedule.tau([start_ns])[0])
-        return self._schedule.plan_times(stamps, start_ns, start_tau)
+    def _version(self, stamps):
+        """The schedule version in force at each tick of ``stamps`` (n,) ns."""
+        return np.searchsorted(self._ramp_starts, stamps, side='right')
+
+    def _clock(self, plan, stamps, version=None):
+        """A plan's own times (n,) s at ``stamps`` (n,) ns, and the factor's ScalingAt there."""
+        start_ns, _, start_tau = plan
+        stamps = np.asarray(stamps, dtype=np.int64)
+        versions = self._version(stamps) if version is None else np.full(len(stamps), version)
+        times, factor, rate = np.empty(len(stamps)), np.empty(len(stamps)), np.empty(len(stamps))
+        for k in np.unique(versions):
+            where, schedule = versions == k, self._schedules[k]
+            times[where] = schedule.plan_times(stamps[where], start_ns, start_tau)
+            at = schedule.at(stamps[where])
+            factor[where], rate[where] = at.factor, at.rate
+        return times, ScalingAt(factor, rate)
 
     @staticmethod
     def _read_inputs(log, switches):
@@ -195,8 +218,9 @@ class _NodePlans:
             if switch.continues is not None and origin is None:
                 raise CannotVerify(f'switch {k} continues plan {switch.continues}, which is not '
                                    'in the log')
+            version = switch.speed_scalings or 0      # of the schedule it was planned on
             commanded = None if origin is None else (
-                lambda stamp, o=origin: o[1].sample(self._times(o[0], [stamp])).state(0))
+                lambda stamp, o=origin: o[1].sample(self._clock(o, [stamp], version)[0]).state(0))
             reader = read_path if key[0].endswith('waypoint_path') else read_pose_array
             changes = self._changes_before(switch)
             try:
@@ -213,7 +237,10 @@ class _NodePlans:
                     'records?)') from None
             # The node may have moved a plan's start to a later tick (it missed its start while
             # it was planned): its clock starts at the logged start_ns.
-            self._plans[k] = (switch.start_ns, trajectory)
+            # Its plan clock's start, fixed when it took over, with the schedule then.
+            start_tau = float(self._schedules[int(self._version([switch.switch_ns])[0])].tau(
+                [switch.start_ns])[0])
+            self._plans[k] = (switch.start_ns, trajectory, start_tau)
         return self._plans[number]
 
     def sample(self, stamps):
@@ -224,17 +251,20 @@ class _NodePlans:
                                 'planned poses can be verified')
         columns = {name: np.empty((len(stamps), 4 if name == 'q' else 3))
                    for name in ('p', 'v', 'a', 'q', 'omega', 'alpha')}
+        factor, rate = np.empty(len(stamps)), np.empty(len(stamps))
         for k in np.unique(owner):
-            start, trajectory = self._plan(self._order[k])
+            plan = self._plan(self._order[k])
             where = owner == k
-            sample = trajectory.sample(self._times(start, stamps[where]))
+            times, at = self._clock(plan, stamps[where])
+            sample = plan[1].sample(times)
             for name, values in columns.items():
                 values[where] = getattr(sample, name)
+            factor[where], rate[where] = at.factor, at.rate
         if len(owner):
             self._drop(int(owner.min()))
         sample = TrajectorySample(stamps, **columns)
-        if self._schedule.scaled:
-            sample = scale_sample(sample, self._schedule.at(stamps))
+        if self._schedules[-1].scaled:      # a scaled version is never followed by an unscaled
+            sample = scale_sample(sample, ScalingAt(factor, rate))
         return sample
 
     def _drop(self, current):

@@ -118,8 +118,20 @@ def test_unscaled_plan_time_is_the_node_clock_as_before():
     stamps = BASE + np.array([3, 5_000_000_017, 9 * NS], dtype=np.int64)
     assert not schedule.scaled
     assert np.array_equal(schedule.plan_times(stamps, BASE + 3, 0.0), (stamps - BASE - 3) / NS)
-    assert schedule.retarget(1.0, BASE, 0.5) is schedule        # no change, no ramp
+    same = schedule.retarget(1.0, BASE, 0.5)                     # no change, no ramp
+    assert (same.ramps, same.scaled, same.version) == ((), False, 1)
     assert SpeedSchedule.start(0.5, BASE).scaled
+
+
+def test_every_stamp_gets_the_same_floats_whatever_array_it_is_in():
+    schedule = schedule_of([(0, 0.3), (100, 1.0), (130, 0.0), (400, 0.6)], ramp_s=0.5)
+    stamps = BASE + np.arange(0, 1500 * MS, 1_234_567, dtype=np.int64)
+    tau, at = schedule.tau(stamps), schedule.at(stamps)
+    for i in range(0, len(stamps), 37):
+        one = stamps[i:i + 1]
+        assert schedule.tau(one)[0] == tau[i]
+        alone = schedule.at(one)
+        assert (alone.factor[0], alone.rate[0]) == (at.factor[i], at.rate[i])
 
 
 def test_shifting_moves_the_schedule_with_the_clock():

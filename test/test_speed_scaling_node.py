@@ -1,9 +1,12 @@
 """Live speed scaling over real DDS on loopback: ramps, the hold at 0, replans, refusal, verify."""
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 import numpy as np
 import pytest
+from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from std_msgs.msg import Float64
 
@@ -72,21 +75,21 @@ def _more_poses(outputs, count):
     assert wait_until(lambda: len(outputs.poses) >= target, timeout=20.0)
 
 
-def _check_derivatives(stamps, p, q, v, omega, a, alpha, switches=()):
+def _check_derivatives(stamps, p, q, v, omega, a, alpha, switches=(), period=PERIOD):
     """
     Twist and accel are the derivatives of the received poses (central differences).
 
     Up to the plan's end (where its own accel steps to the rest after it, scaled or not), at
     ticks whose neighbours both came (a missed tick on a loaded machine is no error). At the
-    ``switches`` (stamps, ns) of continuous replans the accel may step (a replan continues
+    ``switches`` (starts, ns) of continuous replans the accel may step (a replan continues
     pose, velocity and omega, scaled or not): the accel is not checked across them.
     The differences' own error is O(dt^2) of the third derivative, O(dt) where the jerk steps
     (at the plan's knots): bounded by 2 % of each quantity's largest value.
     """
-    dt = PERIOD / NS
+    dt = period / NS
     end = _hold_runs(stamps, p, q, v, omega, a, alpha)[-1][0]
-    inner = np.flatnonzero((stamps[1:-1] - stamps[:-2] == PERIOD) &
-                           (stamps[2:] - stamps[1:-1] == PERIOD)) + 1
+    inner = np.flatnonzero((stamps[1:-1] - stamps[:-2] == period) &
+                           (stamps[2:] - stamps[1:-1] == period)) + 1
     inner = inner[inner < end - 1]
     assert len(inner) > 0.8 * end
     r = Rotation.from_quat(q[:, [1, 2, 3, 0]])
@@ -96,7 +99,8 @@ def _check_derivatives(stamps, p, q, v, omega, a, alpha, switches=()):
         'acceleration': ((v[inner + 1] - v[inner - 1]) / (2 * dt), a[inner]),
         'alpha': ((omega[inner + 1] - omega[inner - 1]) / (2 * dt), alpha[inner]),
     }
-    across = np.isin(stamps[inner], [s + k * PERIOD for s in switches for k in (-1, 0)])
+    taken = stamps[np.searchsorted(stamps, switches)]      # the first tick at or after each
+    across = np.isin(stamps[inner], [s + k * period for s in taken for k in (-1, 0)])
     for name, (difference, published) in checks.items():
         if name in ('acceleration', 'alpha'):
             difference, published = difference[~across], published[~across]
@@ -208,4 +212,61 @@ def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_facto
     missed_ticks(stamps, PERIOD)
     assert set(switches) <= set(stamps.tolist())
     _check_derivatives(stamps, p, q, v, omega, a, alpha, switches)
+    assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
+
+
+def test_a_factor_change_before_a_future_start_plans_the_pending_input_again(ros, tmp_path):
+    planner = ros.planner('/scaled_pending', rate_hz=RATE, segment_duration=0.6,
+                          speed_scaling_ramp=0.3, record=True, record_dir=str(tmp_path))
+    probe = ros.probe('/scaled_pending')
+    outputs = Outputs(probe)
+    probe.publish('waypoints', _pose_array())
+    _more_poses(outputs, 20)
+    start = probe.now_ns() + round(0.4 * NS)          # a continuing plan from a later stamp
+    probe.publish('waypoints', messages.pose_array_message(
+        '', OTHER_POSITIONS, OTHER_ORIENTATIONS, start))
+    assert wait_until(lambda: (diagnostics_of(outputs.diagnostics, planner) or {}).get(
+        'pending_start') is not None, timeout=10.0)
+    probe.publish('speed_scaling', Float64(data=0.5))    # moves the served plan on before it
+    values = _wait_diagnostics(outputs, planner, replans='1')
+    for key in ('position', 'velocity', 'orientation', 'omega'):
+        assert float(values[f'continuity_{key}']) < 1e-6, values
+    switch = messages.seconds_ns(values['switch_instant'])
+    assert switch >= start
+    _wait_diagnostics(outputs, planner, state='holding')
+    _more_poses(outputs, 5)
+    stamps, p, q, v, omega, a, alpha = outputs.arrays()
+    missed_ticks(stamps, PERIOD)
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, [switch])
+    assert np.abs(p[-1] - OTHER_POSITIONS[-1]).max() < 1e-9
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    from orientation_planner.verification import verify_log
+    report = verify_log(bag)
+    assert max(report.position_error, report.orientation_error,
+               report.derivative_error) < 1e-9, report.lines
+
+
+def test_scaling_under_use_sim_time_follows_clock(ros):
+    planner = ros.planner('/scaled_sim', rate_hz=100.0, use_sim_time=True, segment_duration=0.6,
+                          speed_scaling_ramp=0.3)
+    probe = ros.probe('/scaled_sim')
+    outputs = Outputs(probe)
+    clock = probe.node.create_publisher(Clock, '/clock', 10)
+    assert wait_until(lambda: clock.get_subscription_count() > 0)
+    begin = 1000 * NS
+    inputs = {20: ('waypoints', _pose_array()), 100: ('speed_scaling', Float64(data=0.0)),
+              400: ('speed_scaling', Float64(data=1.0))}
+    for k in range(1100):                                # 2.2 s of sim time, 2 ms steps
+        clock.publish(Clock(clock=messages.to_stamp(begin + k * 2_000_000)))
+        if k in inputs:
+            probe.publish(*inputs[k])
+        time.sleep(0.002)
+    _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1')
+    stamps, p, q, v, omega, a, alpha = outputs.arrays()
+    assert np.all((stamps >= begin) & (stamps < begin + 3 * NS))
+    missed_ticks(stamps, NS // 100)                     # on the grid of /clock
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, period=NS // 100)
+    runs = _hold_runs(stamps, p, q, v, omega, a, alpha)
+    assert len(runs) == 2 and np.all(p[runs[0][0]:runs[0][1] + 1] == p[runs[0][0]]), runs
     assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9

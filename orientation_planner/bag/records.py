@@ -44,7 +44,8 @@ class Switch:
 
     ``continues``: the number of the switch whose plan it was planned from (0: initial_pose;
     None: nothing was served). ``parameter_changes``: how many run-time parameter changes the
-    node had applied when it planned the input (None in logs written before they were logged).
+    node had applied when it planned the input (None in logs written before they were logged);
+    ``speed_scalings``: how many speed factors, likewise (None: before speed scaling).
     """
 
     number: int
@@ -55,6 +56,7 @@ class Switch:
     switch_ns: int
     continues: int | None
     parameter_changes: int | None = None
+    speed_scalings: int | None = None
 
     def record(self) -> tuple[str, dict[str, str]]:
         """Return the metadata record: (name, string map)."""
@@ -64,16 +66,19 @@ class Switch:
                 'continues': '' if self.continues is None else str(self.continues)}
         if self.parameter_changes is not None:
             data['parameter_changes'] = str(self.parameter_changes)
+        if self.speed_scalings is not None:
+            data['speed_scalings'] = str(self.speed_scalings)
         return f'{SWITCH_METADATA}/{self.number}', data
 
     @classmethod
     def read(cls, name: str, data: dict[str, str]) -> 'Switch':
         """Read a Switch from its metadata record (KeyError, ValueError if malformed)."""
-        changes = data.get('parameter_changes')
+        changes, scalings = data.get('parameter_changes'), data.get('speed_scalings')
         return cls(numbered(name, SWITCH_METADATA), data['topic'], int(data['received_ns']),
                    int(data['next_tick_ns']), int(data['start_ns']), int(data['switch_ns']),
                    int(data['continues']) if data['continues'] else None,
-                   None if changes is None else int(changes))
+                   None if changes is None else int(changes),
+                   None if scalings is None else int(scalings))
 
 
 @dataclass(frozen=True)
@@ -103,9 +108,10 @@ class ParameterChange:
 @dataclass(frozen=True)
 class SpeedScaling:
     """
-    A speed factor the node accepted: its ramp, as verify builds the factor schedule again.
+    A speed factor the node accepted: its retarget, as verify builds the factor schedule again.
 
-    ``received_ns``: when it came (node clock); ``start_ns``: the tick its ramp starts at;
+    ``number``: the schedule's version it made; ``received_ns``: when it came (node clock);
+    ``start_ns``: the tick its ramp starts at; ``fold_ns``: up to where ended ramps were folded;
     ``ramp_s``: speed_scaling_ramp then; ``source``: the topic, or the parameter's name.
     """
 
@@ -113,6 +119,7 @@ class SpeedScaling:
     received_ns: int
     target: float
     start_ns: int
+    fold_ns: int
     ramp_s: float
     source: str
 
@@ -120,12 +127,12 @@ class SpeedScaling:
         """Return the metadata record: (name, string map); floats as exact reprs."""
         return (f'{SPEED_SCALING_METADATA}/{self.number}',
                 {'received_ns': str(self.received_ns), 'target': repr(self.target),
-                 'start_ns': str(self.start_ns), 'ramp_s': repr(self.ramp_s),
-                 'source': self.source})
+                 'start_ns': str(self.start_ns), 'fold_ns': str(self.fold_ns),
+                 'ramp_s': repr(self.ramp_s), 'source': self.source})
 
     @classmethod
     def read(cls, name: str, data: dict[str, str]) -> 'SpeedScaling':
         """Read a SpeedScaling from its metadata record (KeyError, ValueError if malformed)."""
         return cls(numbered(name, SPEED_SCALING_METADATA), int(data['received_ns']),
-                   float(data['target']), int(data['start_ns']), float(data['ramp_s']),
-                   data['source'])
+                   float(data['target']), int(data['start_ns']), int(data['fold_ns']),
+                   float(data['ramp_s']), data['source'])

@@ -22,7 +22,9 @@ tau is f's exact integral, with I(u) = int_0^u S = 5/2 u^4 - 3 u^5 + u^6 (I(1) =
 
 so the plan time of each tick is a closed form of its stamp, never an accumulated sum; after the
 last ramp's end f is its target exactly (0: the pose holds, twist and accel are exactly 0).
-Times are int ns of the node clock, as tick stamps; tau and durations are float s.
+Times are int ns of the node clock, as tick stamps; tau and durations are float s. Each version
+of a schedule (``version``: the factors accepted) is evaluated elementwise, so that every stamp
+gets the same floats whatever array it is in: verify, given the same versions, gets the node's.
 """
 
 from dataclasses import dataclass, replace
@@ -69,19 +71,21 @@ def _phase(stamps: np.ndarray, ramps: tuple[Ramp, ...]) -> tuple[np.ndarray, np.
 def smoothstep(u: np.ndarray) -> np.ndarray:
     """Return S(u) = 10 u^3 - 15 u^4 + 6 u^5, 0 before 0 and 1 after 1."""
     u = np.clip(u, 0.0, 1.0)
-    return u ** 3 * (10.0 + u * (-15.0 + 6.0 * u))
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
 
 def smoothstep_rate(u: np.ndarray) -> np.ndarray:
     """Return S'(u) = 30 u^2 (1 - u)^2, 0 outside [0, 1]."""
     u = np.clip(u, 0.0, 1.0)
-    return 30.0 * (u * (1.0 - u)) ** 2
+    w = u * (1.0 - u)
+    return 30.0 * w * w
 
 
 def smoothstep_integral(u: np.ndarray) -> np.ndarray:
     """Return int_0^u S = 5/2 u^4 - 3 u^5 + u^6 on [0, 1]; 0 before, 1/2 + (u - 1) after."""
     inside = np.clip(u, 0.0, 1.0)
-    return inside ** 4 * (2.5 + inside * (-3.0 + inside)) + np.maximum(u - 1.0, 0.0)
+    square = inside * inside
+    return square * square * (2.5 + inside * (-3.0 + inside)) + np.maximum(u - 1.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +97,8 @@ class SpeedSchedule:
     (starts and ends non-decreasing) lead to ``target``, the last accepted.
 
     ``scaled``: a factor other than 1 was in force since the node started; until then plan time
-    is the node clock's, computed as it always was ((t - start) / NS).
+    is the node clock's, computed as it always was ((t - start) / NS). ``version``: the number
+    of retargets that made it.
     """
 
     base_ns: int
@@ -101,6 +106,7 @@ class SpeedSchedule:
     factor: float
     ramps: tuple[Ramp, ...] = ()
     scaled: bool = False
+    version: int = 0
 
     @classmethod
     def start(cls, factor: float, base_ns: int) -> 'SpeedSchedule':
@@ -127,6 +133,7 @@ class SpeedSchedule:
         keeps its tau, and the schedule stays as short as the ramps in progress.
         """
         schedule = self._folded(start_ns if fold_ns is None else min(fold_ns, start_ns))
+        schedule = replace(schedule, version=self.version + 1)
         step = float(target) - schedule.target
         if step == 0.0:
             return schedule

@@ -102,7 +102,6 @@ class PlannerNode(Node):
             NEWEST, raw=True), read) for topic, msg_type, read in INPUT_TOPICS}
         self._scaling_sub = self.create_subscription(Float64, 'speed_scaling',
                                                      self._on_speed_scaling, 10)
-        self._factors = 0                   # speed factors accepted (their records' numbers)
         self._factor_error = False          # the error in the diagnostics is a bad factor's
         self._recorder = self._open_recorder(state_pubs) if config.record else None
         tick_log = (None if self._recorder is None else TickLog(
@@ -119,6 +118,11 @@ class PlannerNode(Node):
                               None if hold is None else Plan(hold, 0, INITIAL_POSE, 1, None),
                               self._on_switch, self._after_tick, self._now_ns, self._sim_time)
         self._replanner = Replanner(self._ticker, self._inputs, self._params, self._now_ns)
+        if self._recorder is not None:      # the factor schedule at start, for verify
+            schedule = self._ticker.schedule
+            self._recorder.add_metadata(*SpeedScaling(
+                0, schedule.base_ns, schedule.factor, schedule.base_ns, schedule.base_ns,
+                config.speed_scaling_ramp, 'speed_scaling parameter').record())
         self.create_timer(1.0, self._every_second)
         if hold is not None:
             self._display(self._ticker.served)
@@ -197,17 +201,34 @@ class PlannerNode(Node):
                 len(messages.CDR_LE) + 8))
             self._factor_error = True
             return
-        ramp = self._params.config.speed_scaling_ramp
-        start = self._ticker.retarget(target, ramp)
-        self._factors += 1
+        config = self._params.config
+        ramp = config.speed_scaling_ramp
+        retarget = self._ticker.retarget(target, ramp, config.replan == 'continuous')
         if self._recorder is not None:      # verify builds the factor schedule from these
             self._recorder.add_metadata(*SpeedScaling(
-                self._factors, now, target, start, ramp, source).record())
+                retarget.schedule.version, now, target, retarget.start_ns, retarget.fold_ns,
+                ramp, source).record())
         if self._factor_error:
             self._error, self._factor_error = None, False
         self.get_logger().info(f'speed_scaling {target:g} from {source}: ramp from t = '
-                               f'{start / NS:.3f}')
+                               f'{retarget.start_ns / NS:.3f}')
+        if retarget.withdrawn is not None:
+            self._plan_again(retarget.withdrawn)
         self._publish_diagnostics()
+
+    def _plan_again(self, withdrawn: Plan) -> None:
+        """Plan a withdrawn pending input again: from the served state under the new factor."""
+        origin = withdrawn.origin
+        try:
+            plan, note = self._replanner.accept(withdrawn.source, origin.data, origin.received_ns)
+        except PlanningError as error:
+            self._reject(withdrawn.source, f'planned again at a speed change: {error}',
+                         origin.received_ns, messages.input_extent(origin.data))
+            return
+        plan.figures = withdrawn.figures
+        self._ticker.let_start(plan)
+        self.get_logger().info(f'{withdrawn.source}: the pending input planned again from the '
+                               f'state at its start under the new speed factor{note}')
 
     def _reject(self, topic: str, reason: str, now: int, extent: messages.InputExtent,
                 unread: bool = False) -> None:
@@ -240,7 +261,7 @@ class PlannerNode(Node):
             self._recorder.add_metadata(*Switch(
                 number, self._inputs[plan.source].subscription.topic_name, origin.received_ns,
                 origin.next_tick_ns, plan.start_ns, stamp, origin.continues,
-                origin.parameter_changes).record(), repeat=False)
+                origin.parameter_changes, origin.speed_scalings).record(), repeat=False)
 
     def _after_tick(self) -> None:
         """Tick thread, after a tick that sampled no block: the diagnostics of a switch."""

@@ -75,13 +75,17 @@ class Origin:
     Where an input's plan comes from, for its switch record.
 
     ``continues``: the number of the switch whose plan it continues (None: nothing served);
-    ``parameter_changes``: the run-time changes applied when it was planned.
+    ``parameter_changes``: the run-time changes applied when it was planned; ``speed_scalings``:
+    the version of the factor schedule it was planned on; ``data``: the input's bytes (a pending
+    plan is planned again when a speed factor changes its start).
     """
 
     received_ns: int
     next_tick_ns: int
     continues: int | None
     parameter_changes: int
+    speed_scalings: int = 0
+    data: bytes = b''
 
 
 @dataclass(frozen=True, slots=True)

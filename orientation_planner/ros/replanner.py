@@ -113,7 +113,8 @@ class Replanner:
         if previous is None and served is not None:
             previous = served.state(grid, replan.start_ns, schedule)
         origin = Origin(now_ns, basis.next_tick_ns,
-                        None if served is None else basis.switches, self._parameters.changes)
+                        None if served is None else basis.switches, self._parameters.changes,
+                        schedule.version, data)
         plan = Plan(replan.trajectory, replan.start_ns, topic, len(waypoints), previous, origin)
         plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks now
         return plan, replan.note

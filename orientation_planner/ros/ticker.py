@@ -99,6 +99,19 @@ class Basis:
     schedule: SpeedSchedule
 
 
+@dataclass(frozen=True, slots=True)
+class Retarget:
+    """
+    A new speed factor's ramp: the schedule it made, the tick its ramp starts at, up to where
+    ended ramps were folded, and the pending plan it made stale.
+    """
+
+    schedule: SpeedSchedule
+    start_ns: int
+    fold_ns: int
+    withdrawn: Plan | None
+
+
 class Offer(Enum):
     """How :meth:`Ticker.offer` took a plan."""
 
@@ -258,19 +271,27 @@ class Ticker:
         if ahead <= 2 * period:
             self._took_over.wait(min(TAKE_OVER_WAIT, (ahead + period) / NS))
 
-    def retarget(self, target: float, ramp_s: float) -> int:
+    def retarget(self, target: float, ramp_s: float, continuous: bool) -> Retarget:
         """
-        Ramp the speed factor to ``target`` from the first tick still to go out; return its stamp.
+        Ramp the speed factor to ``target`` from the first tick still to go out.
 
-        ``ramp_s``: s for a full 0 to 1 change. Ramps that ended are folded into the schedule,
-        up to the pending plan's start (its tau there is not fixed yet).
+        ``ramp_s``: s for a full 0 to 1 change. A pending plan that continues the served one
+        (``continuous``) from a later instant, where the ramp moves the served plan on, is
+        withdrawn, to be planned again. Ramps that ended are folded into the schedule, up to
+        the pending plan's start (its tau there is not fixed yet).
         """
         with self._lock:
             start = self._grid.stamp(self._tick + 1)
+            withdrawn = self._pending
+            if (withdrawn is None or withdrawn.previous is None or not continuous or
+                    withdrawn.start_ns <= start):
+                withdrawn = None
+            else:
+                self._pending = None
             pending = self._pending
             fold = start if pending is None else min(start, pending.start_ns)
             self._schedule = self._schedule.retarget(target, start, ramp_s, fold)
-            return start
+            return Retarget(self._schedule, start, fold, withdrawn)
 
     def free_retired(self) -> None:
         """Free the plans that were replaced (their rows), in the calling thread."""
