@@ -54,5 +54,12 @@ def test_a_scaled_plan_is_sampled_on_its_own_clock_and_ends_in_plan_time():
     end_tick = grid.first_at(plan.start_ns + round(2 * trajectory.duration * 1e9))
     assert not plan.past_end(grid, end_tick - 1, half) and plan.past_end(grid, end_tick + 1, half)
     assert plan.end_ns < grid.stamp(end_tick - 1)     # past its unscaled end, not its own
+    # Sampled up to the end, the block tells the end apart as the plan clock does.
+    near = Plan(trajectory, plan.start_ns, 'waypoints', 5, None)
+    near.refill(grid, end_tick - 20, half)
+    assert 0 < near.block.moving < len(near.block.rows) <= 256
+    for j in range(end_tick - 20, end_tick + 40):
+        clock = near.times(grid.stamps(j, 1), half)[0] > trajectory.duration
+        assert near.past_end(grid, j, half) == clock
     plan.shift(grid.period_ns, half, with_schedule=False)
     assert plan.block.grid is None

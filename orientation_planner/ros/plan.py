@@ -53,7 +53,8 @@ class SampleBlock:
     """
     Rows sampled for ticks ``first`` to ``first + len(rows) - 1`` of ``grid``, under ``schedule``.
 
-    ``peak_omega``: max |omega| of all the rows the plan sampled for ticks so far, these too.
+    ``peak_omega``: max |omega| of all the rows the plan sampled for ticks so far, these too;
+    ``moving``: the rows before the plan's end (under scaling; the rest are past it).
     """
 
     grid: Grid | None
@@ -61,6 +62,7 @@ class SampleBlock:
     rows: messages.SampleRows | list
     peak_omega: float
     schedule: SpeedSchedule | None = None
+    moving: int = 0
 
     def row(self, grid: Grid, j: int, schedule: SpeedSchedule) -> int | None:
         """Return the index in ``rows`` of tick j of ``grid``, or None if not sampled."""
@@ -106,7 +108,7 @@ class Plan:
     """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
 
     __slots__ = ('trajectory', 'start_ns', 'end_ns', 'source', 'waypoints', 'previous',
-                 'origin', 'figures', 'ended', 'block', 'start_tau', '_end_rows')
+                 'origin', 'figures', 'ended', 'block', 'start_tau', '_end_rows', '_over')
 
     def __init__(self, trajectory: Trajectory, start_ns: int, source: str, waypoints: int,
                  previous: StartState | None, origin: Origin | None = None) -> None:
@@ -128,6 +130,7 @@ class Plan:
         self.block = SampleBlock(None, 0, [], 0.0)
         self.start_tau = None           # tau(start_ns), fixed when it takes over
         self._end_rows = None
+        self._over = None               # (grid, j): tick j was past the end, in plan time
 
     def times(self, stamps: np.ndarray, schedule: SpeedSchedule) -> np.ndarray:
         """Return the plan's own times, s, at ``stamps`` (n,) int ns."""
@@ -141,7 +144,20 @@ class Plan:
         stamp = grid.stamp(j)
         if not schedule.scaled:
             return stamp > self.end_ns
-        return bool(self.times(np.array([stamp]), schedule)[0] > self.trajectory.duration)
+        # Plan time never runs back: once past the end, past it (the tick thread's check is
+        # mostly a look at the block sampled).
+        block, over = self.block, self._over
+        if grid is block.grid and schedule is block.schedule and j >= block.first:
+            if j < block.first + block.moving:
+                return False
+            if block.moving < len(block.rows):
+                return True
+        if over is not None and over[0] is grid and j >= over[1]:
+            return True
+        past = bool(self.times(np.array([stamp]), schedule)[0] > self.trajectory.duration)
+        if past:
+            self._over = (grid, j)
+        return past
 
     def _end(self) -> messages.SampleRows:
         """Return the final pose at rest, as SampleRows of one row (sampled once)."""
@@ -213,7 +229,7 @@ class Plan:
         ticks, rest = divmod(ns, block.grid.period_ns) if block.grid is not None else (0, 1)
         if rest == 0 and (with_schedule or not schedule.scaled):
             self.block = SampleBlock(block.grid, block.first + ticks, block.rows, block.peak_omega,
-                                     schedule)
+                                     schedule, block.moving)
         else:
             self.block = SampleBlock(None, 0, [], block.peak_omega)
 
@@ -228,14 +244,14 @@ class Plan:
             stamps = grid.stamps(j, count)
             times = self.times(stamps, schedule)
             past = np.flatnonzero(times > self.trajectory.duration)
-            if len(past):
-                count = max(1, int(past[0]) + 1)
-                stamps, times = stamps[:count], times[:count]
+            moving = int(past[0]) if len(past) else count
+            count = min(count, moving + 1)
+            stamps, times = stamps[:count], times[:count]
             scaling = schedule.at(stamps)
         else:
             count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
             times = (grid.stamps(j, count) - self.start_ns) / NS
-            scaling = None
+            scaling, moving = None, count
         if check_knots:         # one sampling pass for both (bench/results/costs.md)
             knot_times = self.trajectory.knot_times
             knots = len(knot_times)
@@ -250,5 +266,5 @@ class Plan:
         rows = messages.sample_rows(sample)
         omega = rows.array[:, messages.OMEGA]
         peak = max(self.block.peak_omega, float(np.linalg.norm(omega, axis=1).max()))
-        self.block = SampleBlock(grid, j, rows, peak, schedule)
+        self.block = SampleBlock(grid, j, rows, peak, schedule, moving)
         return rows
