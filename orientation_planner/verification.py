@@ -63,7 +63,7 @@ class _OfflinePlan:
         self.notes = ()
 
     def sample(self, stamps):
-        """The TrajectorySample at stamps (m,) ns."""
+        """Return the TrajectorySample at stamps (m,) ns."""
         return self._trajectory.sample((stamps - self._start) / NS)
 
 
@@ -114,7 +114,7 @@ class _NodePlans:
 
     def _speed_schedules(self, log, factor):
         """
-        Every version of the node's factor schedule, from its speed_scaling records.
+        Return every version of the node's factor schedule, from its speed_scaling records.
 
         Record 0 is the schedule at start (absent in older logs: the log's start); record k
         made version k, in force from its ramp's start tick.
@@ -138,11 +138,11 @@ class _NodePlans:
         return schedules
 
     def _version(self, stamps):
-        """The schedule version in force at each tick of ``stamps`` (n,) ns."""
+        """Return the schedule version in force at each tick of ``stamps`` (n,) ns."""
         return np.searchsorted(self._ramp_starts, stamps, side='right')
 
     def _clock(self, plan, stamps, version=None):
-        """A plan's own times (n,) s at ``stamps`` (n,) ns, and the factor's ScalingAt there."""
+        """Return a plan's own times (n,) s at ``stamps`` (n,) ns, and the ScalingAt there."""
         start_ns, _, start_tau = plan
         stamps = np.asarray(stamps, dtype=np.int64)
         versions = self._version(stamps) if version is None else np.full(len(stamps), version)
@@ -244,7 +244,7 @@ class _NodePlans:
         return self._plans[number]
 
     def sample(self, stamps):
-        """The TrajectorySample at stamps (m,) ns, its derivatives on the node clock."""
+        """Return the TrajectorySample at stamps (m,) ns, its derivatives on the node clock."""
         owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1
         if np.any(owner < 0):
             raise PlanningError('the log has poses before its first plan (initial_pose): only '

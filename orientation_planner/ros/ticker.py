@@ -102,8 +102,10 @@ class Basis:
 @dataclass(frozen=True, slots=True)
 class Retarget:
     """
-    A new speed factor's ramp: the schedule it made, the tick its ramp starts at, up to where
-    ended ramps were folded, and the pending plan it made stale.
+    A new speed factor's ramp, as the ticker made it.
+
+    The schedule it made, the tick its ramp starts at, up to where ended ramps were folded, and
+    the pending plan it made stale.
     """
 
     schedule: SpeedSchedule
