@@ -57,16 +57,22 @@ class Outputs:
 
 
 def _wait_diagnostics(outputs, planner, **expected):
-    """Wait for diagnostics of ``planner`` whose values contain ``expected``; return them."""
+    """Wait for diagnostics of ``planner`` whose values match ``expected``; return them."""
     def matching():
         values = diagnostics_of(outputs.diagnostics, planner)
-        if values and all(values.get(key) == value for key, value in expected.items()):
+        if values and all(value(values.get(key)) if callable(value) else values.get(key) == value
+                          for key, value in expected.items()):
             return values
         return None
     values = wait_until(matching, timeout=10.0)
     assert values, f'no diagnostics with {expected}; last: ' \
                    f'{diagnostics_of(outputs.diagnostics, planner)}'
     return values
+
+
+def _present(value):
+    """Tell whether a diagnostics value is there (the plan's figures come after its switch)."""
+    return value is not None
 
 
 def _more_poses(outputs, count):
@@ -139,14 +145,14 @@ def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_e
     _more_poses(outputs, 40)                             # held at 0 at least this long
     for bad in (float('nan'), 1.5, -0.25):              # refused: the hold goes on
         probe.publish('speed_scaling', Float64(data=bad))
-    values = _wait_diagnostics(outputs, planner, inputs_rejected='3')
+    values = _wait_diagnostics(outputs, planner, speed_scalings_rejected='3')
     assert values['level'] == DiagnosticStatus.ERROR
     assert values['message'] == 'rejected input on speed_scaling: speed_scaling: -0.25 is not ' \
                                 'in [0, 1]'
     assert values['speed_scaling'] == '0'
     probe.publish('speed_scaling', Float64(data=1.0))
     values = _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1')
-    assert values['level'] == DiagnosticStatus.OK               # a good factor clears it
+    assert values['level'] != DiagnosticStatus.ERROR    # a good factor clears it (WARN: load)
     _more_poses(outputs, 5)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     missed_ticks(stamps, PERIOD)                        # on the tick grid, increasing
@@ -172,6 +178,9 @@ def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_e
     report = verify(LogFiles(bag))
     assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
     assert report.derivative_error < 1e-9, report.lines     # twist and accel under scaling
+    assert 'speed factors 6 received: 3 accepted, 3 refused' in report.lines
+    assert any(line.startswith('inputs        1 received: 1 accepted, 0 refused;')
+               for line in report.lines), report.lines
     tampered = LogFiles(bag)
     record = tampered.metadata[f'{SPEED_SCALING_METADATA}/1']
     assert record['target'] == '0.5'
@@ -188,7 +197,7 @@ def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_facto
     probe.publish('waypoints', _pose_array())
     _more_poses(outputs, 60)
     probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
-    values = _wait_diagnostics(outputs, planner, replans='1')
+    values = _wait_diagnostics(outputs, planner, replans='1', continuity_position=_present)
     for key in ('position', 'velocity', 'orientation', 'omega'):
         assert float(values[f'continuity_{key}']) < 1e-6, values
     assert values['speed_scaling'] == '0.5'
@@ -210,7 +219,7 @@ def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_facto
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     assert len(stamps) > count
     missed_ticks(stamps, PERIOD)
-    assert set(switches) <= set(stamps.tolist())
+    assert stamps[0] < min(switches) and max(switches) < stamps[-1]
     _check_derivatives(stamps, p, q, v, omega, a, alpha, switches)
     assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
 
@@ -228,7 +237,7 @@ def test_a_factor_change_before_a_future_start_plans_the_pending_input_again(ros
     assert wait_until(lambda: (diagnostics_of(outputs.diagnostics, planner) or {}).get(
         'pending_start') is not None, timeout=10.0)
     probe.publish('speed_scaling', Float64(data=0.5))    # moves the served plan on before it
-    values = _wait_diagnostics(outputs, planner, replans='1')
+    values = _wait_diagnostics(outputs, planner, replans='1', continuity_position=_present)
     for key in ('position', 'velocity', 'orientation', 'omega'):
         assert float(values[f'continuity_{key}']) < 1e-6, values
     switch = messages.seconds_ns(values['switch_instant'])

@@ -16,7 +16,8 @@ import numpy as np
 from ..core import quaternion as quat
 from .reader import LogFiles, LogMessage, stamped_values
 from .records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA, PARAMETERS_METADATA,
-                      PLAN_METADATA, Switch, SWITCH_METADATA)
+                      PLAN_METADATA, SPEED_SCALING_METADATA, SpeedScaling, Switch,
+                      SWITCH_METADATA)
 
 __all__ = ['INPUT_TOPICS', 'LISTED_CHANGES', 'REJECTED_TOPIC', 'input_lines', 'log_summary_lines',
            'step_ratios']
@@ -29,6 +30,8 @@ Decode = Callable[[LogMessage], Any]
 INPUT_TOPICS = ('waypoints', 'waypoint_path')
 #: The planner node's record of each rejected input (diagnostic_msgs/DiagnosticArray).
 REJECTED_TOPIC = 'rejected_inputs'
+#: The planner node's speed factor input (std_msgs/Float64).
+SPEED_SCALING_TOPIC = 'speed_scaling'
 #: Parameter changes listed by ``info`` (the rest are counted).
 LISTED_CHANGES = 5
 
@@ -103,7 +106,20 @@ def input_lines(log: LogFiles, decode: Decode) -> list[str]:
             + (f' ({unread} unread: in the log as their record on {REJECTED_TOPIC} only)'
                if unread else '')
             + (f', {later} after the last diagnostics' if later > 0 else '')
-            + f'; {took_over}']
+            + f'; {took_over}', *_speed_scaling_lines(log)]
+
+
+def _speed_scaling_lines(log):
+    """Count the speed factors received on the topic and accepted (their records), if any."""
+    topics = log.matching([SPEED_SCALING_TOPIC])
+    received = sum(log.counts[topic] for topic in topics)
+    accepted = sum(SpeedScaling.read(name, data).source in topics
+                   for name, data in log.metadata.items()
+                   if (numbered(name, SPEED_SCALING_METADATA) or 0) > 0)    # 0: at start
+    if not received:
+        return []
+    return [f'speed factors {received} received: {accepted} accepted, {received - accepted} '
+            'refused']
 
 
 def _unread_count(log, decode):

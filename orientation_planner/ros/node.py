@@ -204,6 +204,7 @@ class PlannerNode(Node):
         config = self._params.config
         ramp = config.speed_scaling_ramp
         retarget = self._ticker.retarget(target, ramp, config.replan == 'continuous')
+        self._counts.speed_scalings_accepted += 1
         if self._recorder is not None:      # verify builds the factor schedule from these
             self._recorder.add_metadata(*SpeedScaling(
                 retarget.schedule.version, now, target, retarget.start_ns, retarget.fold_ns,
@@ -238,7 +239,10 @@ class PlannerNode(Node):
         The record (a DiagnosticArray stamped at receipt) gives the input's topic, size, pose
         count and whether it was refused ``unread`` (then the bag holds the record only).
         """
-        self._counts.inputs_rejected += 1
+        if topic in self._inputs:
+            self._counts.inputs_rejected += 1
+        else:
+            self._counts.speed_scalings_rejected += 1
         self._factor_error = False
         self._rejection = self._error = Rejection(f'rejected input on {topic}: {reason}', now)
         self.get_logger().error(f'{self._rejection.message}; the running trajectory goes on')

@@ -86,6 +86,8 @@ class Counts:
     inputs_rejected: int = 0
     inputs_coalesced: int = 0
     replans: int = 0
+    speed_scalings_accepted: int = 0    # speed factors (topic and parameter), not inputs
+    speed_scalings_rejected: int = 0
 
 
 @dataclass(frozen=True, slots=True)
