@@ -6,12 +6,16 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 import numpy as np
 import pytest
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from std_msgs.msg import Float64
 
 from orientation_planner.core import quaternion as quat
+from orientation_planner.errors import PlanningError
 from orientation_planner.ros import messages
+from orientation_planner.ros.node import PlannerNode
 from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, wait_until
 
 pytestmark = pytest.mark.ros
@@ -279,3 +283,23 @@ def test_scaling_under_use_sim_time_follows_clock(ros):
     runs = _hold_runs(stamps, p, q, v, omega, a, alpha)
     assert len(runs) == 2 and np.all(p[runs[0][0]:runs[0][1] + 1] == p[runs[0][0]]), runs
     assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
+
+
+def test_the_speed_scaling_parameters_start_factor_run_time_target_and_ranges(ros):
+    planner = ros.planner('/scaled_param', rate_hz=RATE, segment_duration=0.6,
+                          speed_scaling=0.5, speed_scaling_ramp=0.2)
+    probe = ros.probe('/scaled_param')
+    outputs = Outputs(probe)
+    _wait_diagnostics(outputs, planner, speed_scaling='0.5', speed_scaling_target='0.5')
+    probe.publish('waypoints', _pose_array())
+    _more_poses(outputs, 20)
+    assert [r.successful for r in probe.set_parameters(planner, speed_scaling=0.0)] == [True]
+    _wait_diagnostics(outputs, planner, speed_scaling='0', speed_scaling_target='0',
+                      speed_scalings_accepted='1')
+    for bad in ({'speed_scaling': 1.5}, {'speed_scaling': -0.1}, {'speed_scaling_ramp': 0.0}):
+        assert [r.successful for r in probe.set_parameters(planner, **bad)] == [False], bad
+    assert planner.get_parameter('speed_scaling').value == 0.0
+    for bad in (1.5, float('nan')):
+        with pytest.raises((InvalidParameterValueException, PlanningError)):
+            PlannerNode(namespace='/bad_scaling', context=ros.context,
+                        parameter_overrides=[Parameter('speed_scaling', value=bad)])
