@@ -303,3 +303,19 @@ def test_the_speed_scaling_parameters_start_factor_run_time_target_and_ranges(ro
         with pytest.raises((InvalidParameterValueException, PlanningError)):
             PlannerNode(namespace='/bad_scaling', context=ros.context,
                         parameter_overrides=[Parameter('speed_scaling', value=bad)])
+
+
+def test_initial_pose_at_factor_0_holds_and_a_plan_waits_for_the_factor(ros):
+    planner = ros.planner('/scaled_zero', rate_hz=RATE, segment_duration=0.3,
+                          speed_scaling=0.0, initial_pose=[0.0] * 6 + [1.0])
+    probe = ros.probe('/scaled_zero')
+    outputs = Outputs(probe)
+    _wait_diagnostics(outputs, planner, state='holding', speed_scaling='0')
+    probe.publish('waypoints', _pose_array())
+    _wait_diagnostics(outputs, planner, state='moving', inputs_accepted='1')
+    _more_poses(outputs, 20)
+    stamps, p, q, v, omega, a, alpha = outputs.arrays()
+    assert np.all(p == 0.0) and np.all(np.hstack([v, omega, a, alpha]) == 0.0)   # waits
+    probe.publish('speed_scaling', Float64(data=1.0))
+    _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1', replans='1')
+    assert np.abs(outputs.arrays()[1][-1] - POSITIONS[-1]).max() < 1e-9

@@ -208,14 +208,15 @@ class PlannerNode(Node):
         if self._recorder is not None:      # verify builds the factor schedule from these
             self._recorder.add_metadata(*SpeedScaling(
                 retarget.schedule.version, now, target, retarget.start_ns, retarget.fold_ns,
-                ramp, source).record())
-        if self._factor_error:
-            self._error, self._factor_error = None, False
+                ramp, source).record(), repeat=False)
+        # A stream of factors (a slider) gets a log line a second and the 1 Hz diagnostics.
         self.get_logger().info(f'speed_scaling {target:g} from {source}: ramp from t = '
-                               f'{retarget.start_ns / NS:.3f}')
+                               f'{retarget.start_ns / NS:.3f}', throttle_duration_sec=1.0)
         if retarget.withdrawn is not None:
             self._plan_again(retarget.withdrawn)
-        self._publish_diagnostics()
+        if self._factor_error:              # a good factor ends a bad factor's ERROR
+            self._error, self._factor_error = None, False
+            self._publish_diagnostics()
 
     def _plan_again(self, withdrawn: Plan) -> None:
         """Plan a withdrawn pending input again: from the served state under the new factor."""

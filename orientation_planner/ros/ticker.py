@@ -408,7 +408,7 @@ class Ticker:
         plan = self._served
         if plan is None:
             return
-        if not plan.past_end(grid, j, schedule):
+        if plan.source != INITIAL_POSE and not plan.past_end(grid, j, schedule):
             self._state = ServingState.MOVING
         elif self.hold_after_end or plan.source == INITIAL_POSE:
             self._state = ServingState.HOLDING
