@@ -61,5 +61,10 @@ def test_a_scaled_plan_is_sampled_on_its_own_clock_and_ends_in_plan_time():
     for j in range(end_tick - 20, end_tick + 40):
         clock = near.times(grid.stamps(j, 1), half)[0] > trajectory.duration
         assert near.past_end(grid, j, half) == clock
+    # A tick checked ahead under one schedule is checked again under a slower one.
+    slower = half.retarget(0.1, grid.stamp(end_tick - 30), 0.5)
+    ahead = Plan(trajectory, plan.start_ns, 'waypoints', 5, None)      # no block to tell
+    assert ahead.past_end(grid, end_tick + 5, half)
+    assert not ahead.past_end(grid, end_tick + 5, slower)
     plan.shift(grid.period_ns, half, with_schedule=False)
     assert plan.block.grid is None

@@ -130,7 +130,7 @@ class Plan:
         self.block = SampleBlock(None, 0, [], 0.0)
         self.start_tau = None           # tau(start_ns), fixed when it takes over
         self._end_rows = None
-        self._over = None               # (grid, j): tick j was past the end, in plan time
+        self._over = None               # (grid, schedule, j): tick j was past the end
 
     def times(self, stamps: np.ndarray, schedule: SpeedSchedule) -> np.ndarray:
         """Return the plan's own times, s, at ``stamps`` (n,) int ns."""
@@ -144,19 +144,20 @@ class Plan:
         stamp = grid.stamp(j)
         if not schedule.scaled:
             return stamp > self.end_ns
-        # Plan time never runs back: once past the end, past it (the tick thread's check is
-        # mostly a look at the block sampled).
+        # Plan time never runs back: under one schedule, once past the end, past it (the tick
+        # thread's check is mostly a look at the block sampled; a later schedule may slow down
+        # a tick checked ahead).
         block, over = self.block, self._over
         if grid is block.grid and schedule is block.schedule and j >= block.first:
             if j < block.first + block.moving:
                 return False
             if block.moving < len(block.rows):
                 return True
-        if over is not None and over[0] is grid and j >= over[1]:
+        if over is not None and over[0] is grid and over[1] is schedule and j >= over[2]:
             return True
         past = bool(self.times(np.array([stamp]), schedule)[0] > self.trajectory.duration)
         if past:
-            self._over = (grid, j)
+            self._over = (grid, schedule, j)
         return past
 
     def _end(self) -> messages.SampleRows:
