@@ -18,8 +18,9 @@ or after a pending plan's start switches to it.
 Which thread owns what:
 
 - The tick thread alone writes the tick index and the grid (under ``_lock``, so that the
-  executor reads them together), the served plan's sampling (``Plan.block``) and ``Plan.ended``,
-  the serving state, the TickLog, and the counts ticks_published, ticks_missed and replans.
+  executor reads them together), the served plan's sampling (``Plan.block``, its end check) and
+  ``Plan.ended``, the serving state, the TickLog, and the counts ticks_published, ticks_missed
+  and replans.
 - The executor thread alone writes a new Plan until it offers it (replanner.py), then its
   ``figures``; the inputs, the parameters, and the counts of inputs. Each count has one
   writer; a reader may see one a tick old.
