@@ -84,8 +84,8 @@ class Config:
     tick_priority: int
     record_max_bytes: int
     record_max_duration: float
-    speed_scaling: float = 1.0          # the factor at start (core/scaling.py)
-    speed_scaling_ramp: float = 0.5     # s for a full 0 to 1 change of the factor
+    speed_scaling: float                # the factor at start (core/scaling.py)
+    speed_scaling_ramp: float           # s for a full 0 to 1 change of the factor
 
 
 def _point(values: Mapping, name: str, optional: bool = False) -> tuple[float, ...] | None:
