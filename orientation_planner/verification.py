@@ -4,9 +4,10 @@
 The logged poses are read a chunk at a time and compared with the plans as they come, so the
 memory taken is the plans' (and one chunk's), not the log's. A node's log is planned again with
 the node's own rule (``core.replan.plan_input``), its parameters at start and every run-time
-change it logged, applied to the inputs planned after it. The logged twists are compared too,
-in the axes the node published them in (its ``twist_frame``: fixed, or body: R(q)^T v and
-R(q)^T omega).
+change it logged, applied to the inputs planned after it; under speed scaling, on the plan clocks
+of the factor schedule built again from its speed_scaling records (core/scaling.py). The logged
+twists and accels are compared too, in the axes the node published them in (its
+``twist_frame``: fixed, or body: R(q)^T times each vector).
 """
 
 from dataclasses import dataclass
@@ -16,10 +17,12 @@ import numpy as np
 from .core import quaternion as quat
 from .core.config import Config, DEFAULTS, make_config
 from .core.replan import initial_hold, NS, plan_input
+from .core.scaling import scale_sample, ScalingAt, SpeedSchedule
+from .core.trajectory import TrajectorySample
 from .errors import PlanningError
 from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
-                          PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
-                          SWITCH_METADATA)
+                          PARAMETERS_METADATA, PLAN_METADATA, read_parameters,
+                          SPEED_SCALING_METADATA, SpeedScaling, Switch, SWITCH_METADATA)
 from .bag.reader import LogFiles, MessageBatch, stamped_values, topic_matches
 from .bag.summary import input_lines, INPUT_TOPICS
 
@@ -31,9 +34,11 @@ class CannotVerify(PlanningError):
 @dataclass(frozen=True)
 class VerifyReport:
     """
-    Largest deviations of the logged poses from the re-planned ones: m and rad.
+    Largest deviations of the logged outputs from the re-planned ones: m and rad.
 
-    ``velocity_error`` (m/s) and ``omega_error`` (rad/s): of the logged twists (0: none logged).
+    ``velocity_error`` (m/s) and ``omega_error`` (rad/s): of the logged twists;
+    ``acceleration_error`` (m/s^2) and ``alpha_error`` (rad/s^2): of the logged accels (0: none
+    logged). Each is the largest norm of a difference vector.
     """
 
     position_error: float
@@ -41,22 +46,19 @@ class VerifyReport:
     lines: tuple
     velocity_error: float = 0.0
     omega_error: float = 0.0
+    acceleration_error: float = 0.0
+    alpha_error: float = 0.0
+
+    @property
+    def derivative_error(self) -> float:
+        """Return the largest deviation of the twists and accels."""
+        return max(self.velocity_error, self.omega_error, self.acceleration_error,
+                   self.alpha_error)
 
     @property
     def worst(self) -> float:
-        """Return the largest of the four deviations (the one a tolerance is held against)."""
-        return max(self.position_error, self.orientation_error, self.velocity_error,
-                   self.omega_error)
-
-
-@dataclass(frozen=True, slots=True)
-class Expected:
-    """The re-planned state at m stamps: p, v (m, 3) m, m/s; q (m, 4) wxyz; omega (m, 3) rad/s."""
-
-    p: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    omega: np.ndarray
+        """Return the largest deviation of all (the one a tolerance is held against)."""
+        return max(self.position_error, self.orientation_error, self.derivative_error)
 
 
 def logged_poses(batch: MessageBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -79,10 +81,9 @@ class _OfflinePlan:
         self.notes = ()
         self.body_axes = False          # plan -o OUT.mcap writes fixed-frame twists
 
-    def sample(self, stamps) -> Expected:
-        """Return the re-planned state at stamps (m,) ns."""
-        sample = self._trajectory.sample((stamps - self._start) / NS)
-        return Expected(sample.p, sample.q, sample.v, sample.omega)
+    def sample(self, stamps):
+        """Return the TrajectorySample at stamps (m,) ns."""
+        return self._trajectory.sample((stamps - self._start) / NS)
 
 
 class _NodePlans:
@@ -118,9 +119,10 @@ class _NodePlans:
         self._configs = {}                  # parameter changes applied -> Config
         self._plans = {}                    # plan number -> (start_ns, trajectory)
         self.body_axes = self._config(0, switches[0]).body_frame is not None   # read-only
+        self._schedules = self._speed_schedules(log, self._config(0, switches[0]).speed_scaling)
         hold = initial_hold(self._config(0, switches[0]))
         if hold is not None:
-            self._plans[0] = (0, hold)
+            self._plans[0] = (0, hold, 0.0)
         used = max(self._changes_before(switch) for switch in switches)
         self.notes = (f'parameter changes applied: {used} of {len(self._changes)}' + ''.join(
             f'; {self._when(change.time_ns)}: {change.describe()}'
@@ -129,6 +131,48 @@ class _NodePlans:
 
     def _when(self, ns):
         return f'{(ns - self._origin) / NS:.3f} s into the log'
+
+    def _speed_schedules(self, log, factor):
+        """
+        Return every version of the node's factor schedule, from its speed_scaling records.
+
+        Record 0 is the schedule at start (absent in older logs: the log's start); record k
+        made version k, in force from its ramp's start tick.
+        """
+        records = sorted((SpeedScaling.read(name, data) for name, data in log.metadata.items()
+                          if numbered(name, SPEED_SCALING_METADATA) is not None),
+                         key=lambda record: record.number)
+        if records and records[0].number == 0:
+            first, records = records[0], records[1:]
+            factor, base = first.target, first.start_ns
+        else:
+            base = self._origin
+        if [record.number for record in records] != list(range(1, len(records) + 1)):
+            raise CannotVerify('speed_scaling records are missing from the log: the factor '
+                               'schedule cannot be built again')
+        schedules = [SpeedSchedule.start(factor, base)]
+        for record in records:      # the node's retargets, its folds included
+            schedules.append(schedules[-1].retarget(record.target, record.start_ns,
+                                                    record.ramp_s, record.fold_ns))
+        self._ramp_starts = np.array([record.start_ns for record in records], dtype=np.int64)
+        return schedules
+
+    def _version(self, stamps):
+        """Return the schedule version in force at each tick of ``stamps`` (n,) ns."""
+        return np.searchsorted(self._ramp_starts, stamps, side='right')
+
+    def _clock(self, plan, stamps, version=None):
+        """Return a plan's own times (n,) s at ``stamps`` (n,) ns, and the ScalingAt there."""
+        start_ns, _, start_tau = plan
+        stamps = np.asarray(stamps, dtype=np.int64)
+        versions = self._version(stamps) if version is None else np.full(len(stamps), version)
+        times, factor, rate = np.empty(len(stamps)), np.empty(len(stamps)), np.empty(len(stamps))
+        for k in np.unique(versions):
+            where, schedule = versions == k, self._schedules[k]
+            times[where] = schedule.plan_times(stamps[where], start_ns, start_tau)
+            at = schedule.at(stamps[where])
+            factor[where], rate[where] = at.factor, at.rate
+        return times, ScalingAt(factor, rate)
 
     @staticmethod
     def _read_inputs(log, switches):
@@ -195,8 +239,9 @@ class _NodePlans:
             if switch.continues is not None and origin is None:
                 raise CannotVerify(f'switch {k} continues plan {switch.continues}, which is not '
                                    'in the log')
+            version = switch.speed_scalings or 0      # of the schedule it was planned on
             commanded = None if origin is None else (
-                lambda stamp, o=origin: o[1].sample([(stamp - o[0]) / NS]).state(0))
+                lambda stamp, o=origin: o[1].sample(self._clock(o, [stamp], version)[0]).state(0))
             reader = readers[self._log.topics[key[0]]]      # by the logged type
             changes = self._changes_before(switch)
             try:
@@ -213,27 +258,35 @@ class _NodePlans:
                     'records?)') from None
             # The node may have moved a plan's start to a later tick (it missed its start while
             # it was planned): its clock starts at the logged start_ns.
-            self._plans[k] = (switch.start_ns, trajectory)
+            # Its plan clock's start, fixed when it took over, with the schedule then.
+            start_tau = float(self._schedules[int(self._version([switch.switch_ns])[0])].tau(
+                [switch.start_ns])[0])
+            self._plans[k] = (switch.start_ns, trajectory, start_tau)
         return self._plans[number]
 
-    def sample(self, stamps) -> Expected:
-        """Return the re-planned state at stamps (m,) ns."""
+    def sample(self, stamps) -> TrajectorySample:
+        """Return the TrajectorySample at stamps (m,) ns, its derivatives on the node clock."""
         owner = np.searchsorted(self._switch_ns, stamps, side='right') - 1     # -1: held
         if np.any(owner < 0) and 0 not in self._plans:
             raise PlanningError('the log has poses before its first plan and no initial_pose '
                                 'held them')
-        count = len(stamps)
-        expected = Expected(np.empty((count, 3)), np.empty((count, 4)), np.empty((count, 3)),
-                            np.empty((count, 3)))
+        columns = {name: np.empty((len(stamps), 4 if name == 'q' else 3))
+                   for name in ('p', 'v', 'a', 'q', 'omega', 'alpha')}
+        factor, rate = np.empty(len(stamps)), np.empty(len(stamps))
         for k in np.unique(owner):
-            start, trajectory = self._plans[0] if k < 0 else self._plan(self._order[k])
+            plan = self._plans[0] if k < 0 else self._plan(self._order[k])
             where = owner == k
-            sample = trajectory.sample((stamps[where] - start) / NS)
-            expected.p[where], expected.q[where] = sample.p, sample.q
-            expected.v[where], expected.omega[where] = sample.v, sample.omega
+            times, at = self._clock(plan, stamps[where])
+            sample = plan[1].sample(times)
+            for name, values in columns.items():
+                values[where] = getattr(sample, name)
+            factor[where], rate[where] = at.factor, at.rate
         if len(owner):
             self._drop(int(owner.min()))
-        return expected
+        sample = TrajectorySample(stamps, **columns)
+        if self._schedules[-1].scaled:      # a scaled version is never followed by an unscaled
+            sample = scale_sample(sample, ScalingAt(factor, rate))
+        return sample
 
     def _drop(self, current):
         """Forget the plans before switch index ``current`` that no later switch continues."""
@@ -264,20 +317,22 @@ def verify(log: LogFiles) -> VerifyReport:
         raise PlanningError(f'{log.path}: no planner metadata record; was it written by '
                             'orientation_planner?')
     count, position_error, orientation_error, worst = 0, 0.0, 0.0, 0
-    twists, velocity_error, omega_error = 0, 0.0, 0.0
-    for batch in log.batches(['pose', 'twist']):
+    errors = {name: 0.0 for name in ('v', 'omega', 'a', 'alpha')}
+    counts = {'twist': 0, 'accel': 0}
+    for batch in log.batches(['pose', 'twist', 'accel']):
         if not len(batch):
             continue
-        if topic_matches(batch.topic, 'twist'):
-            velocity, omega = _twist_deviations(batch, plans)
-            velocity_error, omega_error = max(velocity_error, velocity), max(omega_error, omega)
-            twists += len(batch)
+        kind = next((kind for kind in counts if topic_matches(batch.topic, kind)), None)
+        if kind is not None:        # linear, angular: v, omega or a, alpha
+            for name, deviation in _derivative_deviations(batch, plans, kind).items():
+                errors[name] = max(errors[name], deviation)
+            counts[kind] += len(batch)
             continue
         stamps, positions, orientations = logged_poses(batch)
-        expected = plans.sample(stamps)
-        distance = np.linalg.norm(positions - expected.p, axis=1)
+        sample = plans.sample(stamps)
+        distance = np.linalg.norm(positions - sample.p, axis=1)
         angle = np.linalg.norm(quat.to_rotvec(quat.multiply(orientations,
-                                                            quat.conjugate(expected.q))), axis=1)
+                                                            quat.conjugate(sample.q))), axis=1)
         position_error = max(position_error, float(distance.max()))
         if angle.max() > orientation_error or not count:
             orientation_error, worst = float(angle.max()), count + int(np.argmax(angle))
@@ -290,19 +345,27 @@ def verify(log: LogFiles) -> VerifyReport:
              f'poses compared  {count}',
              f'max position deviation     {position_error:.3g} m',
              f'max orientation deviation  {orientation_error:.3g} rad (at pose {worst})',
-             f'max twist deviation        {velocity_error:.3g} m/s, {omega_error:.3g} rad/s '
-             f'({twists} twists, {axes})',
+             f'max twist deviation        {errors["v"]:.3g} m/s, {errors["omega"]:.3g} rad/s '
+             f'({counts["twist"]} twists, {axes})',
+             f'max accel deviation        {errors["a"]:.3g} m/s^2, {errors["alpha"]:.3g} '
+             f'rad/s^2 ({counts["accel"]} accels, {axes})',
              *input_lines(log, decode), *plans.notes)
-    return VerifyReport(position_error, orientation_error, lines, velocity_error, omega_error)
+    return VerifyReport(position_error, orientation_error, lines, *errors.values())
 
 
-def _twist_deviations(batch: MessageBatch, plans) -> tuple[float, float]:
-    """Largest |v| and |omega| deviations (m/s, rad/s) of a batch of twists from ``plans``."""
+def _derivative_deviations(batch: MessageBatch, plans, kind: str) -> dict[str, float]:
+    """
+    Return the largest deviations of a batch of twists or accels from ``plans``, by name.
+
+    ``kind`` 'twist': v m/s and omega rad/s; 'accel': a m/s^2 and alpha rad/s^2. Each is the
+    largest norm of a difference vector.
+    """
     values = stamped_values(batch, 6)
     expected = plans.sample(batch.publish_times)
-    v, omega = expected.v, expected.omega
+    names = ('v', 'omega') if kind == 'twist' else ('a', 'alpha')
+    linear, angular = (getattr(expected, name) for name in names)
     if plans.body_axes:                 # as the node packs them: R(q)^T times each
         inverse = quat.conjugate(expected.q)
-        v, omega = quat.rotate(inverse, v), quat.rotate(inverse, omega)
-    return (float(np.linalg.norm(values[:, :3] - v, axis=1).max()),
-            float(np.linalg.norm(values[:, 3:] - omega, axis=1).max()))
+        linear, angular = quat.rotate(inverse, linear), quat.rotate(inverse, angular)
+    return {names[0]: float(np.linalg.norm(values[:, :3] - linear, axis=1).max()),
+            names[1]: float(np.linalg.norm(values[:, 3:] - angular, axis=1).max())}

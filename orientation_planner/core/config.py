@@ -14,6 +14,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import clip, PlanningError
+from .scaling import check_factor
 from .timing import LAWS
 from .trajectory import LIMIT_MAGNITUDES, Limits, RETIME_METHODS
 from .waypoints import (ArcOptions, check_choice, HelixOptions, ORIENTATION_METHODS,
@@ -53,6 +54,8 @@ DEFAULTS = {
     'replan': 'continuous',
     'start_tolerance.position': 0.01,
     'start_tolerance.orientation': 0.01,
+    'speed_scaling': 1.0,
+    'speed_scaling_ramp': 0.5,
     **{f'limits.{name}': 0.0 for name in LIMIT_NAMES},
     'limits.retime': 'uniform',
     'hold_after_end': True,
@@ -92,6 +95,8 @@ class Config:
     record_max_duration: float
     start_tolerance_position: float     # m, see core/replan.StartOffset
     start_tolerance_orientation: float  # rad
+    speed_scaling: float                # the factor at start (core/scaling.py)
+    speed_scaling_ramp: float           # s for a full 0 to 1 change of the factor
 
     @property
     def body_frame(self) -> str | None:
@@ -141,6 +146,11 @@ def make_config(values: Mapping) -> Config:
     body_frame_id = values.get('body_frame_id', DEFAULTS['body_frame_id'])
     if choices['twist_frame'] == 'body' and not body_frame_id:
         raise PlanningError('body_frame_id: twist_frame body needs the name of the body frame')
+    # The speed_scaling parameters are absent from logs written before they were parameters.
+    factor = check_factor('speed_scaling', values.get('speed_scaling', 1.0))
+    ramp = values.get('speed_scaling_ramp', DEFAULTS['speed_scaling_ramp'])
+    if not (isinstance(ramp, (int, float)) and math.isfinite(ramp) and ramp > 0):
+        raise PlanningError(f'speed_scaling_ramp: must be > 0 s, got {clip(repr(ramp))}')
     # start_tolerance.* is absent from older logs; it only words warnings, so its default.
     return Config(values['rate_hz'], values['frame_id'], choices['twist_frame'], body_frame_id,
                   values['segment_duration'], times,
@@ -149,4 +159,5 @@ def make_config(values: Mapping) -> Config:
                   values['record'], values['record_dir'], values['tick_priority'],
                   values['record_max_bytes'], values['record_max_duration'],
                   *(values.get(f'start_tolerance.{part}', DEFAULTS[f'start_tolerance.{part}'])
-                    for part in ('position', 'orientation')))
+                    for part in ('position', 'orientation')),
+                  speed_scaling=factor, speed_scaling_ramp=float(ramp))

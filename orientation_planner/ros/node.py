@@ -34,13 +34,16 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from . import messages
-from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
+from ..bag.records import (PARAMETERS_METADATA, ParameterChange, parameters_record,
+                           SpeedScaling, Switch)
 from ..bag.recorder import BagRecorder, msg_type_of
 from ..core.replan import Continuity, initial_hold, NS
+from ..core.scaling import check_factor
 from .environment import ensure_ament_prefix
 from ..errors import clip, PlanningError
 from .inputs import InputTopic, INPUT_TOPICS, NEWEST, refusal, Rejection
@@ -100,6 +103,9 @@ class PlannerNode(Node):
         self._inputs = {topic: InputTopic(self.create_subscription(
             msg_type, topic, lambda data, info, topic=topic: self._on_input(topic, data, info),
             NEWEST, raw=True), read) for topic, msg_type, read in INPUT_TOPICS}
+        self._scaling_sub = self.create_subscription(Float64, 'speed_scaling',
+                                                     self._on_speed_scaling, 10)
+        self._factor_error = False          # the error in the diagnostics is a bad factor's
         self._recorder = self._open_recorder(state_pubs) if config.record else None
         # The names as resolved in the graph (namespace, remappings), as logs and diagnostics
         # give them.
@@ -118,6 +124,11 @@ class PlannerNode(Node):
                               None if hold is None else Plan(hold, 0, INITIAL_POSE, 1, None),
                               self._on_switch, self._after_tick, self._now_ns, self._sim_time)
         self._replanner = Replanner(self._ticker, self._inputs, self._params, self._now_ns)
+        if self._recorder is not None:      # the factor schedule at start, for verify
+            schedule = self._ticker.schedule
+            self._recorder.add_metadata(*SpeedScaling(
+                0, schedule.base_ns, schedule.factor, schedule.base_ns, schedule.base_ns,
+                config.speed_scaling_ramp, 'speed_scaling parameter').record())
         self.create_timer(1.0, self._every_second)
         if hold is not None:
             self._display(self._ticker.served)
@@ -137,6 +148,8 @@ class PlannerNode(Node):
                 self._params.changes, self._now_ns(),
                 {p.name: p.value for p in parameters}).record())
         self._ticker.hold_after_end = config.hold_after_end
+        if any(p.name == 'speed_scaling' for p in parameters):     # a new target
+            self._set_factor('speed_scaling parameter', config.speed_scaling, self._now_ns())
         if any(p.name == 'rate_hz' for p in parameters):
             self._ticker.set_rate(config.rate_hz)
             self.get_logger().info(f'rate_hz now {config.rate_hz:g}')
@@ -183,6 +196,53 @@ class PlannerNode(Node):
         except Exception:                   # noqa: B902 - the plan is taken; report the bug
             self.get_logger().error(traceback.format_exc())
 
+    def _on_speed_scaling(self, msg: Float64) -> None:
+        """Executor: a speed factor on the topic; recorded, then taken or refused."""
+        now = self._now_ns()
+        if self._recorder is not None:
+            self._recorder.write(self._scaling_sub.topic_name, msg, now)
+        self._set_factor(self._scaling_sub.topic_name, msg.data, now)
+
+    def _set_factor(self, source: str, value: float, now: int) -> None:
+        """Ramp the speed factor to ``value`` from the next tick, or refuse a bad one."""
+        try:
+            target = check_factor('speed_scaling', value)
+        except PlanningError as error:
+            self._reject('speed_scaling', str(error), now, messages.InputExtent(
+                len(messages.CDR_LE) + 8))
+            self._factor_error = True
+            return
+        config = self._params.config
+        ramp = config.speed_scaling_ramp
+        retarget = self._ticker.retarget(target, ramp, config.replan == 'continuous')
+        self._counts.speed_scalings_accepted += 1
+        if self._recorder is not None:      # verify builds the factor schedule from these
+            self._recorder.add_metadata(*SpeedScaling(
+                retarget.schedule.version, now, target, retarget.start_ns, retarget.fold_ns,
+                ramp, source).record(), repeat=False)
+        # A stream of factors (a slider) gets a log line a second and the 1 Hz diagnostics.
+        self.get_logger().info(f'speed_scaling {target:g} from {source}: ramp from t = '
+                               f'{retarget.start_ns / NS:.3f}', throttle_duration_sec=1.0)
+        if retarget.withdrawn is not None:
+            self._plan_again(retarget.withdrawn)
+        if self._factor_error:              # a good factor ends a bad factor's ERROR
+            self._error, self._factor_error = None, False
+            self._publish_diagnostics()
+
+    def _plan_again(self, withdrawn: Plan) -> None:
+        """Plan a withdrawn pending input again: from the served state under the new factor."""
+        origin = withdrawn.origin
+        try:
+            plan, note = self._replanner.accept(withdrawn.source, origin.data, origin.received_ns)
+        except PlanningError as error:
+            self._reject(withdrawn.source, f'planned again at a speed change: {error}',
+                         origin.received_ns, messages.input_extent(origin.data))
+            return
+        plan.figures = withdrawn.figures
+        self._ticker.let_start(plan)
+        self.get_logger().info(f'{withdrawn.source}: the pending input planned again from the '
+                               f'state at its start under the new speed factor{note}')
+
     def _reject(self, topic: str, reason: str, now: int, extent: messages.InputExtent,
                 unread: bool = False) -> None:
         """
@@ -191,8 +251,13 @@ class PlannerNode(Node):
         The record (a DiagnosticArray stamped at receipt) gives the input's topic, size, pose
         count and whether it was refused ``unread`` (then the bag holds the record only).
         """
-        self._counts.inputs_rejected += 1
-        resolved = self._inputs[topic].subscription.topic_name
+        if topic in self._inputs:
+            self._counts.inputs_rejected += 1
+        else:
+            self._counts.speed_scalings_rejected += 1
+        self._factor_error = False
+        resolved = (self._inputs[topic].subscription if topic in self._inputs
+                    else self._scaling_sub).topic_name
         self._rejection = self._error = Rejection(f'rejected input on {resolved}: {reason}', now)
         self.get_logger().error(f'{self._rejection.message}; the running trajectory goes on')
         name = self.get_fully_qualified_name()
@@ -213,7 +278,7 @@ class PlannerNode(Node):
             self._recorder.add_metadata(*Switch(
                 number, self._inputs[plan.source].subscription.topic_name, origin.received_ns,
                 origin.next_tick_ns, plan.start_ns, stamp, origin.continues,
-                origin.parameter_changes).record(), repeat=False)
+                origin.parameter_changes, origin.speed_scalings).record(), repeat=False)
 
     def _after_tick(self) -> None:
         """Tick thread, after a tick that sampled no block: the diagnostics of a switch."""
@@ -263,9 +328,11 @@ class PlannerNode(Node):
         now = self._now_ns()
         config = self._params.config
         state = self._ticker.state.value
+        schedule = self._ticker.schedule
         values = {'state': state, 'rate_hz': config.rate_hz, 'replan': config.replan,
                   **dict(zip(('pose_topic', 'twist_topic', 'accel_topic'), self._state_topics)),
-                  **asdict(self._counts)}
+                  'speed_scaling': float(schedule.at([now]).factor[0]),
+                  'speed_scaling_target': schedule.target, **asdict(self._counts)}
         plan = self._ticker.served
         if plan is not None:
             figures = plan.figures
@@ -329,9 +396,9 @@ class PlannerNode(Node):
                           self._diagnostics_pub, self._rejected_pub):
             recorder.add_topic(publisher.topic_name, msg_type_of(publisher.msg_type),
                                publisher.qos_profile)
-        for source in self._inputs.values():
-            recorder.add_topic(source.subscription.topic_name,
-                               msg_type_of(source.subscription.msg_type))
+        for subscription in (*(source.subscription for source in self._inputs.values()),
+                             self._scaling_sub):
+            recorder.add_topic(subscription.topic_name, msg_type_of(subscription.msg_type))
         recorder.add_metadata(PARAMETERS_METADATA, parameters_record(self._params.values()))
         if not recorder.error:
             self.get_logger().info(f'recording to {recorder.path}')

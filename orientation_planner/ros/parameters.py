@@ -68,6 +68,11 @@ PARAMETERS = {
                                  'and diagnostics); the plan is taken all the same',
                                  _range(0.0, 1e6)),
     'start_tolerance.orientation': ('the same for the orientation, rad', _range(0.0, 10.0)),
+    'speed_scaling': ('speed factor in [0, 1] at start: the plan\'s clock runs at this rate (a '
+                      'run-time change is a new target, as on the speed_scaling topic)',
+                      _range(0.0, 1.0)),
+    'speed_scaling_ramp': ('s a change of the speed factor takes for a full 0 to 1 step (a '
+                           'smaller step, its share)', _range(1e-3, 3600.0)),
     **{f'limits.{name}': (f'{name}, 0: no limit (met as limits.retime says)',
                           _range(0.0, 1e6)) for name in LIMIT_NAMES},
     'limits.retime': ('how plans meet the limits: uniform slows the whole plan down by one '
