@@ -95,7 +95,8 @@ def test_integers_are_taken_for_doubles_at_start_and_at_run_time(ros):
     poses = probe.listen(PoseStamped, 'pose')
     assert wait_until(lambda: len(poses) >= 20)
     stamps = header_stamps(poses)
-    assert missed_ticks(stamps, NS // 200) < len(stamps) and np.diff(stamps).min() == NS // 200
+    missed_ticks(stamps, NS // 200)         # on the 5 ms grid, and ticks 5 ms apart:
+    assert np.diff(stamps).min() == NS // 200
 
     done = probe.set_parameters(planner, rate_hz=50, waypoint_times=[], arc__center=[1, 2, 3])
     assert [r.successful for r in done] == [True] * 3, done
@@ -150,7 +151,8 @@ def test_remapped_and_integer_typed_on_the_command_line(ros):
     assert 'serving /l1/robot_pose at 200 Hz' in err, err
     assert values['pose_topic'] == '/l1/robot_pose' and values['twist_topic'] == '/l1/twist'
     assert values['hardware_id'] == '/l1/orientation_planner' and float(values['rate_hz']) == 200
-    assert missed_ticks(stamps, NS // 200) < len(stamps) and np.diff(stamps).min() == NS // 200
+    missed_ticks(stamps, NS // 200)         # on the 5 ms grid, and ticks 5 ms apart:
+    assert np.diff(stamps).min() == NS // 200
 
 
 class _Substitution:
@@ -247,7 +249,8 @@ def test_launched_under_a_namespace_the_params_file_applies(ros, monkeypatch, tm
     assert 'serving /l1/pose at 50 Hz' in err, err
     assert diagnostics['hardware_id'] == '/l1/orientation_planner'
     # 20 ms apart on the grid: the file's rate, not the declared default of 100 Hz.
-    assert missed_ticks(stamps, NS // 50) < len(stamps) and np.diff(stamps).min() == NS // 50
+    missed_ticks(stamps, NS // 50)          # on the 20 ms grid, and ticks 20 ms apart:
+    assert np.diff(stamps).min() == NS // 50
     bag, = (tmp_path / 'bags').iterdir()
     recorded = read_parameters(read_log(bag).metadata[PARAMETERS_METADATA])
     assert recorded['rate_hz'] == 50.0 and recorded['record_dir'] == str(tmp_path / 'bags')

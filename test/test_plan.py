@@ -46,7 +46,8 @@ def test_a_scaled_plan_is_sampled_on_its_own_clock_and_ends_in_plan_time():
     array = plan.block.rows.array
     assert np.allclose(array[:, messages.POSITION], expected.p, rtol=0, atol=1e-12)
     assert np.allclose(array[:, messages.VELOCITY], 0.5 * expected.v, rtol=0, atol=1e-12)
-    assert np.allclose(array[:, messages.ACCEL][:, :3], 0.25 * expected.a, rtol=0, atol=1e-12)
+    accel = messages.ROW_FIELDS.index('ax')
+    assert np.allclose(array[:, accel:accel + 3], 0.25 * expected.a, rtol=0, atol=1e-12)
     assert plan.rows_at(grid, 12, half) == (plan.block.rows, 2)
     other = half.retarget(1.0, grid.stamp(11), 0.5)
     rows, k = plan.rows_at(grid, 12, other)           # another schedule: sampled again

@@ -151,8 +151,8 @@ def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_e
         probe.publish('speed_scaling', Float64(data=bad))
     values = _wait_diagnostics(outputs, planner, speed_scalings_rejected='3')
     assert values['level'] == DiagnosticStatus.ERROR
-    assert values['message'] == 'rejected input on speed_scaling: speed_scaling: -0.25 is not ' \
-                                'in [0, 1]'
+    assert values['message'] == ('rejected input on /scaling/speed_scaling: speed_scaling: '
+                                 '-0.25 is not in [0, 1]')
     assert values['speed_scaling'] == '0'
     probe.publish('speed_scaling', Float64(data=1.0))
     values = _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1')
@@ -228,24 +228,25 @@ def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_facto
     assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
 
 
-def test_a_factor_change_before_a_future_start_plans_the_pending_input_again(ros, tmp_path):
+def test_a_future_stamped_input_while_scaled_continues_the_commanded_state(ros, tmp_path):
+    # The timing rule: a continuing input whose waypoint 0 lies later takes over at the next
+    # tick from the commanded state, here at half speed, and keeps the factor.
     planner = ros.planner('/scaled_pending', rate_hz=RATE, segment_duration=0.6,
                           speed_scaling_ramp=0.3, record=True, record_dir=str(tmp_path))
     probe = ros.probe('/scaled_pending')
     outputs = Outputs(probe)
     probe.publish('waypoints', _pose_array())
     _more_poses(outputs, 20)
-    start = probe.now_ns() + round(0.4 * NS)          # a continuing plan from a later stamp
+    probe.publish('speed_scaling', Float64(data=0.5))
+    _wait_diagnostics(outputs, planner, speed_scaling='0.5')
+    start = probe.now_ns() + round(0.4 * NS)
     probe.publish('waypoints', messages.pose_array_message(
         '', OTHER_POSITIONS, OTHER_ORIENTATIONS, start))
-    assert wait_until(lambda: (diagnostics_of(outputs.diagnostics, planner) or {}).get(
-        'pending_start') is not None, timeout=10.0)
-    probe.publish('speed_scaling', Float64(data=0.5))    # moves the served plan on before it
     values = _wait_diagnostics(outputs, planner, replans='1', continuity_position=_present)
     for key in ('position', 'velocity', 'orientation', 'omega'):
         assert float(values[f'continuity_{key}']) < 1e-6, values
     switch = messages.seconds_ns(values['switch_instant'])
-    assert switch >= start
+    assert switch < start and values['speed_scaling_target'] == '0.5'
     _wait_diagnostics(outputs, planner, state='holding')
     _more_poses(outputs, 5)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
