@@ -1,7 +1,8 @@
 # Parameters of planner_node (node name orientation_planner); every one it declares.
 #   ros2 run orientation_planner planner_node --ros-args --params-file config/planner.yaml
-# Read-only parameters (frame_id, initial_pose, tick_priority, record*) are fixed at start-up;
-# the others can change at run time (ros2 param set) and take effect at the next tick or plan.
+# Read-only parameters (frame_id, initial_pose, tick_priority, record*, autostart) are fixed at
+# start-up; the others can change at run time (ros2 param set) and take effect at the next tick
+# or plan (or, before the lifecycle configure transition, are checked by it).
 orientation_planner:
   ros__parameters:
     rate_hz: 100.0                  # output rate of pose, twist and accel, Hz (1 to 2000)
@@ -43,3 +44,5 @@ orientation_planner:
     record_dir: ~/.ros/orientation_planner   # parent directory of the bags
     record_max_bytes: 0             # next file of the bag after this many bytes; 0: no limit
     record_max_duration: 0.0        # next file of the bag after this many s; 0: no limit
+    autostart: true                 # configure and activate at start-up; false: wait in
+                                    #   unconfigured for a lifecycle manager's change_state

@@ -13,9 +13,9 @@ import numpy as np
 
 from .core import quaternion as quat
 from .core.config import Config, DEFAULTS, make_config
-from .core.replan import initial_hold, NS, plan_input
+from .core.replan import Hold, initial_hold, NS, plan_input
 from .errors import PlanningError
-from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
+from .bag.records import (HELD, numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters, Switch,
                           SWITCH_METADATA)
 from .bag.reader import LogFiles, MessageBatch, stamped_values
@@ -160,6 +160,9 @@ class _NodePlans:
             if k in self._plans:
                 continue
             switch = self._switches[k]
+            if switch.topic == HELD:
+                self._plans[k] = self._held(switch)
+                continue
             key = (switch.topic, switch.received_ns)
             if key not in self._inputs:
                 raise CannotVerify(f'switch {k}: its input on {key[0]} '
@@ -188,6 +191,15 @@ class _NodePlans:
             # it was planned): its clock starts at the logged start_ns.
             self._plans[k] = (switch.start_ns, trajectory)
         return self._plans[number]
+
+    def _held(self, switch):
+        """(start_ns, Hold) of a HELD switch: its plan's pose at the last tick before it."""
+        origin = self._plans.get(switch.continues)
+        if origin is None:
+            raise CannotVerify(f'switch {switch.number} holds the pose of plan '
+                               f'{switch.continues}, which is not in the log')
+        state = origin[1].sample([(switch.next_tick_ns - origin[0]) / NS]).state(0)
+        return switch.start_ns, Hold(state.position, state.orientation)
 
     def sample(self, stamps):
         """Positions (m, 3) and orientations (m, 4) at pose stamps (m,) ns."""

@@ -3,10 +3,11 @@ The planner node's metadata records in its logs: written by the node, read by in
 
 MCAP metadata records are string maps. A node's log holds its parameters at start
 (``orientation_planner/parameters``, JSON values), each input that took over
-(``orientation_planner/switch/<n>``, numbered from 1) and each run-time parameter change it
-accepted (``orientation_planner/parameter_change/<n>``, numbered from 1); an offline plan's
-log, the waypoint file it planned (``orientation_planner.plan``). Each record is defined once
-here: its name, and a dataclass that writes and reads it.
+(``orientation_planner/switch/<n>``, numbered from 1; after a lifecycle deactivate, the pose
+held, topic HELD) and each run-time parameter change it accepted
+(``orientation_planner/parameter_change/<n>``, numbered from 1); an offline plan's log, the
+waypoint file it planned (``orientation_planner.plan``). Each record is defined once here: its
+name, and a dataclass that writes and reads it.
 """
 
 from dataclasses import dataclass
@@ -16,6 +17,9 @@ PARAMETERS_METADATA = 'orientation_planner/parameters'
 #: An offline plan's record (``plan -o OUT.mcap``): the waypoint file, its path, start_ns.
 PLAN_METADATA = 'orientation_planner.plan'
 SWITCH_METADATA = 'orientation_planner/switch'
+#: The topic of a switch to no input: after a deactivate, the last commanded pose held at rest
+#: (at the state of the plan it continues at ``next_tick_ns``, the last tick published).
+HELD = 'held'
 PARAMETER_CHANGE_METADATA = 'orientation_planner/parameter_change'
 
 

@@ -15,8 +15,8 @@ import numpy as np
 
 from ..core import quaternion as quat
 from .reader import LogFiles, LogMessage, stamped_values
-from .records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA, PARAMETERS_METADATA,
-                      PLAN_METADATA, Switch, SWITCH_METADATA)
+from .records import (HELD, numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
+                      PARAMETERS_METADATA, PLAN_METADATA, Switch, SWITCH_METADATA)
 
 __all__ = ['INPUT_TOPICS', 'LISTED_CHANGES', 'REJECTED_TOPIC', 'input_lines', 'log_summary_lines',
            'step_ratios']
@@ -88,8 +88,10 @@ def input_lines(log: LogFiles, decode: Decode) -> list[str]:
         return []           # not a planner's log
     if PLAN_METADATA in log.metadata:
         return [f'inputs        {received} received (an offline plan, planned once)']
-    switches = [Switch.read(name, data) for name, data in log.metadata.items()
-                if numbered(name, SWITCH_METADATA) is not None]
+    switches = [switch for switch in (Switch.read(name, data) for name, data in
+                                      log.metadata.items()
+                                      if numbered(name, SWITCH_METADATA) is not None)
+                if switch.topic != HELD]        # a pose held after a deactivate: no input
     fresh = sum(switch.continues is None for switch in switches)
     took_over = (f'{len(switches)} took over ({fresh} with nothing to continue, '
                  f'{len(switches) - fresh} replans)')

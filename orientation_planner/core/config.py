@@ -58,6 +58,7 @@ DEFAULTS = {
     'record_dir': '~/.ros/orientation_planner',
     'record_max_bytes': 0,
     'record_max_duration': 0.0,
+    'autostart': True,
 }
 
 
@@ -81,6 +82,7 @@ class Config:
     tick_priority: int
     record_max_bytes: int
     record_max_duration: float
+    autostart: bool
 
 
 def _point(values: Mapping, name: str, optional: bool = False) -> tuple[float, ...] | None:
@@ -125,4 +127,5 @@ def make_config(values: Mapping) -> Config:
                   options, values['replan'], values['hold_after_end'], pose,
                   values['max_waypoints'], values['max_knot_time'], values['max_start_delay'],
                   values['record'], values['record_dir'], values['tick_priority'],
-                  values['record_max_bytes'], values['record_max_duration'])
+                  values['record_max_bytes'], values['record_max_duration'],
+                  values.get('autostart', True))     # absent from logs written before it

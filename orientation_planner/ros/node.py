@@ -8,10 +8,20 @@ input passes through ``_on_input`` and every other output through ``_publish`` o
 the recorder hooks in there. An input refused before it is read, like every rejected input,
 gets a short record on ``rejected_inputs`` (published and recorded) that says what came and why.
 ``main`` runs the node as a process.
+
+It is a lifecycle (managed) node. The constructor declares the parameters; configure checks
+them (a bad one: FAILURE, still unconfigured), creates the topics, the ticker and the bag;
+activate starts the ticks (pose, twist and accel are lifecycle publishers as well);
+deactivate stops them, and a plan still moving is replaced by its last commanded pose held at
+rest (Ticker.hold_still), served from the next activate; inputs while inactive are refused with
+a record. Cleanup and shutdown finish the bag and destroy what configure created; configure
+again opens a new bag. ``autostart`` (default true) configures and activates in the
+constructor, as ``ros2 run`` users expect.
 """
 
 import ctypes
 from dataclasses import asdict, dataclass, replace
+import functools
 import gc
 import os
 import signal
@@ -19,6 +29,7 @@ import sys
 import threading
 import time
 import traceback
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
@@ -28,7 +39,7 @@ import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -37,7 +48,7 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from . import messages
-from ..bag.records import PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
+from ..bag.records import HELD, PARAMETERS_METADATA, ParameterChange, parameters_record, Switch
 from ..bag.recorder import BagRecorder, msg_type_of
 from ..core.replan import Continuity, initial_hold, NS
 from .environment import ensure_ament_prefix
@@ -66,6 +77,21 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 
 
 @dataclass(frozen=True, slots=True)
+class Entities:
+    """A node's publishers, subscriptions and timers at one moment (what configure adds)."""
+
+    publishers: frozenset
+    subscriptions: frozenset
+    timers: frozenset
+
+    @classmethod
+    def of(cls, node: LifecycleNode) -> 'Entities':
+        """Return the entities ``node`` has now."""
+        return cls(frozenset(node.publishers), frozenset(node.subscriptions),
+                   frozenset(node.timers))
+
+
+@dataclass(frozen=True, slots=True)
 class MissedMark:
     """The ticks_missed count at a 1 Hz diagnostics, and when it was taken (ns)."""
 
@@ -73,19 +99,58 @@ class MissedMark:
     at_ns: int
 
 
-class PlannerNode(Node):
+def _logged(transition: Callable) -> Callable:
+    """Log the traceback of a transition callback that raises (rclpy only returns ERROR)."""
+    @functools.wraps(transition)
+    def logged(node: 'PlannerNode', state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return transition(node, state)
+        except Exception:                   # noqa: B902 - rclpy turns it into ERROR
+            node.get_logger().error(f'{transition.__name__}: {traceback.format_exc()}')
+            raise
+    return logged
+
+
+class PlannerNode(LifecycleNode):
     """The ``orientation_planner`` node (see the module docstring); ``kwargs`` go to Node."""
 
     def __init__(self, **kwargs) -> None:
-        """Declare parameters, create topics, start the ticks (PlanningError: bad parameter)."""
+        """
+        Declare the parameters; with ``autostart`` configure and activate.
+
+        PlanningError: a bad parameter with ``autostart`` (without it configure fails).
+        """
         super().__init__('orientation_planner', **kwargs)
         self._params = NodeParameters(self, self._on_parameters)
-        config = self._params.config
         self._sim_time = self.get_parameter('use_sim_time').value
+        self._refuse_transitions_not_available()
+        self._ticker = self._recorder = self._configured = None
+        self._configure_error = None        # why the last configure failed
+        if not self.get_parameter('autostart').value:
+            self.get_logger().info('autostart false: unconfigured, waiting for change_state '
+                                   '(configure, then activate)')
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise self._configure_error or RuntimeError('configure failed (see the log)')
+        self.trigger_activate()
+
+    @_logged
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Check the parameters -> Config (FAILURE if bad); create the topics, ticker and bag."""
+        try:
+            config = self._params.load()
+        except PlanningError as error:
+            self._configure_error = error
+            self.get_logger().error(f'configure failed, still unconfigured: bad parameters: '
+                                    f'{error}')
+            return TransitionCallbackReturn.FAILURE
+        self._configure_error = None
+        self._configured = Entities.of(self)    # what is made from here on: _tear_down's
         # The periodic outputs go without rclpy's default QoS-event handlers: every handler is a
         # waitable that the executor rebuilds its wait set with (bench/results/costs.md).
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        state_pubs = tuple(self.create_publisher(msg_type, topic, 10, event_callbacks=quiet)
+        state_pubs = tuple(self.create_lifecycle_publisher(msg_type, topic, 10,
+                                                           event_callbacks=quiet)
                            for msg_type, topic in ((PoseStamped, 'pose'),
                                                    (TwistStamped, 'twist'),
                                                    (AccelStamped, 'accel')))
@@ -115,11 +180,77 @@ class PlannerNode(Node):
         self.create_timer(1.0, self._every_second)
         if hold is not None:
             self._display(self._ticker.served)
+        return super().on_configure(state)
+
+    @_logged
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the ticks: the served plan, or the pose held at the deactivate."""
+        result = super().on_activate(state)     # the lifecycle publishers first
+        config = self._params.config
         self._ticker.start()
         self.get_logger().info(
             f'serving {self.get_namespace().rstrip("/")}/pose at {config.rate_hz:g} Hz in '
             f'frame {clip(repr(config.frame_id))}, replan {config.replan}, ticks from '
             f'{"/clock (use_sim_time)" if self._sim_time else "a thread on the system clock"}')
+        self._publish_diagnostics()
+        return result
+
+    @_logged
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the ticks; hold a plan still moving where it was, drop a pending one."""
+        self._stop_ticks()
+        held = self._ticker.hold_still(self._now_ns(), self._params.changes)
+        if held is not None:
+            self.get_logger().info(
+                'deactivated while moving: from the next activate the last commanded pose '
+                f'(t = {held.start_ns / NS:.3f}) is held at rest')
+            self._display(held)
+        self._publish_diagnostics()
+        return super().on_deactivate(state)
+
+    @_logged
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Finish the bag and destroy what configure created."""
+        self._tear_down()
+        return super().on_cleanup(state)
+
+    @_logged
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """From any state: stop the ticks, finish the bag, destroy what configure created."""
+        self._tear_down()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised: tear down, back to unconfigured."""
+        self._tear_down()
+        return super().on_error(state)
+
+    @property
+    def lifecycle_state(self) -> str:
+        """Return the lifecycle state's label: unconfigured, inactive, active, finalized."""
+        return self._state_machine.current_state[1]
+
+    def _refuse_transitions_not_available(self) -> None:
+        """
+        Answer change_state for a transition the current state lacks with success false.
+
+        rclpy's own service raises out of the executor for an unavailable transition id (a
+        label it refuses); rclcpp's logs and answers false, as this does.
+        """
+        service = self._service_change_state
+        change_state = service.callback
+
+        def guarded(request, response):
+            wanted = request.transition
+            if any((label == wanted.label) if wanted.label else (number == wanted.id)
+                   for number, label, *_ in self._state_machine.available_transitions):
+                return change_state(request, response)
+            self.get_logger().error(
+                f'change_state: no transition {wanted.label or wanted.id} from '
+                f'{self.lifecycle_state}: refused')
+            response.success = False
+            return response
+        service.callback = guarded
 
     def _on_parameters(self, parameters: list[Parameter]) -> None:
         """Executor: a run-time change was applied; log it for verify, pass it on to the ticks."""
@@ -142,7 +273,8 @@ class PlannerNode(Node):
         source = self._inputs[topic]
         self._counts.inputs_coalesced += source.coalesced(info.get('publication_sequence_number'))
         extent = messages.input_extent(data)
-        refused = refusal(self._params.config, extent, source.is_path)
+        refused = (refusal(self._params.config, extent, source.is_path) if self._ticker.running
+                   else 'inactive: inputs are refused until the node is activated')
         if refused is not None:             # not decoded, not recorded: a record says why
             self._reject(topic, refused, now, extent, unread=True)
             return
@@ -182,7 +314,8 @@ class PlannerNode(Node):
         """
         self._counts.inputs_rejected += 1
         self._rejection = self._error = Rejection(f'rejected input on {topic}: {reason}', now)
-        self.get_logger().error(f'{self._rejection.message}; the running trajectory goes on')
+        self.get_logger().error(f'{self._rejection.message}; ' + (
+            'the running trajectory goes on' if self._ticker.running else 'nothing is served'))
         name = self.get_fully_qualified_name()
         self._publish(self._rejected_pub, messages.diagnostic_array(
             now, f'{name}: rejected input', name, 'error', reason, {
@@ -199,7 +332,8 @@ class PlannerNode(Node):
         if self._recorder is not None:      # which input, for verify to plan it again
             origin = plan.origin
             self._recorder.add_metadata(*Switch(
-                number, self._inputs[plan.source].subscription.topic_name, origin.received_ns,
+                number, HELD if plan.source == HELD else
+                self._inputs[plan.source].subscription.topic_name, origin.received_ns,
                 origin.next_tick_ns, plan.start_ns, stamp, origin.continues,
                 origin.parameter_changes).record(), repeat=False)
 
@@ -249,7 +383,9 @@ class PlannerNode(Node):
         now = self._now_ns()
         config = self._params.config
         state = self._ticker.state.value
-        values = {'state': state, 'rate_hz': config.rate_hz, 'replan': config.replan,
+        lifecycle = 'active' if self._ticker.running else 'inactive'
+        values = {'state': state, 'lifecycle': lifecycle, 'rate_hz': config.rate_hz,
+                  'replan': config.replan,
                   **asdict(self._counts)}
         plan = self._ticker.served
         if plan is not None:
@@ -283,7 +419,8 @@ class PlannerNode(Node):
         if missed:                          # a stall: for at least one diagnostics period
             values['ticks_missed_recently'] = missed
             warnings.append(f'{missed} ticks missed in the last {(now - since.at_ns) / NS:.1f} s')
-        level, message = ('warn' if warnings else 'ok'), '; '.join([state, *warnings])
+        level, message = ('warn' if warnings else 'ok'), '; '.join(
+            [state if lifecycle == 'active' else lifecycle, *warnings])
         error = self._error
         if error is not None:
             level, message = 'error', error.message
@@ -313,12 +450,34 @@ class PlannerNode(Node):
             self.get_logger().info(f'recording to {recorder.path}')
         return recorder
 
-    def destroy_node(self) -> None:
-        """Stop the tick thread (its tick in progress completes), close the bag, destroy."""
+    def _stop_ticks(self) -> None:
+        """Stop the tick thread or timer (the tick in progress completes)."""
         if not self._ticker.stop(STOP_TIMEOUT):
             self.get_logger().error(f'the tick thread did not stop within {STOP_TIMEOUT:g} s')
+
+    def _tear_down(self) -> None:
+        """Stop the ticks, finish the bag, destroy what configure made (once configured)."""
+        if self._configured is None:
+            return
+        if self._ticker is not None:
+            self._stop_ticks()
         if self._recorder is not None:
             self._recorder.close()
+            self.get_logger().info(f'bag finished: {self._recorder.path}')
+        self._recorder = self._ticker = self._replanner = None
+        before, now = self._configured, Entities.of(self)
+        self._configured = None
+        for timer in now.timers - before.timers:
+            self.destroy_timer(timer)
+        for subscription in now.subscriptions - before.subscriptions:
+            self.destroy_subscription(subscription)
+        for publisher in now.publishers - before.publishers:
+            self.destroy_lifecycle_publisher(publisher)     # any publisher
+        self._params.unload()
+
+    def destroy_node(self) -> None:
+        """Stop the ticks (the tick in progress completes), finish the bag, destroy."""
+        self._tear_down()
         super().destroy_node()
 
     def _now_ns(self) -> int:
@@ -395,8 +554,9 @@ def main(args=None):
     once, and a tick then lost its last messages. Further signals while it stops (a terminal
     and ``ros2 launch`` both signalling one Ctrl-C, launch escalating to SIGTERM) do not cut
     the shutdown short: the bag is finished all the same, and after that both signals are
-    ignored while the process exits (main is the process's entry point). Status 0 after a stop
-    by signals, 1 for bad parameters.
+    ignored while the process exits (main is the process's entry point). The lifecycle shutdown
+    transition ends it too. Status 0 after a stop by signals or shutdown, 1 for bad parameters
+    with autostart (without it, a failed configure leaves the node unconfigured).
     """
     stop = _StopSignals()   # first: a signal during start-up stops the node as well
     ensure_ament_prefix()   # the recorder reads message definitions from the ament index
@@ -411,10 +571,12 @@ def main(args=None):
         gc.freeze()     # full collections skip start-up objects: shorter pauses of the timer
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        while not stop and rclpy.ok() and node.lifecycle_state != 'finalized':
             executor.spin_once(timeout_sec=STOP_POLL)
         if stop:
             node.get_logger().info(f'{stop.first}: stopping, finishing the bag')
+        elif node.lifecycle_state == 'finalized':
+            node.get_logger().info('shut down (lifecycle): exiting')
     except (PlanningError, ParameterException) as error:
         rclpy.logging.get_logger('orientation_planner').fatal(f'bad parameters: {error}')
         return 1

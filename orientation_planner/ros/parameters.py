@@ -80,6 +80,9 @@ PARAMETERS = {
     'record_max_duration': ('start the next file of the bag once a file spans this many '
                             'seconds (max_bagfile_duration); 0: no limit',
                             {**_range(0.0, 1e7), **_READ_ONLY}),
+    'autostart': ('configure and activate at start-up (the lifecycle transitions a lifecycle '
+                  'manager would make); false: wait unconfigured for change_state',
+                  _READ_ONLY),
 }
 
 
@@ -94,23 +97,35 @@ class NodeParameters:
     """
     A node's parameters: declared from DEFAULTS and PARAMETERS, checked, applied.
 
-    ``config`` is the Config of the values now (replaced whole on every change); ``changes``
-    counts the run-time changes applied. ``on_change(parameters)`` runs after each change.
-    All of it runs in the executor thread.
+    ``config`` is the Config of the values now (replaced whole on every change), from
+    :meth:`load` (the lifecycle configure) until :meth:`unload` (cleanup); None meanwhile,
+    when a change is only checked against its descriptor (``load`` checks them all).
+    ``changes`` counts the run-time changes applied since ``load``. ``on_change(parameters)``
+    runs after each change while loaded. All of it runs in the executor thread.
     """
 
     def __init__(self, node: Node, on_change: Callable[[list[Parameter]], None]) -> None:
-        """Declare the parameters on ``node`` (PlanningError: a bad value), add the callbacks."""
+        """Declare the parameters on ``node`` and add the callbacks (the values: ``load``)."""
         self._node = node
         for name, default in DEFAULTS.items():
             description, extra = PARAMETERS[name]
             node.declare_parameter(name, _declared(default), ParameterDescriptor(
                 name=name, description=description, **extra))
-        self.config: Config = make_config(self.values())
+        self.config: Config | None = None
         self.changes = 0
         self._on_change = on_change
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._apply)
+
+    def load(self) -> Config:
+        """Check the values now -> ``config`` (PlanningError names a bad one); count afresh."""
+        self.config = make_config(self.values())
+        self.changes = 0
+        return self.config
+
+    def unload(self) -> None:
+        """Forget ``config``: changes are checked again at the next :meth:`load`."""
+        self.config = None
 
     def values(self, changes: list[Parameter] = ()) -> dict:
         """Return the values by name (unset: None), with ``changes`` applied."""
@@ -123,6 +138,8 @@ class NodeParameters:
         if any(p.name == 'use_sim_time' for p in parameters):
             return SetParametersResult(successful=False, reason='use_sim_time: fixed at start-up '
                                        '(it chooses where the ticks come from)')
+        if self.config is None:
+            return SetParametersResult(successful=True)
         try:
             make_config(self.values(parameters))
         except PlanningError as error:
@@ -130,6 +147,8 @@ class NodeParameters:
         return SetParametersResult(successful=True)
 
     def _apply(self, parameters: list[Parameter]) -> None:
+        if self.config is None:
+            return
         self.config = make_config(self.values())
         self.changes += 1               # inputs planned from now on record this number
         self._on_change(parameters)

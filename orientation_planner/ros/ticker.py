@@ -8,6 +8,13 @@ runs the subscriptions (planning: replanner.py), the parameter callbacks and the
 diagnostics (node.py). With use_sim_time there is no tick thread: an executor timer on /clock
 runs the ticks between the other callbacks, and everything below is the executor's.
 
+Lifecycle. The ticks run while the node is active: ``start`` (activate) starts a grid and a
+tick thread (or the timer), ``stop`` (deactivate, shutdown) joins the thread (or cancels the
+timer) and publishes nothing more. ``hold_still``, with the ticks stopped, drops the pending
+plan and replaces a plan still moving by its last commanded pose held at rest, which takes over
+at the first tick of the next ``start``: the output never jumps back into a plan that went on
+while nothing was published.
+
 Stamps. Tick j is at ``Grid.stamp(j)`` = epoch + j * period on the node clock. A tick call
 publishes the tick that fell due and up to CATCH_UP_TICKS - 1 earlier ones it was too late for
 (older ones are skipped and counted missed), each stamped with its grid time and sampled from
@@ -19,7 +26,8 @@ Which thread owns what:
 
 - The tick thread alone writes the tick index and the grid (under ``_lock``, so that the
   executor reads them together), the served plan's sampling (``Plan.block``) and ``Plan.ended``,
-  the serving state, the TickLog, and the counts ticks_published, ticks_missed and replans.
+  the serving state, the TickLog, the last published stamp (``hold_still`` reads it once the
+  ticks stopped), and the counts ticks_published, ticks_missed and replans.
 - The executor thread alone writes a new Plan until it offers it (replanner.py), then its
   ``figures``; the inputs, the parameters, and the counts of inputs. Each count has one
   writer; a reader may see one a tick old.
@@ -55,7 +63,9 @@ from rclpy.publisher import Publisher
 from . import messages
 from ..core.config import Config
 from ..core.replan import NS
-from .plan import Grid, INITIAL_POSE, Plan
+from ..bag.records import HELD
+from ..core.replan import Hold
+from .plan import Grid, INITIAL_POSE, Origin, Plan
 from .tick_log import TickLog
 
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
@@ -108,7 +118,7 @@ class Ticker:
     ``publishers``: pose, twist and accel; ``tick_log`` notes the ticks for the bag (None: not
     recording); ``served``: the plan served from the start (initial_pose). At a switch the
     tick thread calls ``on_switch(plan, number, stamp_ns)`` under the lock, and after each
-    tick that sampled no block ``after_tick()``.
+    tick that sampled no block ``after_tick()``. Nothing is published before :meth:`start`.
     """
 
     def __init__(self, node: Node, config: Config, counts: Counts,
@@ -116,7 +126,7 @@ class Ticker:
                  served: Plan | None, on_switch: Callable[[Plan, int, int], None],
                  after_tick: Callable[[], None], now_ns: Callable[[], int],
                  sim_time: bool) -> None:
-        """Start the grid; with ``sim_time`` the ticks come from an executor timer at once."""
+        """Make the ticks; with ``sim_time`` they come from an executor timer (from start)."""
         self._logger = node.get_logger()
         self._context = node.context
         self._counts = counts
@@ -135,15 +145,16 @@ class Ticker:
         self._switches = 0
         self._period_ns = round(NS / config.rate_hz)
         self._grid, self._tick = None, 0
+        self._published_ns = None           # the stamp of the last tick published
         self._took_over = threading.Event()
         self._regrid = threading.Event()
         self._stop = threading.Event()
         self._timer = (node.create_timer(1.0 / config.rate_hz,
                                          lambda: self._tick_safely(self._on_tick))
                        if sim_time else None)
-        self._start_grid()
-        self._thread = None if sim_time else threading.Thread(
-            target=self._run, daemon=True, name='orientation_planner-ticks')
+        if self._timer is not None:
+            self._timer.cancel()            # until start
+        self._thread = None
 
     @property
     def served(self) -> Plan | None:
@@ -168,33 +179,70 @@ class Ticker:
     @property
     def threaded(self) -> bool:
         """Tell whether the ticks come from a thread of their own (not use_sim_time)."""
-        return self._thread is not None
+        return self._timer is None
+
+    @property
+    def running(self) -> bool:
+        """Tell whether the ticks run (between start and stop)."""
+        return self._grid is not None and not self._stop.is_set()
 
     def start(self) -> None:
-        """Start the tick thread (use_sim_time: the timer runs already)."""
-        if self._thread is not None:
+        """Start a new grid at tick 0 = now, and the tick thread or the timer."""
+        self._stop.clear()
+        self._regrid.clear()
+        self._start_grid()                  # use_sim_time: it starts the timer
+        if self._timer is None:
+            self._thread = threading.Thread(target=self._run, daemon=True,
+                                            name='orientation_planner-ticks')
             self._thread.start()
 
     def stop(self, timeout: float) -> bool:
         """
-        Stop the tick thread (its tick in progress completes), then queue the last ticks' run.
+        Stop the ticks (the tick in progress completes), then queue the last ticks' run.
 
         Return False if the thread did not stop within ``timeout`` s (nothing is queued then).
         """
         self._stop.set()
+        if self._timer is not None:
+            self._timer.cancel()
         thread = self._thread
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout)
         stopped = thread is None or not thread.is_alive()
-        if stopped and self._tick_log is not None:      # it alone adds ticks
-            self._tick_log.hand_over()
+        if stopped:
+            self._state = ServingState.IDLE
+            if self._tick_log is not None:      # it alone adds ticks
+                self._tick_log.hand_over()
         return stopped
+
+    def hold_still(self, now_ns: int, parameter_changes: int) -> Plan | None:
+        """
+        With the ticks stopped: drop the pending plan, hold a moving one where it was.
+
+        A served plan whose last published tick was before its end is replaced (at the next
+        start's first tick) by a plan of source HELD that holds that tick's pose at rest;
+        return it, or None when the served plan was at rest already (or nothing was served).
+        """
+        with self._lock:
+            pending, served, stamp = self._pending, self._served, self._published_ns
+            if pending is not None and pending.source == HELD:
+                return None                 # stopped again before it took over
+            self._pending = None
+            if served is None or stamp is None or stamp >= served.end_ns:
+                return None
+            state = served.state(self._grid, stamp)
+            plan = Plan(Hold(state.position, state.orientation), stamp, HELD, 1, state,
+                        Origin(now_ns, stamp, self._switches, parameter_changes))
+            self._pending = plan
+            return plan
 
     def set_rate(self, rate_hz: float) -> None:
         """Restart the grid at ``rate_hz`` (from the tick thread, at its next tick)."""
         with self._lock:
             self._period_ns = round(NS / rate_hz)
-        if self._thread is None:
+        if not self.running:                # the next start's grid has it
+            return
+        if self._timer is not None:
             self._start_grid()
         else:
             self._regrid.set()
@@ -236,7 +284,7 @@ class Ticker:
         With the tick thread: wait until that tick is out (at most TAKE_OVER_WAIT; not for a
         plan starting later). With use_sim_time: publish the ticks that planning overran.
         """
-        if self._thread is None:
+        if self._timer is not None:
             if self._grid.index(self._now()) > self._tick:
                 self._tick_safely(self._on_tick)
             return
@@ -340,7 +388,7 @@ class Ticker:
             if switched:
                 self._retired.append(self._served)
                 self._served, self._pending = pending, None
-                self._counts.replans += pending.previous is not None
+                self._counts.replans += pending.previous is not None and pending.source != HELD
                 self._switches += 1
                 self._on_switch(pending, self._switches, stamp)
         try:
@@ -367,6 +415,7 @@ class Ticker:
         rows, k = plan.rows_at(grid, j)
         for publisher, data in zip(self._publishers, self._cdr.pack(stamp, rows[k])):
             publisher.publish(data)
+        self._published_ns = stamp
         if self._tick_log is not None:      # the writer thread packs them again, in runs
             self._tick_log.add(rows, k, stamp, self._now())
         self._counts.ticks_published += 1
