@@ -221,7 +221,7 @@ class PlannerNode(LifecycleNode):
         return super().on_shutdown(state)
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """A transition raised: tear down, back to unconfigured."""
+        """Tear down after a transition raised: back to unconfigured."""
         self._tear_down()
         return super().on_error(state)
 
