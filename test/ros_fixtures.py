@@ -7,6 +7,7 @@ rclpy reads them at ``rclpy.init``.
 """
 
 import os
+from pathlib import Path
 import sys
 import threading
 import time
@@ -140,6 +141,15 @@ class Probe:
                                         for name, value in parameters.items()])
         assert wait_until(future.done)
         return future.result().results
+
+
+def planner_command():
+    """Return the command of the installed planner_node (as ``ros2 run`` finds it) or module."""
+    for path in (Path(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
+                 Path(sys.executable).parent / 'planner_node'):
+        if path.exists():
+            return [str(path)]
+    return [sys.executable, '-m', 'orientation_planner.ros.node']
 
 
 def header_stamps(log):

@@ -8,15 +8,13 @@ came, a grace period counted in messages rather than in seconds.
 """
 
 import os
-from pathlib import Path as FilePath
 import signal
 import subprocess
-import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from lifecycle_msgs.msg import Transition, TransitionEvent
-from lifecycle_msgs.srv import ChangeState, GetState
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 import numpy as np
 from orientation_planner.bag.reader import LogFiles, read_log
 from orientation_planner.bag.summary import input_lines
@@ -28,7 +26,7 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, wait_until
+from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, planner_command, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -48,7 +46,10 @@ class Manager:
                                               start_parameter_services=False))
         self._change = self.node.create_client(ChangeState, f'{node_name}/change_state')
         self._get = self.node.create_client(GetState, f'{node_name}/get_state')
-        assert self._change.wait_for_service(20.0) and self._get.wait_for_service(20.0)
+        self._available = self.node.create_client(GetAvailableTransitions,
+                                                  f'{node_name}/get_available_transitions')
+        assert all(client.wait_for_service(20.0)
+                   for client in (self._change, self._get, self._available))
 
     def _call(self, client, request):
         future = client.call_async(request)
@@ -63,6 +64,11 @@ class Manager:
     def state(self):
         """Return the node's state label."""
         return self._call(self._get, GetState.Request()).current_state.label
+
+    def available(self):
+        """Return the labels of the transitions the node's state has."""
+        return {t.transition.label for t in self._call(
+            self._available, GetAvailableTransitions.Request()).available_transitions}
 
 
 def _pose_array(positions=POSITIONS):
@@ -209,6 +215,7 @@ def test_configure_again_opens_a_new_bag_and_shutdown_from_active_finishes_it(ro
 def test_a_transition_the_state_lacks_is_refused(ros):
     planner = ros.planner('/bad_transition', autostart=False, initial_pose=HOLD)
     manager = Manager(ros, '/bad_transition/orientation_planner')
+    assert manager.available() == {'configure', 'shutdown'}
     for transition in (T.TRANSITION_ACTIVATE, T.TRANSITION_DEACTIVATE, T.TRANSITION_CLEANUP,
                        T.TRANSITION_ACTIVE_SHUTDOWN, 99):
         assert not manager.change(transition), transition
@@ -235,11 +242,18 @@ def test_a_bad_parameter_fails_configure_and_leaves_the_node_unconfigured(ros, c
     assert wait_until(lambda: planner._counts.ticks_published >= 5)
 
 
-def test_autostart_configures_and_activates(ros):
+def test_autostart_configures_and_activates_and_a_destroyed_node_leaves_the_graph(ros):
     planner = ros.planner('/autostart', initial_pose=HOLD)
     manager = Manager(ros, '/autostart/orientation_planner')
     assert manager.state() == 'active'
     assert wait_until(lambda: planner._counts.ticks_published >= 5)
+
+    def listed():
+        return ('orientation_planner', '/autostart') in (
+            manager.node.get_node_names_and_namespaces())
+    assert listed()
+    ros.remove(planner)
+    assert wait_until(lambda: not listed(), timeout=20.0)
 
 
 def test_use_sim_time_ticks_on_clock_only_while_active(ros):
@@ -273,21 +287,13 @@ def test_use_sim_time_ticks_on_clock_only_while_active(ros):
     assert np.all(np.diff(stamps) % (NS // 100) == 0)
 
 
-def _executable():
-    for path in (FilePath(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
-                 FilePath(sys.executable).parent / 'planner_node'):
-        if path.exists():
-            return [str(path)]
-    return [sys.executable, '-m', 'orientation_planner.ros.node']
-
-
 @pytest.mark.parametrize('ending', ['SIGINT', 'shutdown'])
 def test_the_executable_waits_for_a_lifecycle_manager(ros, tmp_path, ending):
     namespace = f'/lc_process_{ending.lower()}'
     process = subprocess.Popen(
-        _executable() + ['--ros-args', '-r', f'__ns:={namespace}', '-p', 'autostart:=false',
-                         '-p', 'rate_hz:=100.0', '-p', 'segment_duration:=0.3',
-                         '-p', f'record_dir:={tmp_path}'],
+        planner_command() + ['--ros-args', '-r', f'__ns:={namespace}', '-p',
+                             'autostart:=false', '-p', 'rate_hz:=100.0', '-p',
+                             'segment_duration:=0.3', '-p', f'record_dir:={tmp_path}'],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         manager = Manager(ros, f'{namespace}/orientation_planner')

@@ -8,7 +8,6 @@ import re
 import resource
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -31,7 +30,8 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rclpy.serialization import serialize_message
-from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, RELIABLE, wait_until
+from ros_fixtures import (diagnostics_of, header_stamps, missed_ticks, planner_command, RELIABLE,
+                          wait_until)
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -575,22 +575,13 @@ def test_use_sim_time_runs_on_clock(ros):
     assert np.all(np.diff(stamps) % (NS // 100) == 0)
 
 
-def _executable():
-    """Return the command of the installed planner_node (as ``ros2 run`` finds it) or module."""
-    for path in (FilePath(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
-                 FilePath(sys.executable).parent / 'planner_node'):
-        if path.exists():
-            return [str(path)]
-    return [sys.executable, '-m', 'orientation_planner.ros.node']
-
-
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
     namespace = f'/process_{signum.name.lower()}'
     process = subprocess.Popen(
-        _executable() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
-                         f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
-                         f'record_dir:={tmp_path}'],
+        planner_command() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
+                             f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
+                             f'record_dir:={tmp_path}'],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         probe = ros.probe(namespace)

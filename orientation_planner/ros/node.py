@@ -132,7 +132,8 @@ class PlannerNode(LifecycleNode):
             return
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise self._configure_error or RuntimeError('configure failed (see the log)')
-        self.trigger_activate()
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError('activate failed (see the log)')
 
     @_logged
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -476,9 +477,15 @@ class PlannerNode(LifecycleNode):
         self._params.unload()
 
     def destroy_node(self) -> None:
-        """Stop the ticks (the tick in progress completes), finish the bag, destroy."""
+        """
+        Stop the ticks (the tick in progress completes), finish the bag, destroy.
+
+        rclpy's LifecycleNode leaves its state machine, which holds the rcl node: the node
+        stayed in the graph and its DDS threads ran on after the context's shutdown.
+        """
         self._tear_down()
         super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
 
     def _now_ns(self) -> int:
         """Return the node clock's time, ns (the system clock read directly without sim time)."""
