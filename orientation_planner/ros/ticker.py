@@ -61,10 +61,9 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 
 from . import messages
-from ..core.config import Config
-from ..core.replan import NS
 from ..bag.records import HELD
-from ..core.replan import Hold
+from ..core.config import Config
+from ..core.replan import Hold, NS
 from .plan import Grid, INITIAL_POSE, Origin, Plan
 from .tick_log import TickLog
 
