@@ -1,8 +1,9 @@
 # Parameters of planner_node (node name orientation_planner); every one it declares.
 #   ros2 run orientation_planner planner_node --ros-args --params-file config/planner.yaml
 # Read-only parameters (frame_id, twist_frame, body_frame_id, initial_pose, tick_priority,
-# record*) are fixed at start-up; the others can change at run time (ros2 param set) and take
-# effect at the next tick or plan. Numbers may be typed as integers (rate_hz: 50, [0, 0, 1]).
+# record*, autostart) are fixed at start-up; the others can change at run time (ros2 param set)
+# and take effect at the next tick or plan (or, before the lifecycle configure transition, are
+# checked by it). Numbers may be typed as integers (rate_hz: 50, [0, 0, 1]).
 # The key /** matches the node under any namespace and name (ros2 launch ... namespace:=/l1);
 # a key orientation_planner: would match only the node at the root namespace.
 /**:
@@ -55,3 +56,5 @@
     record_dir: ~/.ros/orientation_planner   # parent directory of the bags
     record_max_bytes: 0             # next file of the bag after this many bytes; 0: no limit
     record_max_duration: 0.0        # next file of the bag after this many s; 0: no limit
+    autostart: true                 # configure and activate at start-up; false: wait in
+                                    #   unconfigured for a lifecycle manager's change_state

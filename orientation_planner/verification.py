@@ -16,11 +16,11 @@ import numpy as np
 
 from .core import quaternion as quat
 from .core.config import Config, DEFAULTS, make_config
-from .core.replan import initial_hold, NS, plan_input
+from .core.replan import Hold, initial_hold, NS, plan_input
 from .core.scaling import scale_sample, ScalingAt, SpeedSchedule
 from .core.trajectory import TrajectorySample
 from .errors import PlanningError
-from .bag.records import (numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
+from .bag.records import (HELD, numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters,
                           SPEED_SCALING_METADATA, SpeedScaling, Switch, SWITCH_METADATA)
 from .bag.reader import LogFiles, MessageBatch, stamped_values, topic_matches
@@ -231,6 +231,9 @@ class _NodePlans:
             if k in self._plans:
                 continue
             switch = self._switches[k]
+            if switch.topic == HELD:
+                self._plans[k] = self._held(switch)
+                continue
             key = (switch.topic, switch.received_ns)
             if key not in self._inputs:
                 raise CannotVerify(f'switch {k}: its input on {key[0]} '
@@ -263,6 +266,16 @@ class _NodePlans:
                 [switch.start_ns])[0])
             self._plans[k] = (switch.start_ns, trajectory, start_tau)
         return self._plans[number]
+
+    def _held(self, switch):
+        """(start_ns, Hold, 0.0) of a HELD switch: its plan's pose at the last tick before it."""
+        origin = self._plans.get(switch.continues)
+        if origin is None:
+            raise CannotVerify(f'switch {switch.number} holds the pose of plan '
+                               f'{switch.continues}, which is not in the log')
+        times, _ = self._clock(origin, [switch.next_tick_ns], switch.speed_scalings or 0)
+        state = origin[1].sample(times).state(0)
+        return switch.start_ns, Hold(state.position, state.orientation), 0.0
 
     def sample(self, stamps) -> TrajectorySample:
         """Return the TrajectorySample at stamps (m,) ns, its derivatives on the node clock."""

@@ -152,6 +152,15 @@ class Probe:
         return future.result().results
 
 
+def planner_command():
+    """Return the command of the installed planner_node (as ``ros2 run`` finds it) or module."""
+    for path in (Path(sys.prefix) / 'lib' / 'orientation_planner' / 'planner_node',
+                 Path(sys.executable).parent / 'planner_node'):
+        if path.exists():
+            return [str(path)]
+    return [sys.executable, '-m', 'orientation_planner.ros.node']
+
+
 def header_stamps(log):
     """Return the header stamps (int ns) of a log from Probe.listen."""
     return [messages.to_ns(msg.header.stamp) for _, msg in log]

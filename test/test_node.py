@@ -30,8 +30,8 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rclpy.serialization import serialize_message
-from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, RELIABLE, wait_until
-from ros_fixtures import planner_executable as _executable
+from ros_fixtures import (diagnostics_of, header_stamps, missed_ticks, planner_command, RELIABLE,
+                          wait_until)
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -582,9 +582,9 @@ def test_use_sim_time_runs_on_clock(ros):
 def test_the_executable_serves_and_stops_cleanly(ros, signum, tmp_path):
     namespace = f'/process_{signum.name.lower()}'
     process = subprocess.Popen(
-        _executable() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
-                         f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
-                         f'record_dir:={tmp_path}'],
+        planner_command() + ['--ros-args', '--params-file', str(PARAMS_FILE), '-r',
+                             f'__ns:={namespace}', '-p', 'rate_hz:=100.0', '-p',
+                             f'record_dir:={tmp_path}'],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         probe = ros.probe(namespace)

@@ -68,6 +68,7 @@ DEFAULTS = {
     'record_dir': '~/.ros/orientation_planner',
     'record_max_bytes': 0,
     'record_max_duration': 0.0,
+    'autostart': True,
 }
 
 
@@ -97,6 +98,7 @@ class Config:
     start_tolerance_orientation: float  # rad
     speed_scaling: float                # the factor at start (core/scaling.py)
     speed_scaling_ramp: float           # s for a full 0 to 1 change of the factor
+    autostart: bool
 
     @property
     def body_frame(self) -> str | None:
@@ -160,4 +162,5 @@ def make_config(values: Mapping) -> Config:
                   values['record_max_bytes'], values['record_max_duration'],
                   *(values.get(f'start_tolerance.{part}', DEFAULTS[f'start_tolerance.{part}'])
                     for part in ('position', 'orientation')),
-                  speed_scaling=factor, speed_scaling_ramp=float(ramp))
+                  speed_scaling=factor, speed_scaling_ramp=float(ramp),
+                  autostart=values.get('autostart', True))     # absent from logs before it

@@ -98,6 +98,9 @@ PARAMETERS = {
     'record_max_duration': ('start the next file of the bag once a file spans this many '
                             'seconds (max_bagfile_duration); 0: no limit',
                             {**_range(0.0, 1e7), **_READ_ONLY}),
+    'autostart': ('configure and activate at start-up (the lifecycle transitions a lifecycle '
+                  'manager would make); false: wait unconfigured for change_state',
+                  _READ_ONLY),
 }
 
 
@@ -134,13 +137,15 @@ class NodeParameters:
     """
     A node's parameters: declared from DEFAULTS and PARAMETERS, checked, applied.
 
-    ``config`` is the Config of the values now (replaced whole on every change); ``changes``
-    counts the run-time changes applied. ``on_change(parameters)`` runs after each change.
-    All of it runs in the executor thread.
+    ``config`` is the Config of the values now (replaced whole on every change), from
+    :meth:`load` (the lifecycle configure) until :meth:`unload` (cleanup); None meanwhile,
+    when a change is only checked against its descriptor (``load`` checks them all).
+    ``changes`` counts the run-time changes applied since ``load``. ``on_change(parameters)``
+    runs after each change while loaded. All of it runs in the executor thread.
     """
 
     def __init__(self, node: Node, on_change: Callable[[list[Parameter]], None]) -> None:
-        """Declare the parameters on ``node`` (PlanningError: a bad value), add the callbacks."""
+        """Declare the parameters on ``node`` and add the callbacks (the values: ``load``)."""
         self._node = node
         # rclpy takes the overrides (-p, --params-file) at declaration and calls no pre-set
         # callback there: they are read here and declared as the value, integers for doubles
@@ -160,12 +165,22 @@ class NodeParameters:
                 self._declare_list(name, value, descriptor)
             else:
                 node.declare_parameter(name, value, descriptor, ignore_override=True)
-        self.config: Config = make_config(self.values())
+        self.config: Config | None = None
         self.changes = 0
         self._on_change = on_change
         node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._apply)
+
+    def load(self) -> Config:
+        """Check the values now -> ``config`` (PlanningError names a bad one); count afresh."""
+        self.config = make_config(self.values())
+        self.changes = 0
+        return self.config
+
+    def unload(self) -> None:
+        """Forget ``config``: changes are checked again at the next :meth:`load`."""
+        self.config = None
 
     def _declare_list(self, name: str, value: list | tuple,
                       descriptor: ParameterDescriptor) -> None:
@@ -202,6 +217,8 @@ class NodeParameters:
         if any(p.name == 'use_sim_time' for p in parameters):
             return SetParametersResult(successful=False, reason='use_sim_time: fixed at start-up '
                                        '(it chooses where the ticks come from)')
+        if self.config is None:
+            return SetParametersResult(successful=True)
         try:
             make_config(self.values(parameters))
         except PlanningError as error:
@@ -209,6 +226,8 @@ class NodeParameters:
         return SetParametersResult(successful=True)
 
     def _apply(self, parameters: list[Parameter]) -> None:
+        if self.config is None:
+            return
         self.config = make_config(self.values())
         self.changes += 1               # inputs planned from now on record this number
         self._on_change(parameters)
