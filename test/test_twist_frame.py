@@ -47,6 +47,12 @@ def test_body_twist_and_accel_are_r_transpose_of_the_fixed_ones(ros, tmp_path):
     # body axes by scipy (the inverse of the rotation of the sampled orientation).
     reference = build_trajectory(validate_request(WaypointRequest(
         SEGMENT * np.arange(3), ORIENTATIONS, POSITIONS, options=PlanOptions())))
+    # What the probe had when the node was gone (its thread may still take the last ones in).
+    poses, twists, accels = list(poses), list(twists), list(accels)
+    common = set(header_stamps(poses)) & set(header_stamps(twists)) & set(header_stamps(accels))
+    assert len(common) > 10                 # pose, twist and accel of many ticks compared
+    poses, twists, accels = ([item for item, stamp in zip(received, header_stamps(received))
+                              if stamp in common] for received in (poses, twists, accels))
     stamps = np.array(header_stamps(twists))
     assert np.array_equal(stamps, header_stamps(accels))
     expected = reference.sample((stamps - start) / NS)
