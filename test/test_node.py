@@ -633,8 +633,10 @@ def test_recording_holds_inputs_and_outputs(ros, tmp_path):
 
 
 def test_recording_splits_the_bag_by_duration_as_rosbag2_does(ros, tmp_path):
+    # Held from the start (initial_pose) and never idle, every tick after the node's first is
+    # published or counted missed: each missed one is a gap between two logged ticks.
     bag, counts = _recorded_run(ros, tmp_path, '/split', 160, segment_duration=0.5,
-                                record_max_duration=0.5)
+                                record_max_duration=0.5, initial_pose=[0.0] * 6 + [1.0])
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     names = [f'{bag.name}_{i}.mcap' for i in range(len(info['relative_file_paths']))]
     assert len(names) >= 3 and info['relative_file_paths'] == names

@@ -11,7 +11,9 @@ runs the ticks between the other callbacks, and everything below is the executor
 Stamps. Tick j is at ``Grid.stamp(j)`` = epoch + j * period on the node clock. A tick call
 publishes the tick that fell due and up to CATCH_UP_TICKS - 1 earlier ones it was too late for
 (older ones are skipped and counted missed), each stamped with its grid time and sampled from
-the plan at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. A clock more
+the plan at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. The ticks
+begin with the first tick call: the grid ticks it skips fell due before any tick could go out
+(the thread was starting, on a loaded host), so they are not counted missed. A clock more
 than JUMP_NS off the grid restarts it (a jump back moves the plans with it). The first tick at
 or after a pending plan's start switches to it.
 
@@ -135,6 +137,7 @@ class Ticker:
         self._switches = 0
         self._period_ns = round(NS / config.rate_hz)
         self._grid, self._tick = None, 0
+        self._begun = False         # a tick call ran: from then on skipped ticks are missed
         self._took_over = threading.Event()
         self._regrid = threading.Event()
         self._stop = threading.Event()
@@ -171,8 +174,9 @@ class Ticker:
         return self._thread is not None
 
     def start(self) -> None:
-        """Start the tick thread (use_sim_time: the timer runs already)."""
+        """Start the tick thread on a grid from now (use_sim_time: the timer runs already)."""
         if self._thread is not None:
+            self._start_grid()      # the node's set-up since __init__ made no tick late
             self._thread.start()
 
     def stop(self, timeout: float) -> bool:
@@ -319,12 +323,14 @@ class Ticker:
             self._logger.warning(
                 f'ticks {jump:g} s off the clock (a clock jump or a stall): restarting the tick '
                 'grid' + ('; the plans move back with the clock' if jump < 0 else ''))
-            if due > self._tick:        # forward: the ticks in between were not published
+            if due > self._tick and self._begun:    # forward: those in between did not go out
                 self._counts.ticks_missed += due - self._tick - 1
             self._start_grid()
             return
         first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)
-        self._counts.ticks_missed += max(0, first - self._tick - 1)
+        if self._begun:             # the first call's skipped ticks precede every tick out
+            self._counts.ticks_missed += max(0, first - self._tick - 1)
+        self._begun = True
         for j in range(first, due + 1):
             self._publish_tick(grid, j)
         plan = self._served
