@@ -25,9 +25,14 @@ from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
 from orientation_planner.bag.reader import read_log
 from orientation_planner.bag.summary import step_ratios
+from orientation_planner.core.config import DEFAULTS, make_config
+from orientation_planner.core.replan import initial_hold
 from orientation_planner.ros.log_messages import decode, logged_sample
+from orientation_planner.ros.plan import INITIAL_POSE, Plan
+from orientation_planner.ros.ticker import CATCH_UP_TICKS, Counts, Ticker
 import pytest
 import rclpy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from bag_checks import assert_whole
 from reliability_helpers import tmpfs
@@ -506,6 +511,39 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
     assert int(values['ticks_missed_recently']) <= planner._counts.ticks_missed
 
 
+class _Kept:
+    """Stands for a publisher: keeps what is published."""
+
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, data):
+        self.sent.append(data)
+
+
+def test_only_ticks_skipped_after_the_first_tick_call_are_missed(ros):
+    # The ticks driven on a clock of the test's own, held from the start (initial_pose): the
+    # first tick call comes 20 periods after the grid started (the node still setting up on a
+    # loaded host), the next on time, the third 10 periods late. Outcome: the first publishes
+    # its catch-up and counts nothing missed, as no tick had gone out before; the third counts
+    # the ticks it skipped, and the count is exactly the gaps between the stamps published.
+    config = make_config({**DEFAULTS, 'rate_hz': 100.0, 'initial_pose': HOLD})
+    period, clock = NS // 100, [7 * NS]
+    node = ros.add(rclpy.create_node('ticks', namespace='/first_tick', context=ros.context))
+    counts, pose = Counts(), _Kept()
+    ticker = Ticker(node, config, counts, (pose, _Kept(), _Kept()), None,
+                    Plan(initial_hold(config), 0, INITIAL_POSE, 1, None),
+                    lambda plan, number, stamp: None, lambda: None, lambda: clock[0], False)
+    for late in (20, 1, 10):
+        clock[0] += late * period
+        ticker._on_tick()
+    stamps = [messages.to_ns(deserialize_message(data, PoseStamped).header.stamp)
+              for data in pose.sent]
+    assert stamps[0] == 7 * NS + (20 - CATCH_UP_TICKS + 1) * period and stamps[-1] == clock[0]
+    assert counts.ticks_published == len(stamps) == CATCH_UP_TICKS + 1 + CATCH_UP_TICKS
+    assert counts.ticks_missed == missed_ticks(stamps, period) == 10 - CATCH_UP_TICKS
+
+
 def _stall_reported(diagnostics, planner, at_least):
     """Wait for diagnostics at WARN that give at least ``at_least`` ticks missed; return them."""
     def warned():
@@ -590,8 +628,10 @@ def test_replans_at_200_hz_while_serving_1_khz_with_recording(
     assert len(inputs) + coalesced == sent + 1      # every input sent: received or coalesced
     assert accepted + rejected == len(inputs)       # every input received: applied or refused
     assert rejected == bad and 'must be finite' in values['last_rejected']
-    # The counter and the log agree: the last diagnostics (1 Hz) counted what the log's gaps
-    # show up to then; ticks missed after them are in the log only.
+    # The counter and the log agree: held from the node's first tick (initial_pose,
+    # hold_after_end), every tick it skipped after that is a gap between two logged ticks (the
+    # ones before its first tick are not missed: none had gone out). The last diagnostics (1 Hz)
+    # counted the gaps up to then; ticks missed after them are in the log only.
     assert missed <= missed_ticks(stamps, NS // 1000) and ticks <= len(stamps)
     assert missed <= MISSED_SHARE * ticks, (missed, ticks)
     assert max(continuity.values()) <= 1.0, continuity
