@@ -18,7 +18,9 @@ while nothing was published.
 Stamps. Tick j is at ``Grid.stamp(j)`` = epoch + j * period on the node clock. A tick call
 publishes the tick that fell due and up to CATCH_UP_TICKS - 1 earlier ones it was too late for
 (older ones are skipped and counted missed), each stamped with its grid time and sampled from
-the plan at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. A clock more
+the plan at exactly that time, so stamps are 1/rate_hz apart whatever the jitter. The ticks
+begin with the first tick call: the grid ticks it skips fell due before any tick could go out
+(the thread was starting, on a loaded host), so they are not counted missed. A clock more
 than JUMP_NS off the grid restarts it (a jump back moves the plans with it). The first tick at
 or after a pending plan's start switches to it.
 
@@ -169,6 +171,7 @@ class Ticker:
         self._grid, self._tick = None, 0
         self._schedule = SpeedSchedule.start(config.speed_scaling, self._now())
         self._published_ns = None           # the stamp of the last tick published
+        self._begun = False         # a tick call ran: from then on skipped ticks are missed
         self._took_over = threading.Event()
         self._regrid = threading.Event()
         self._stop = threading.Event()
@@ -218,6 +221,7 @@ class Ticker:
         """Start a new grid at tick 0 = now, and the tick thread or the timer."""
         self._stop.clear()
         self._regrid.clear()
+        self._begun = False                 # no tick of this start went out yet
         self._start_grid()                  # use_sim_time: it starts the timer
         if self._timer is None:
             self._thread = threading.Thread(target=self._run, daemon=True,
@@ -422,12 +426,14 @@ class Ticker:
             self._logger.warning(
                 f'ticks {jump:g} s off the clock (a clock jump or a stall): restarting the tick '
                 'grid' + ('; the plans move back with the clock' if jump < 0 else ''))
-            if due > self._tick:        # forward: the ticks in between were not published
+            if due > self._tick and self._begun:    # forward: those in between did not go out
                 self._counts.ticks_missed += due - self._tick - 1
             self._start_grid()
             return
         first = max(self._tick + 1, due - CATCH_UP_TICKS + 1)
-        self._counts.ticks_missed += max(0, first - self._tick - 1)
+        if self._begun:             # the first call's skipped ticks precede every tick out
+            self._counts.ticks_missed += max(0, first - self._tick - 1)
+        self._begun = True
         for j in range(first, due + 1):
             self._publish_tick(grid, j)
         plan = self._served
