@@ -534,6 +534,7 @@ def test_only_ticks_skipped_after_the_first_tick_call_are_missed(ros):
     ticker = Ticker(node, config, counts, (pose, _Kept(), _Kept()), None,
                     Plan(initial_hold(config), 0, INITIAL_POSE, 1, None),
                     lambda plan, number, stamp: None, lambda: None, lambda: clock[0], False)
+    ticker._start_grid()            # tick 0 at the clock's now, as start() does, no thread
     for late in (20, 1, 10):
         clock[0] += late * period
         ticker._on_tick()
