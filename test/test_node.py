@@ -19,6 +19,7 @@ from nav_msgs.msg import Path
 import numpy as np
 from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
+from orientation_planner.core.config import DEFAULTS
 from orientation_planner.errors import PlanningError
 from orientation_planner.bag.reader import read_log
 from orientation_planner.ros.node import (FRAMES, LATCHED, PATH_POSES, PlannerNode,
@@ -28,6 +29,7 @@ from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_
                                                 validate_request, WaypointRequest)
 import pytest
 from rclpy.exceptions import InvalidParameterValueException
+from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rclpy.serialization import serialize_message
@@ -406,9 +408,47 @@ def test_tick_priority_puts_the_tick_thread_under_sched_fifo(ros):
     else:       # refused: a warning, normal scheduling, and the ticks go on
         assert os.sched_getscheduler(thread) == os.SCHED_OTHER
     assert os.sched_getscheduler(threading.get_native_id()) == os.SCHED_OTHER
-    default = ros.planner('/not_fifo', initial_pose=[0.0] * 6 + [1.0])
-    assert wait_until(lambda: default._counts.ticks_published >= 5)
-    assert os.sched_getscheduler(default._ticker._thread.native_id) == os.SCHED_OTHER
+    normal = ros.planner('/not_fifo', tick_priority=0, initial_pose=[0.0] * 6 + [1.0])
+    assert wait_until(lambda: normal._counts.ticks_published >= 5)
+    assert os.sched_getscheduler(normal._ticker._thread.native_id) == os.SCHED_OTHER
+
+
+def test_the_default_tick_priority_is_real_time_where_allowed(ros):
+    """By default the tick thread asks for SCHED_FIFO 50, as ros2_control's control thread."""
+    assert DEFAULTS['tick_priority'] == 50
+    planner = ros.planner('/default_fifo', initial_pose=[0.0] * 6 + [1.0])
+    assert wait_until(lambda: planner._counts.ticks_published >= 5)
+    thread = planner._ticker._thread.native_id
+    if _fifo_allowed():
+        assert os.sched_getscheduler(thread) == os.SCHED_FIFO
+        assert os.sched_getparam(thread).sched_priority == 50
+    else:
+        assert os.sched_getscheduler(thread) == os.SCHED_OTHER
+    assert os.sched_getscheduler(threading.get_native_id()) == os.SCHED_OTHER
+
+
+def test_a_refused_tick_priority_warns_once_and_ticks_normally(ros, monkeypatch):
+    """Where SCHED_FIFO is refused (no CAP_SYS_NICE, no rtprio limit): one warning, ticks on."""
+    asked, warnings = [], []
+
+    def refuse(pid, policy, param):
+        asked.append((policy, param.sched_priority))
+        raise PermissionError(1, 'Operation not permitted')
+
+    original = RcutilsLogger.warning
+
+    def note(self, message, **kwargs):
+        warnings.append(message)
+        return original(self, message, **kwargs)
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    monkeypatch.setattr(RcutilsLogger, 'warning', note)
+    planner = ros.planner('/refused_fifo', initial_pose=[0.0] * 6 + [1.0])
+    assert wait_until(lambda: planner._counts.ticks_published >= 20)
+    assert asked == [(os.SCHED_FIFO, 50)]
+    refused = [message for message in warnings if 'SCHED_FIFO refused' in message]
+    assert len(refused) == 1 and 'tick_priority 50' in refused[0], warnings
+    assert os.sched_getscheduler(planner._ticker._thread.native_id) == os.SCHED_OTHER
+    assert planner._counts.ticks_published >= 20
 
 
 def test_bad_parameters_at_start_up_are_errors(ros):

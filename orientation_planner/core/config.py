@@ -53,7 +53,7 @@ DEFAULTS = {
     'max_waypoints': 1000,
     'max_knot_time': 3600.0,
     'max_start_delay': 60.0,
-    'tick_priority': 0,
+    'tick_priority': 50,            # SCHED_FIFO, as ros2_control's thread_priority
     'record': True,
     'record_dir': '~/.ros/orientation_planner',
     'record_max_bytes': 0,

@@ -68,10 +68,11 @@ PARAMETERS = {
                       'rejected', _range(0.001, 1e7)),
     'max_start_delay': ('inputs stamped to start further than this in the future, s, are '
                         'rejected', _range(0.0, 1e7)),
-    'tick_priority': ('SCHED_FIFO priority (1-99) of the thread that publishes the ticks, as '
-                      'ros2_control\'s thread_priority; needs CAP_SYS_NICE or an rtprio limit '
-                      '(refused: a warning and normal scheduling); 0: normal scheduling. Not '
-                      'used with use_sim_time', {**_integers(0, 99), **_READ_ONLY}),
+    'tick_priority': ('SCHED_FIFO priority (1-99) of the thread that publishes the ticks, 50 '
+                      'by default as ros2_control\'s thread_priority; needs CAP_SYS_NICE or an '
+                      'rtprio limit (refused: one warning and normal scheduling); 0: normal '
+                      'scheduling. Not used with use_sim_time',
+                      {**_integers(0, 99), **_READ_ONLY}),
     'record': ('record inputs and outputs to a rosbag2 MCAP bag under record_dir', _READ_ONLY),
     'record_dir': ('parent directory of the bags', _READ_ONLY),
     'record_max_bytes': ('start the next file of the bag once a file holds this many bytes, as '

@@ -285,7 +285,8 @@ class Ticker:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self._priority))
             except OSError as error:
                 self._logger.warning(f'tick_priority {self._priority}: SCHED_FIFO refused '
-                                     f'({error}); the ticks run at normal priority')
+                                     f'({error}); the ticks run at normal priority '
+                                     '(tick_priority 0: no real-time request)')
         while not self._stop.is_set() and self._tick_safely(self._next_tick):
             pass
 
