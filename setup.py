@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = 'orientation_planner'
 
@@ -16,9 +16,14 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*_launch.py')),
     ],
+    # The planning core's compiled loops (core/kernels.py): optional, the numpy twins run where
+    # no C compiler is. No fused multiply-adds: the numbers are those of the numpy twins.
+    ext_modules=[Extension('orientation_planner.core._kernels',
+                           ['orientation_planner/core/_kernels.c'],
+                           extra_compile_args=['-O2', '-ffp-contract=off'], optional=True)],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
-    zip_safe=True,
+    zip_safe=False,
     maintainer='orientation_planner developers',
     maintainer_email='dev@orientation-planner.invalid',
     description='Smooth orientation planning with Euler-parameter cubic splines.',

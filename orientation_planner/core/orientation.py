@@ -15,13 +15,12 @@ from knot ``times`` take t on the clock of ``times``, as scipy's splines do: the
 [start_time, start_time + duration] the end orientation is held with zero omega and alpha.
 """
 
-from math import comb
-
 import numpy as np
 from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
+from .kernels import norm_parts, pair_products, PAIRS_TO_POWERS
 from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
 from .timing import check_law, timing_law
 
@@ -292,38 +291,13 @@ class QuaternionSpline:
         return out
 
 
-# Power basis -> Bernstein basis of degree 6: b_j = sum_{k <= j} C(j, k) / C(6, k) a_k. The
-# Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
-_TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in range(7)]
-                          for j in range(7)])
-_POWERS = np.arange(4.0)[:, None, None]           # tau^i of coefficient i
-#: |z(tau)|^2 = sum over k of tau^k sum over i + j = k of p_i . p_j: row k picks those pairs.
-_PAIRS_TO_POWERS = np.array([[float(i + j == k) for i in range(4) for j in range(4)]
-                             for k in range(7)])
-_PAIRS_TO_BERNSTEIN = _TO_BERNSTEIN @ _PAIRS_TO_POWERS
 #: Rounding of |z|^2 relative to the squared sum of a segment's coefficients (256 eps).
 _RESOLUTION = 256 * np.finfo(float).eps
 
 
-def _pair_products(spline, segments=slice(None)):
-    """
-    Dot products p_i . p_j per segment, shape (16, m), row 4 i + j.
-
-    p_i (d,) is the coefficient of tau^i of the segment's spline, tau = (t - t_k) / h_k.
-    """
-    h = np.diff(spline.times)[segments]
-    power = spline._columns[:, :, segments] * h ** _POWERS        # (4, d, m), powers of tau
-    return np.einsum('idm,jdm->ijm', power, power).reshape(16, -1)
-
-
 def _segment_polynomials(spline, segments=slice(None)):
     """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
-    return (_PAIRS_TO_POWERS @ _pair_products(spline, segments)).T
-
-
-def _coefficient_scale(pairs):
-    """Sum of |p_i| per segment, shape (m,), from the pair products (16, m) of the segments."""
-    return np.sqrt(np.maximum(pairs[[0, 5, 10, 15]], 0.0)).sum(axis=0)
+    return (PAIRS_TO_POWERS @ pair_products(spline.times, spline._columns, segments)).T
 
 
 def _segment_norm_bounds(spline, min_norm):
@@ -337,10 +311,8 @@ def _segment_norm_bounds(spline, min_norm):
     lower bound clears ``min_norm`` with that margin keeps that bound; the others are solved
     for their exact minimum.
     """
-    pairs = _pair_products(spline)
-    scale = _coefficient_scale(pairs)
+    squared, scale = norm_parts(spline.times, spline._base, spline._first)
     slack = _RESOLUTION * scale ** 2
-    squared = np.min(_PAIRS_TO_BERNSTEIN @ pairs, axis=0)
     suspect = np.flatnonzero(squared - slack < min_norm ** 2)
     squared[suspect] = _segment_min_norms(spline, suspect) ** 2
     return np.sqrt(np.maximum(squared - slack, 0.0)), scale

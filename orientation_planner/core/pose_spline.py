@@ -4,17 +4,19 @@ Position and orientation splines through the same timed waypoints, solved and sa
 The default plan (position path ``spline``, orientation method ``spline``) is a clamped cubic
 spline of the 3 position coordinates (SplinePath) and one of the 4 Euler parameters
 (QuaternionSpline, the paper's section 3.2) on the same knots. As one 7-component spline they
-take one tridiagonal solve, and each sampling one segment search and one Horner pass instead of
-two. ``position`` and ``orientation`` are the two usual objects over its components, for
-whatever takes them one at a time.
+take one tridiagonal solve, and each sampling one pass (``kernels.pose_rows``) instead of two.
+``position`` and ``orientation`` are the two usual objects over its components, for whatever
+takes them one at a time.
 """
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .orientation import normalised_kinematics, QuaternionSpline
+from ..errors import format_numbers, PlanningError
+from .kernels import A, ALPHA, OMEGA, P, pose_rows, Q, V
+from .orientation import align_signs, QuaternionSpline
 from .position import SplinePath
-from .spline import CHUNK, ClampedCubicSpline, Kinematics
+from .spline import ClampedCubicSpline, Kinematics
 
 
 class PoseSpline:
@@ -55,20 +57,65 @@ class PoseSpline:
         self.duration = self.position.duration
         self._spline = spline
 
+    @classmethod
+    def checked(cls, times: np.ndarray, points: np.ndarray, quats_wxyz: np.ndarray,
+                start_velocity: np.ndarray | None = None, start_omega: np.ndarray | None = None,
+                shortest_path: bool = True) -> 'PoseSpline':
+        """
+        Build from waypoints that ``waypoints.validate_request`` made: no check again.
+
+        ``times`` (n,) increasing float, ``points`` (n, 3) finite, ``quats_wxyz`` (n, 4) unit;
+        the start derivatives (3,) are checked finite here. The same spline as the constructor.
+        """
+        quats = align_signs(quats_wxyz) if shortest_path else quats_wxyz
+        start = np.zeros(7)
+        if start_velocity is not None:
+            start[:3] = start_velocity
+        if start_omega is not None:
+            start[3:] = _rate_from_omega(quats[0], start_omega)
+        if not np.isfinite(start).all():
+            raise PlanningError(f'start state: velocity and omega must be finite, got '
+                                f'{format_numbers(start)} (v, xi_dot)')
+        end = np.zeros(7)
+        spline = ClampedCubicSpline(times - times[0], np.hstack([points, quats]), start, end,
+                                    checked=True)
+        joint = cls.__new__(cls)
+        joint.orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,
+                                                       quats)
+        joint.position = SplinePath.on_spline(spline.components(slice(0, 3)), times, points,
+                                              start[:3], end[:3])
+        joint.start_time = joint.position.start_time
+        joint.duration = joint.position.duration
+        joint._spline = spline
+        return joint
+
+    def rows(self, t: ArrayLike) -> np.ndarray:
+        """
+        Sample both at times ``t`` (s, float or (m,)) -> (m, 19): p, q, v, omega, a, alpha.
+
+        One pass (``kernels.pose_rows``); columns as ``kernels.P`` to ``kernels.ALPHA`` name
+        them. t is on the clock of ``times``.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time
+        return pose_rows(self._spline.times, self._spline._columns, t)
+
     def evaluate(self, t: ArrayLike) -> tuple[Kinematics, Kinematics]:
         """
         Sample both at times ``t`` (s, float or (m,)) -> ((p, v, a), (q, omega, alpha)).
 
         t is on the clock of ``times``. The same values as ``position.evaluate(t)`` and
-        ``orientation.evaluate(t)``.
+        ``orientation.evaluate(t)``, as views of one ``rows(t)`` array.
         """
-        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time
-        m = len(t)
-        position = np.empty((3, 3, m))                              # as SplinePath gives it
-        orientation = np.empty((m, 4)), np.empty((m, 3)), np.empty((m, 3))
-        for start in range(0, m, CHUNK):
-            part = slice(start, start + CHUNK)
-            columns = self._spline.columns(t[part], 2)              # (3, 7, chunk)
-            position[:, :, part] = columns[:, :3]
-            normalised_kinematics(*columns[:, 3:], out=[x[part] for x in orientation])
-        return tuple(position.transpose(0, 2, 1)), orientation
+        rows = self.rows(t)
+        return (rows[:, P], rows[:, V], rows[:, A]), (rows[:, Q], rows[:, OMEGA], rows[:, ALPHA])
+
+
+def _rate_from_omega(q: np.ndarray, omega: np.ndarray) -> list[float]:
+    """xi_dot = E(xi)^T omega / 2 (eq. 10) of one quaternion (4,) wxyz and omega (3,), rad/s."""
+    eta, e1, e2, e3 = q.tolist()
+    w1, w2, w3 = omega.tolist()
+    # E^T omega = [-eps . omega, eta omega - eps x omega]
+    return [-0.5 * (e1 * w1 + e2 * w2 + e3 * w3),
+            0.5 * (eta * w1 - (e2 * w3 - e3 * w2)),
+            0.5 * (eta * w2 - (e3 * w1 - e1 * w3)),
+            0.5 * (eta * w3 - (e1 * w2 - e2 * w1))]

@@ -45,6 +45,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..errors import PlanningError
+from .kernels import backward, forward, stage_tops
 
 #: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
 STAGES_PER_INTERVAL = 8
@@ -58,8 +59,6 @@ INSIDE = (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
 #: never longer.
 VELOCITY_MARGIN = 8e-4
 ACCELERATION_MARGIN = 1.6e-3
-#: Slack of the test of a candidate corner against a stage's ellipses (relative).
-_CORNER_SLACK = 1e-9
 #: Quadratic-form coefficients at or below this are taken as zero (a degenerate ellipse).
 _TINY = 1e-200
 
@@ -190,12 +189,12 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
     binding = [_binding(ellipse, xcap, ycap) for ellipse in ellipses]
     top_x, top_y = xcap.copy(), np.zeros_like(ycap)       # the box's corner where none binds
     cut = np.flatnonzero(np.any(binding, axis=0)) if ellipses else np.empty(0, dtype=int)
-    top_x[cut], top_y[cut] = _stage_tops([tuple(e[cut] for e in ellipse) for ellipse in ellipses],
-                                         xcap[cut], ycap[cut])
-    beta = _backward(top_x, top_y, xcap, _rows(ellipses, binding, len(step), exchange=False),
-                     float(ycap[-1]))
+    top_x[cut], top_y[cut] = stage_tops([tuple(e[cut] for e in ellipse) for ellipse in ellipses],
+                                        xcap[cut], ycap[cut])
+    beta = backward(top_x, top_y, xcap, _rows(ellipses, binding, len(step), exchange=False),
+                    float(ycap[-1]))
     start = beta[0] if start_rate is None else float(start_rate) ** 2
-    x = _forward(start, beta, ycap, _rows(ellipses, binding, len(step), exchange=True))
+    x = forward(start, beta, ycap, _rows(ellipses, binding, len(step), exchange=True))
     return _timing(grid, np.sqrt(x), math.sqrt(beta[0]))
 
 
@@ -277,50 +276,6 @@ def _cross(u, w):
                      u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], axis=1)
 
 
-def _stage_tops(ellipses, xcap, ycap):
-    """
-    Find the point of largest x of each stage's feasible set, (x (N,), y (N,)).
-
-    The set is the ellipses' intersection with the box [0, xcap] x [0, ycap]: its largest x lies
-    at a box corner, the top of an ellipse, where an ellipse meets a side of the box or where two
-    ellipses' boundaries meet; every such candidate is tested against all and the best kept.
-    """
-    count = 2 + 5 * len(ellipses) + len(ellipses) * (len(ellipses) - 1)
-    x, y = np.zeros((count, len(xcap))), np.zeros((count, len(xcap)))
-    x[:2], y[1] = xcap, ycap
-    row = 2
-    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        for xx, xy, yy, det in ellipses:
-            x[row], y[row] = np.sqrt(yy / det), -xy / np.sqrt(yy * det)
-            x[row + 1] = 1.0 / np.sqrt(xx)
-            x[row + 2], y[row + 2] = _root(xx, xy, det, ycap, 1.0), ycap
-            x[row + 3:row + 5] = xcap
-            y[row + 3], y[row + 4] = _root(yy, xy, det, xcap, 1.0), _root(yy, xy, det, xcap, -1.0)
-            row += 5
-        for k, (xx, xy, yy, _) in enumerate(ellipses):
-            for other in ellipses[k + 1:]:
-                # Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t).
-                dxx, dxy, dyy = xx - other[0], xy - other[1], yy - other[2]
-                q = -(dxy + np.copysign(np.sqrt(dxy * dxy - dxx * dyy), dxy))
-                for t in (q / dyy, dxx / q):
-                    x[row] = 1.0 / np.sqrt(xx + 2.0 * xy * t + yy * t * t)
-                    y[row] = t * x[row]
-                    row += 1
-        ok = np.isfinite(x) & np.isfinite(y) & (x <= xcap * (1 + _CORNER_SLACK))
-        ok &= (y >= -_CORNER_SLACK * ycap) & (y <= ycap * (1 + _CORNER_SLACK))
-        for xx, xy, yy, _ in ellipses:
-            ok &= xx * x * x + 2.0 * xy * x * y + yy * y * y <= 1.0 + _CORNER_SLACK
-    x[~ok] = -1.0                       # (0, 0) is always feasible
-    best = np.argmax(x, axis=0)
-    columns = np.arange(len(xcap))
-    return np.clip(x[best, columns], 0.0, xcap), np.clip(y[best, columns], 0.0, ycap)
-
-
-def _root(xx, xy, det, other, sign):
-    """Return x_hi of R5 at y = other (sign -1: x_lo); with x and y exchanged alike."""
-    return (-xy * other + sign * np.sqrt(xx - det * other * other)) / xx
-
-
 def _binding(ellipse, xcap, ycap):
     """Tell per stage (N,) whether the ellipse cuts the box [0, xcap] x [0, ycap]."""
     xx, xy, yy, _ = ellipse
@@ -331,14 +286,14 @@ def _binding(ellipse, xcap, ycap):
 
 def _rows(ellipses, binding, n, exchange):
     """
-    List the bounds of every stage's binding ellipses as (flat, offsets) lists.
+    List the bounds of every stage's binding ellipses as (flat, offsets), float arrays.
 
     Stage i's bounds are flat[offsets[i]:offsets[i + 1]] = [p, q, r, p, q, r, ...]: x_hi(y) =
     p y + sqrt(q - r y^2) of R5, or (``exchange``) y_hi(x) with a and c exchanged; an ellipse
     flat in the bounded direction (xx or yy zero) bounds nothing there.
     """
     if not ellipses:
-        return [], [0] * (n + 1)
+        return np.empty(0), np.zeros(n + 1)
     table = np.empty((n, len(ellipses), 3))
     keep = np.empty((n, len(ellipses)), dtype=bool)
     for k, ((xx, xy, yy, det), cuts) in enumerate(zip(ellipses, binding)):
@@ -348,52 +303,9 @@ def _rows(ellipses, binding, n, exchange):
         table[:, k, 0] = -xy / safe
         table[:, k, 1] = 1.0 / safe
         table[:, k, 2] = det / (safe * safe)
-    offsets = np.zeros(n + 1, dtype=int)
+    offsets = np.zeros(n + 1)
     np.cumsum(3 * keep.sum(axis=1), out=offsets[1:])
-    return table[keep].ravel().tolist(), offsets.tolist()
-
-
-def _backward(top_x, top_y, xcap, rows, end):
-    """
-    Compute the controllable set's upper ends beta (N + 1,) (a list), from beta_N = ``end``.
-
-    beta_i = x_top_i when beta_i+1 reaches the stage's top, else min(xcap_i, x_hi(beta_i+1)).
-    """
-    n = len(xcap)
-    beta = [0.0] * (n + 1)
-    beta[n] = b = end
-    tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), xcap.tolist()
-    row, offsets = rows
-    for i in range(n - 1, -1, -1):
-        if b >= tops_y[i]:
-            b = tops_x[i]
-        else:
-            b = _smallest_bound(row, offsets[i], offsets[i + 1], b, caps[i])
-        beta[i] = b
-    return beta
-
-
-def _smallest_bound(row, first, last, at, value):
-    """Return min(value, p at + sqrt(q - r at^2)) over the (p, q, r) of row[first:last] (R5)."""
-    for k in range(first, last, 3):
-        room = row[k + 1] - row[k + 2] * at * at
-        bound = row[k] * at + (math.sqrt(room) if room > 0.0 else 0.0)
-        if bound < value:
-            value = bound
-    return value
-
-
-def _forward(start, beta, ycap, rows):
-    """Compute the fastest profile x (N + 1,) from x_0 = ``start``: largest y below beta."""
-    n = len(ycap)
-    x = [0.0] * (n + 1)
-    x[0] = value = start
-    caps = ycap.tolist()
-    row, offsets = rows
-    for i in range(n):
-        reach = _smallest_bound(row, offsets[i], offsets[i + 1], value, min(beta[i + 1], caps[i]))
-        x[i + 1] = value = reach if reach > 0.0 else 0.0
-    return np.array(x)
+    return table[keep].ravel(), offsets
 
 
 def _timing(grid, rate, start_bound):

@@ -1,15 +1,15 @@
 """
 Clamped cubic splines over stacks of components (paper section 3.2).
 
-One tridiagonal (banded) solve gives the knot slopes of all components at once; evaluation finds
-each sample's segment once and returns the value and its derivatives in one Horner pass.
+One tridiagonal (banded) solve gives the knot slopes of all components at once (compiled, or
+LAPACK's: ``kernels.spline_columns``); evaluation finds each sample's segment once and returns
+the value and its derivatives in one Horner pass.
 """
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.linalg.lapack import dgtsv
-
 from ..errors import PlanningError
+from .kernels import spline_columns
 
 #: A value and its first two time derivatives, each (n, d): (q, omega, alpha) or (p, v, a).
 Kinematics = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -26,38 +26,6 @@ def check_increasing(times: np.ndarray) -> None:
                             f'{float(times[k - 1])!r}')
 
 
-def _knot_slope_rows(h: np.ndarray, delta: np.ndarray, start_slope: ArrayLike,
-                     end_slope: ArrayLike) -> np.ndarray:
-    """
-    Knot slopes, component-major (d, n), with m[:, 0] and m[:, -1] given.
-
-    ``h`` (n - 1,): knot steps h_k = t_{k+1} - t_k; ``delta`` (d, n - 1): secant slopes.
-    Interior rows: h_k m_{k-1} + 2 (h_{k-1} + h_k) m_k + h_{k-1} m_{k+1}
-    = 3 (h_k delta_{k-1} + h_{k-1} delta_k).
-    """
-    n = len(h) + 1
-    slopes = np.empty((delta.shape[0], n))
-    slopes[:, 0], slopes[:, -1] = start_slope, end_slope
-    if n > 2:
-        rhs = h[1:] * delta[:, :-1]
-        rhs += h[:-1] * delta[:, 1:]
-        rhs *= 3.0
-        rhs[:, 0] -= h[1] * slopes[:, 0]
-        rhs[:, -1] -= h[-2] * slopes[:, -1]
-        # LAPACK's tridiagonal solver straight, without scipy's solve_banded wrapper around it;
-        # the matrix is diagonally dominant. Sub-diagonal: coefficient h_k
-        # of m_{k-1}; super-diagonal: h_{k-1} of m_{k+1}. rhs.T is Fortran-ordered (n - 2, d).
-        diagonal = 2.0 * (h[:-1] + h[1:])
-        if n == 3:                      # one unknown (dgtsv refuses empty off-diagonals)
-            slopes[:, 1] = rhs[:, 0] / diagonal[0]
-            return slopes
-        *_, solution, info = dgtsv(h[2:], diagonal, h[:-2], rhs.T, overwrite_b=True)
-        if info != 0:
-            raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
-        slopes[:, 1:-1] = solution.T
-    return slopes
-
-
 class ClampedCubicSpline:
     """
     Cubic spline through (t_k, y_k) with prescribed end slopes, C2 inside.
@@ -70,36 +38,32 @@ class ClampedCubicSpline:
         Knot values of d components.
     start_slope, end_slope : array_like, shape (d,), optional
         dy/dt at the first and last knot; None means zero (the paper's clamped ends).
+    checked : bool
+        The caller has checked the shapes and the increasing times (float arrays): not again.
 
     """
 
     def __init__(self, times: ArrayLike, values: ArrayLike, start_slope: ArrayLike | None = None,
-                 end_slope: ArrayLike | None = None) -> None:
+                 end_slope: ArrayLike | None = None, checked: bool = False) -> None:
         times = np.asarray(times, dtype=float)
         values = np.asarray(values, dtype=float)
-        if times.ndim != 1 or len(times) < 2 or values.shape[0] != len(times) or values.ndim != 2:
-            raise PlanningError(
-                f'spline: need n >= 2 times and values of shape (n, d), got times {times.shape} '
-                f'and values {values.shape}')
-        check_increasing(times)
+        if not checked:
+            if (times.ndim != 1 or len(times) < 2 or values.shape[0] != len(times)
+                    or values.ndim != 2):
+                raise PlanningError(
+                    f'spline: need n >= 2 times and values of shape (n, d), got times '
+                    f'{times.shape} and values {values.shape}')
+            check_increasing(times)
         d = values.shape[1]
         start = np.zeros(d) if start_slope is None else np.asarray(start_slope, dtype=float)
         end = np.zeros(d) if end_slope is None else np.asarray(end_slope, dtype=float)
         # Coefficients component-major, (4, d, n-1): power i, component, segment. Evaluation
         # gathers one (4, d) block per sample batch and works on contiguous rows.
-        h = times[1:] - times[:-1]
-        y = np.ascontiguousarray(values.T)
-        delta = y[:, 1:] - y[:, :-1]
-        delta /= h
-        m = _knot_slope_rows(h, delta, start, end)
-        columns = np.empty((4, d, len(h)))
-        columns[0] = y[:, :-1]
-        columns[1] = m[:, :-1]
-        columns[2] = (3.0 * delta - 2.0 * m[:, :-1] - m[:, 1:]) / h
-        columns[3] = (m[:, :-1] + m[:, 1:] - 2.0 * delta) / (h * h)
+        columns = spline_columns(times, np.ascontiguousarray(values.T), start, end)
         self.times = times
         self._columns = columns
         self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
+        self._base, self._first = columns, 0               # the whole solve, and where in it
 
     def components(self, rows: slice) -> 'ClampedCubicSpline':
         """Return the spline of components ``rows`` (a slice): a view of these coefficients."""
@@ -107,6 +71,7 @@ class ClampedCubicSpline:
         part.times = self.times
         part._columns = self._columns[:, rows]
         part._coefficients = part._columns.transpose(2, 0, 1)
+        part._base, part._first = self._base, self._first + rows.indices(self.dimension)[0]
         return part
 
     @property

@@ -92,7 +92,9 @@ class WaypointRequest:
     Timed waypoints: times (n,) s, orientations (n, 4) wxyz, positions (n, 3) m or None.
 
     ``warnings`` lists what validation repaired (e.g. quaternions normalised); ``file_options``
-    the planning options a waypoint file set, as (dotted key, value) pairs.
+    the planning options a waypoint file set, as (dotted key, value) pairs; ``checked``: made by
+    :func:`validate_request` (float arrays, finite, increasing times, unit quaternions), so
+    planning does not check the waypoints again.
     """
 
     times: np.ndarray
@@ -102,6 +104,7 @@ class WaypointRequest:
     options: PlanOptions = field(default_factory=PlanOptions)
     warnings: tuple = ()
     file_options: tuple = ()
+    checked: bool = False
 
 
 def check_choice(name: str, value: object, allowed: Sequence[str]) -> None:
@@ -141,7 +144,7 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
                  and (np.abs(positions) <= MAX_COORDINATE).all())):
         warnings += tuple(_scan(times, quats, norms, positions))
     return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
-                   warnings=warnings)
+                   warnings=warnings, checked=True)
 
 
 def _scan(times, quats, norms, positions):
@@ -517,9 +520,9 @@ def _plan(request, start_state, start_rate):
     options, joint = request.options, None
     if (options.position_path, options.orientation_method) == ('spline', 'spline') and (
             positions is not None):         # the default: both on one spline
-        joint = PoseSpline(times, positions, quats,
-                           None if start_state is None else start_state.velocity, start_omega,
-                           options.shortest_path)
+        joint = (PoseSpline.checked if request.checked else PoseSpline)(
+            times, positions, quats, None if start_state is None else start_state.velocity,
+            start_omega, options.shortest_path)
         position, orientation = joint.position, joint.orientation
     else:
         orientation = _orientation(options, times, quats, start_omega)

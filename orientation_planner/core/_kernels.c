@@ -1,0 +1,538 @@
+/*
+ * Compiled loops of the planning core: the cubic spline solve, the spline norm bounds, the
+ * pose sampling and the optimal timing's two passes (core/kernels.py holds their numpy twins
+ * and the dispatch; each function here does the same arithmetic in the same order).
+ *
+ * Arrays come in through the buffer protocol as C-contiguous float64 (checked); the caller
+ * allocates the outputs. No numpy headers: the module builds with a C compiler alone.
+ * Built with -ffp-contract=off so that no multiply-add is fused (the numpy twins round each
+ * product).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+typedef struct {
+    Py_buffer view;
+    double *data;
+    Py_ssize_t size;        /* number of doubles */
+} Array;
+
+static int take(PyObject *object, Array *array, int writable)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(object, &array->view, flags) < 0)
+        return -1;
+    if (array->view.itemsize != 8 || array->view.format == NULL ||
+            strcmp(array->view.format, "d") != 0) {
+        PyBuffer_Release(&array->view);
+        PyErr_SetString(PyExc_TypeError, "kernels: arrays must be float64");
+        return -1;
+    }
+    array->data = (double *)array->view.buf;
+    array->size = array->view.len / 8;
+    return 0;
+}
+
+static void release(Array *arrays, int count)
+{
+    for (int k = 0; k < count; k++)
+        if (arrays[k].view.obj != NULL)
+            PyBuffer_Release(&arrays[k].view);
+}
+
+static int take_all(PyObject **objects, Array *arrays, int count, int first_writable)
+{
+    for (int k = 0; k < count; k++)
+        arrays[k].view.obj = NULL;
+    for (int k = 0; k < count; k++)
+        if (take(objects[k], &arrays[k], k >= first_writable) < 0) {
+            release(arrays, count);
+            return -1;
+        }
+    return 0;
+}
+
+static PyObject *size_error(Array *arrays, int count, const char *what)
+{
+    release(arrays, count);
+    PyErr_Format(PyExc_ValueError, "kernels: %s", what);
+    return NULL;
+}
+
+/*
+ * LAPACK's dgtsv for one right-hand side, step for step (partial pivoting by rows, as its
+ * reference code): solves the tridiagonal system of size n in place of b. dl (n - 1), d (n),
+ * du (n - 1) are overwritten. Returns 0, or the 1-based index of a zero pivot.
+ */
+static int gtsv(Py_ssize_t n, double *dl, double *d, double *du, double *b)
+{
+    for (Py_ssize_t i = 0; i < n - 1; i++) {
+        if (fabs(d[i]) >= fabs(dl[i])) {
+            if (d[i] == 0.0)
+                return (int)i + 1;
+            double factor = dl[i] / d[i];
+            d[i + 1] = d[i + 1] - factor * du[i];
+            b[i + 1] = b[i + 1] - factor * b[i];
+            if (i < n - 2)
+                dl[i] = 0.0;
+        } else {
+            double factor = d[i] / dl[i], temp = d[i + 1];
+            d[i] = dl[i];
+            d[i + 1] = du[i] - factor * temp;
+            if (i < n - 2) {
+                dl[i] = du[i + 1];
+                du[i + 1] = -factor * dl[i];
+            }
+            du[i] = temp;
+            temp = b[i];
+            b[i] = b[i + 1];
+            b[i + 1] = temp - factor * b[i + 1];
+        }
+    }
+    if (d[n - 1] == 0.0)
+        return (int)n;
+    b[n - 1] = b[n - 1] / d[n - 1];
+    if (n > 1)
+        b[n - 2] = (b[n - 2] - du[n - 2] * b[n - 1]) / d[n - 2];
+    for (Py_ssize_t i = n - 3; i >= 0; i--)
+        b[i] = (b[i] - du[i] * b[i + 1] - dl[i] * b[i + 2]) / d[i];
+    return 0;
+}
+
+/*
+ * spline(times (n,), y (d, n), start (d,), end (d,), columns (4, d, n - 1)) -> info
+ *
+ * Clamped cubic spline coefficients, as core/spline.py: the knot slopes of the tridiagonal
+ * system (solved as LAPACK's dgtsv solves it), then a, b, c, d of every segment. info: 0, or
+ * k > 0 where pivot k is zero (the slopes are then left unsolved).
+ */
+static PyObject *spline(PyObject *self, PyObject *args)
+{
+    PyObject *objects[5];
+    Array a[5];
+    if (!PyArg_ParseTuple(args, "OOOOO", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4]))
+        return NULL;
+    if (take_all(objects, a, 5, 4) < 0)
+        return NULL;
+    const double *t = a[0].data, *y = a[1].data, *s0 = a[2].data, *s1 = a[3].data;
+    double *columns = a[4].data;
+    Py_ssize_t n = a[0].size, d = a[2].size, m = n - 1, unknowns = n - 2;
+    if (n < 2 || a[1].size != d * n || a[3].size != d || a[4].size != 4 * d * m)
+        return size_error(a, 5, "spline: sizes do not match");
+    Py_ssize_t u = unknowns > 0 ? unknowns : 0;
+    double *work = PyMem_Malloc(sizeof(double) * (size_t)(2 * m + 4 * u + n + 1));
+    if (work == NULL) {
+        release(a, 5);
+        return PyErr_NoMemory();
+    }
+    double *h = work, *delta = h + m, *lower = delta + m, *diagonal = lower + u,
+           *upper = diagonal + u, *rhs = upper + u, *slope = rhs + u;
+    int info = 0;
+    for (Py_ssize_t k = 0; k < m; k++)
+        h[k] = t[k + 1] - t[k];
+    for (Py_ssize_t i = 0; i < d && info == 0; i++) {
+        const double *row = y + i * n;
+        for (Py_ssize_t k = 0; k < m; k++) {
+            delta[k] = row[k + 1] - row[k];
+            delta[k] /= h[k];
+        }
+        slope[0] = s0[i];
+        slope[n - 1] = s1[i];
+        if (unknowns > 0) {
+            /* row k: h[k + 1] m_k + 2 (h[k] + h[k + 1]) m_k+1 + h[k] m_k+2 = rhs[k] */
+            for (Py_ssize_t k = 0; k < unknowns; k++) {
+                double value = h[k + 1] * delta[k];
+                value += h[k] * delta[k + 1];
+                rhs[k] = value * 3.0;
+                diagonal[k] = 2.0 * (h[k] + h[k + 1]);
+                if (k < unknowns - 1) {
+                    lower[k] = h[k + 2];
+                    upper[k] = h[k];
+                }
+            }
+            rhs[0] -= h[1] * slope[0];
+            rhs[unknowns - 1] -= h[m - 2] * slope[n - 1];
+            if (unknowns == 1)
+                rhs[0] = rhs[0] / diagonal[0];
+            else
+                info = gtsv(unknowns, lower, diagonal, upper, rhs);
+            memcpy(slope + 1, rhs, sizeof(double) * (size_t)unknowns);
+        }
+        double *ca = columns + i * m, *cb = columns + (d + i) * m, *cc = columns + (2 * d + i) * m,
+               *cd = columns + (3 * d + i) * m;
+        for (Py_ssize_t k = 0; k < m; k++) {
+            ca[k] = row[k];
+            cb[k] = slope[k];
+            cc[k] = (3.0 * delta[k] - 2.0 * slope[k] - slope[k + 1]) / h[k];
+            cd[k] = (slope[k] + slope[k + 1] - 2.0 * delta[k]) / (h[k] * h[k]);
+        }
+    }
+    PyMem_Free(work);
+    release(a, 5);
+    return PyLong_FromLong(info);
+}
+
+/* Bernstein coefficients of degree 6 from the power basis: b_j = sum_k<=j C(j,k)/C(6,k) a_k. */
+static const double BINOMIAL[7] = {1.0, 6.0, 15.0, 20.0, 15.0, 6.0, 1.0};
+
+static double choose(int j, int k)
+{
+    double value = 1.0;
+    for (int i = 1; i <= k; i++)
+        value = value * (double)(j - k + i) / (double)i;
+    return value;
+}
+
+/*
+ * norm_parts(times (n,), columns (4, D, n - 1), first, squared (n - 1,), scale (n - 1,))
+ *
+ * For components first .. first + 3 (the quaternion spline): per segment the smallest
+ * Bernstein coefficient of |z(tau)|^2 (a lower bound on [0, 1]) and the sum of |p_i|, as
+ * core/orientation.py's _segment_norm_bounds takes them.
+ */
+static PyObject *norm_parts(PyObject *self, PyObject *args)
+{
+    PyObject *objects[4];
+    Array a[4];
+    Py_ssize_t first;
+    if (!PyArg_ParseTuple(args, "OOnOO", &objects[0], &objects[1], &first, &objects[2],
+                          &objects[3]))
+        return NULL;
+    if (take_all(objects, a, 4, 2) < 0)
+        return NULL;
+    const double *t = a[0].data, *columns = a[1].data;
+    double *squared = a[2].data, *scale = a[3].data;
+    Py_ssize_t n = a[0].size, m = n - 1;
+    Py_ssize_t components = m > 0 ? a[1].size / (4 * m) : 0;
+    if (n < 2 || a[1].size != 4 * components * m || first < 0 || first + 4 > components ||
+            a[2].size != m || a[3].size != m)
+        return size_error(a, 4, "norm_parts: sizes do not match");
+    double weight[7][7];
+    for (int j = 0; j < 7; j++)
+        for (int k = 0; k < 7; k++)
+            weight[j][k] = k <= j ? choose(j, k) / BINOMIAL[k] : 0.0;
+    for (Py_ssize_t s = 0; s < m; s++) {
+        double h = t[s + 1] - t[s], power[4][4], pairs[4][4], poly[7] = {0};
+        double hp[4] = {1.0, h, h * h, pow(h, 3.0)};
+        for (int i = 0; i < 4; i++)
+            for (int c = 0; c < 4; c++)
+                power[i][c] = columns[(i * components + first + c) * m + s] * hp[i];
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) {
+                double dot = 0.0;
+                for (int c = 0; c < 4; c++)
+                    dot += power[i][c] * power[j][c];
+                pairs[i][j] = dot;
+            }
+        double sum = 0.0;
+        for (int i = 0; i < 4; i++)
+            sum += sqrt(pairs[i][i] > 0.0 ? pairs[i][i] : 0.0);
+        scale[s] = sum;
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++)
+                poly[i + j] += pairs[i][j];
+        double low = INFINITY;
+        for (int j = 0; j < 7; j++) {
+            double b = 0.0;
+            for (int k = 0; k <= j; k++)
+                b += weight[j][k] * poly[k];
+            if (b < low)
+                low = b;
+        }
+        squared[s] = low;
+    }
+    release(a, 4);
+    Py_RETURN_NONE;
+}
+
+/* E(z) a (eq. 8), as core/orientation.py's _times_e. */
+static void times_e(const double *z, const double *a, double *out)
+{
+    double w = z[0], x = z[1], y = z[2], zz = z[3];
+    out[0] = w * a[1] - x * a[0] + y * a[3] - zz * a[2];
+    out[1] = w * a[2] - y * a[0] + zz * a[1] - x * a[3];
+    out[2] = w * a[3] - zz * a[0] + x * a[2] - y * a[1];
+}
+
+/*
+ * pose(times (n,), columns (4, 7, n - 1), t (m,), rows (m, 19))
+ *
+ * The 7-component pose spline (p, then the raw quaternion z) at t (on the clock of times,
+ * which starts at 0), written as rows p, q, v, omega, a, alpha: one segment search and one
+ * Horner pass per sample, then the normalisation of core/orientation.py's
+ * normalised_kinematics. Outside [times[0], times[-1]] the end is held at rest.
+ */
+static PyObject *pose(PyObject *self, PyObject *args)
+{
+    PyObject *objects[4];
+    Array a[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &objects[0], &objects[1], &objects[2], &objects[3]))
+        return NULL;
+    if (take_all(objects, a, 4, 3) < 0)
+        return NULL;
+    const double *knots = a[0].data, *columns = a[1].data, *t = a[2].data;
+    double *rows = a[3].data;
+    Py_ssize_t n = a[0].size, segments = n - 1, samples = a[2].size;
+    if (n < 2 || a[1].size != 28 * segments || a[3].size != 19 * samples)
+        return size_error(a, 4, "pose: sizes do not match");
+    double t0 = knots[0], tn = knots[n - 1];
+    for (Py_ssize_t r = 0; r < samples; r++) {
+        double time = t[r], clamped = time > t0 ? time : t0;
+        clamped = clamped < tn ? clamped : tn;
+        if (isnan(time))
+            clamped = time;
+        /* searchsorted(knots, clamped, side='right') - 1, at most n - 2 */
+        Py_ssize_t low = 0, high = n;
+        while (low < high) {
+            Py_ssize_t mid = low + (high - low) / 2;
+            if (clamped < knots[mid] || isnan(clamped))
+                high = mid;
+            else
+                low = mid + 1;
+        }
+        Py_ssize_t s = low - 1;
+        if (s > n - 2)
+            s = n - 2;
+        if (s < 0)                  /* NaN: searchsorted puts it last */
+            s = n - 2;
+        if (isnan(clamped))
+            s = n - 2;
+        double dt = clamped - knots[s];
+        int outside = time < t0 || time > tn;
+        double value[7], first[7], second[7];
+        for (int c = 0; c < 7; c++) {
+            double ca = columns[c * segments + s], cb = columns[(7 + c) * segments + s],
+                   cc = columns[(14 + c) * segments + s], cd = columns[(21 + c) * segments + s];
+            double d3 = 3.0 * cd;
+            value[c] = ca + dt * (cb + dt * (cc + dt * cd));
+            first[c] = outside ? 0.0 : cb + dt * (2.0 * cc + dt * d3);
+            second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
+        }
+        double *row = rows + 19 * r, *z = value + 3, *zd = first + 3, *zdd = second + 3;
+        double inverse = 1.0 / (z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]);
+        double twice = 2.0 * inverse, omega[3], alpha[3];
+        times_e(z, zd, omega);
+        double rate = z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2] + z[3] * zd[3];
+        rate *= twice;
+        times_e(z, zdd, alpha);
+        double root = sqrt(inverse);
+        for (int c = 0; c < 3; c++) {
+            omega[c] *= twice;
+            alpha[c] *= twice;
+            alpha[c] -= omega[c] * rate;
+            row[c] = value[c];
+            row[7 + c] = first[c];
+            row[10 + c] = omega[c];
+            row[13 + c] = second[c];
+            row[16 + c] = alpha[c];
+        }
+        for (int c = 0; c < 4; c++)
+            row[3 + c] = z[c] * root;
+    }
+    release(a, 4);
+    Py_RETURN_NONE;
+}
+
+/* min(value, p at + sqrt(q - r at^2)) over the (p, q, r) of row[first:last] (R5 of retime.py). */
+static double smallest_bound(const double *row, Py_ssize_t first, Py_ssize_t last, double at,
+                             double value)
+{
+    for (Py_ssize_t k = first; k < last; k += 3) {
+        double room = row[k + 1] - row[k + 2] * at * at;
+        double bound = row[k] * at + (room > 0.0 ? sqrt(room) : 0.0);
+        if (bound < value)
+            value = bound;
+    }
+    return value;
+}
+
+static int offsets_ok(const double *offsets, Py_ssize_t stages, Py_ssize_t rows)
+{
+    for (Py_ssize_t i = 0; i < stages; i++)
+        if (offsets[i] < 0 || offsets[i] > offsets[i + 1] || offsets[i + 1] > (double)rows)
+            return 0;
+    return 1;
+}
+
+/*
+ * backward(top_x (N,), top_y (N,), xcap (N,), row (R,), offsets (N + 1,), end, beta (N + 1,))
+ *
+ * kernels.py's backward (retime.py): the controllable set's upper ends from beta_N = end.
+ */
+static PyObject *backward(PyObject *self, PyObject *args)
+{
+    PyObject *objects[6];
+    Array a[6];
+    double end;
+    if (!PyArg_ParseTuple(args, "OOOOOdO", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4], &end, &objects[5]))
+        return NULL;
+    if (take_all(objects, a, 6, 5) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size;
+    if (a[1].size != n || a[2].size != n || a[4].size != n + 1 || a[5].size != n + 1 ||
+            !offsets_ok(a[4].data, n, a[3].size))
+        return size_error(a, 6, "backward: sizes do not match");
+    const double *tops_x = a[0].data, *tops_y = a[1].data, *caps = a[2].data, *row = a[3].data,
+                 *offsets = a[4].data;
+    double *beta = a[5].data, b = end;
+    beta[n] = b;
+    for (Py_ssize_t i = n - 1; i >= 0; i--) {
+        if (b >= tops_y[i])
+            b = tops_x[i];
+        else
+            b = smallest_bound(row, (Py_ssize_t)offsets[i], (Py_ssize_t)offsets[i + 1], b,
+                               caps[i]);
+        beta[i] = b;
+    }
+    release(a, 6);
+    Py_RETURN_NONE;
+}
+
+/*
+ * forward(start, beta (N + 1,), ycap (N,), row (R,), offsets (N + 1,), x (N + 1,))
+ *
+ * kernels.py's forward (retime.py): the fastest profile from x_0 = start, below beta.
+ */
+static PyObject *forward(PyObject *self, PyObject *args)
+{
+    PyObject *objects[5];
+    Array a[5];
+    double start;
+    if (!PyArg_ParseTuple(args, "dOOOOO", &start, &objects[0], &objects[1], &objects[2],
+                          &objects[3], &objects[4]))
+        return NULL;
+    if (take_all(objects, a, 5, 4) < 0)
+        return NULL;
+    Py_ssize_t n = a[1].size;
+    if (a[0].size != n + 1 || a[3].size != n + 1 || a[4].size != n + 1 ||
+            !offsets_ok(a[3].data, n, a[2].size))
+        return size_error(a, 5, "forward: sizes do not match");
+    const double *beta = a[0].data, *caps = a[1].data, *row = a[2].data, *offsets = a[3].data;
+    double *x = a[4].data, value = start;
+    x[0] = value;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double cap = caps[i] < beta[i + 1] ? caps[i] : beta[i + 1];   /* Python min() */
+        double reach = smallest_bound(row, (Py_ssize_t)offsets[i], (Py_ssize_t)offsets[i + 1],
+                                      value, cap);
+        x[i + 1] = value = reach > 0.0 ? reach : 0.0;
+    }
+    release(a, 5);
+    Py_RETURN_NONE;
+}
+
+
+/* x_hi of R5 at y = other (sign -1: x_lo), as retime.py's _root. */
+static double root_at(double xx, double xy, double det, double other, double sign)
+{
+    return (-xy * other + sign * sqrt(xx - det * other * other)) / xx;
+}
+
+/*
+ * stage_tops(ellipses (E, 4, N), xcap (N,), ycap (N,), top_x (N,), top_y (N,), slack)
+ *
+ * kernels.py's stage_tops (retime.py): per stage, every candidate for the largest x of the
+ * ellipses' intersection with the box, tested against all, the first best kept.
+ */
+static PyObject *stage_tops(PyObject *self, PyObject *args)
+{
+    PyObject *objects[5];
+    Array a[5];
+    double slack;
+    if (!PyArg_ParseTuple(args, "OOOOOd", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4], &slack))
+        return NULL;
+    if (take_all(objects, a, 5, 3) < 0)
+        return NULL;
+    Py_ssize_t n = a[1].size, count = n > 0 ? a[0].size / (4 * n) : 0;
+    if (a[0].size != 4 * count * n || a[2].size != n || a[3].size != n || a[4].size != n)
+        return size_error(a, 5, "stage_tops: sizes do not match");
+    const double *e = a[0].data, *xcap = a[1].data, *ycap = a[2].data;
+    double *top_x = a[3].data, *top_y = a[4].data;
+    Py_ssize_t candidates = 2 + 5 * count + count * (count - 1);
+    double *x = PyMem_Malloc(sizeof(double) * (size_t)(2 * candidates));
+    if (x == NULL) {
+        release(a, 5);
+        return PyErr_NoMemory();
+    }
+    double *y = x + candidates, above = 1.0 + slack;
+#define E(k, field) e[((k) * 4 + (field)) * n + i]
+    for (Py_ssize_t i = 0; i < n; i++) {
+        x[0] = x[1] = xcap[i];
+        y[0] = 0.0;
+        y[1] = ycap[i];
+        Py_ssize_t row = 2;
+        for (Py_ssize_t k = 0; k < count; k++) {
+            double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2), det = E(k, 3);
+            x[row] = sqrt(yy / det);
+            y[row] = -xy / sqrt(yy * det);
+            x[row + 1] = 1.0 / sqrt(xx);
+            y[row + 1] = 0.0;
+            x[row + 2] = root_at(xx, xy, det, ycap[i], 1.0);
+            y[row + 2] = ycap[i];
+            x[row + 3] = x[row + 4] = xcap[i];
+            y[row + 3] = root_at(yy, xy, det, xcap[i], 1.0);
+            y[row + 4] = root_at(yy, xy, det, xcap[i], -1.0);
+            row += 5;
+        }
+        for (Py_ssize_t k = 0; k < count; k++)
+            for (Py_ssize_t l = k + 1; l < count; l++) {
+                double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2);
+                double dxx = xx - E(l, 0), dxy = xy - E(l, 1), dyy = yy - E(l, 2);
+                double q = -(dxy + copysign(sqrt(dxy * dxy - dxx * dyy), dxy));
+                double slopes[2] = {q / dyy, dxx / q};
+                for (int j = 0; j < 2; j++) {
+                    double t = slopes[j];
+                    x[row] = 1.0 / sqrt(xx + 2.0 * xy * t + yy * t * t);
+                    y[row] = t * x[row];
+                    row++;
+                }
+            }
+        Py_ssize_t best = 0;
+        double best_x = -INFINITY;
+        for (Py_ssize_t c = 0; c < candidates; c++) {
+            double cx = x[c], cy = y[c];
+            int ok = isfinite(cx) && isfinite(cy) && cx <= xcap[i] * above &&
+                     cy >= -slack * ycap[i] && cy <= ycap[i] * above;
+            for (Py_ssize_t k = 0; k < count && ok; k++)
+                ok = E(k, 0) * cx * cx + 2.0 * E(k, 1) * cx * cy + E(k, 2) * cy * cy <= above;
+            if (!ok)
+                cx = -1.0;
+            if (cx > best_x) {
+                best_x = cx;
+                best = c;
+            }
+        }
+        double bx = best_x > 0.0 ? best_x : 0.0, by = y[best];    /* np.clip */
+        top_x[i] = bx < xcap[i] ? bx : xcap[i];
+        by = by > 0.0 ? by : 0.0;
+        top_y[i] = by < ycap[i] ? by : ycap[i];
+    }
+#undef E
+    PyMem_Free(x);
+    release(a, 5);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef METHODS[] = {
+    {"spline", spline, METH_VARARGS, "Clamped cubic spline coefficients (core/kernels.py)."},
+    {"norm_parts", norm_parts, METH_VARARGS, "Bernstein bounds of |z|^2 (core/kernels.py)."},
+    {"pose", pose, METH_VARARGS, "Pose spline samples as rows (core/kernels.py)."},
+    {"backward", backward, METH_VARARGS, "Optimal timing, backward pass (core/kernels.py)."},
+    {"forward", forward, METH_VARARGS, "Optimal timing, forward pass (core/kernels.py)."},
+    {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef MODULE = {
+    PyModuleDef_HEAD_INIT, "_kernels",
+    "Compiled planning loops; see orientation_planner/core/kernels.py.", -1, METHODS,
+};
+
+PyMODINIT_FUNC PyInit__kernels(void)
+{
+    return PyModule_Create(&MODULE);
+}

@@ -1,0 +1,268 @@
+"""
+The planning core's inner loops, compiled where the C extension is built, numpy where not.
+
+``_kernels.c`` (built by setup.py with setuptools, optional) does in one call each what numpy
+does in tens of small calls: a planning is hundreds of them, and their fixed cost, not the
+arithmetic, is most of its time. Each function here takes the compiled loop when ``COMPILED``
+is the extension module and its numpy twin otherwise; the two give the same numbers
+(test/test_kernels.py: the spline solve, the pose sampling and the timing passes bit for bit,
+the norm bounds to rounding).
+"""
+
+import math
+
+import numpy as np
+from scipy.linalg.lapack import dgtsv
+
+from ..errors import PlanningError
+
+try:
+    from . import _kernels as COMPILED
+except ImportError:             # not built (a source checkout): the numpy twins
+    COMPILED = None
+
+#: Slack of the test of a candidate corner against a stage's ellipses (relative, retime).
+CORNER_SLACK = 1e-9
+#: Row layout of ``pose_rows``: p (3), q wxyz (4), v (3), omega (3), a (3), alpha (3).
+POSE_ROW = 19
+P, Q, V, OMEGA, A, ALPHA = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13),
+                            slice(13, 16), slice(16, 19))
+
+
+def spline_columns(times: np.ndarray, y: np.ndarray, start_slope: np.ndarray,
+                   end_slope: np.ndarray) -> np.ndarray:
+    """
+    Coefficients (4, d, n - 1) of the clamped cubic spline through (times, y).
+
+    ``times`` (n,) increasing, s; ``y`` (d, n) C-contiguous; ``start_slope``, ``end_slope``
+    (d,). Row i of the result is the coefficient of (t - t_k)^i on segment k.
+    """
+    d, n = y.shape
+    if COMPILED is not None:
+        columns = np.empty((4, d, n - 1))
+        info = COMPILED.spline(np.ascontiguousarray(times), y, np.ascontiguousarray(start_slope),
+                               np.ascontiguousarray(end_slope), columns)
+        if info != 0:
+            raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
+        return columns
+    h = times[1:] - times[:-1]
+    delta = y[:, 1:] - y[:, :-1]
+    delta /= h
+    m = _knot_slope_rows(h, delta, start_slope, end_slope)
+    columns = np.empty((4, d, len(h)))
+    columns[0] = y[:, :-1]
+    columns[1] = m[:, :-1]
+    columns[2] = (3.0 * delta - 2.0 * m[:, :-1] - m[:, 1:]) / h
+    columns[3] = (m[:, :-1] + m[:, 1:] - 2.0 * delta) / (h * h)
+    return columns
+
+
+def _knot_slope_rows(h, delta, start_slope, end_slope):
+    """
+    Knot slopes, component-major (d, n), with m[:, 0] and m[:, -1] given.
+
+    ``h`` (n - 1,): knot steps h_k = t_{k+1} - t_k; ``delta`` (d, n - 1): secant slopes.
+    Interior rows: h_k m_{k-1} + 2 (h_{k-1} + h_k) m_k + h_{k-1} m_{k+1}
+    = 3 (h_k delta_{k-1} + h_{k-1} delta_k).
+    """
+    n = len(h) + 1
+    slopes = np.empty((delta.shape[0], n))
+    slopes[:, 0], slopes[:, -1] = start_slope, end_slope
+    if n > 2:
+        rhs = h[1:] * delta[:, :-1]
+        rhs += h[:-1] * delta[:, 1:]
+        rhs *= 3.0
+        rhs[:, 0] -= h[1] * slopes[:, 0]
+        rhs[:, -1] -= h[-2] * slopes[:, -1]
+        # LAPACK's tridiagonal solver straight, without scipy's solve_banded wrapper around it.
+        # Sub-diagonal: coefficient h_k of m_{k-1}; super-diagonal: h_{k-1} of m_{k+1}.
+        # rhs.T is Fortran-ordered (n - 2, d).
+        diagonal = 2.0 * (h[:-1] + h[1:])
+        if n == 3:                      # one unknown (dgtsv refuses empty off-diagonals)
+            slopes[:, 1] = rhs[:, 0] / diagonal[0]
+            return slopes
+        *_, solution, info = dgtsv(h[2:], diagonal, h[:-2], rhs.T, overwrite_b=True)
+        if info != 0:
+            raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
+        slopes[:, 1:-1] = solution.T
+    return slopes
+
+
+# Power basis -> Bernstein basis of degree 6: b_j = sum_{k <= j} C(j, k) / C(6, k) a_k. The
+# Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
+_TO_BERNSTEIN = np.array([[math.comb(j, k) / math.comb(6, k) if k <= j else 0.0
+                           for k in range(7)] for j in range(7)])
+_POWERS = np.arange(4.0)[:, None, None]           # tau^i of coefficient i
+#: |z(tau)|^2 = sum over k of tau^k sum over i + j = k of p_i . p_j: row k picks those pairs.
+PAIRS_TO_POWERS = np.array([[float(i + j == k) for i in range(4) for j in range(4)]
+                            for k in range(7)])
+_PAIRS_TO_BERNSTEIN = _TO_BERNSTEIN @ PAIRS_TO_POWERS
+
+
+def pair_products(times: np.ndarray, columns: np.ndarray,
+                  segments: slice | np.ndarray = slice(None)) -> np.ndarray:
+    """
+    Dot products p_i . p_j per segment, shape (16, m), row 4 i + j.
+
+    p_i (d,) is the coefficient of tau^i of the segment's spline (``columns`` (4, d, n - 1) on
+    ``times`` (n,)), tau = (t - t_k) / h_k.
+    """
+    h = np.diff(times)[segments]
+    power = columns[:, :, segments] * h ** _POWERS        # (4, d, m), powers of tau
+    return np.einsum('idm,jdm->ijm', power, power).reshape(16, -1)
+
+
+def norm_parts(times: np.ndarray, columns: np.ndarray, first: int) -> tuple:
+    """
+    Lower bounds of |z|^2 and coefficient scales per segment of components first..first + 3.
+
+    ``columns`` (4, D, n - 1) C-contiguous on ``times`` (n,). Returns (squared, scale), (n - 1,)
+    each: the smallest Bernstein coefficient of |z(tau)|^2 and the sum of |p_i| of a segment.
+    """
+    if COMPILED is not None:
+        squared, scale = np.empty(len(times) - 1), np.empty(len(times) - 1)
+        COMPILED.norm_parts(times, columns, first, squared, scale)
+        return squared, scale
+    pairs = pair_products(times, columns[:, first:first + 4])
+    scale = np.sqrt(np.maximum(pairs[[0, 5, 10, 15]], 0.0)).sum(axis=0)
+    return np.min(_PAIRS_TO_BERNSTEIN @ pairs, axis=0), scale
+
+
+def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """
+    Sample a 7-component pose spline (p, then raw quaternion z) at t (m,) -> (m, POSE_ROW).
+
+    ``columns`` (4, 7, n - 1) C-contiguous on ``times`` (n,) from 0; t on that clock. The rows
+    are p, q = z / |z|, v, omega, a, alpha (omega = 2 E(z) z' / |z|^2, eq. 11; see
+    ``orientation.normalised_kinematics``); outside the knots the end is held at rest.
+    """
+    t = np.ascontiguousarray(t, dtype=float)
+    rows = np.empty((len(t), POSE_ROW))
+    if COMPILED is not None:
+        COMPILED.pose(times, columns, t, rows)
+        return rows
+    from .orientation import normalised_kinematics      # orientation imports this module
+    t0, tn = times[0], times[-1]
+    clamped = np.minimum(np.maximum(t, t0), tn)
+    segment = np.searchsorted(times, clamped, side='right') - 1
+    np.minimum(segment, len(times) - 2, out=segment)
+    a, b, c, d = np.take(columns, segment, axis=2)      # each (7, m)
+    dt = clamped - times[segment]
+    d3 = 3.0 * d
+    value = a + dt * (b + dt * (c + dt * d))
+    first = b + dt * (2.0 * c + dt * d3)
+    second = 2.0 * c + (2.0 * dt) * d3
+    outside = (t < t0) | (t > tn)
+    if outside.any():
+        first[:, outside] = 0.0
+        second[:, outside] = 0.0
+    rows[:, P], rows[:, V], rows[:, A] = value[:3].T, first[:3].T, second[:3].T
+    normalised_kinematics(value[3:], first[3:], second[3:],
+                          out=[rows[:, Q], rows[:, OMEGA], rows[:, ALPHA]])
+    return rows
+
+
+def backward(top_x: np.ndarray, top_y: np.ndarray, xcap: np.ndarray, rows: tuple,
+             end: float) -> np.ndarray:
+    """
+    Compute the controllable set's upper ends beta (N + 1,), from beta_N = ``end``.
+
+    beta_i = x_top_i when beta_i+1 reaches the stage's top, else min(xcap_i, x_hi(beta_i+1));
+    ``rows`` (flat (R,), offsets (N + 1,)) as retime's ``_rows`` gives them.
+    """
+    n = len(xcap)
+    row, offsets = rows
+    if COMPILED is not None:
+        beta = np.empty(n + 1)
+        COMPILED.backward(top_x, top_y, xcap, row, offsets, float(end), beta)
+        return beta
+    beta = [0.0] * (n + 1)
+    beta[n] = b = end
+    tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), xcap.tolist()
+    row, offsets = row.tolist(), offsets.tolist()
+    for i in range(n - 1, -1, -1):
+        if b >= tops_y[i]:
+            b = tops_x[i]
+        else:
+            b = _smallest_bound(row, int(offsets[i]), int(offsets[i + 1]), b, caps[i])
+        beta[i] = b
+    return np.array(beta)
+
+
+def forward(start: float, beta: np.ndarray, ycap: np.ndarray, rows: tuple) -> np.ndarray:
+    """Compute the fastest profile x (N + 1,) from x_0 = ``start``: largest y below beta."""
+    n = len(ycap)
+    row, offsets = rows
+    if COMPILED is not None:
+        x = np.empty(n + 1)
+        COMPILED.forward(float(start), beta, ycap, row, offsets, x)
+        return x
+    x = [0.0] * (n + 1)
+    x[0] = value = start
+    caps, limits = ycap.tolist(), beta.tolist()
+    row, offsets = row.tolist(), offsets.tolist()
+    for i in range(n):
+        reach = _smallest_bound(row, int(offsets[i]), int(offsets[i + 1]), value,
+                                min(limits[i + 1], caps[i]))
+        x[i + 1] = value = reach if reach > 0.0 else 0.0
+    return np.array(x)
+
+
+def stage_tops(ellipses: list, xcap: np.ndarray, ycap: np.ndarray) -> tuple:
+    """
+    Find the point of largest x of each stage's feasible set, (x (N,), y (N,)).
+
+    The set is the ellipses' intersection with the box [0, xcap] x [0, ycap]: its largest x lies
+    at a box corner, the top of an ellipse, where an ellipse meets a side of the box or where two
+    ellipses' boundaries meet; every such candidate is tested against all and the best kept.
+    ``ellipses``: (xx, xy, yy, det) of retime's ``_ellipse``, each (N,).
+    """
+    if COMPILED is not None:
+        top_x, top_y = np.empty(len(xcap)), np.empty(len(xcap))
+        COMPILED.stage_tops(np.array(ellipses, dtype=float).reshape(-1), xcap, ycap, top_x, top_y,
+                            CORNER_SLACK)
+        return top_x, top_y
+    count = 2 + 5 * len(ellipses) + len(ellipses) * (len(ellipses) - 1)
+    x, y = np.zeros((count, len(xcap))), np.zeros((count, len(xcap)))
+    x[:2], y[1] = xcap, ycap
+    row = 2
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        for xx, xy, yy, det in ellipses:
+            x[row], y[row] = np.sqrt(yy / det), -xy / np.sqrt(yy * det)
+            x[row + 1] = 1.0 / np.sqrt(xx)
+            x[row + 2], y[row + 2] = _root(xx, xy, det, ycap, 1.0), ycap
+            x[row + 3:row + 5] = xcap
+            y[row + 3], y[row + 4] = _root(yy, xy, det, xcap, 1.0), _root(yy, xy, det, xcap, -1.0)
+            row += 5
+        for k, (xx, xy, yy, _) in enumerate(ellipses):
+            for other in ellipses[k + 1:]:
+                # Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t).
+                dxx, dxy, dyy = xx - other[0], xy - other[1], yy - other[2]
+                q = -(dxy + np.copysign(np.sqrt(dxy * dxy - dxx * dyy), dxy))
+                for t in (q / dyy, dxx / q):
+                    x[row] = 1.0 / np.sqrt(xx + 2.0 * xy * t + yy * t * t)
+                    y[row] = t * x[row]
+                    row += 1
+        ok = np.isfinite(x) & np.isfinite(y) & (x <= xcap * (1 + CORNER_SLACK))
+        ok &= (y >= -CORNER_SLACK * ycap) & (y <= ycap * (1 + CORNER_SLACK))
+        for xx, xy, yy, _ in ellipses:
+            ok &= xx * x * x + 2.0 * xy * x * y + yy * y * y <= 1.0 + CORNER_SLACK
+    x[~ok] = -1.0                       # (0, 0) is always feasible
+    best = np.argmax(x, axis=0)
+    columns = np.arange(len(xcap))
+    return np.clip(x[best, columns], 0.0, xcap), np.clip(y[best, columns], 0.0, ycap)
+
+
+def _root(xx, xy, det, other, sign):
+    """Return x_hi of R5 at y = other (sign -1: x_lo); with x and y exchanged alike."""
+    return (-xy * other + sign * np.sqrt(xx - det * other * other)) / xx
+
+
+def _smallest_bound(row, first, last, at, value):
+    """Return min(value, p at + sqrt(q - r at^2)) over the (p, q, r) of row[first:last] (R5)."""
+    for k in range(first, last, 3):
+        room = row[k + 1] - row[k + 2] * at * at
+        bound = row[k] * at + (math.sqrt(room) if room > 0.0 else 0.0)
+        if bound < value:
+            value = bound
+    return value
