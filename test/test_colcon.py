@@ -27,7 +27,8 @@ def workspace(tmp_path_factory):
     for name in SOURCES:
         source = REPOSITORY / name
         if source.is_dir():
-            shutil.copytree(source, package / name, ignore=shutil.ignore_patterns('__pycache__'))
+            shutil.copytree(source, package / name,       # built by colcon, not copied
+                            ignore=shutil.ignore_patterns('__pycache__', '*.so'))
         elif source.exists():
             shutil.copy2(source, package / name)
     environment = dict(os.environ, PATH=f'{VENV_BIN}{os.pathsep}{os.environ["PATH"]}')
@@ -71,6 +72,11 @@ def test_installed_plan_runs_from_the_install_tree(workspace, tmp_path):
                            env=environment, cwd=tmp_path, capture_output=True, text=True,
                            check=True)
     assert str(workspace / 'install') in where.stdout, where.stdout
+    kernels = subprocess.run([sys.executable, '-c', 'from orientation_planner.core import kernels; '
+                              'print(kernels.COMPILED.__file__)'],
+                             env=environment, cwd=tmp_path, capture_output=True, text=True,
+                             check=True)        # colcon built the C extension of setup.py
+    assert str(workspace / 'install') in kernels.stdout, kernels.stdout
     share = workspace / 'install' / 'orientation_planner' / 'share' / 'orientation_planner'
     command = workspace / 'install' / 'orientation_planner' / 'lib' / 'orientation_planner' / \
         'orientation-planner'

@@ -1,0 +1,171 @@
+"""
+core/kernels: the compiled loops and their numpy twins give the same plans.
+
+Each test runs a computation twice, with the C extension (``kernels.COMPILED``) and with it
+switched off (the numpy twin, what runs where the extension is not built), and compares: the
+spline solve, the pose sampling and the optimal timing's passes bit for bit; the norm bounds
+(sums of products in another order) to within eps S^2 of a segment's coefficient scale S, far
+inside the 256 eps S^2 that the norm guard leaves for rounding.
+"""
+
+from contextlib import contextmanager
+from dataclasses import replace
+
+import numpy as np
+from orientation_planner.core import kernels
+from orientation_planner.core import quaternion as quat
+from orientation_planner.core.pose_spline import PoseSpline
+from orientation_planner.core.trajectory import Limits, StartState
+from orientation_planner.core.waypoints import (build_trajectory, PlanOptions, validate_request,
+                                                WaypointRequest)
+from orientation_planner.errors import PlanningError
+import pytest
+
+RNG = np.random.default_rng(18)
+EPS = np.finfo(float).eps
+FIELDS = ('t', 'p', 'v', 'a', 'q', 'omega', 'alpha')
+
+
+@contextmanager
+def numpy_twins():
+    """Run the block with the extension switched off (the numpy twins)."""
+    compiled, kernels.COMPILED = kernels.COMPILED, None
+    try:
+        yield
+    finally:
+        kernels.COMPILED = compiled
+
+
+def both(function, *args):
+    """Return (compiled result, numpy result) of ``function(*args)``."""
+    compiled = function(*args)
+    with numpy_twins():
+        return compiled, function(*args)
+
+
+def _knots(n, uneven):
+    """Knot times from 0, n of them; ``uneven``: steps over six decades (pivots in the solve)."""
+    steps = RNG.uniform(0.05, 2.0, n - 1)
+    if uneven:
+        steps *= 10.0 ** RNG.uniform(-3.0, 3.0, n - 1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def _request(n=40, **limits):
+    positions = np.cumsum(RNG.normal(0.0, 0.3, (n, 3)), axis=0)
+    quats = quat.from_rotvec(np.cumsum(RNG.normal(0.0, 0.4, (n, 3)), axis=0))
+    options = PlanOptions(limits=Limits(**limits)) if limits else PlanOptions()
+    return validate_request(WaypointRequest(np.arange(n) * 0.7, quats, positions, 'world',
+                                            options))
+
+
+def test_the_extension_is_built_by_setup_py():
+    """pip, colcon and make build it from setup.py: the installed package has it."""
+    assert kernels.COMPILED is not None
+    assert kernels.COMPILED.__file__.endswith('.so')
+
+
+@pytest.mark.parametrize('uneven', [False, True])
+@pytest.mark.parametrize('n', [2, 3, 4, 5, 17, 200])
+def test_the_spline_solve_is_lapacks_bit_for_bit(n, uneven):
+    for dimension in (1, 4, 7):
+        times = _knots(n, uneven)
+        y = np.ascontiguousarray(RNG.normal(0.0, 1.0, (dimension, n)))
+        start, end = RNG.normal(0.0, 1.0, dimension), RNG.normal(0.0, 1.0, dimension)
+        compiled, twin = both(kernels.spline_columns, times, y, start, end)
+        assert compiled.shape == (4, dimension, n - 1)
+        assert np.array_equal(compiled, twin)
+
+
+def test_uneven_steps_take_lapacks_row_interchanges_too():
+    """A step 1000 times the one before makes dgtsv swap rows; the kernel swaps alike."""
+    times = np.cumsum([0.0, 0.01, 0.01, 10.0, 0.02, 30.0, 0.01, 0.01])
+    y = np.ascontiguousarray(RNG.normal(0.0, 1.0, (3, len(times))))
+    compiled, twin = both(kernels.spline_columns, times, y, np.ones(3), -np.ones(3))
+    assert np.array_equal(compiled, twin)
+
+
+@pytest.mark.parametrize('uneven', [False, True])
+def test_norm_bounds_agree_within_rounding(uneven):
+    for _ in range(20):
+        n = int(RNG.integers(2, 80))
+        times = _knots(n, uneven)
+        y = np.ascontiguousarray(RNG.normal(0.0, 1.0, (7, n)))
+        columns = kernels.spline_columns(times, y, np.zeros(7), np.zeros(7))
+        (squared, scale), (squared_twin, scale_twin) = both(kernels.norm_parts, times, columns, 3)
+        np.testing.assert_allclose(scale, scale_twin, rtol=1e-14, atol=0)
+        assert np.all(np.abs(squared - squared_twin) <= EPS * scale_twin ** 2)
+
+
+def test_pose_samples_are_the_numpy_ones_bit_for_bit():
+    times = _knots(30, False)
+    y = np.ascontiguousarray(RNG.normal(0.0, 1.0, (7, 30)))
+    columns = kernels.spline_columns(times, y, RNG.normal(0.0, 1.0, 7), np.zeros(7))
+    t = np.concatenate([RNG.uniform(-1.0, times[-1] + 1.0, 500), times, [-5.0, times[-1] + 5]])
+    compiled, twin = both(kernels.pose_rows, times, columns, t)
+    assert compiled.shape == (len(t), kernels.POSE_ROW)
+    assert np.array_equal(compiled, twin)
+    outside = (t < 0) | (t > times[-1])
+    assert np.all(compiled[outside][:, 7:] == 0.0)          # held at rest
+    np.testing.assert_allclose(np.linalg.norm(compiled[:, kernels.Q], axis=1), 1.0, atol=1e-15)
+
+
+def _samples(trajectory, count=2001):
+    sample = trajectory.sample(np.linspace(-0.1, trajectory.duration + 0.1, count))
+    return [getattr(sample, name) for name in FIELDS]
+
+
+def test_the_default_plan_is_the_same_with_either():
+    request = _request()
+    state = StartState(np.array([0.1, 0.2, 0.3]), np.array([0.2, -0.1, 0.4]),
+                       quat.normalize(np.array([0.9, 0.1, 0.2, 0.3])), np.array([0.3, 0.1, -0.2]))
+    for start in (None, state):
+        compiled, twin = both(build_trajectory, request, start)
+        for got, expected in zip(_samples(compiled), _samples(twin)):
+            assert np.array_equal(got, expected)
+
+
+@pytest.mark.parametrize('moving', [False, True])
+def test_an_optimal_timing_is_the_same_with_either(moving):
+    request = _request(max_angular_velocity=0.8, max_angular_acceleration=1.5,
+                       max_linear_velocity=0.4, max_linear_acceleration=0.8, retime='optimal')
+    state = StartState(request.positions[0], np.array([0.3, 0.0, 0.1]), request.orientations[0],
+                       np.array([0.0, 0.6, 0.0])) if moving else None
+    compiled, twin = both(build_trajectory, request, state)
+    assert compiled.duration == twin.duration and compiled.duration > compiled.nominal_duration
+    for name in ('grid', 'rate', 'times', 'change'):
+        assert np.array_equal(getattr(compiled._timing, name), getattr(twin._timing, name))
+    for got, expected in zip(_samples(compiled), _samples(twin)):
+        assert np.array_equal(got, expected)
+
+
+def test_a_checked_request_is_planned_without_checking_again():
+    """validate_request marks its result; the default plan then skips the waypoint checks."""
+    request = _request()
+    assert request.checked
+    velocity, omega = np.array([0.2, -0.1, 0.4]), np.array([0.3, 0.1, -0.2])
+    fast = PoseSpline.checked(request.times, request.positions, request.orientations, velocity,
+                              omega)
+    full = PoseSpline(request.times, request.positions, request.orientations, velocity, omega)
+    t = np.linspace(-0.5, request.times[-1] + 0.5, 1001)
+    for got, expected in zip(fast.rows(t).T, full.rows(t).T):
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    with pytest.raises(PlanningError, match='start state'):
+        PoseSpline.checked(request.times, request.positions, request.orientations,
+                           np.array([np.nan, 0.0, 0.0]))
+    # An unchecked request is checked as before: a quaternion of norm 2 is refused.
+    raw = replace(request, orientations=2.0 * request.orientations, checked=False)
+    with pytest.raises(PlanningError, match='unit quaternion'):
+        build_trajectory(raw)
+
+
+def test_the_kernels_refuse_arrays_they_cannot_take():
+    times = np.arange(5.0)
+    with pytest.raises(ValueError, match='sizes'):
+        kernels.COMPILED.spline(times, np.zeros((2, 4)), np.zeros(2), np.zeros(2),
+                                np.empty((4, 2, 4)))
+    with pytest.raises(TypeError, match='float64'):
+        kernels.COMPILED.pose(times, np.zeros((4, 7, 4), dtype=np.float32), times,
+                              np.empty((5, 19)))
+    with pytest.raises(ValueError, match='contiguous'):
+        kernels.COMPILED.pose(times, np.zeros((4, 7, 8))[:, :, ::2], times, np.empty((5, 19)))
