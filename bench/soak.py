@@ -53,8 +53,12 @@ def _environment(domain):
 class Node:
     """planner_node as a process, recording into a bag directory of its own."""
 
-    def __init__(self, namespace, rate_hz, record_dir, env, tick_priority):
-        """Start the node; its output goes to ``record_dir/node.out``."""
+    def __init__(self, namespace, rate_hz, record_dir, env, tick_priority, tree=REPOSITORY):
+        """
+        Start the node; its output goes to ``record_dir/node.out``.
+
+        ``tick_priority`` None leaves the node's default; ``tree``: the checkout it runs from.
+        """
         self.namespace = namespace
         self.record_dir = Path(record_dir)
         self.record_dir.mkdir(parents=True, exist_ok=True)
@@ -62,10 +66,11 @@ class Node:
         command = [sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args',
                    '-r', f'__ns:={namespace}', '-p', f'rate_hz:={rate_hz}',
                    '-p', 'record:=true', '-p', f'record_dir:={self.record_dir / "bags"}',
-                   '-p', f'initial_pose:={HOLD}', '-p', 'segment_duration:=0.5',
-                   '-p', f'tick_priority:={tick_priority}']
+                   '-p', f'initial_pose:={HOLD}', '-p', 'segment_duration:=0.5']
+        if tick_priority is not None:
+            command += ['-p', f'tick_priority:={tick_priority}']
         self.process = subprocess.Popen(command, stdout=self._out, stderr=subprocess.STDOUT,
-                                        env=env, cwd=REPOSITORY)
+                                        env=dict(env, PYTHONPATH=str(tree)), cwd=tree)
 
     def rss_kb(self):
         """Return the resident set size, kB (VmRSS)."""
