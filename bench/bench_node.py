@@ -20,8 +20,13 @@ with this process subscribed to its ``pose`` and its tick thread under SCHED_FIF
 3. baseline: with the planner stopped, ``--baseline`` s of a bare rclpy timer process that
    publishes one PoseStamped per tick: the regularity that rclpy itself gives on this machine.
 
+With ``--old DIR --all`` bench/bench_planning.py and bench/bench_storm.py run first (old and
+new too) and node.md holds all three: the one command of the figures of issue 18.
+
 Writes bench/results/node.json and node.md. Run from the repository root:
-``.venv/bin/python bench/bench_node.py [--duration 60] [--replans 1000]``.
+``.venv/bin/python bench/bench_node.py [--duration 60] [--replans 1000]``. With ``--old DIR`` (a
+checkout of the old code, e.g. ``git worktree add /work/wt-old 6d9d6cd``) the node of that tree
+and of this one run in turn, ``--rounds`` times each, and node.md begins with them side by side.
 """
 
 import argparse
@@ -186,8 +191,8 @@ def _ticks(records, period):
     return figures
 
 
-def run(args):
-    """Run both phases against a planner_node process; return the results."""
+def run(args, tree=REPOSITORY):
+    """Run the phases against a planner_node process of checkout ``tree``; return the results."""
     period = round(NS / args.rate)
     env = _environment(args.domain)
     os.environ.update(env)
@@ -198,7 +203,8 @@ def run(args):
                 '-p', f'tick_priority:={args.tick_priority}']
     if record_dir is not None:
         node_cmd += ['-p', f'record_dir:={record_dir}']
-    planner = subprocess.Popen(node_cmd, env=env, stderr=subprocess.DEVNULL)
+    planner = subprocess.Popen(node_cmd, env=dict(env, PYTHONPATH=str(tree)), cwd=tree,
+                               stderr=subprocess.DEVNULL)
     echo_process = subprocess.Popen([sys.executable, __file__, '--helper', 'echo'], env=env)
     rclpy.init()
     bench = Bench()
@@ -270,7 +276,8 @@ def run(args):
     above['p99_minus_floor_p50_ms'] = (replan['latency']['p99_ms']
                                        - replan['floor_round_trip']['p50_ms'])
     results = {
-        'rate_hz': args.rate, 'duration_s': args.duration, 'replans': args.replans,
+        'tree': str(tree), 'rate_hz': args.rate, 'duration_s': args.duration,
+        'replans': args.replans,
         'tick_priority': args.tick_priority,
         'machine': {'python': platform.python_version(), 'cpus': os.cpu_count(),
                     'load_average': os.getloadavg(), 'platform': platform.platform()},
@@ -385,6 +392,29 @@ def markdown(results):
     return '\n'.join(lines)
 
 
+def side_by_side(runs):
+    """Old and new runs in one table: ticks, period error, planning, replan latency."""
+    lines = ['# planner_node, old and new side by side (bench/bench_node.py --old)', '',
+             'Each column one run of the whole bench (below, in the order run); planning is the '
+             'node\'s own figure (receipt to hand-over, its diagnostics).', '',
+             '| figure | ' + ' | '.join(name for name, _ in runs) + ' |',
+             '| --- |' + ' ---: |' * len(runs)]
+    figures = (('missed ticks (steady + replan)',
+                lambda r: r['steady']['missed_ticks'] + r['replan']['missed_ticks'], '{}'),
+               ('period error p99, ms', lambda r: r['steady']['period_error_published']['p99_ms'],
+                '{:.3f}'),
+               ('planning p50, ms', lambda r: r['replan']['node_planning']['p50_ms'], '{:.3f}'),
+               ('planning p99, ms', lambda r: r['replan']['node_planning']['p99_ms'], '{:.3f}'),
+               ('replan latency p99 above the floor p99, ms',
+                lambda r: r['replan_above_floor_ms']['p99_ms'], '{:.3f}'),
+               ('node receipt to first new pose p99, ms',
+                lambda r: r['replan']['node_receipt_to_first_pose']['p99_ms'], '{:.3f}'),
+               ('load average at the end', lambda r: r['machine']['load_average'][0], '{:.2f}'))
+    for label, value, form in figures:
+        lines.append(f'| {label} | ' + ' | '.join(form.format(value(r)) for _, r in runs) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
 def main():
     """Parse arguments, run, write bench/results/node.json and node.md."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -396,13 +426,34 @@ def main():
                         help='bare rclpy timer phase, s')
     parser.add_argument('--tick-priority', type=int, default=TICK_PRIORITY,
                         help='tick_priority of the node (SCHED_FIFO; 0: normal scheduling)')
+    parser.add_argument('--old', help='checkout of the old code: old and new side by side')
+    parser.add_argument('--rounds', type=int, default=1, help='with --old: runs of each tree')
+    parser.add_argument('--all', action='store_true',
+                        help='with --old: bench_planning and bench_storm first, all in node.md')
     parser.add_argument('--helper', choices=('echo', 'ticker'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.helper:
         helper(args.helper, args.rate)
         return
-    results = run(args)
     RESULTS.mkdir(parents=True, exist_ok=True)
+    if args.old:
+        others = ('bench_planning', 'bench_storm') if args.all else ()
+        for name in others:
+            subprocess.run([sys.executable, '-m', f'bench.{name}', '--old', args.old],
+                           cwd=REPOSITORY, check=True, stdout=subprocess.DEVNULL)
+        runs = [(name, run(args, tree)) for _ in range(args.rounds)
+                for name, tree in (('old', Path(args.old).resolve()), ('new', REPOSITORY))]
+        (RESULTS / 'node.json').write_text(json.dumps(
+            [{'name': name, **results} for name, results in runs], indent=2) + '\n')
+        sections = ['\n#' + (RESULTS / f'{name.split("_")[1]}.md').read_text()
+                    for name in others]         # their titles one level down
+        sections += [f'\n## {name}: {results["tree"]}\n\n'
+                     + markdown(results).replace('# ', '### ', 1) for name, results in runs]
+        report = side_by_side(runs) + ''.join(sections)
+        (RESULTS / 'node.md').write_text(report)
+        print(report)
+        return
+    results = run(args)
     (RESULTS / 'node.json').write_text(json.dumps(results, indent=2) + '\n')
     report = markdown(results)
     (RESULTS / 'node.md').write_text(report)

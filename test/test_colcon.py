@@ -72,8 +72,8 @@ def test_installed_plan_runs_from_the_install_tree(workspace, tmp_path):
                            env=environment, cwd=tmp_path, capture_output=True, text=True,
                            check=True)
     assert str(workspace / 'install') in where.stdout, where.stdout
-    kernels = subprocess.run([sys.executable, '-c', 'from orientation_planner.core import kernels; '
-                              'print(kernels.COMPILED.__file__)'],
+    kernels = subprocess.run([sys.executable, '-c', 'from orientation_planner.core import '
+                              'kernels; print(kernels.COMPILED.__file__)'],
                              env=environment, cwd=tmp_path, capture_output=True, text=True,
                              check=True)        # colcon built the C extension of setup.py
     assert str(workspace / 'install') in kernels.stdout, kernels.stdout

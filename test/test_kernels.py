@@ -169,3 +169,43 @@ def test_the_kernels_refuse_arrays_they_cannot_take():
                               np.empty((5, 19)))
     with pytest.raises(ValueError, match='contiguous'):
         kernels.COMPILED.pose(times, np.zeros((4, 7, 8))[:, :, ::2], times, np.empty((5, 19)))
+
+
+def test_the_one_pass_check_agrees_with_numpy():
+    """Verdict and norms (np.linalg.norm's, bit for bit) on good and broken requests."""
+    bounds = (1e9, 0.5e-9, 1e-6, 1e9)
+    for trial in range(200):
+        n = int(RNG.integers(1, 40))
+        times = np.cumsum(RNG.uniform(0.1, 1.0, n))
+        quats = RNG.normal(0.0, 1.0, (n, 4))
+        quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+        positions = None if trial % 5 == 0 else RNG.normal(0.0, 1.0, (n, 3))
+        k = int(RNG.integers(n))
+        broken = trial % 7
+        if broken == 1:
+            times[k] = np.nan
+        elif broken == 2 and n > 1:
+            times[k] = times[k - 1]
+        elif broken == 3:
+            quats[k] *= 1.0 + 1e-5
+        elif broken == 4 and positions is not None:
+            positions[k, 2] = np.inf
+        elif broken == 5:
+            quats[k, 1] = np.nan
+        (ok, norms), (ok_twin, norms_twin) = both(kernels.check_waypoints, times, quats,
+                                                  positions, bounds)
+        assert ok == ok_twin
+        assert np.array_equal(norms, norms_twin, equal_nan=True)
+
+
+def test_repeated_waypoints_are_found_alike():
+    positions, quats = RNG.normal(0.0, 1.0, (12, 3)), RNG.normal(0.0, 1.0, (12, 4))
+    times = np.arange(12.0)
+    assert both(kernels.first_duplicate, positions, quats) == (None, None)
+    positions[7], quats[7] = positions[6], quats[6]
+    assert both(kernels.first_duplicate, positions, quats) == (7, 7)
+    assert both(kernels.first_duplicate, positions, quats, times) == (None, None)
+    times[7] = times[6]
+    assert both(kernels.first_duplicate, positions, quats, times) == (7, 7)
+    positions[6, 0] = positions[7, 0] = np.nan          # NaN equals nothing
+    assert both(kernels.first_duplicate, positions, quats, times) == (None, None)

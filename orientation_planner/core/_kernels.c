@@ -517,12 +517,94 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+
+/*
+ * check_waypoints(times (n,), quats (n, 4), positions (n, 3) or None, max_time, min_step,
+ *                 silent, max_coordinate, norms (n,)) -> bool
+ *
+ * waypoints.py's one-pass check of a request: every |t| <= max_time, every step >= min_step,
+ * every quaternion norm within silent of 1, every |coordinate| <= max_coordinate (NaN fails
+ * each). The norms (as np.linalg.norm: squares summed in order) are written whatever the verdict.
+ */
+static PyObject *check_waypoints(PyObject *self, PyObject *args)
+{
+    PyObject *objects[4], *positions;
+    Array a[4];
+    double max_time, min_step, silent, max_coordinate;
+    if (!PyArg_ParseTuple(args, "OOOddddO", &objects[0], &objects[1], &positions, &max_time,
+                          &min_step, &silent, &max_coordinate, &objects[3]))
+        return NULL;
+    int with_positions = positions != Py_None;
+    objects[2] = with_positions ? positions : objects[0];
+    if (take_all(objects, a, 4, 3) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size;
+    if (a[1].size != 4 * n || (with_positions && a[2].size != 3 * n) || a[3].size != n)
+        return size_error(a, 4, "check_waypoints: sizes do not match");
+    const double *t = a[0].data, *q = a[1].data, *p = a[2].data;
+    double *norms = a[3].data;
+    int ok = 1;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        const double *row = q + 4 * k;
+        double sum = row[0] * row[0];
+        sum += row[1] * row[1];
+        sum += row[2] * row[2];
+        sum += row[3] * row[3];
+        norms[k] = sqrt(sum);
+        if (!(fabs(t[k]) <= max_time) || (k > 0 && !(t[k] - t[k - 1] >= min_step)) ||
+                !(fabs(norms[k] - 1.0) <= silent))
+            ok = 0;
+        if (with_positions)
+            for (int c = 0; c < 3; c++)
+                if (!(fabs(p[3 * k + c]) <= max_coordinate))
+                    ok = 0;
+    }
+    release(a, 4);
+    return PyBool_FromLong(ok);
+}
+
+/*
+ * first_duplicate(positions (n, 3), quats (n, 4), times (n,) or None) -> k
+ *
+ * replan.py's check: the first waypoint k >= 1 equal to waypoint k - 1 in position and
+ * orientation (and in time, given times), else 0.
+ */
+static PyObject *first_duplicate(PyObject *self, PyObject *args)
+{
+    PyObject *objects[3], *times;
+    Array a[3];
+    if (!PyArg_ParseTuple(args, "OOO", &objects[0], &objects[1], &times))
+        return NULL;
+    int with_times = times != Py_None;
+    objects[2] = with_times ? times : objects[0];
+    if (take_all(objects, a, 3, 3) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size / 3;
+    if (a[0].size != 3 * n || a[1].size != 4 * n || (with_times && a[2].size != n))
+        return size_error(a, 3, "first_duplicate: sizes do not match");
+    const double *p = a[0].data, *q = a[1].data, *t = a[2].data;
+    Py_ssize_t found = 0;
+    for (Py_ssize_t k = 1; k < n && !found; k++) {
+        int same = !with_times || t[k] == t[k - 1];
+        for (int c = 0; c < 3 && same; c++)
+            same = p[3 * k + c] == p[3 * k - 3 + c];
+        for (int c = 0; c < 4 && same; c++)
+            same = q[4 * k + c] == q[4 * k - 4 + c];
+        if (same)
+            found = k;
+    }
+    release(a, 3);
+    return PyLong_FromSsize_t(found);
+}
+
 static PyMethodDef METHODS[] = {
     {"spline", spline, METH_VARARGS, "Clamped cubic spline coefficients (core/kernels.py)."},
     {"norm_parts", norm_parts, METH_VARARGS, "Bernstein bounds of |z|^2 (core/kernels.py)."},
     {"pose", pose, METH_VARARGS, "Pose spline samples as rows (core/kernels.py)."},
     {"backward", backward, METH_VARARGS, "Optimal timing, backward pass (core/kernels.py)."},
     {"forward", forward, METH_VARARGS, "Optimal timing, forward pass (core/kernels.py)."},
+    {"check_waypoints", check_waypoints, METH_VARARGS, "A request's one-pass check."},
+    {"first_duplicate", first_duplicate, METH_VARARGS, "A repeated waypoint (replan.py)."},
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
     {NULL, NULL, 0, NULL},
 };

@@ -29,6 +29,44 @@ P, Q, V, OMEGA, A, ALPHA = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13
                             slice(13, 16), slice(16, 19))
 
 
+def check_waypoints(times: np.ndarray, quats: np.ndarray, positions: np.ndarray | None,
+                    bounds: tuple) -> tuple[bool, np.ndarray]:
+    """
+    Check a request in one pass -> (all good, quaternion norms (n,)).
+
+    ``times`` (n,), ``quats`` (n, 4), ``positions`` (n, 3) or None, float; ``bounds``: largest
+    |t| s, smallest step s, largest norm deviation from 1, largest |coordinate| m. All good: every
+    value within them (NaN is not); the norms are np.linalg.norm's.
+    """
+    max_time, min_step, silent, max_coordinate = bounds
+    if COMPILED is not None:
+        norms = np.empty(len(times))
+        ok = COMPILED.check_waypoints(
+            np.ascontiguousarray(times), np.ascontiguousarray(quats),
+            None if positions is None else np.ascontiguousarray(positions), max_time, min_step,
+            silent, max_coordinate, norms)
+        return ok, norms
+    norms = np.linalg.norm(quats, axis=1)
+    return bool((np.abs(times) <= max_time).all()
+                and (times[1:] - times[:-1] >= min_step).all()
+                and (np.abs(norms - 1.0) <= silent).all()
+                and (positions is None or (np.abs(positions) <= max_coordinate).all())), norms
+
+
+def first_duplicate(positions: np.ndarray, quats: np.ndarray,
+                    times: np.ndarray | None = None) -> int | None:
+    """Index k >= 1 of the first waypoint equal to waypoint k - 1 (and at its time), or None."""
+    if COMPILED is not None:
+        return COMPILED.first_duplicate(
+            np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(quats, dtype=float),
+            None if times is None else np.ascontiguousarray(times, dtype=float)) or None
+    same = (np.all(positions[1:] == positions[:-1], axis=1) &
+            np.all(quats[1:] == quats[:-1], axis=1))
+    if times is not None:
+        same &= times[1:] == times[:-1]
+    return int(np.argmax(same)) + 1 if np.any(same) else None
+
+
 def spline_columns(times: np.ndarray, y: np.ndarray, start_slope: np.ndarray,
                    end_slope: np.ndarray) -> np.ndarray:
     """

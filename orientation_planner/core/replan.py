@@ -15,6 +15,7 @@ import numpy as np
 from . import quaternion as quat
 from .config import Config
 from ..errors import clip, PlanningError
+from .kernels import first_duplicate
 from .timing import NS
 from .trajectory import PoseTrajectory, StartState, TrajectorySample
 from .waypoints import build_trajectory, validate_request, WaypointRequest
@@ -108,11 +109,8 @@ class Replan:
 
 def _duplicate(waypoints: Waypoints, times: np.ndarray) -> int | None:
     """Index k of the first waypoint equal to waypoint k - 1 (a Path: at the same stamp)."""
-    same = (np.all(waypoints.positions[1:] == waypoints.positions[:-1], axis=1) &
-            np.all(waypoints.orientations[1:] == waypoints.orientations[:-1], axis=1))
-    if waypoints.pose_stamps_ns is not None:
-        same &= times[1:] == times[:-1]
-    return int(np.argmax(same)) + 1 if np.any(same) else None
+    return first_duplicate(waypoints.positions, waypoints.orientations,
+                           times if waypoints.pose_stamps_ns is not None else None)
 
 
 def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: int,

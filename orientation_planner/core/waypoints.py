@@ -16,6 +16,7 @@ import yaml
 
 from . import quaternion as quat
 from .chain import Chain
+from .kernels import check_waypoints
 from ..errors import clip, format_numbers, PlanningError
 from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
 from .pose_spline import PoseSpline
@@ -135,13 +136,12 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
     if max_waypoints is not None and n > max_waypoints:
         raise PlanningError(f'waypoints: {n} waypoints exceed max_waypoints = {max_waypoints}')
     positions = None if request.positions is None else np.asarray(request.positions, float)
-    norms = np.linalg.norm(quats, axis=1)
     warnings = tuple(request.warnings)
-    if not ((np.abs(times) <= MAX_TIME).all()
-            and (times[1:] - times[:-1] >= MIN_KNOT_INTERVAL).all()
-            and (np.abs(norms - 1.0) <= SILENT_NORM_DEVIATION).all()
-            and (positions is None or positions.shape == (n, 3)
-                 and (np.abs(positions) <= MAX_COORDINATE).all())):
+    shaped = positions is None or positions.shape == (n, 3)
+    ok, norms = check_waypoints(times, quats, positions if shaped else None,
+                                (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION,
+                                 MAX_COORDINATE))
+    if not (ok and shaped):
         warnings += tuple(_scan(times, quats, norms, positions))
     return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
                    warnings=warnings, checked=True)
