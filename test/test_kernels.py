@@ -87,14 +87,25 @@ def test_uneven_steps_take_lapacks_row_interchanges_too():
 
 @pytest.mark.parametrize('uneven', [False, True])
 def test_norm_bounds_agree_within_rounding(uneven):
+    resolution = 256 * EPS
     for _ in range(20):
         n = int(RNG.integers(2, 80))
         times = _knots(n, uneven)
         y = np.ascontiguousarray(RNG.normal(0.0, 1.0, (7, n)))
         columns = kernels.spline_columns(times, y, np.zeros(7), np.zeros(7))
-        (squared, scale), (squared_twin, scale_twin) = both(kernels.norm_parts, times, columns, 3)
+        (bounds, scale, suspects), (bounds_twin, scale_twin, suspects_twin) = both(
+            kernels.norm_bounds, times, columns, 3, 0.1, resolution)
         np.testing.assert_allclose(scale, scale_twin, rtol=1e-14, atol=0)
-        assert np.all(np.abs(squared - squared_twin) <= EPS * scale_twin ** 2)
+        assert np.array_equal(suspects, suspects_twin)
+        assert np.all(np.abs(bounds ** 2 - bounds_twin ** 2) <= 2 * EPS * scale_twin ** 2)
+
+
+def test_signs_are_aligned_alike():
+    quats = RNG.normal(0.0, 1.0, (300, 4))
+    aligned, twin = both(kernels.align_signs, quats)
+    assert np.array_equal(aligned, twin)
+    assert np.all(np.einsum('ij,ij->i', aligned[1:], aligned[:-1]) >= 0)
+    assert np.array_equal(np.abs(aligned), np.abs(quats)) and aligned is not quats
 
 
 def test_pose_samples_are_the_numpy_ones_bit_for_bit():

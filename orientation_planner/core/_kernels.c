@@ -187,29 +187,33 @@ static double choose(int j, int k)
 }
 
 /*
- * norm_parts(times (n,), columns (4, D, n - 1), first, squared (n - 1,), scale (n - 1,))
+ * norm_bounds(times (n,), columns (4, D, n - 1), first, min_squared, resolution,
+ *             bounds (n - 1,), scale (n - 1,), suspects (n - 1,)) -> count
  *
- * For components first .. first + 3 (the quaternion spline): per segment the smallest
- * Bernstein coefficient of |z(tau)|^2 (a lower bound on [0, 1]) and the sum of |p_i|, as
- * core/orientation.py's _segment_norm_bounds takes them.
+ * For components first .. first + 3 (the quaternion spline), per segment: the sum S of |p_i|,
+ * the smallest Bernstein coefficient b of |z(tau)|^2 (a lower bound on [0, 1]) and the slack
+ * resolution S^2 of its rounding. Where b - slack >= min_squared the bound is
+ * sqrt(max(b - slack, 0)); the other segments ("suspects", their indexes in suspects[:count])
+ * need their exact minimum (orientation.py's _segment_norm_bounds).
  */
-static PyObject *norm_parts(PyObject *self, PyObject *args)
+static PyObject *norm_bounds(PyObject *self, PyObject *args)
 {
-    PyObject *objects[4];
-    Array a[4];
+    PyObject *objects[5];
+    Array a[5];
     Py_ssize_t first;
-    if (!PyArg_ParseTuple(args, "OOnOO", &objects[0], &objects[1], &first, &objects[2],
-                          &objects[3]))
+    double min_squared, resolution;
+    if (!PyArg_ParseTuple(args, "OOnddOOO", &objects[0], &objects[1], &first, &min_squared,
+                          &resolution, &objects[2], &objects[3], &objects[4]))
         return NULL;
-    if (take_all(objects, a, 4, 2) < 0)
+    if (take_all(objects, a, 5, 2) < 0)
         return NULL;
     const double *t = a[0].data, *columns = a[1].data;
-    double *squared = a[2].data, *scale = a[3].data;
-    Py_ssize_t n = a[0].size, m = n - 1;
+    double *bounds = a[2].data, *scale = a[3].data, *suspects = a[4].data;
+    Py_ssize_t n = a[0].size, m = n - 1, count = 0;
     Py_ssize_t components = m > 0 ? a[1].size / (4 * m) : 0;
     if (n < 2 || a[1].size != 4 * components * m || first < 0 || first + 4 > components ||
-            a[2].size != m || a[3].size != m)
-        return size_error(a, 4, "norm_parts: sizes do not match");
+            a[2].size != m || a[3].size != m || a[4].size != m)
+        return size_error(a, 5, "norm_bounds: sizes do not match");
     double weight[7][7];
     for (int j = 0; j < 7; j++)
         for (int k = 0; k < 7; k++)
@@ -242,10 +246,13 @@ static PyObject *norm_parts(PyObject *self, PyObject *args)
             if (b < low)
                 low = b;
         }
-        squared[s] = low;
+        double room = low - resolution * (sum * sum);
+        if (room < min_squared)
+            suspects[count++] = (double)s;
+        bounds[s] = sqrt(room > 0.0 || isnan(room) ? room : 0.0);
     }
-    release(a, 4);
-    Py_RETURN_NONE;
+    release(a, 5);
+    return PyLong_FromSsize_t(count);
 }
 
 /* E(z) a (eq. 8), as core/orientation.py's _times_e. */
@@ -597,9 +604,44 @@ static PyObject *first_duplicate(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(found);
 }
 
+
+/*
+ * align_signs(quats (n, 4), out (n, 4))
+ *
+ * orientation.py's align_signs: flip signs so that consecutive dot products are >= 0.
+ */
+static PyObject *align_signs(PyObject *self, PyObject *args)
+{
+    PyObject *objects[2];
+    Array a[2];
+    if (!PyArg_ParseTuple(args, "OO", &objects[0], &objects[1]))
+        return NULL;
+    if (take_all(objects, a, 2, 1) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size / 4;
+    if (a[0].size != 4 * n || a[1].size != 4 * n)
+        return size_error(a, 2, "align_signs: sizes do not match");
+    const double *q = a[0].data;
+    double *out = a[1].data, sign = 1.0;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        if (k > 0) {
+            const double *here = q + 4 * k, *before = q + 4 * k - 4;
+            double dot = here[0] * before[0] + here[1] * before[1] + here[2] * before[2] +
+                         here[3] * before[3];
+            if (dot < 0)
+                sign = -sign;
+        }
+        for (int c = 0; c < 4; c++)
+            out[4 * k + c] = k > 0 ? q[4 * k + c] * sign : q[c];
+    }
+    release(a, 2);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef METHODS[] = {
     {"spline", spline, METH_VARARGS, "Clamped cubic spline coefficients (core/kernels.py)."},
-    {"norm_parts", norm_parts, METH_VARARGS, "Bernstein bounds of |z|^2 (core/kernels.py)."},
+    {"norm_bounds", norm_bounds, METH_VARARGS, "Lower bounds of |z| (core/kernels.py)."},
+    {"align_signs", align_signs, METH_VARARGS, "Quaternion signs the short way (kernels.py)."},
     {"pose", pose, METH_VARARGS, "Pose spline samples as rows (core/kernels.py)."},
     {"backward", backward, METH_VARARGS, "Optimal timing, backward pass (core/kernels.py)."},
     {"forward", forward, METH_VARARGS, "Optimal timing, forward pass (core/kernels.py)."},

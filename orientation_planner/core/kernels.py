@@ -150,20 +150,39 @@ def pair_products(times: np.ndarray, columns: np.ndarray,
     return np.einsum('idm,jdm->ijm', power, power).reshape(16, -1)
 
 
-def norm_parts(times: np.ndarray, columns: np.ndarray, first: int) -> tuple:
+def norm_bounds(times: np.ndarray, columns: np.ndarray, first: int, min_norm: float,
+                resolution: float) -> tuple:
     """
-    Lower bounds of |z|^2 and coefficient scales per segment of components first..first + 3.
+    Lower bounds of |z| per segment of components first..first + 3 -> (bounds, scale, suspects).
 
-    ``columns`` (4, D, n - 1) C-contiguous on ``times`` (n,). Returns (squared, scale), (n - 1,)
-    each: the smallest Bernstein coefficient of |z(tau)|^2 and the sum of |p_i| of a segment.
+    ``columns`` (4, D, n - 1) C-contiguous on ``times`` (n,). ``scale`` (n - 1,): the sum S of
+    |p_i| of a segment; ``bounds`` (n - 1,): sqrt(b - resolution S^2) with b the smallest
+    Bernstein coefficient of |z(tau)|^2; ``suspects``: the segments whose b - resolution S^2 is
+    below min_norm^2, whose bound needs their exact minimum instead.
     """
     if COMPILED is not None:
-        squared, scale = np.empty(len(times) - 1), np.empty(len(times) - 1)
-        COMPILED.norm_parts(times, columns, first, squared, scale)
-        return squared, scale
+        m = len(times) - 1
+        bounds, scale, suspects = np.empty(m), np.empty(m), np.empty(m)
+        count = COMPILED.norm_bounds(times, columns, first, min_norm ** 2, resolution, bounds,
+                                     scale, suspects)
+        return bounds, scale, suspects[:count].astype(int)
     pairs = pair_products(times, columns[:, first:first + 4])
     scale = np.sqrt(np.maximum(pairs[[0, 5, 10, 15]], 0.0)).sum(axis=0)
-    return np.min(_PAIRS_TO_BERNSTEIN @ pairs, axis=0), scale
+    room = np.min(_PAIRS_TO_BERNSTEIN @ pairs, axis=0) - resolution * scale ** 2
+    return np.sqrt(np.maximum(room, 0.0)), scale, np.flatnonzero(room < min_norm ** 2)
+
+
+def align_signs(quats: np.ndarray) -> np.ndarray:
+    """Flip signs so that consecutive quaternions (n, 4) have dot products >= 0 (a copy)."""
+    if COMPILED is not None:
+        quats = np.ascontiguousarray(quats, dtype=float)
+        out = np.empty_like(quats)
+        COMPILED.align_signs(quats, out)
+        return out
+    q = np.array(quats, dtype=float)
+    flips = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
+    q[1:] *= flips[:, None]
+    return q
 
 
 def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
-from .kernels import norm_parts, pair_products, PAIRS_TO_POWERS
+from .kernels import align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS
 from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
 from .timing import check_law, timing_law
 
@@ -40,14 +40,6 @@ def _unit_quaternions(quats: ArrayLike, name: str = 'orientation') -> np.ndarray
         k = int(np.argmax(bad))
         raise PlanningError(f'waypoint {k}: {name} must be a unit quaternion, got {q[k].tolist()}')
     return q / norms[:, None]
-
-
-def align_signs(quats: ArrayLike) -> np.ndarray:
-    """Flip signs so that consecutive quaternions have dot products >= 0 (the short way)."""
-    q = np.array(quats, dtype=float)
-    flips = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
-    q[1:] *= flips[:, None]
-    return q
 
 
 def normalised_derivatives(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray) -> Kinematics:
@@ -311,11 +303,12 @@ def _segment_norm_bounds(spline, min_norm):
     lower bound clears ``min_norm`` with that margin keeps that bound; the others are solved
     for their exact minimum.
     """
-    squared, scale = norm_parts(spline.times, spline._base, spline._first)
-    slack = _RESOLUTION * scale ** 2
-    suspect = np.flatnonzero(squared - slack < min_norm ** 2)
-    squared[suspect] = _segment_min_norms(spline, suspect) ** 2
-    return np.sqrt(np.maximum(squared - slack, 0.0)), scale
+    bounds, scale, suspect = norm_bounds(spline.times, spline._base, spline._first, min_norm,
+                                         _RESOLUTION)
+    if len(suspect):
+        exact = _segment_min_norms(spline, suspect) ** 2 - _RESOLUTION * scale[suspect] ** 2
+        bounds[suspect] = np.sqrt(np.maximum(exact, 0.0))
+    return bounds, scale
 
 
 def _segment_min_norms(spline, segments):
