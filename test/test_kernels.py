@@ -14,6 +14,8 @@ from dataclasses import replace
 import numpy as np
 from orientation_planner.core import kernels
 from orientation_planner.core import quaternion as quat
+from orientation_planner.core.chain import Chain
+from orientation_planner.core.orientation import align_signs, PiecewisePointToPoint, PointToPoint
 from orientation_planner.core.pose_spline import PoseSpline
 from orientation_planner.core.trajectory import Limits, StartState
 from orientation_planner.core.waypoints import (build_trajectory, PlanOptions, validate_request,
@@ -220,3 +222,23 @@ def test_repeated_waypoints_are_found_alike():
     assert both(kernels.first_duplicate, positions, quats, times) == (7, 7)
     positions[6, 0] = positions[7, 0] = np.nan          # NaN equals nothing
     assert both(kernels.first_duplicate, positions, quats, times) == (None, None)
+
+
+@pytest.mark.parametrize('law', ['cubic', 'quintic', 'septic', 'harmonic', 'cycloidal'])
+def test_point_to_point_through_waypoints_is_the_chain_of_its_segments(law):
+    """One pass over all intervals gives what one PointToPoint per interval gives."""
+    times = _knots(25, False)
+    quats = align_signs(quat.from_rotvec(np.cumsum(RNG.normal(0.0, 0.5, (25, 3)), axis=0)))
+    chain = Chain([PointToPoint(quats[k], quats[k + 1], times[k + 1] - times[k], law,
+                                shortest_path=False) for k in range(24)])
+    joint = PiecewisePointToPoint(times, quats, law)
+    assert joint.duration == chain.duration
+    t = np.concatenate([RNG.uniform(-1.0, times[-1] + 1.0, 2000), times])
+    for got, expected in zip(joint.evaluate(t), chain.evaluate(t)):
+        assert np.array_equal(got, expected)
+
+
+def test_antipodal_waypoints_point_to_point_are_refused_by_name():
+    quats = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]])
+    with pytest.raises(PlanningError, match=r'^waypoint 2: point-to-point: .* falls to 0 '):
+        PiecewisePointToPoint([0.0, 1.0, 2.0], np.array([quats[0], quats[0], quats[2]]))

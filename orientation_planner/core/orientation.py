@@ -22,7 +22,7 @@ from . import quaternion as quat
 from ..errors import clip, PlanningError
 from .kernels import align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS
 from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
-from .timing import check_law, timing_law
+from .timing import _normalised_law, check_law, timing_law
 
 #: Smallest raw norm |z(t)| accepted before normalisation. Below it the normalisation divides by
 #: a small number and amplifies omega and alpha (by 1/|z| and 1/|z|^2); at zero it is undefined.
@@ -136,6 +136,85 @@ class PointToPoint:
         q, q_dot, q_ddot = normalised_derivatives(self.q0 + s[0] * delta, s[1] * delta,
                                                   s[2] * delta)
         return _hold_outside(t, self.duration, *_kinematics(q, q_dot, q_ddot))
+
+
+class PiecewisePointToPoint:
+    """
+    Rest-to-rest rotations (``PointToPoint``, eq. 13 to 16) through timed waypoints in turn.
+
+    What a Chain of one PointToPoint per waypoint interval gives (it stops at each waypoint),
+    evaluated for all intervals in one pass instead of one per interval.
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Strictly increasing knot times, seconds, n >= 2; the clock starts at 0 on ``times[0]``
+        (``start_time`` 0, as a Chain's).
+    quats_wxyz : array_like, shape (n, 4)
+        Unit quaternions at the knots, their signs as given (the caller aligns them).
+    law : str
+        Timing law of every interval (``timing.LAWS``).
+    min_norm : float
+        Smallest raw norm |z| accepted (PlanningError naming the waypoint below it).
+
+    """
+
+    start_time = 0.0
+
+    def __init__(self, times: ArrayLike, quats_wxyz: ArrayLike, law: str = 'cubic',
+                 min_norm: float = DEFAULT_MIN_NORM) -> None:
+        check_law(law)
+        times = np.asarray(times, dtype=float)
+        quats = _unit_quaternions(quats_wxyz)
+        if times.shape != (len(quats),) or len(quats) < 2:
+            raise PlanningError(f'point-to-point: need n >= 2 times and (n, 4) quaternions, got '
+                                f'times {times.shape} and quaternions {quats.shape}')
+        steps = np.diff(times)
+        if not np.all(steps > 0):
+            k = int(np.argmax(~(steps > 0)))
+            raise PlanningError(f'waypoint {k + 1}: t must increase, got {float(times[k + 1])!r}'
+                                f' after {float(times[k])!r}')
+        self.law, self.quats, self.steps = law, quats, steps
+        self.offsets = np.concatenate([[0.0], np.cumsum(steps)])
+        self.duration = float(self.offsets[-1])
+        self._delta = quats[1:] - quats[:-1]
+        # min over s in [0, 1] of |q0 + s delta| per interval, at s* = -q0.delta / |delta|^2.
+        dd = np.einsum('ij,ij->i', self._delta, self._delta)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            s_star = np.where(dd == 0, 0.0, np.clip(
+                -np.einsum('ij,ij->i', quats[:-1], self._delta) / dd, 0.0, 1.0))
+        lowest = np.linalg.norm(quats[:-1] + s_star[:, None] * self._delta, axis=1)
+        if np.any(lowest < min_norm):
+            k = int(np.argmax(lowest < min_norm))
+            raise PlanningError(
+                f'waypoint {k + 1}: point-to-point: |xi0 + s (xif - xi0)| falls to '
+                f'{lowest[k]:.3g} (below {min_norm}): the waypoints are (nearly) antipodal '
+                'with shortest_path false; the normalised path is undefined there')
+
+    @property
+    def segments(self) -> list:
+        """Return the intervals as PointToPoint objects (made when asked for), as a Chain's."""
+        return [PointToPoint(self.quats[k], self.quats[k + 1], self.steps[k], self.law,
+                             shortest_path=False) for k in range(len(self.steps))]
+
+    def evaluate(self, t: ArrayLike) -> Kinematics:
+        """
+        Orientation, omega and alpha at times t (s from the start, float or (m,)).
+
+        Shapes (m, 4), (m, 3), (m, 3); at rest at every waypoint, and before 0 and after
+        ``duration`` the end orientations are held.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.offsets, t, side='right') - 1, 0, len(self.steps) - 1)
+        local, h = t - self.offsets[k] + 0.0, self.steps[k]
+        tau = np.clip(local / h, 0.0, 1.0)
+        law = _normalised_law(self.law, tau) / h ** np.arange(4)[:, None]
+        law[1:, (local < 0) | (local > h)] = 0.0
+        s = law[:3, :, None]
+        delta = self._delta[k]
+        q, q_dot, q_ddot = normalised_derivatives(self.quats[k] + s[0] * delta, s[1] * delta,
+                                                  s[2] * delta)
+        return _kinematics(q, q_dot, q_ddot)
 
 
 def _times_e(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,

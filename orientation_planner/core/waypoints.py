@@ -18,7 +18,7 @@ from . import quaternion as quat
 from .chain import Chain
 from .kernels import check_waypoints
 from ..errors import clip, format_numbers, PlanningError
-from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
+from .orientation import align_signs, PiecewisePointToPoint, PiecewiseSlerp, QuaternionSpline
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
 from .timing import check_law
@@ -393,14 +393,14 @@ def _orientation(options, times, quats, start_omega):
         return PiecewiseSlerp(times, quats, shortest_path=options.shortest_path)
     if options.shortest_path:
         quats = align_signs(quats)
-    steps = np.diff(times)
-    segments = [PointToPoint(quats[k], quats[k + 1], steps[k], options.timing_law,
-                             shortest_path=False) for k in range(len(steps))]
-    if start_omega is not None and np.any(start_omega):
-        # Rest-to-rest laws cannot start turning: a two-knot spline leaves the current omega.
-        segments[0] = QuaternionSpline(times[:2], quats[:2], start_omega=start_omega,
-                                       shortest_path=False)
-    return Chain(segments)
+    if start_omega is None or not np.any(start_omega):
+        return PiecewisePointToPoint(times, quats, options.timing_law)
+    # Rest-to-rest laws cannot start turning: a two-knot spline leaves the current omega.
+    first = QuaternionSpline(times[:2], quats[:2], start_omega=start_omega, shortest_path=False)
+    if len(times) == 2:
+        return first
+    return Chain([first, PiecewisePointToPoint(times[1:] - times[1], quats[1:],
+                                               options.timing_law)])
 
 
 def _require_positions(positions, path):
