@@ -502,6 +502,13 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
         double best_x = -INFINITY;
         for (Py_ssize_t c = 0; c < candidates; c++) {
             double cx = x[c], cy = y[c];
+            if (!(cx > best_x)) {       /* cannot win feasible; infeasible it counts as -1 */
+                if (best_x < -1.0) {
+                    best_x = -1.0;
+                    best = c;
+                }
+                continue;
+            }
             int ok = isfinite(cx) && isfinite(cy) && cx <= xcap[i] * above &&
                      cy >= -slack * ycap[i] && cy <= ycap[i] * above;
             for (Py_ssize_t k = 0; k < count && ok; k++)
