@@ -31,7 +31,7 @@ MALFORMED = ('nan position', 'zero quaternion', 'norm 2', 'one pose', 'repeated 
 
 
 def _message(rng, bad):
-    """A PoseArray of 2 to 30 random unit quaternions; ``bad``: malformed in one of MALFORMED."""
+    """Make a PoseArray of 2 to 30 random unit quaternions; ``bad``: malformed (MALFORMED)."""
     from orientation_planner.ros import messages
     count = int(rng.integers(2, 31))
     positions = rng.uniform(-1.0, 1.0, (count, 3))
