@@ -1,7 +1,9 @@
 /*
- * Compiled loops of the planning core: the cubic spline solve, the spline norm bounds, the
- * pose sampling and the optimal timing's two passes (core/kernels.py holds their numpy twins
- * and the dispatch; each function here does the same arithmetic in the same order).
+ * Compiled loops of the planning core: a request's checks, the repeated-waypoint test, the sign
+ * alignment, the cubic spline solve, the spline norm bounds, the pose sampling and the optimal
+ * timing's stage tops and passes (core/kernels.py holds their numpy twins and the dispatch;
+ * each function here does the same arithmetic in the same order, but for sums of products
+ * that numpy orders its own way: the norm bounds, the sign test's dot products).
  *
  * Arrays come in through the buffer protocol as C-contiguous float64 (checked); the caller
  * allocates the outputs. No numpy headers: the module builds with a C compiler alone.
@@ -432,7 +434,7 @@ static PyObject *forward(PyObject *self, PyObject *args)
 }
 
 
-/* x_hi of R5 at y = other (sign -1: x_lo), as retime.py's _root. */
+/* x_hi of R5 at y = other (sign -1: x_lo), as kernels.py's _root. */
 static double root_at(double xx, double xy, double det, double other, double sign)
 {
     return (-xy * other + sign * sqrt(xx - det * other * other)) / xx;

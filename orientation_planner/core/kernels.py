@@ -5,8 +5,7 @@ The planning core's inner loops, compiled where the C extension is built, numpy 
 does in tens of small calls: a planning is hundreds of them, and their fixed cost, not the
 arithmetic, is most of its time. Each function here takes the compiled loop when ``COMPILED``
 is the extension module and its numpy twin otherwise; the two give the same numbers
-(test/test_kernels.py: the spline solve, the pose sampling and the timing passes bit for bit,
-the norm bounds to rounding).
+(test/test_kernels.py: bit for bit, but for the norm bounds, which agree to rounding).
 """
 
 import math
