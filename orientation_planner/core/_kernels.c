@@ -345,29 +345,32 @@ static PyObject *pose(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-/* min(value, p at + sqrt(q - r at^2)) over the (p, q, r) of row[first:last] (R5 of retime.py). */
-static double smallest_bound(const double *row, Py_ssize_t first, Py_ssize_t last, double at,
+/*
+ * min(value, p at + sqrt(q - r at^2)) over stage i's binding ellipses (R5 of retime.py), with
+ * (p, q, r) = (-xy, 1, det / scale) / scale and scale = xx, or yy when exchange (kernels.py's
+ * _rows); an ellipse that does not bind the stage, or is flat in that direction, bounds nothing.
+ */
+static double smallest_bound(const double *ellipses, const double *binding, Py_ssize_t count,
+                             Py_ssize_t n, Py_ssize_t i, int exchange, double tiny, double at,
                              double value)
 {
-    for (Py_ssize_t k = first; k < last; k += 3) {
-        double room = row[k + 1] - row[k + 2] * at * at;
-        double bound = row[k] * at + (room > 0.0 ? sqrt(room) : 0.0);
+    for (Py_ssize_t k = 0; k < count; k++) {
+        const double *e = ellipses + 4 * k * n;
+        double scale = exchange ? e[2 * n + i] : e[i];
+        if (binding[k * n + i] == 0.0 || !(scale > tiny))
+            continue;
+        double p = -e[n + i] / scale, q = 1.0 / scale, r = e[3 * n + i] / (scale * scale);
+        double room = q - r * at * at;
+        double bound = p * at + (room > 0.0 ? sqrt(room) : 0.0);
         if (bound < value)
             value = bound;
     }
     return value;
 }
 
-static int offsets_ok(const double *offsets, Py_ssize_t stages, Py_ssize_t rows)
-{
-    for (Py_ssize_t i = 0; i < stages; i++)
-        if (offsets[i] < 0 || offsets[i] > offsets[i + 1] || offsets[i + 1] > (double)rows)
-            return 0;
-    return 1;
-}
-
 /*
- * backward(top_x (N,), top_y (N,), xcap (N,), row (R,), offsets (N + 1,), end, beta (N + 1,))
+ * backward(top_x (N,), top_y (N,), xcap (N,), ellipses (E, 4, N), binding (E, N), end, tiny,
+ *          beta (N + 1,))
  *
  * kernels.py's backward (retime.py): the controllable set's upper ends from beta_N = end.
  */
@@ -375,26 +378,24 @@ static PyObject *backward(PyObject *self, PyObject *args)
 {
     PyObject *objects[6];
     Array a[6];
-    double end;
-    if (!PyArg_ParseTuple(args, "OOOOOdO", &objects[0], &objects[1], &objects[2], &objects[3],
-                          &objects[4], &end, &objects[5]))
+    double end, tiny;
+    if (!PyArg_ParseTuple(args, "OOOOOddO", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4], &end, &tiny, &objects[5]))
         return NULL;
     if (take_all(objects, a, 6, 5) < 0)
         return NULL;
-    Py_ssize_t n = a[0].size;
-    if (a[1].size != n || a[2].size != n || a[4].size != n + 1 || a[5].size != n + 1 ||
-            !offsets_ok(a[4].data, n, a[3].size))
+    Py_ssize_t n = a[0].size, count = n > 0 ? a[4].size / n : 0;
+    if (a[1].size != n || a[2].size != n || a[3].size != 4 * count * n ||
+            a[4].size != count * n || a[5].size != n + 1)
         return size_error(a, 6, "backward: sizes do not match");
-    const double *tops_x = a[0].data, *tops_y = a[1].data, *caps = a[2].data, *row = a[3].data,
-                 *offsets = a[4].data;
+    const double *tops_x = a[0].data, *tops_y = a[1].data, *caps = a[2].data;
     double *beta = a[5].data, b = end;
     beta[n] = b;
     for (Py_ssize_t i = n - 1; i >= 0; i--) {
         if (b >= tops_y[i])
             b = tops_x[i];
         else
-            b = smallest_bound(row, (Py_ssize_t)offsets[i], (Py_ssize_t)offsets[i + 1], b,
-                               caps[i]);
+            b = smallest_bound(a[3].data, a[4].data, count, n, i, 0, tiny, b, caps[i]);
         beta[i] = b;
     }
     release(a, 6);
@@ -402,7 +403,7 @@ static PyObject *backward(PyObject *self, PyObject *args)
 }
 
 /*
- * forward(start, beta (N + 1,), ycap (N,), row (R,), offsets (N + 1,), x (N + 1,))
+ * forward(start, beta (N + 1,), ycap (N,), ellipses (E, 4, N), binding (E, N), tiny, x (N + 1,))
  *
  * kernels.py's forward (retime.py): the fastest profile from x_0 = start, below beta.
  */
@@ -410,29 +411,27 @@ static PyObject *forward(PyObject *self, PyObject *args)
 {
     PyObject *objects[5];
     Array a[5];
-    double start;
-    if (!PyArg_ParseTuple(args, "dOOOOO", &start, &objects[0], &objects[1], &objects[2],
-                          &objects[3], &objects[4]))
+    double start, tiny;
+    if (!PyArg_ParseTuple(args, "dOOOOdO", &start, &objects[0], &objects[1], &objects[2],
+                          &objects[3], &tiny, &objects[4]))
         return NULL;
     if (take_all(objects, a, 5, 4) < 0)
         return NULL;
-    Py_ssize_t n = a[1].size;
-    if (a[0].size != n + 1 || a[3].size != n + 1 || a[4].size != n + 1 ||
-            !offsets_ok(a[3].data, n, a[2].size))
+    Py_ssize_t n = a[1].size, count = n > 0 ? a[3].size / n : 0;
+    if (a[0].size != n + 1 || a[2].size != 4 * count * n || a[3].size != count * n ||
+            a[4].size != n + 1)
         return size_error(a, 5, "forward: sizes do not match");
-    const double *beta = a[0].data, *caps = a[1].data, *row = a[2].data, *offsets = a[3].data;
+    const double *beta = a[0].data, *caps = a[1].data;
     double *x = a[4].data, value = start;
     x[0] = value;
     for (Py_ssize_t i = 0; i < n; i++) {
         double cap = caps[i] < beta[i + 1] ? caps[i] : beta[i + 1];   /* Python min() */
-        double reach = smallest_bound(row, (Py_ssize_t)offsets[i], (Py_ssize_t)offsets[i + 1],
-                                      value, cap);
+        double reach = smallest_bound(a[2].data, a[3].data, count, n, i, 1, tiny, value, cap);
         x[i + 1] = value = reach > 0.0 ? reach : 0.0;
     }
     release(a, 5);
     Py_RETURN_NONE;
 }
-
 
 /* x_hi of R5 at y = other (sign -1: x_lo), as kernels.py's _root. */
 static double root_at(double xx, double xy, double det, double other, double sign)

@@ -22,6 +22,8 @@ except ImportError:             # not built (a source checkout): the numpy twins
 
 #: Slack of the test of a candidate corner against a stage's ellipses (relative, retime).
 CORNER_SLACK = 1e-9
+#: Quadratic-form coefficients at or below this are taken as zero (a degenerate ellipse).
+TINY = 1e-200
 #: Row layout of ``pose_rows``: p (3), q wxyz (4), v (3), omega (3), a (3), alpha (3).
 POSE_ROW = 19
 P, Q, V, OMEGA, A, ALPHA = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13),
@@ -218,50 +220,79 @@ def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarr
     return rows
 
 
-def backward(top_x: np.ndarray, top_y: np.ndarray, xcap: np.ndarray, rows: tuple,
-             end: float) -> np.ndarray:
+def backward(top_x: np.ndarray, top_y: np.ndarray, xcap: np.ndarray, ellipses: list,
+             binding: list, end: float) -> np.ndarray:
     """
     Compute the controllable set's upper ends beta (N + 1,), from beta_N = ``end``.
 
-    beta_i = x_top_i when beta_i+1 reaches the stage's top, else min(xcap_i, x_hi(beta_i+1));
-    ``rows`` (flat (R,), offsets (N + 1,)) as retime's ``_rows`` gives them.
+    beta_i = x_top_i when beta_i+1 reaches the stage's top, else min(xcap_i, x_hi(beta_i+1))
+    over the stage's binding ellipses (retime's ``_ellipse`` (xx, xy, yy, det) and
+    ``_binding``, lists of (N,) arrays).
     """
     n = len(xcap)
-    row, offsets = rows
     if COMPILED is not None:
         beta = np.empty(n + 1)
-        COMPILED.backward(top_x, top_y, xcap, row, offsets, float(end), beta)
+        COMPILED.backward(top_x, top_y, xcap, *_packed(ellipses, binding), float(end), TINY, beta)
         return beta
+    row, offsets = _rows(ellipses, binding, n, exchange=False)
     beta = [0.0] * (n + 1)
     beta[n] = b = end
     tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), xcap.tolist()
-    row, offsets = row.tolist(), offsets.tolist()
     for i in range(n - 1, -1, -1):
         if b >= tops_y[i]:
             b = tops_x[i]
         else:
-            b = _smallest_bound(row, int(offsets[i]), int(offsets[i + 1]), b, caps[i])
+            b = _smallest_bound(row, offsets[i], offsets[i + 1], b, caps[i])
         beta[i] = b
     return np.array(beta)
 
 
-def forward(start: float, beta: np.ndarray, ycap: np.ndarray, rows: tuple) -> np.ndarray:
+def forward(start: float, beta: np.ndarray, ycap: np.ndarray, ellipses: list,
+            binding: list) -> np.ndarray:
     """Compute the fastest profile x (N + 1,) from x_0 = ``start``: largest y below beta."""
     n = len(ycap)
-    row, offsets = rows
     if COMPILED is not None:
         x = np.empty(n + 1)
-        COMPILED.forward(float(start), beta, ycap, row, offsets, x)
+        COMPILED.forward(float(start), beta, ycap, *_packed(ellipses, binding), TINY, x)
         return x
+    row, offsets = _rows(ellipses, binding, n, exchange=True)
     x = [0.0] * (n + 1)
     x[0] = value = start
     caps, limits = ycap.tolist(), beta.tolist()
-    row, offsets = row.tolist(), offsets.tolist()
     for i in range(n):
-        reach = _smallest_bound(row, int(offsets[i]), int(offsets[i + 1]), value,
+        reach = _smallest_bound(row, offsets[i], offsets[i + 1], value,
                                 min(limits[i + 1], caps[i]))
         x[i + 1] = value = reach if reach > 0.0 else 0.0
     return np.array(x)
+
+
+def _packed(ellipses, binding):
+    """Pack the ellipses (E, 4, N) and their binding flags (E, N) as float64 for the C passes."""
+    return np.array(ellipses, dtype=float).reshape(-1), np.array(binding, dtype=float).reshape(-1)
+
+
+def _rows(ellipses, binding, n, exchange):
+    """
+    List the bounds of every stage's binding ellipses as (flat, offsets) lists.
+
+    Stage i's bounds are flat[offsets[i]:offsets[i + 1]] = [p, q, r, p, q, r, ...]: x_hi(y) =
+    p y + sqrt(q - r y^2) of R5, or (``exchange``) y_hi(x) with a and c exchanged; an ellipse
+    flat in the bounded direction (xx or yy zero) bounds nothing there.
+    """
+    if not ellipses:
+        return [], [0] * (n + 1)
+    table = np.empty((n, len(ellipses), 3))
+    keep = np.empty((n, len(ellipses)), dtype=bool)
+    for k, ((xx, xy, yy, det), cuts) in enumerate(zip(ellipses, binding)):
+        scale = yy if exchange else xx
+        keep[:, k] = cuts & (scale > TINY)
+        safe = np.where(keep[:, k], scale, 1.0)
+        table[:, k, 0] = -xy / safe
+        table[:, k, 1] = 1.0 / safe
+        table[:, k, 2] = det / (safe * safe)
+    offsets = np.zeros(n + 1, dtype=int)
+    np.cumsum(3 * keep.sum(axis=1), out=offsets[1:])
+    return table[keep].ravel().tolist(), offsets.tolist()
 
 
 def stage_tops(ellipses: list, xcap: np.ndarray, ycap: np.ndarray) -> tuple:

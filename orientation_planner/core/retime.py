@@ -45,7 +45,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..errors import PlanningError
-from .kernels import backward, forward, stage_tops
+from .kernels import backward, forward, stage_tops, TINY
 
 #: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
 STAGES_PER_INTERVAL = 8
@@ -59,8 +59,6 @@ INSIDE = (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
 #: never longer.
 VELOCITY_MARGIN = 8e-4
 ACCELERATION_MARGIN = 1.6e-3
-#: Quadratic-form coefficients at or below this are taken as zero (a degenerate ellipse).
-_TINY = 1e-200
 
 #: (v_s, a_s, omega_s, alpha_s) of the path at nominal times s (n,), each (n, 3).
 Derivatives = Callable[[np.ndarray], tuple]
@@ -184,17 +182,16 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
                 for fraction in (0.0, 0.5, 1.0)]
     for xx, _, yy, _ in ellipses:      # strips |c x| <= 1 (a = 0) and |a y| <= 1 (c = 0)
         with np.errstate(divide='ignore'):
-            np.minimum(xcap, np.where(yy <= _TINY, 1.0 / np.sqrt(xx), np.inf), out=xcap)
-            np.minimum(ycap, np.where(xx <= _TINY, 1.0 / np.sqrt(yy), np.inf), out=ycap)
+            np.minimum(xcap, np.where(yy <= TINY, 1.0 / np.sqrt(xx), np.inf), out=xcap)
+            np.minimum(ycap, np.where(xx <= TINY, 1.0 / np.sqrt(yy), np.inf), out=ycap)
     binding = [_binding(ellipse, xcap, ycap) for ellipse in ellipses]
     top_x, top_y = xcap.copy(), np.zeros_like(ycap)       # the box's corner where none binds
     cut = np.flatnonzero(np.any(binding, axis=0)) if ellipses else np.empty(0, dtype=int)
     top_x[cut], top_y[cut] = stage_tops([tuple(e[cut] for e in ellipse) for ellipse in ellipses],
                                         xcap[cut], ycap[cut])
-    beta = backward(top_x, top_y, xcap, _rows(ellipses, binding, len(step), exchange=False),
-                    float(ycap[-1]))
+    beta = backward(top_x, top_y, xcap, ellipses, binding, float(ycap[-1]))
     start = beta[0] if start_rate is None else float(start_rate) ** 2
-    x = forward(start, beta, ycap, _rows(ellipses, binding, len(step), exchange=True))
+    x = forward(start, beta, ycap, ellipses, binding)
     return _timing(grid, np.sqrt(x), math.sqrt(beta[0]))
 
 
@@ -282,30 +279,6 @@ def _binding(ellipse, xcap, ycap):
     with np.errstate(invalid='ignore'):             # 0 * inf of a degenerate cone: not binding
         return ((xx * xcap * xcap > 1.0) | (yy * ycap * ycap > 1.0)
                 | (xx * xcap * xcap + 2.0 * xy * xcap * ycap + yy * ycap * ycap > 1.0))
-
-
-def _rows(ellipses, binding, n, exchange):
-    """
-    List the bounds of every stage's binding ellipses as (flat, offsets), float arrays.
-
-    Stage i's bounds are flat[offsets[i]:offsets[i + 1]] = [p, q, r, p, q, r, ...]: x_hi(y) =
-    p y + sqrt(q - r y^2) of R5, or (``exchange``) y_hi(x) with a and c exchanged; an ellipse
-    flat in the bounded direction (xx or yy zero) bounds nothing there.
-    """
-    if not ellipses:
-        return np.empty(0), np.zeros(n + 1)
-    table = np.empty((n, len(ellipses), 3))
-    keep = np.empty((n, len(ellipses)), dtype=bool)
-    for k, ((xx, xy, yy, det), cuts) in enumerate(zip(ellipses, binding)):
-        scale = yy if exchange else xx
-        keep[:, k] = cuts & (scale > _TINY)
-        safe = np.where(keep[:, k], scale, 1.0)
-        table[:, k, 0] = -xy / safe
-        table[:, k, 1] = 1.0 / safe
-        table[:, k, 2] = det / (safe * safe)
-    offsets = np.zeros(n + 1)
-    np.cumsum(3 * keep.sum(axis=1), out=offsets[1:])
-    return table[keep].ravel(), offsets
 
 
 def _timing(grid, rate, start_bound):
