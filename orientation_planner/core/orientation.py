@@ -15,15 +15,14 @@ from knot ``times`` take t on the clock of ``times``, as scipy's splines do: the
 [start_time, start_time + duration] the end orientation is held with zero omega and alpha.
 """
 
-from math import comb
-
 import numpy as np
 from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
+from .kernels import align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS
 from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
-from .timing import check_law, timing_law
+from .timing import _normalised_law, check_law, timing_law
 
 #: Smallest raw norm |z(t)| accepted before normalisation. Below it the normalisation divides by
 #: a small number and amplifies omega and alpha (by 1/|z| and 1/|z|^2); at zero it is undefined.
@@ -41,14 +40,6 @@ def _unit_quaternions(quats: ArrayLike, name: str = 'orientation') -> np.ndarray
         k = int(np.argmax(bad))
         raise PlanningError(f'waypoint {k}: {name} must be a unit quaternion, got {q[k].tolist()}')
     return q / norms[:, None]
-
-
-def align_signs(quats: ArrayLike) -> np.ndarray:
-    """Flip signs so that consecutive quaternions have dot products >= 0 (the short way)."""
-    q = np.array(quats, dtype=float)
-    flips = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
-    q[1:] *= flips[:, None]
-    return q
 
 
 def normalised_derivatives(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray) -> Kinematics:
@@ -145,6 +136,85 @@ class PointToPoint:
         q, q_dot, q_ddot = normalised_derivatives(self.q0 + s[0] * delta, s[1] * delta,
                                                   s[2] * delta)
         return _hold_outside(t, self.duration, *_kinematics(q, q_dot, q_ddot))
+
+
+class PiecewisePointToPoint:
+    """
+    Rest-to-rest rotations (``PointToPoint``, eq. 13 to 16) through timed waypoints in turn.
+
+    What a Chain of one PointToPoint per waypoint interval gives (it stops at each waypoint),
+    evaluated for all intervals in one pass instead of one per interval.
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Strictly increasing knot times, seconds, n >= 2; the clock starts at 0 on ``times[0]``
+        (``start_time`` 0, as a Chain's).
+    quats_wxyz : array_like, shape (n, 4)
+        Unit quaternions at the knots, their signs as given (the caller aligns them).
+    law : str
+        Timing law of every interval (``timing.LAWS``).
+    min_norm : float
+        Smallest raw norm |z| accepted (PlanningError naming the waypoint below it).
+
+    """
+
+    start_time = 0.0
+
+    def __init__(self, times: ArrayLike, quats_wxyz: ArrayLike, law: str = 'cubic',
+                 min_norm: float = DEFAULT_MIN_NORM) -> None:
+        check_law(law)
+        times = np.asarray(times, dtype=float)
+        quats = _unit_quaternions(quats_wxyz)
+        if times.shape != (len(quats),) or len(quats) < 2:
+            raise PlanningError(f'point-to-point: need n >= 2 times and (n, 4) quaternions, got '
+                                f'times {times.shape} and quaternions {quats.shape}')
+        steps = np.diff(times)
+        if not np.all(steps > 0):
+            k = int(np.argmax(~(steps > 0)))
+            raise PlanningError(f'waypoint {k + 1}: t must increase, got {float(times[k + 1])!r}'
+                                f' after {float(times[k])!r}')
+        self.law, self.quats, self.steps = law, quats, steps
+        self.offsets = np.concatenate([[0.0], np.cumsum(steps)])
+        self.duration = float(self.offsets[-1])
+        self._delta = quats[1:] - quats[:-1]
+        # min over s in [0, 1] of |q0 + s delta| per interval, at s* = -q0.delta / |delta|^2.
+        dd = np.einsum('ij,ij->i', self._delta, self._delta)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            s_star = np.where(dd == 0, 0.0, np.clip(
+                -np.einsum('ij,ij->i', quats[:-1], self._delta) / dd, 0.0, 1.0))
+        lowest = np.linalg.norm(quats[:-1] + s_star[:, None] * self._delta, axis=1)
+        if np.any(lowest < min_norm):
+            k = int(np.argmax(lowest < min_norm))
+            raise PlanningError(
+                f'waypoint {k + 1}: point-to-point: |xi0 + s (xif - xi0)| falls to '
+                f'{lowest[k]:.3g} (below {min_norm}): the waypoints are (nearly) antipodal '
+                'with shortest_path false; the normalised path is undefined there')
+
+    @property
+    def segments(self) -> list:
+        """Return the intervals as PointToPoint objects (made when asked for), as a Chain's."""
+        return [PointToPoint(self.quats[k], self.quats[k + 1], self.steps[k], self.law,
+                             shortest_path=False) for k in range(len(self.steps))]
+
+    def evaluate(self, t: ArrayLike) -> Kinematics:
+        """
+        Orientation, omega and alpha at times t (s from the start, float or (m,)).
+
+        Shapes (m, 4), (m, 3), (m, 3); at rest at every waypoint, and before 0 and after
+        ``duration`` the end orientations are held.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.offsets, t, side='right') - 1, 0, len(self.steps) - 1)
+        local, h = t - self.offsets[k] + 0.0, self.steps[k]
+        tau = np.clip(local / h, 0.0, 1.0)
+        law = _normalised_law(self.law, tau) / h ** np.arange(4)[:, None]
+        law[1:, (local < 0) | (local > h)] = 0.0
+        s = law[:3, :, None]
+        delta = self._delta[k]
+        q, q_dot, q_ddot = normalised_derivatives(self.quats[k] + s[0] * delta, s[1] * delta,
+                                                  s[2] * delta)
+        return _kinematics(q, q_dot, q_ddot)
 
 
 def _times_e(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
@@ -292,38 +362,13 @@ class QuaternionSpline:
         return out
 
 
-# Power basis -> Bernstein basis of degree 6: b_j = sum_{k <= j} C(j, k) / C(6, k) a_k. The
-# Bernstein coefficients bound the polynomial from below on [0, 1]: a cheap, exact-safe test.
-_TO_BERNSTEIN = np.array([[comb(j, k) / comb(6, k) if k <= j else 0.0 for k in range(7)]
-                          for j in range(7)])
-_POWERS = np.arange(4.0)[:, None, None]           # tau^i of coefficient i
-#: |z(tau)|^2 = sum over k of tau^k sum over i + j = k of p_i . p_j: row k picks those pairs.
-_PAIRS_TO_POWERS = np.array([[float(i + j == k) for i in range(4) for j in range(4)]
-                             for k in range(7)])
-_PAIRS_TO_BERNSTEIN = _TO_BERNSTEIN @ _PAIRS_TO_POWERS
 #: Rounding of |z|^2 relative to the squared sum of a segment's coefficients (256 eps).
 _RESOLUTION = 256 * np.finfo(float).eps
 
 
-def _pair_products(spline, segments=slice(None)):
-    """
-    Dot products p_i . p_j per segment, shape (16, m), row 4 i + j.
-
-    p_i (d,) is the coefficient of tau^i of the segment's spline, tau = (t - t_k) / h_k.
-    """
-    h = np.diff(spline.times)[segments]
-    power = spline._columns[:, :, segments] * h ** _POWERS        # (4, d, m), powers of tau
-    return np.einsum('idm,jdm->ijm', power, power).reshape(16, -1)
-
-
 def _segment_polynomials(spline, segments=slice(None)):
     """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
-    return (_PAIRS_TO_POWERS @ _pair_products(spline, segments)).T
-
-
-def _coefficient_scale(pairs):
-    """Sum of |p_i| per segment, shape (m,), from the pair products (16, m) of the segments."""
-    return np.sqrt(np.maximum(pairs[[0, 5, 10, 15]], 0.0)).sum(axis=0)
+    return (PAIRS_TO_POWERS @ pair_products(spline.times, spline._columns, segments)).T
 
 
 def _segment_norm_bounds(spline, min_norm):
@@ -337,13 +382,12 @@ def _segment_norm_bounds(spline, min_norm):
     lower bound clears ``min_norm`` with that margin keeps that bound; the others are solved
     for their exact minimum.
     """
-    pairs = _pair_products(spline)
-    scale = _coefficient_scale(pairs)
-    slack = _RESOLUTION * scale ** 2
-    squared = np.min(_PAIRS_TO_BERNSTEIN @ pairs, axis=0)
-    suspect = np.flatnonzero(squared - slack < min_norm ** 2)
-    squared[suspect] = _segment_min_norms(spline, suspect) ** 2
-    return np.sqrt(np.maximum(squared - slack, 0.0)), scale
+    bounds, scale, suspect = norm_bounds(spline.times, spline._base, spline._first, min_norm,
+                                         _RESOLUTION)
+    if len(suspect):
+        exact = _segment_min_norms(spline, suspect) ** 2 - _RESOLUTION * scale[suspect] ** 2
+        bounds[suspect] = np.sqrt(np.maximum(exact, 0.0))
+    return bounds, scale
 
 
 def _segment_min_norms(spline, segments):

@@ -24,6 +24,7 @@ import numpy as np
 from . import quaternion as quat
 from .config import Config
 from ..errors import clip, PlanningError
+from .kernels import first_duplicate
 from .timing import NS
 from .trajectory import PoseTrajectory, StartState, TrajectorySample
 from .waypoints import build_trajectory, EndRates, validate_request, WaypointRequest
@@ -162,11 +163,9 @@ class Replan:
 
 def _duplicate(waypoints: Waypoints, times: np.ndarray) -> int | None:
     """Index k of the first waypoint equal to waypoint k - 1 (timed inputs: at the same time)."""
-    same = (np.all(waypoints.positions[1:] == waypoints.positions[:-1], axis=1) &
-            np.all(waypoints.orientations[1:] == waypoints.orientations[:-1], axis=1))
-    if waypoints.pose_stamps_ns is not None or waypoints.knot_times is not None:
-        same &= times[1:] == times[:-1]
-    return int(np.argmax(same)) + 1 if np.any(same) else None
+    timed = waypoints.pose_stamps_ns is not None or waypoints.knot_times is not None
+    return first_duplicate(waypoints.positions, waypoints.orientations,
+                           times if timed else None)
 
 
 def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: int,

@@ -16,8 +16,9 @@ import yaml
 
 from . import quaternion as quat
 from .chain import Chain
+from .kernels import check_waypoints
 from ..errors import clip, format_numbers, PlanningError
-from .orientation import align_signs, PiecewiseSlerp, PointToPoint, QuaternionSpline
+from .orientation import align_signs, PiecewisePointToPoint, PiecewiseSlerp, QuaternionSpline
 from .pose_spline import PoseSpline
 from .position import ArcPath, HelixPath, HoldPath, PiecewiseLinePath, SplinePath
 from .timing import check_law
@@ -107,6 +108,8 @@ class WaypointRequest:
     the planning options a waypoint file set, as (dotted key, value) pairs. ``start_rates`` and
     ``end_rates``: the motion at the first and the last waypoint (None: at rest); a commanded
     start state (replanning, see build_trajectory) takes the place of ``start_rates``.
+    ``checked``: made by :func:`validate_request` (float arrays, finite, increasing times, unit
+    quaternions), so planning does not check the waypoints again.
     """
 
     times: np.ndarray
@@ -118,6 +121,7 @@ class WaypointRequest:
     file_options: tuple = ()
     start_rates: EndRates | None = None
     end_rates: EndRates | None = None
+    checked: bool = False
 
 
 def check_choice(name: str, value: object, allowed: Sequence[str]) -> None:
@@ -149,17 +153,16 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
     if max_waypoints is not None and n > max_waypoints:
         raise PlanningError(f'waypoints: {n} waypoints exceed max_waypoints = {max_waypoints}')
     positions = None if request.positions is None else np.asarray(request.positions, float)
-    norms = np.linalg.norm(quats, axis=1)
     warnings = tuple(request.warnings)
-    if not ((np.abs(times) <= MAX_TIME).all()
-            and (times[1:] - times[:-1] >= MIN_KNOT_INTERVAL).all()
-            and (np.abs(norms - 1.0) <= SILENT_NORM_DEVIATION).all()
-            and (positions is None or positions.shape == (n, 3)
-                 and (np.abs(positions) <= MAX_COORDINATE).all())):
+    shaped = positions is None or positions.shape == (n, 3)
+    ok, norms = check_waypoints(times, quats, positions if shaped else None,
+                                (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION,
+                                 MAX_COORDINATE))
+    if not (ok and shaped):
         warnings += tuple(_scan(times, quats, norms, positions))
     _check_rates(request, n)
     return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
-                   warnings=warnings)
+                   warnings=warnings, checked=True)
 
 
 def _scan(times, quats, norms, positions):
@@ -440,21 +443,26 @@ def _orientation(options, times, quats, start_omega, end_omega):
         return PiecewiseSlerp(times, quats, shortest_path=options.shortest_path)
     if options.shortest_path:
         quats = align_signs(quats)
-    steps = np.diff(times)
-    segments = [PointToPoint(quats[k], quats[k + 1], steps[k], options.timing_law,
-                             shortest_path=False) for k in range(len(steps))]
     # Rest-to-rest laws cannot start or end turning: a two-knot spline leaves or reaches the
-    # given omega (one spline for both ends of a single segment).
+    # given omega, the intervals between stop at each waypoint (one pass for all of them).
     ends = [start_omega if _moving(start_omega) else None,
             end_omega if _moving(end_omega) else None]
-    if len(segments) == 1 and any(w is not None for w in ends):
-        return Chain([QuaternionSpline(times, quats, *ends, shortest_path=False)])
+    if ends == [None, None]:
+        return PiecewisePointToPoint(times, quats, options.timing_law)
+    if len(times) == 2:         # one spline for both ends of a single interval
+        return QuaternionSpline(times, quats, *ends, shortest_path=False)
+    first = 0 if ends[0] is None else 1
+    last = len(times) - 1 if ends[1] is None else len(times) - 2
+    segments = []
     if ends[0] is not None:
-        segments[0] = QuaternionSpline(times[:2], quats[:2], start_omega=ends[0],
-                                       shortest_path=False)
+        segments.append(QuaternionSpline(times[:2], quats[:2], start_omega=ends[0],
+                                         shortest_path=False))
+    if last > first:
+        segments.append(PiecewisePointToPoint(times[first:last + 1] - times[first],
+                                              quats[first:last + 1], options.timing_law))
     if ends[1] is not None:
-        segments[-1] = QuaternionSpline(times[-2:], quats[-2:], end_omega=ends[1],
-                                        shortest_path=False)
+        segments.append(QuaternionSpline(times[-2:], quats[-2:], end_omega=ends[1],
+                                         shortest_path=False))
     return Chain(segments)
 
 
@@ -595,8 +603,9 @@ def _plan(request, start_state, start_rate):
     options, joint = request.options, None
     if (options.position_path, options.orientation_method) == ('spline', 'spline') and (
             positions is not None):         # the default: both on one spline
-        joint = PoseSpline(times, positions, quats, start_velocity, start_omega,
-                           options.shortest_path, end_velocity, end_omega)
+        joint = (PoseSpline.checked if request.checked else PoseSpline)(
+            times, positions, quats, start_velocity, start_omega, options.shortest_path,
+            end_velocity, end_omega)
         position, orientation = joint.position, joint.orientation
     else:
         orientation = _orientation(options, times, quats, start_omega, end_omega)
