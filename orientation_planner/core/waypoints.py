@@ -447,7 +447,7 @@ def _orientation(options, times, quats, start_omega, end_omega):
     # given omega, the intervals between stop at each waypoint (one pass for all of them).
     ends = [start_omega if _moving(start_omega) else None,
             end_omega if _moving(end_omega) else None]
-    if ends == [None, None]:
+    if all(w is None for w in ends):
         return PiecewisePointToPoint(times, quats, options.timing_law)
     if len(times) == 2:         # one spline for both ends of a single interval
         return QuaternionSpline(times, quats, *ends, shortest_path=False)
