@@ -50,9 +50,10 @@
                                     #   pose count read from the CDR bytes; not recorded)
     max_knot_time: 3600.0           # s: inputs whose last knot is later are rejected
     max_start_delay: 60.0           # s: inputs stamped to start later than this are rejected
-    tick_priority: 50               # SCHED_FIFO priority 1-99 of the tick thread, as ros2_control's
-                                    #   thread_priority (needs CAP_SYS_NICE or an rtprio limit;
-                                    #   refused: one warning, normal scheduling); 0: normal scheduling
+    tick_priority: 50               # SCHED_FIFO priority 1-99 of the tick thread, as
+                                    #   ros2_control's thread_priority (needs CAP_SYS_NICE or an
+                                    #   rtprio limit; refused: one warning, normal scheduling);
+                                    #   0: normal scheduling
     record: true                    # record inputs and outputs to a rosbag2 MCAP bag
     record_dir: ~/.ros/orientation_planner   # parent directory of the bags
     record_max_bytes: 0             # next file of the bag after this many bytes; 0: no limit

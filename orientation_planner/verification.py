@@ -117,7 +117,7 @@ class _NodePlans:
                 self._continued[switch.continues] = switch.number
         self._inputs = self._read_inputs(log, switches)
         self._configs = {}                  # parameter changes applied -> Config
-        self._plans = {}                    # plan number -> (start_ns, trajectory)
+        self._plans = {}                    # plan number -> (start_ns, trajectory, start_tau)
         self.body_axes = self._config(0, switches[0]).body_frame is not None   # read-only
         self._schedules = self._speed_schedules(log, self._config(0, switches[0]).speed_scaling)
         hold = initial_hold(self._config(0, switches[0]))
@@ -218,7 +218,7 @@ class _NodePlans:
         return sum(change.time_ns <= switch.received_ns for change in self._changes.values())
 
     def _plan(self, number):
-        """(start_ns, trajectory) of switch ``number``, planned again (and its origins)."""
+        """(start_ns, trajectory, start_tau) of switch ``number``, planned again (and origins)."""
         from .ros.inputs import INPUT_TOPICS, KINDS
         readers = {KINDS[msg_type].value: read for _, msg_type, read in INPUT_TOPICS}
         chain = [number]

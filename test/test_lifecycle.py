@@ -228,6 +228,34 @@ def test_a_transition_the_state_lacks_is_refused(ros):
     assert not manager.change(T.TRANSITION_CLEANUP) and manager.state() == 'active'
 
 
+def test_speed_factors_before_the_first_activate_and_a_rest_held_at_factor_0(ros):
+    # A factor on the topic and one by parameter while configured and never active: taken (no
+    # ticks yet, so the ramp starts now) and in force once active. The initial pose at factor 0
+    # is at rest: holding, and a deactivate leaves it as it is (no held plan replaces it).
+    from std_msgs.msg import Float64
+    planner = ros.planner('/lc_factor', autostart=False, initial_pose=HOLD, rate_hz=100.0,
+                          speed_scaling_ramp=0.05)
+    manager = Manager(ros, '/lc_factor/orientation_planner')
+    assert manager.change(T.TRANSITION_CONFIGURE)
+    probe = ros.probe('/lc_factor')
+    poses, twists, _, diagnostics, _ = _outputs(probe)
+    probe.publish('speed_scaling', Float64(data=0.5))
+    assert wait_until(lambda: planner._counts.speed_scalings_accepted == 1)
+    assert planner.set_parameters([Parameter('speed_scaling', value=0.0)])[0].successful
+    assert manager.state() == 'inactive'        # the executor ran on
+    assert manager.change(T.TRANSITION_ACTIVATE)
+    _diagnostics(diagnostics, planner, lifecycle='active', state='holding', speed_scaling='0',
+                 speed_scaling_target='0')
+    assert wait_until(lambda: len(poses) >= 5)
+    assert manager.change(T.TRANSITION_DEACTIVATE) and manager.change(T.TRANSITION_ACTIVATE)
+    values = _diagnostics(diagnostics, planner, lifecycle='active', state='holding')
+    assert values['plan_source'] == 'initial_pose'
+    assert wait_until(lambda: len(poses) >= 10)
+    stamps, p, q = _poses(poses)
+    np.testing.assert_array_equal(p, np.tile(HOLD[:3], (len(p), 1)))
+    assert not np.any(_speeds(twists))
+
+
 def test_a_bad_parameter_fails_configure_and_leaves_the_node_unconfigured(ros, capfd):
     planner = ros.planner('/bad_configure', autostart=False, orientation_method='bogus',
                           initial_pose=HOLD)

@@ -69,7 +69,8 @@ class PoseSpline:
         Build from waypoints that ``waypoints.validate_request`` made: no check again.
 
         ``times`` (n,) increasing float, ``points`` (n, 3) finite, ``quats_wxyz`` (n, 4) unit;
-        the end derivatives (3,) are checked finite here. The same spline as the constructor.
+        the end derivatives (3,) are checked finite here. The constructor's spline, to within
+        rounding (xi_dot from omega is computed in another order: last-bit differences).
         """
         quats = align_signs(quats_wxyz) if shortest_path else quats_wxyz
         start = _slopes(quats[0], start_velocity, start_omega, 'start state')

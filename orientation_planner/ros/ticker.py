@@ -55,7 +55,7 @@ Which thread owns what:
   tick thread, or the executor planning from it): both get the same rows.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 import os
 import threading
@@ -77,6 +77,8 @@ from .tick_log import TickLog
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
 CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
 TAKE_OVER_WAIT = 0.05       # s: most the executor waits for a new plan's first tick
+#: The sources of plans that hold a pose at rest (duration 0): holding, whatever the factor.
+RESTING = (INITIAL_POSE, HELD)
 
 
 class ServingState(Enum):
@@ -218,7 +220,13 @@ class Ticker:
         return self._grid is not None and not self._stop.is_set()
 
     def start(self) -> None:
-        """Start a new grid at tick 0 = now, and the tick thread or the timer."""
+        """
+        Start a new grid at tick 0 = now, and the tick thread or the timer.
+
+        RuntimeError if the thread of the last start is still running (it did not stop).
+        """
+        if self._thread is not None and self._thread.is_alive():
+            raise RuntimeError('the tick thread of the last start has not stopped')
         self._stop.clear()
         self._regrid.clear()
         self._begun = False                 # no tick of this start went out yet
@@ -261,11 +269,14 @@ class Ticker:
                 return None                 # stopped again before it took over
             self._pending = None
             schedule, grid = self._schedule, self._grid
-            if (served is None or stamp is None or
+            if (served is None or stamp is None or served.source in RESTING or
                     served.past_end(grid, grid.index(stamp), schedule)):
                 return None
-            state = served.state(grid, stamp, schedule)
-            plan = Plan(Hold(state.position, state.orientation), stamp, HELD, 1, state,
+            state = served.state(grid, stamp, schedule)     # on the plan's own clock...
+            factor = float(schedule.at([stamp]).factor[0])  # ... as published: times the factor
+            published = replace(state, velocity=factor * state.velocity,
+                                omega=factor * state.omega)
+            plan = Plan(Hold(state.position, state.orientation), stamp, HELD, 1, published,
                         Origin(now_ns, stamp, self._switches, parameter_changes,
                                schedule.version))
             self._pending = plan
@@ -339,7 +350,8 @@ class Ticker:
         the pending plan's start (its tau there is not fixed yet).
         """
         with self._lock:
-            start = self._grid.stamp(self._tick + 1)
+            # Not started yet (configured, never active): from now.
+            start = self._now() if self._grid is None else self._grid.stamp(self._tick + 1)
             withdrawn = self._pending
             if (withdrawn is None or withdrawn.previous is None or not continuous or
                     withdrawn.start_ns <= start):
@@ -465,9 +477,9 @@ class Ticker:
         plan = self._served
         if plan is None:
             return
-        if plan.source != INITIAL_POSE and not plan.past_end(grid, j, schedule):
+        if plan.source not in RESTING and not plan.past_end(grid, j, schedule):
             self._state = ServingState.MOVING
-        elif self.hold_after_end or plan.source == INITIAL_POSE:
+        elif self.hold_after_end or plan.source in RESTING:
             self._state = ServingState.HOLDING
         elif plan.ended:
             if self._tick_log is not None:  # no more ticks: queue the last run now
