@@ -566,6 +566,45 @@ def test_the_log_holds_both_verify_plans_them_again_and_replay_republishes(ros, 
     assert counts.inputs_rejected == 0
 
 
+
+def _assert_knots(plan, knots, positions=POSITIONS, orientations=ORIENTATIONS):
+    """Assert that planned_trajectory ``plan`` holds waypoint k at ``knots[k]`` s after its stamp."""
+    t, p, _, q, _ = _plan_arrays(plan)
+    at = [int(np.flatnonzero(np.abs(t - knot) < 1e-9)[0]) for knot in knots]
+    np.testing.assert_allclose(p[at], positions, rtol=0, atol=1e-8)
+    assert np.all(_angle(q[at], orientations) < 1e-6)
+
+
+@pytest.mark.ros
+def test_waypoint_0_is_reached_its_time_from_start_after_the_stamp(ros, tmp_path):
+    planner = ros.planner('/late_first', rate_hz=RATE, record=True, record_dir=str(tmp_path))
+    probe = ros.probe('/late_first')
+    poses = probe.listen(PoseStamped, 'pose')
+    plans = probe.listen(MultiDOFJointTrajectory, 'planned_trajectory', LATCHED)
+    # Nothing served: the plan starts at waypoint 0, 0.5 s after the stamp; nothing before it.
+    stamp = probe.now_ns() + NS // 2
+    probe.publish('waypoint_trajectory', _trajectory_msg(KNOTS + 0.5, stamp_ns=stamp))
+    assert wait_until(lambda: plans and len(poses) >= 40, timeout=10.0)
+    assert messages.to_ns(plans[0][1].header.stamp) == stamp + NS // 2
+    _assert_knots(plans[0][1], KNOTS)
+    assert min(header_stamps(poses)) >= stamp + NS // 2
+    # A plan served, stamped zero: from the commanded state at the next tick S, a knot before
+    # waypoint 0 at S + 0.5 s.
+    probe.publish('waypoint_trajectory', _trajectory_msg(
+        KNOTS + 0.5, positions=POSITIONS[::-1], orientations=ORIENTATIONS[::-1]))
+    assert wait_until(lambda: len(plans) >= 2, timeout=10.0)
+    t = _plan_arrays(plans[1][1])[0]
+    assert t[0] == 0.0
+    _assert_knots(plans[1][1], KNOTS + 0.5, POSITIONS[::-1], ORIENTATIONS[::-1])
+    assert wait_until(lambda: header_stamps(poses)[-1] > messages.to_ns(
+        plans[1][1].header.stamp) + 2 * NS, timeout=10.0)
+    ros.remove(planner)
+    from orientation_planner.verification import verify
+    bag, = tmp_path.iterdir()
+    report = verify(LogFiles(bag))          # planned again by the same rule
+    assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
+
+
 # --- fuzz ----------------------------------------------------------------------------------------
 
 FUZZ = settings(deadline=None, database=None, max_examples=300,

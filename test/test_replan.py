@@ -107,6 +107,12 @@ def _other_pose_array(stamp_ns):
         [0, 250, 500]) * 1_000_000         # segment_duration 0.25 s
 
 
+def _other_trajectory(first_ns):
+    """A MultiDOFJointTrajectory stamped 1 s before its waypoint 0 (time_from_start 1 s)."""
+    return Waypoints(first_ns - NS, '', OTHER, OTHER_ORIENTATIONS, knot_times=np.array(
+        [1.0, 1.4, 1.9])), first_ns + np.array([0, 400, 900]) * 1_000_000
+
+
 def _angles(a, b):
     """Rotation angles between orientations a and b (n, 4) wxyz, by scipy's Rotation."""
     from scipy.spatial.transform import Rotation
@@ -130,7 +136,7 @@ def _assert_continues(replan, state):
     assert _angles(start.orientation[None], state.orientation[None])[0] < 1e-9
 
 
-@pytest.mark.parametrize('make', [_other_path, _other_pose_array])
+@pytest.mark.parametrize('make', [_other_path, _other_pose_array, _other_trajectory])
 def test_a_later_waypoint_0_gets_the_commanded_state_as_a_knot_before_it(make):
     config = _config(segment_duration=0.25)
     for lead in (NS // 2, PERIOD):      # well after the switch, and one tick period after it
@@ -147,7 +153,7 @@ def test_a_later_waypoint_0_gets_the_commanded_state_as_a_knot_before_it(make):
         assert replan.start_offset is None and 'waypoint 0 at its stamp in' in replan.note
 
 
-@pytest.mark.parametrize('make', [_other_path, _other_pose_array])
+@pytest.mark.parametrize('make', [_other_path, _other_pose_array, _other_trajectory])
 def test_a_waypoint_0_at_the_switch_is_replaced_by_the_commanded_state(make):
     config = _config(segment_duration=0.25)
     # At the switch, less than a tick period after it, and before it (late: starting now).
@@ -169,11 +175,12 @@ def test_a_waypoint_0_at_the_switch_is_replaced_by_the_commanded_state(make):
             OTHER_ORIENTATIONS[:1], state.orientation[None])[0], rel=1e-9)
 
 
-def test_nothing_served_or_a_restart_starts_at_waypoint_0s_own_stamp():
+@pytest.mark.parametrize('make', [_other_path, _other_pose_array, _other_trajectory])
+def test_nothing_served_or_a_restart_starts_at_waypoint_0s_own_stamp(make):
     config = _config(segment_duration=0.25)
     for config, commanded in ((config, None), (_config(segment_duration=0.25,
                                                        replan='restart'), _Served())):
-        waypoints, stamps = _other_pose_array(SWITCH + NS // 2)
+        waypoints, stamps = make(SWITCH + NS // 2)
         replan = plan_input(config, waypoints, NOW, SWITCH, commanded)
         assert replan.start_ns == stamps[0] and replan.start_state is None
         assert replan.start_offset is None and (commanded is None or commanded.asked == [])
@@ -206,3 +213,42 @@ def test_a_replaced_waypoint_0_far_from_the_commanded_pose_is_flagged():
     helix = plan_input(_config(position_path='helix'), _other_pose_array(0)[0], NOW, SWITCH,
                        served).start_offset
     assert helix.position is None and helix.far and ' m and ' not in helix.describe()
+
+
+def _zero_stamped_trajectory(first_s):
+    """A MultiDOFJointTrajectory stamped zero, time_from_start first_s + [0, 1, 2] s."""
+    return Waypoints(0, '', OTHER, OTHER_ORIENTATIONS, knot_times=first_s + np.array(
+        [0.0, 1.0, 2.0]))
+
+
+def test_a_trajectory_stamped_zero_reaches_waypoint_0_its_first_time_from_start_after_s():
+    stamps = SWITCH + NS + np.array([0, 1, 2]) * NS       # knots [1, 2, 3] s from S
+    for config, commanded in ((_config(), None), (_config(replan='restart'), _Served())):
+        replan = plan_input(config, _zero_stamped_trajectory(1.0), NOW, SWITCH, commanded)
+        assert replan.start_ns == SWITCH + NS and replan.start_state is None
+        assert replan.note == ''
+        _assert_waypoints_at_their_stamps(replan, stamps)
+        np.testing.assert_allclose(replan.trajectory.knot_times, [0.0, 1.0, 2.0], rtol=0,
+                                   atol=1e-15)
+    # A plan served: it takes over at S from the commanded state, a knot before waypoint 0.
+    served = _Served()
+    replan = plan_input(_config(), _zero_stamped_trajectory(1.0), NOW, SWITCH, served)
+    assert replan.start_ns == SWITCH and served.asked == [SWITCH]
+    _assert_continues(replan, served(SWITCH))
+    _assert_waypoints_at_their_stamps(replan, stamps)
+    np.testing.assert_allclose(replan.trajectory.knot_times, [0.0, 1.0, 2.0, 3.0], rtol=0,
+                               atol=1e-15)
+    assert replan.start_offset is None and 'waypoint 0 at its stamp in 1.000 s' in replan.note
+    # time_from_start 0 first: waypoint 0 at S, replaced by the commanded state; no late note.
+    at_s = plan_input(_config(), _zero_stamped_trajectory(0.0), NOW, SWITCH, _Served())
+    assert at_s.start_ns == SWITCH and at_s.start_offset is not None and at_s.note == ''
+    _assert_waypoints_at_their_stamps(at_s, stamps - NS, first=1)
+
+
+def test_a_trajectorys_waypoint_0_further_than_max_start_delay_is_refused():
+    late = _zero_stamped_trajectory(61.0)
+    with pytest.raises(PlanningError, match='header.stamp \\+ time_from_start: start 61.5 s '
+                       'in the future exceeds max_start_delay = 60 s'):
+        plan_input(_config(), late, NOW, SWITCH, None)
+    assert plan_input(_config(max_start_delay=62.0), late, NOW, SWITCH, None).start_ns == (
+        SWITCH + 61 * NS)

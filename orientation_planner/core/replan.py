@@ -12,7 +12,10 @@ commanded state at the switch is its first knot: it replaces waypoint 0 when way
 the switch (less than one tick period after S, or before it), and is added before it when
 waypoint 0 lies later, so that the motion sets off at S and reaches waypoint 0 at its stamp.
 With nothing served, or ``replan: restart``, the plan starts at waypoint 0 (at its stamp, or at
-S if that is later); until then the node serves what it had.
+S if that is later); until then the node serves what it had. Waypoint 0's stamp: a Path's first
+pose stamp; a PoseArray's header stamp; a MultiDOFJointTrajectory's header stamp plus its first
+``time_from_start`` (as a controller reaches its first point), its knots measured from there. A
+zero stamp is the next tick S.
 """
 
 from dataclasses import dataclass, replace
@@ -192,11 +195,14 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
         requested = int(stamps[0]) if n else 0
         times = (stamps - requested) / NS
     elif waypoints.knot_times is not None:              # MultiDOFJointTrajectory
-        requested, times = waypoints.stamp_ns, waypoints.knot_times
+        first = float(waypoints.knot_times[0]) if n else 0.0    # waypoint 0 this long after
+        requested = (waypoints.stamp_ns or next_tick_ns) + round(first * NS)
+        times = waypoints.knot_times - first
     else:                                               # PoseArray
         requested = waypoints.stamp_ns
         times = (np.array(config.waypoint_times) if len(config.waypoint_times) == n
                  else config.segment_duration * np.arange(n))
+    requested = requested or next_tick_ns               # zero: the next tick
     duplicate = _duplicate(waypoints, times) if n > 1 else None
     if duplicate is not None:
         raise PlanningError(f'waypoint {duplicate}: duplicates waypoint {duplicate - 1}')
@@ -208,8 +214,10 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
         raise PlanningError(f'waypoint {n - 1}: t = {times[-1]:g} s exceeds max_knot_time '
                             f'= {config.max_knot_time:g} s')
     if requested - now_ns > config.max_start_delay * NS:
-        raise PlanningError(f'header.stamp: start {(requested - now_ns) / NS:g} s in the '
-                            f'future exceeds max_start_delay = {config.max_start_delay:g} s')
+        what = ('header.stamp + time_from_start' if waypoints.knot_times is not None
+                else 'header.stamp')
+        raise PlanningError(f'{what}: start {(requested - now_ns) / NS:g} s in the future '
+                            f'exceeds max_start_delay = {config.max_start_delay:g} s')
     start = next_tick_ns
     note = ''
     continuing = commanded_state is not None and config.replan == 'continuous'
@@ -224,7 +232,7 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
     else:
         if requested > start:
             start = requested
-        elif requested:
+        elif requested < start:
             note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
         previous = commanded_state(start) if continuing else None
         if previous is not None:
