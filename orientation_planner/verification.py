@@ -7,7 +7,9 @@ the node's own rule (``core.replan.plan_input``), its parameters at start and ev
 change it logged, applied to the inputs planned after it; under speed scaling, on the plan clocks
 of the factor schedule built again from its speed_scaling records (core/scaling.py). The logged
 twists and accels are compared too, in the axes the node published them in (its
-``twist_frame``: fixed, or body: R(q)^T times each vector).
+``twist_frame``: fixed, or body: R(q)^T times each vector). Topics are found as the node named
+them, under any remapping: the inputs on the topics of its switch records, read by their logged
+type; the outputs by their logged types (PoseStamped, TwistStamped, AccelStamped).
 """
 
 from dataclasses import dataclass
@@ -23,8 +25,14 @@ from .errors import PlanningError
 from .bag.records import (HELD, numbered, ParameterChange, PARAMETER_CHANGE_METADATA,
                           PARAMETERS_METADATA, PLAN_METADATA, read_parameters,
                           SPEED_SCALING_METADATA, SpeedScaling, Switch, SWITCH_METADATA)
-from .bag.reader import LogFiles, MessageBatch, stamped_values, topic_matches
-from .bag.summary import input_lines, INPUT_TOPICS
+from .bag.reader import LogFiles, MessageBatch, stamped_values
+from .bag.summary import input_lines
+
+#: The outputs compared, by logged type: a node logs one channel of each (``pose``, ``twist``,
+#: ``accel``, under any remapping); a log with more of one type would have all compared.
+STATE_KINDS = {'geometry_msgs/msg/PoseStamped': 'pose',
+               'geometry_msgs/msg/TwistStamped': 'twist',
+               'geometry_msgs/msg/AccelStamped': 'accel'}
 
 
 class CannotVerify(PlanningError):
@@ -176,10 +184,14 @@ class _NodePlans:
 
     @staticmethod
     def _read_inputs(log, switches):
-        """Read the CDR bytes of the inputs that took over, by (topic, receipt ns)."""
+        """
+        Read the CDR bytes of the inputs that took over, by (topic, receipt ns).
+
+        Their topics are the switch records' (the node's, as remapped), read exactly.
+        """
         wanted = {(switch.topic, switch.received_ns) for switch in switches}
         inputs = {}
-        for batch in log.batches(INPUT_TOPICS):
+        for batch in log.topic_batches({topic for topic, _ in wanted} - {HELD}):
             for i in np.flatnonzero(np.isin(batch.log_times, [t for _, t in wanted])):
                 key = (batch.topic, int(batch.log_times[i]))
                 if key in wanted:
@@ -332,11 +344,11 @@ def verify(log: LogFiles) -> VerifyReport:
     count, position_error, orientation_error, worst = 0, 0.0, 0.0, 0
     errors = {name: 0.0 for name in ('v', 'omega', 'a', 'alpha')}
     counts = {'twist': 0, 'accel': 0}
-    for batch in log.batches(['pose', 'twist', 'accel']):
+    for batch in log.topic_batches(log.of_types(STATE_KINDS)):
         if not len(batch):
             continue
-        kind = next((kind for kind in counts if topic_matches(batch.topic, kind)), None)
-        if kind is not None:        # linear, angular: v, omega or a, alpha
+        kind = STATE_KINDS[batch.type]
+        if kind != 'pose':          # linear, angular: v, omega or a, alpha
             for name, deviation in _derivative_deviations(batch, plans, kind).items():
                 errors[name] = max(errors[name], deviation)
             counts[kind] += len(batch)

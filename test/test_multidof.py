@@ -566,9 +566,8 @@ def test_the_log_holds_both_verify_plans_them_again_and_replay_republishes(ros, 
     assert counts.inputs_rejected == 0
 
 
-
 def _assert_knots(plan, knots, positions=POSITIONS, orientations=ORIENTATIONS):
-    """Assert that planned_trajectory ``plan`` holds waypoint k at ``knots[k]`` s after its stamp."""
+    """Assert that the planned_trajectory ``plan`` holds waypoint k ``knots[k]`` s on."""
     t, p, _, q, _ = _plan_arrays(plan)
     at = [int(np.flatnonzero(np.abs(t - knot) < 1e-9)[0]) for knot in knots]
     np.testing.assert_allclose(p[at], positions, rtol=0, atol=1e-8)

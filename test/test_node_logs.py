@@ -1,6 +1,7 @@
 """``info`` and ``verify`` of real node logs: parameter changes, inputs refused, peaks."""
 
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -168,3 +169,62 @@ def test_diagnostics_max_omega_is_not_below_what_the_ticks_reach(ros):
     reached = np.linalg.norm(omega, axis=1).max()
     assert len(omega) > 3000 and reached > 0.1
     assert float(diagnostics_of(diagnostics, planner)['max_omega']) >= reached
+
+
+REMAPS = {'waypoints': '/goals', 'waypoint_trajectory': '/goal_trajectory',
+          'speed_scaling': '/factor', 'pose': '/robot_pose', 'twist': '/robot_twist',
+          'accel': '/robot_accel'}
+
+
+def test_a_log_of_remapped_inputs_and_outputs_is_verified_and_its_inputs_counted(ros, tmp_path):
+    """Inputs and outputs are found by their logged types, under any name."""
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64
+    from orientation_planner.bag.summary import INPUT_TYPES
+    from orientation_planner.ros.node import PlannerNode
+    from orientation_planner.ros.messages import InputKind
+    assert set(INPUT_TYPES) == {kind.value for kind in InputKind}
+    arguments = ['--ros-args'] + [part for name, target in REMAPS.items()
+                                  for part in ('-r', f'{name}:={target}')]
+    planner = ros.add(PlannerNode(namespace='/remapped', context=ros.context, cli_args=arguments,
+                                  parameter_overrides=[
+                                      Parameter('rate_hz', value=200.0),
+                                      Parameter('segment_duration', value=0.3),
+                                      Parameter('record', value=True),
+                                      Parameter('record_dir', value=str(tmp_path))]))
+    probe = ros.probe('/remapped')
+    poses = probe.listen(PoseStamped, '/robot_pose')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+
+    def accepted(count):
+        values = diagnostics_of(diagnostics, planner) or {}
+        return values.get('inputs_accepted') == str(count)
+    probe.publish('/goals', _pose_array(3))
+    assert wait_until(lambda: accepted(1) and len(poses) >= 20, timeout=10.0)
+    probe.publish('/goals', _pose_array(3, nan=True))              # refused
+    probe.publish('/factor', Float64(data=0.5))
+    positions, orientations = messages.pose_arrays(_pose_array(3, seed=1).poses)
+    probe.publish('/goal_trajectory', messages.trajectory_message(
+        '', 'tool0', np.array([0, 400, 800]) * 1_000_000, positions, orientations))
+    assert wait_until(lambda: accepted(2) and planner._counts.inputs_rejected == 1,
+                      timeout=10.0)
+    assert wait_until(lambda: len(poses) >= 200, timeout=20.0)
+    ros.remove(planner)
+    bag, = tmp_path.iterdir()
+    log = LogFiles(bag)
+    assert {'/goals', '/goal_trajectory', '/factor', '/robot_pose', '/robot_twist',
+            '/robot_accel'} <= set(log.topics)
+    report = verify(log)
+    assert report.position_error < 1e-9 and report.orientation_error < 1e-9, report.lines
+    assert report.derivative_error < 1e-6, report.lines
+    text = '\n'.join(report.lines)
+    counts = [int(re.search(pattern, text).group(1)) for pattern in (
+        r'poses compared +(\d+)', r'\((\d+) twists', r'\((\d+) accels')]
+    assert min(counts) >= 200, report.lines
+    counted = ('inputs        3 received: 2 accepted, 1 refused; 2 took over (1 with nothing '
+               'to continue, 1 replans)')
+    assert counted in report.lines
+    run = _run('info', bag)
+    assert run.returncode == 0, run.stderr
+    assert counted in run.stdout.splitlines()
+    assert 'speed factors 1 received: 1 accepted, 0 refused' in run.stdout.splitlines()

@@ -108,7 +108,7 @@ def _other_pose_array(stamp_ns):
 
 
 def _other_trajectory(first_ns):
-    """A MultiDOFJointTrajectory stamped 1 s before its waypoint 0 (time_from_start 1 s)."""
+    """Make a MultiDOFJointTrajectory stamped 1 s before its waypoint 0 (its first tfs)."""
     return Waypoints(first_ns - NS, '', OTHER, OTHER_ORIENTATIONS, knot_times=np.array(
         [1.0, 1.4, 1.9])), first_ns + np.array([0, 400, 900]) * 1_000_000
 
@@ -216,7 +216,7 @@ def test_a_replaced_waypoint_0_far_from_the_commanded_pose_is_flagged():
 
 
 def _zero_stamped_trajectory(first_s):
-    """A MultiDOFJointTrajectory stamped zero, time_from_start first_s + [0, 1, 2] s."""
+    """Make a MultiDOFJointTrajectory stamped zero, time_from_start first_s + [0, 1, 2] s."""
     return Waypoints(0, '', OTHER, OTHER_ORIENTATIONS, knot_times=first_s + np.array(
         [0.0, 1.0, 2.0]))
 

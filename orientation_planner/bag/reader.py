@@ -530,12 +530,22 @@ class LogFiles:
         return [topic for topic in self.topics
                 if any(topic_matches(topic, name) for name in names)]
 
+    def of_types(self, type_names: Iterable[str]) -> list[str]:
+        """Return the log's topics whose logged type ('pkg/msg/Type') is one of ``type_names``."""
+        type_names = set(type_names)
+        return [topic for topic, type_name in self.topics.items() if type_name in type_names]
+
     def _channel_ids(self, file, topics):
         return [i for i, channel in file.channels.items() if channel.topic in topics]
 
     def batches(self, names: Iterable[str], order: str = 'log_time') -> Iterator[MessageBatch]:
         """Yield the messages of the topics ``names`` are, file by file, chunk by chunk."""
-        topics = set(self.matching(names))
+        return self.topic_batches(self.matching(names), order)
+
+    def topic_batches(self, topics: Iterable[str],
+                      order: str = 'log_time') -> Iterator[MessageBatch]:
+        """Yield the messages of exactly the log topics ``topics``, as :meth:`batches` does."""
+        topics = set(topics)
         for file in self.files:
             yield from file.batches(self._channel_ids(file, topics), order=order)
 

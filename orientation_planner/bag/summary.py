@@ -19,19 +19,23 @@ from .records import (HELD, numbered, ParameterChange, PARAMETER_CHANGE_METADATA
                       PARAMETERS_METADATA, PLAN_METADATA, SPEED_SCALING_METADATA, SpeedScaling,
                       Switch, SWITCH_METADATA)
 
-__all__ = ['INPUT_TOPICS', 'LISTED_CHANGES', 'REJECTED_TOPIC', 'input_lines', 'log_summary_lines',
-           'step_ratios']
+__all__ = ['INPUT_TYPES', 'input_topics', 'LISTED_CHANGES', 'REJECTED_TOPIC', 'input_lines',
+           'log_summary_lines', 'step_ratios']
 
 Decode = Callable[[LogMessage], Any]
 """A LogMessage -> its ROS message object."""
 
 
-#: Input topics of the planner node (their messages are plan requests).
-INPUT_TOPICS = ('waypoints', 'waypoint_path', 'waypoint_trajectory')
+#: The planner node's input message types (ros/messages.py InputKind): its inputs are found by
+#: type, under whatever names they were remapped to.
+INPUT_TYPES = ('geometry_msgs/msg/PoseArray', 'nav_msgs/msg/Path',
+               'trajectory_msgs/msg/MultiDOFJointTrajectory')
+#: The planner node's own outputs of input types (a Path and a MultiDOFJointTrajectory).
+PLAN_TOPICS = ('planned_path', 'planned_trajectory')
+#: The speed factor input's type: the node's one std_msgs/Float64 channel.
+SPEED_SCALING_TYPE = 'std_msgs/msg/Float64'
 #: The planner node's record of each rejected input (diagnostic_msgs/DiagnosticArray).
 REJECTED_TOPIC = 'rejected_inputs'
-#: The planner node's speed factor input (std_msgs/Float64).
-SPEED_SCALING_TOPIC = 'speed_scaling'
 #: Parameter changes listed by ``info`` (the rest are counted).
 LISTED_CHANGES = 5
 
@@ -77,6 +81,17 @@ def log_summary_lines(log: LogFiles, decode: Decode) -> list[str]:
     return lines
 
 
+def input_topics(log: LogFiles) -> list[str]:
+    """
+    Return the log's input topics: its channels of INPUT_TYPES but the node's PLAN_TOPICS.
+
+    By type, so a remapped input is found; the outputs planned_path and planned_trajectory are
+    told apart by name (remapped too, they would count as inputs).
+    """
+    outputs = set(log.matching(PLAN_TOPICS))
+    return [topic for topic in log.of_types(INPUT_TYPES) if topic not in outputs]
+
+
 def input_lines(log: LogFiles, decode: Decode) -> list[str]:
     """
     Count the inputs received, accepted and refused (last diagnostics), and the switches.
@@ -84,7 +99,7 @@ def input_lines(log: LogFiles, decode: Decode) -> list[str]:
     An input refused unread is in the log only as its record on ``rejected_inputs``: inputs
     received = inputs recorded + those records. ``decode`` reads the diagnostics messages.
     """
-    inputs = log.matching(INPUT_TOPICS)
+    inputs = input_topics(log)
     unread = _unread_count(log, decode)
     received = sum(log.counts[topic] for topic in inputs) + unread
     if not inputs and PARAMETERS_METADATA not in log.metadata:
@@ -113,7 +128,7 @@ def input_lines(log: LogFiles, decode: Decode) -> list[str]:
 
 def _speed_scaling_lines(log):
     """Count the speed factors received on the topic and accepted (their records), if any."""
-    topics = log.matching([SPEED_SCALING_TOPIC])
+    topics = log.of_types([SPEED_SCALING_TYPE])
     received = sum(log.counts[topic] for topic in topics)
     accepted = sum(SpeedScaling.read(name, data).source in topics
                    for name, data in log.metadata.items()
