@@ -65,6 +65,13 @@ def _worker(tree):
     from orientation_planner.ros.replanner import Replanner
     from orientation_planner.ros.ticker import Basis
 
+    # Trees from speed scaling on plan on a factor schedule (1: the plan's own clock).
+    try:
+        from orientation_planner.core.scaling import SpeedSchedule
+        schedule = (SpeedSchedule.start(1.0, 0),)
+    except ImportError:
+        schedule = ()
+
     import orientation_planner
     where = Path(orientation_planner.__file__).resolve().parent.parent
     assert where == Path(tree).resolve(), f'{where} is not {tree}'
@@ -84,13 +91,14 @@ def _worker(tree):
         replanner = Replanner(None, {'waypoints': SimpleNamespace(read=messages.read_pose_array)},
                               parameters, time.monotonic_ns)
         grid = Grid(0, PERIOD_NS)
-        served, _ = replanner.plan('waypoints', message(waypoints), 0, Basis(None, grid, 0, 0))
+        served, _ = replanner.plan('waypoints', message(waypoints), 0,
+                                   Basis(None, grid, 0, 0, *schedule))
         inputs = [message(waypoints) for _ in range(4)]
         times = []
         for k in range(request['count']):
             now = 500 * PERIOD_NS + k * PERIOD_NS       # served is moving there
-            basis = Basis(served, grid, now + PERIOD_NS, 1)
-            served.refill(grid, grid.first_at(now + PERIOD_NS))     # as the ticks keep it
+            basis = Basis(served, grid, now + PERIOD_NS, 1, *schedule)
+            served.refill(grid, grid.first_at(now + PERIOD_NS), *schedule)  # as the ticks do
             time.sleep(request['idle'])
             began = time.perf_counter_ns()
             replanner.plan('waypoints', inputs[k % len(inputs)], now, basis)

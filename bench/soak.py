@@ -53,11 +53,13 @@ def _environment(domain):
 class Node:
     """planner_node as a process, recording into a bag directory of its own."""
 
-    def __init__(self, namespace, rate_hz, record_dir, env, tick_priority, tree=REPOSITORY):
+    def __init__(self, namespace, rate_hz, record_dir, env, tick_priority, tree=REPOSITORY,
+                 parameters=()):
         """
         Start the node; its output goes to ``record_dir/node.out``.
 
-        ``tick_priority`` None leaves the node's default; ``tree``: the checkout it runs from.
+        ``tick_priority`` None leaves the node's default; ``tree``: the checkout it runs from;
+        ``parameters``: more ``name:=value`` settings.
         """
         self.namespace = namespace
         self.record_dir = Path(record_dir)
@@ -69,6 +71,8 @@ class Node:
                    '-p', f'initial_pose:={HOLD}', '-p', 'segment_duration:=0.5']
         if tick_priority is not None:
             command += ['-p', f'tick_priority:={tick_priority}']
+        for setting in parameters:
+            command += ['-p', setting]
         self.process = subprocess.Popen(command, stdout=self._out, stderr=subprocess.STDOUT,
                                         env=dict(env, PYTHONPATH=str(tree)), cwd=tree)
 

@@ -111,8 +111,14 @@ class Continuity:
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
     """Return the rotation angle from unit quaternion ``a`` to ``b`` (4,) wxyz, rad in [0, pi]."""
-    turn = quat.multiply(quat.conjugate(a), b)
-    return 2.0 * math.atan2(float(np.linalg.norm(turn[1:])), abs(turn[0]))
+    # conj(a) b (eq. 7) in scalars: a replan computes it once or twice, numpy calls cost more.
+    aw, ax, ay, az = a.tolist()
+    bw, bx, by, bz = b.tolist()
+    w = aw * bw + ax * bx + ay * by + az * bz
+    x = aw * bx - bw * ax - (ay * bz - az * by)
+    y = aw * by - bw * ay - (az * bx - ax * bz)
+    z = aw * bz - bw * az - (ax * by - ay * bx)
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
 
 @dataclass(frozen=True, slots=True)
