@@ -172,6 +172,50 @@ def test_a_checked_request_is_planned_without_checking_again():
         build_trajectory(raw)
 
 
+@pytest.mark.parametrize('shortest', [True, False])
+@pytest.mark.parametrize('uneven', [False, True])
+def test_the_pose_spline_in_one_call_is_the_three_steps_in_turn(shortest, uneven):
+    """kernels.pose_spline: align, solve and bound as the separate kernels do, either way."""
+    n = 60
+    times = _knots(n, uneven)
+    points = RNG.normal(0.0, 1.0, (n, 3))
+    quats = quat.from_rotvec(np.cumsum(RNG.normal(0.0, 0.4, (n, 3)), axis=0))
+    quats *= np.where(RNG.random(n) < 0.5, -1.0, 1.0)[:, None]     # signs to align
+    quats[-1] = -quats[-1] if quats[-1] @ quats[-2] > 0 else quats[-1]  # the last one flips
+    start, end = RNG.normal(0.0, 0.5, 7), RNG.normal(0.0, 0.5, 7)
+    compiled, twin = both(kernels.pose_spline, times, points, quats, shortest, start, end,
+                          0.1, 256 * EPS)
+    assert np.array_equal(compiled.aligned, twin.aligned)
+    assert np.array_equal(compiled.columns, twin.columns)
+    assert np.array_equal(compiled.suspects, twin.suspects)
+    np.testing.assert_allclose(compiled.bounds ** 2, twin.bounds ** 2, rtol=0,
+                               atol=4 * EPS * compiled.scale.max() ** 2)
+    # The same as the kernels in turn, the end's xi_dot negated with its flipped quaternion.
+    aligned = align_signs(quats) if shortest else quats
+    assert np.array_equal(compiled.aligned, aligned)
+    if shortest:
+        end = np.concatenate([end[:3], -end[3:]])
+    columns = kernels.spline_columns(times, np.ascontiguousarray(np.hstack([points, aligned]).T),
+                                     start, end)
+    assert np.array_equal(compiled.columns, columns)
+    bounds, scale, suspects = kernels.norm_bounds(times, columns, 3, 0.1, 256 * EPS)
+    assert np.array_equal(compiled.bounds, bounds) and np.array_equal(compiled.scale, scale)
+
+
+def test_a_flipped_last_waypoint_keeps_its_end_omega():
+    """PoseSpline.checked plans the end omega of a last waypoint whose sign it aligns."""
+    request = _request(12)
+    quats = request.orientations.copy()
+    quats[-1] = -quats[-1] if quats[-1] @ quats[-2] > 0 else quats[-1]
+    omega = np.array([0.4, -0.3, 0.2])
+    fast = PoseSpline.checked(request.times, request.positions, quats, end_omega=omega)
+    full = PoseSpline(request.times, request.positions, quats, end_omega=omega)
+    at_end = request.times[-1] - 1e-9
+    np.testing.assert_allclose(fast.rows([at_end])[0, kernels.OMEGA], omega, atol=1e-6)
+    t = np.linspace(0.0, request.times[-1], 301)
+    np.testing.assert_allclose(fast.rows(t), full.rows(t), rtol=0, atol=1e-12)
+
+
 def test_the_kernels_refuse_arrays_they_cannot_take():
     times = np.arange(5.0)
     with pytest.raises(ValueError, match='sizes'):

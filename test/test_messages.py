@@ -113,6 +113,18 @@ def _sample(n):
                             omega, alpha)
 
 
+def test_sample_rows_are_in_the_layout_of_the_pose_kernel():
+    """ROW_FIELDS' columns are kernels.P .. ALPHA: a plan is sampled straight into rows."""
+    from orientation_planner.core import kernels
+    assert (messages.POSITION, messages.ORIENTATION, messages.VELOCITY, messages.OMEGA) == (
+        kernels.P, kernels.Q, kernels.V, kernels.OMEGA)
+    sample = _sample(5)
+    rows = messages.sample_array(sample)
+    for name, columns in (('p', kernels.P), ('q', kernels.Q), ('v', kernels.V),
+                          ('omega', kernels.OMEGA), ('a', kernels.A), ('alpha', kernels.ALPHA)):
+        assert np.array_equal(rows[:, columns], getattr(sample, name))
+
+
 @pytest.mark.parametrize('frame_id', ['', 'w', 'world', 'map_frame', 'odom/base_link_long'])
 def test_state_cdr_equals_rclpy_serialisation_of_the_messages(frame_id):
     sample = _sample(3)

@@ -64,11 +64,13 @@ static PyObject *size_error(Array *arrays, int count, const char *what)
 }
 
 /*
- * LAPACK's dgtsv for one right-hand side, step for step (partial pivoting by rows, as its
- * reference code): solves the tridiagonal system of size n in place of b. dl (n - 1), d (n),
+ * LAPACK's dgtsv, step for step (partial pivoting by rows, as its reference code), for nrhs
+ * right-hand sides at once: solves the tridiagonal system of size n in place of b (nrhs, n),
+ * right-hand side j at b + j * n. Each one takes exactly the operations it would take alone
+ * (dgtsv computes each multiplier once and applies it to every column). dl (n - 1), d (n),
  * du (n - 1) are overwritten. Returns 0, or the 1-based index of a zero pivot.
  */
-static int gtsv(Py_ssize_t n, double *dl, double *d, double *du, double *b)
+static int gtsv(Py_ssize_t n, Py_ssize_t nrhs, double *dl, double *d, double *du, double *b)
 {
     for (Py_ssize_t i = 0; i < n - 1; i++) {
         if (fabs(d[i]) >= fabs(dl[i])) {
@@ -76,7 +78,10 @@ static int gtsv(Py_ssize_t n, double *dl, double *d, double *du, double *b)
                 return (int)i + 1;
             double factor = dl[i] / d[i];
             d[i + 1] = d[i + 1] - factor * du[i];
-            b[i + 1] = b[i + 1] - factor * b[i];
+            for (Py_ssize_t j = 0; j < nrhs; j++) {
+                double *x = b + j * n;
+                x[i + 1] = x[i + 1] - factor * x[i];
+            }
             if (i < n - 2)
                 dl[i] = 0.0;
         } else {
@@ -88,27 +93,98 @@ static int gtsv(Py_ssize_t n, double *dl, double *d, double *du, double *b)
                 du[i + 1] = -factor * dl[i];
             }
             du[i] = temp;
-            temp = b[i];
-            b[i] = b[i + 1];
-            b[i + 1] = temp - factor * b[i + 1];
+            for (Py_ssize_t j = 0; j < nrhs; j++) {
+                double *x = b + j * n, swap = x[i];
+                x[i] = x[i + 1];
+                x[i + 1] = swap - factor * x[i + 1];
+            }
         }
     }
     if (d[n - 1] == 0.0)
         return (int)n;
-    b[n - 1] = b[n - 1] / d[n - 1];
-    if (n > 1)
-        b[n - 2] = (b[n - 2] - du[n - 2] * b[n - 1]) / d[n - 2];
-    for (Py_ssize_t i = n - 3; i >= 0; i--)
-        b[i] = (b[i] - du[i] * b[i + 1] - dl[i] * b[i + 2]) / d[i];
+    for (Py_ssize_t j = 0; j < nrhs; j++) {
+        double *x = b + j * n;
+        x[n - 1] = x[n - 1] / d[n - 1];
+        if (n > 1)
+            x[n - 2] = (x[n - 2] - du[n - 2] * x[n - 1]) / d[n - 2];
+        for (Py_ssize_t i = n - 3; i >= 0; i--)
+            x[i] = (x[i] - du[i] * x[i + 1] - dl[i] * x[i + 2]) / d[i];
+    }
     return 0;
+}
+
+/*
+ * The clamped cubic spline of d components through (t, y), as core/spline.py: the knot slopes
+ * of the tridiagonal system (solved as LAPACK's dgtsv solves it, all components at once), then
+ * a, b, c, d of every segment into columns (4, d, n - 1). y (d, n), s0 and s1 (d,) the end
+ * slopes. Returns 0, k > 0 where pivot k is zero (the slopes are then left unsolved), or -1
+ * without memory.
+ */
+static int solve_spline(Py_ssize_t n, Py_ssize_t d, const double *t, const double *y,
+                        const double *s0, const double *s1, double *columns)
+{
+    Py_ssize_t m = n - 1, unknowns = n - 2;
+    Py_ssize_t u = unknowns > 0 ? unknowns : 0;
+    /* h (m), lower, diagonal, upper (u each), then per component delta (m), rhs (u) */
+    double *work = PyMem_RawMalloc(sizeof(double) * (size_t)(m + 3 * u + d * (m + u) + 1));
+    if (work == NULL)
+        return -1;
+    double *h = work, *lower = h + m, *diagonal = lower + u, *upper = diagonal + u,
+           *deltas = upper + u, *rhss = deltas + d * m;
+    for (Py_ssize_t k = 0; k < m; k++)
+        h[k] = t[k + 1] - t[k];
+    for (Py_ssize_t k = 0; k < unknowns; k++) {
+        diagonal[k] = 2.0 * (h[k] + h[k + 1]);
+        if (k < unknowns - 1) {
+            lower[k] = h[k + 2];
+            upper[k] = h[k];
+        }
+    }
+    /* Component i's interior slopes solve rows k: h[k + 1] m_k + 2 (h[k] + h[k + 1]) m_k+1 +
+     * h[k] m_k+2 = rhs[k], from the given end slopes m_0, m_n-1. */
+    for (Py_ssize_t i = 0; i < d; i++) {
+        const double *row = y + i * n;
+        double *delta = deltas + i * m, *rhs = rhss + i * u;
+        for (Py_ssize_t k = 0; k < m; k++) {
+            delta[k] = row[k + 1] - row[k];
+            delta[k] /= h[k];
+        }
+        if (unknowns > 0) {
+            for (Py_ssize_t k = 0; k < unknowns; k++) {
+                double value = h[k + 1] * delta[k];
+                value += h[k] * delta[k + 1];
+                rhs[k] = value * 3.0;
+            }
+            rhs[0] -= h[1] * s0[i];
+            rhs[unknowns - 1] -= h[m - 2] * s1[i];
+            if (unknowns == 1)
+                rhs[0] = rhs[0] / diagonal[0];
+        }
+    }
+    int info = unknowns > 1 ? gtsv(unknowns, d, lower, diagonal, upper, rhss) : 0;
+    for (Py_ssize_t i = 0; i < d && info == 0; i++) {
+        const double *row = y + i * n, *delta = deltas + i * m, *inner = rhss + i * u;
+        /* slope k: the given ends, the solved interior between them */
+#define SLOPE(k) ((k) == 0 ? s0[i] : (k) == n - 1 ? s1[i] : inner[(k) - 1])
+        double *ca = columns + i * m, *cb = columns + (d + i) * m, *cc = columns + (2 * d + i) * m,
+               *cd = columns + (3 * d + i) * m;
+        for (Py_ssize_t k = 0; k < m; k++) {
+            ca[k] = row[k];
+            double here = SLOPE(k), next = SLOPE(k + 1);
+            cb[k] = here;
+            cc[k] = (3.0 * delta[k] - 2.0 * here - next) / h[k];
+            cd[k] = (here + next - 2.0 * delta[k]) / (h[k] * h[k]);
+        }
+#undef SLOPE
+    }
+    PyMem_RawFree(work);
+    return info;
 }
 
 /*
  * spline(times (n,), y (d, n), start (d,), end (d,), columns (4, d, n - 1)) -> info
  *
- * Clamped cubic spline coefficients, as core/spline.py: the knot slopes of the tridiagonal
- * system (solved as LAPACK's dgtsv solves it), then a, b, c, d of every segment. info: 0, or
- * k > 0 where pivot k is zero (the slopes are then left unsolved).
+ * solve_spline's coefficients; info: 0, or k > 0 where pivot k is zero.
  */
 static PyObject *spline(PyObject *self, PyObject *args)
 {
@@ -119,61 +195,13 @@ static PyObject *spline(PyObject *self, PyObject *args)
         return NULL;
     if (take_all(objects, a, 5, 4) < 0)
         return NULL;
-    const double *t = a[0].data, *y = a[1].data, *s0 = a[2].data, *s1 = a[3].data;
-    double *columns = a[4].data;
-    Py_ssize_t n = a[0].size, d = a[2].size, m = n - 1, unknowns = n - 2;
+    Py_ssize_t n = a[0].size, d = a[2].size, m = n - 1;
     if (n < 2 || a[1].size != d * n || a[3].size != d || a[4].size != 4 * d * m)
         return size_error(a, 5, "spline: sizes do not match");
-    Py_ssize_t u = unknowns > 0 ? unknowns : 0;
-    double *work = PyMem_Malloc(sizeof(double) * (size_t)(2 * m + 4 * u + n + 1));
-    if (work == NULL) {
-        release(a, 5);
-        return PyErr_NoMemory();
-    }
-    double *h = work, *delta = h + m, *lower = delta + m, *diagonal = lower + u,
-           *upper = diagonal + u, *rhs = upper + u, *slope = rhs + u;
-    int info = 0;
-    for (Py_ssize_t k = 0; k < m; k++)
-        h[k] = t[k + 1] - t[k];
-    for (Py_ssize_t i = 0; i < d && info == 0; i++) {
-        const double *row = y + i * n;
-        for (Py_ssize_t k = 0; k < m; k++) {
-            delta[k] = row[k + 1] - row[k];
-            delta[k] /= h[k];
-        }
-        slope[0] = s0[i];
-        slope[n - 1] = s1[i];
-        if (unknowns > 0) {
-            /* row k: h[k + 1] m_k + 2 (h[k] + h[k + 1]) m_k+1 + h[k] m_k+2 = rhs[k] */
-            for (Py_ssize_t k = 0; k < unknowns; k++) {
-                double value = h[k + 1] * delta[k];
-                value += h[k] * delta[k + 1];
-                rhs[k] = value * 3.0;
-                diagonal[k] = 2.0 * (h[k] + h[k + 1]);
-                if (k < unknowns - 1) {
-                    lower[k] = h[k + 2];
-                    upper[k] = h[k];
-                }
-            }
-            rhs[0] -= h[1] * slope[0];
-            rhs[unknowns - 1] -= h[m - 2] * slope[n - 1];
-            if (unknowns == 1)
-                rhs[0] = rhs[0] / diagonal[0];
-            else
-                info = gtsv(unknowns, lower, diagonal, upper, rhs);
-            memcpy(slope + 1, rhs, sizeof(double) * (size_t)unknowns);
-        }
-        double *ca = columns + i * m, *cb = columns + (d + i) * m, *cc = columns + (2 * d + i) * m,
-               *cd = columns + (3 * d + i) * m;
-        for (Py_ssize_t k = 0; k < m; k++) {
-            ca[k] = row[k];
-            cb[k] = slope[k];
-            cc[k] = (3.0 * delta[k] - 2.0 * slope[k] - slope[k + 1]) / h[k];
-            cd[k] = (slope[k] + slope[k + 1] - 2.0 * delta[k]) / (h[k] * h[k]);
-        }
-    }
-    PyMem_Free(work);
+    int info = solve_spline(n, d, a[0].data, a[1].data, a[2].data, a[3].data, a[4].data);
     release(a, 5);
+    if (info < 0)
+        return PyErr_NoMemory();
     return PyLong_FromLong(info);
 }
 
@@ -189,33 +217,18 @@ static double choose(int j, int k)
 }
 
 /*
- * norm_bounds(times (n,), columns (4, D, n - 1), first, min_squared, resolution,
- *             bounds (n - 1,), scale (n - 1,), suspects (n - 1,)) -> count
- *
- * For components first .. first + 3 (the quaternion spline), per segment: the sum S of |p_i|,
- * the smallest Bernstein coefficient b of |z(tau)|^2 (a lower bound on [0, 1]) and the slack
- * resolution S^2 of its rounding. Where b - slack >= min_squared the bound is
- * sqrt(max(b - slack, 0)); the other segments ("suspects", their indexes in suspects[:count])
- * need their exact minimum (orientation.py's _segment_norm_bounds).
+ * For components first .. first + 3 (the quaternion spline) of columns (4, D, n - 1) on t (n,),
+ * per segment: the sum S of |p_i|, the smallest Bernstein coefficient b of |z(tau)|^2 (a lower
+ * bound on [0, 1]) and the slack resolution S^2 of its rounding. Where b - slack >= min_squared
+ * the bound is sqrt(max(b - slack, 0)); the other segments ("suspects", their indexes in
+ * suspects[:count]) need their exact minimum (orientation.py's _segment_norm_bounds). Returns
+ * count.
  */
-static PyObject *norm_bounds(PyObject *self, PyObject *args)
+static Py_ssize_t bound_norms(Py_ssize_t n, Py_ssize_t components, Py_ssize_t first,
+                              const double *t, const double *columns, double min_squared,
+                              double resolution, double *bounds, double *scale, double *suspects)
 {
-    PyObject *objects[5];
-    Array a[5];
-    Py_ssize_t first;
-    double min_squared, resolution;
-    if (!PyArg_ParseTuple(args, "OOnddOOO", &objects[0], &objects[1], &first, &min_squared,
-                          &resolution, &objects[2], &objects[3], &objects[4]))
-        return NULL;
-    if (take_all(objects, a, 5, 2) < 0)
-        return NULL;
-    const double *t = a[0].data, *columns = a[1].data;
-    double *bounds = a[2].data, *scale = a[3].data, *suspects = a[4].data;
-    Py_ssize_t n = a[0].size, m = n - 1, count = 0;
-    Py_ssize_t components = m > 0 ? a[1].size / (4 * m) : 0;
-    if (n < 2 || a[1].size != 4 * components * m || first < 0 || first + 4 > components ||
-            a[2].size != m || a[3].size != m || a[4].size != m)
-        return size_error(a, 5, "norm_bounds: sizes do not match");
+    Py_ssize_t m = n - 1, count = 0;
     double weight[7][7];
     for (int j = 0; j < 7; j++)
         for (int k = 0; k < 7; k++)
@@ -253,6 +266,33 @@ static PyObject *norm_bounds(PyObject *self, PyObject *args)
             suspects[count++] = (double)s;
         bounds[s] = sqrt(room > 0.0 || isnan(room) ? room : 0.0);
     }
+    return count;
+}
+
+/*
+ * norm_bounds(times (n,), columns (4, D, n - 1), first, min_squared, resolution,
+ *             bounds (n - 1,), scale (n - 1,), suspects (n - 1,)) -> count
+ *
+ * bound_norms of components first .. first + 3.
+ */
+static PyObject *norm_bounds(PyObject *self, PyObject *args)
+{
+    PyObject *objects[5];
+    Array a[5];
+    Py_ssize_t first;
+    double min_squared, resolution;
+    if (!PyArg_ParseTuple(args, "OOnddOOO", &objects[0], &objects[1], &first, &min_squared,
+                          &resolution, &objects[2], &objects[3], &objects[4]))
+        return NULL;
+    if (take_all(objects, a, 5, 2) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size, m = n - 1;
+    Py_ssize_t components = m > 0 ? a[1].size / (4 * m) : 0;
+    if (n < 2 || a[1].size != 4 * components * m || first < 0 || first + 4 > components ||
+            a[2].size != m || a[3].size != m || a[4].size != m)
+        return size_error(a, 5, "norm_bounds: sizes do not match");
+    Py_ssize_t count = bound_norms(n, components, first, a[0].data, a[1].data, min_squared,
+                                   resolution, a[2].data, a[3].data, a[4].data);
     release(a, 5);
     return PyLong_FromSsize_t(count);
 }
@@ -614,23 +654,12 @@ static PyObject *first_duplicate(PyObject *self, PyObject *args)
 
 
 /*
- * align_signs(quats (n, 4), out (n, 4))
- *
- * orientation.py's align_signs: flip signs so that consecutive dot products are >= 0.
+ * orientation.py's align_signs of n quaternions q (n, 4) into out: consecutive dots >= 0.
+ * Returns the sign the last one was given (-1.0: flipped).
  */
-static PyObject *align_signs(PyObject *self, PyObject *args)
+static double align(Py_ssize_t n, const double *q, double *out)
 {
-    PyObject *objects[2];
-    Array a[2];
-    if (!PyArg_ParseTuple(args, "OO", &objects[0], &objects[1]))
-        return NULL;
-    if (take_all(objects, a, 2, 1) < 0)
-        return NULL;
-    Py_ssize_t n = a[0].size / 4;
-    if (a[0].size != 4 * n || a[1].size != 4 * n)
-        return size_error(a, 2, "align_signs: sizes do not match");
-    const double *q = a[0].data;
-    double *out = a[1].data, sign = 1.0;
+    double sign = 1.0;
     for (Py_ssize_t k = 0; k < n; k++) {
         if (k > 0) {
             const double *here = q + 4 * k, *before = q + 4 * k - 4;
@@ -642,8 +671,84 @@ static PyObject *align_signs(PyObject *self, PyObject *args)
         for (int c = 0; c < 4; c++)
             out[4 * k + c] = k > 0 ? q[4 * k + c] * sign : q[c];
     }
+    return sign;
+}
+
+/* align_signs(quats (n, 4), out (n, 4)): align into out. */
+static PyObject *align_signs(PyObject *self, PyObject *args)
+{
+    PyObject *objects[2];
+    Array a[2];
+    if (!PyArg_ParseTuple(args, "OO", &objects[0], &objects[1]))
+        return NULL;
+    if (take_all(objects, a, 2, 1) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size / 4;
+    if (a[0].size != 4 * n || a[1].size != 4 * n)
+        return size_error(a, 2, "align_signs: sizes do not match");
+    align(n, a[0].data, a[1].data);
     release(a, 2);
     Py_RETURN_NONE;
+}
+
+/*
+ * pose_spline(times (n,), points (n, 3), quats (n, 4), shortest, start (7,), end (7,),
+ *             min_squared, resolution, aligned (n, 4), columns (4, 7, n - 1), bounds (n - 1,),
+ *             scale (n - 1,), suspects (n - 1,)) -> (info, count)
+ *
+ * The default plan's spline in one call (core/pose_spline.py): the quaternions sign-aligned
+ * into aligned (if shortest, else copied), the 7-component spline of points and aligned
+ * through times (solve_spline: info) and the norm bounds of its quaternion part (bound_norms:
+ * count suspects; not computed when info is not 0). The end slopes are v, then xi_dot of the
+ * quaternions as given: the end's xi_dot is negated where its quaternion was flipped.
+ */
+static PyObject *pose_spline(PyObject *self, PyObject *args)
+{
+    PyObject *objects[10];
+    Array a[10];
+    int shortest;
+    double min_squared, resolution;
+    if (!PyArg_ParseTuple(args, "OOOpOOddOOOOO", &objects[0], &objects[1], &objects[2],
+                          &shortest, &objects[3], &objects[4], &min_squared, &resolution,
+                          &objects[5], &objects[6], &objects[7], &objects[8], &objects[9]))
+        return NULL;
+    if (take_all(objects, a, 10, 5) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size, m = n - 1;
+    if (n < 2 || a[1].size != 3 * n || a[2].size != 4 * n || a[3].size != 7 || a[4].size != 7
+            || a[5].size != 4 * n || a[6].size != 28 * m || a[7].size != m || a[8].size != m
+            || a[9].size != m)
+        return size_error(a, 10, "pose_spline: sizes do not match");
+    const double *points = a[1].data;
+    double *aligned = a[5].data;
+    double sign = 1.0, end[7];
+    if (shortest)
+        sign = align(n, a[2].data, aligned);
+    else
+        memcpy(aligned, a[2].data, sizeof(double) * (size_t)(4 * n));
+    for (int c = 0; c < 7; c++)
+        end[c] = c >= 3 && sign < 0 ? -a[4].data[c] : a[4].data[c];
+    double *y = PyMem_RawMalloc(sizeof(double) * (size_t)(7 * n));
+    if (y == NULL) {
+        release(a, 10);
+        return PyErr_NoMemory();
+    }
+    for (Py_ssize_t k = 0; k < n; k++) {
+        for (int c = 0; c < 3; c++)
+            y[c * n + k] = points[3 * k + c];
+        for (int c = 0; c < 4; c++)
+            y[(3 + c) * n + k] = aligned[4 * k + c];
+    }
+    int info = solve_spline(n, 7, a[0].data, y, a[3].data, end, a[6].data);
+    PyMem_RawFree(y);
+    Py_ssize_t count = 0;
+    if (info == 0)
+        count = bound_norms(n, 7, 3, a[0].data, a[6].data, min_squared, resolution, a[7].data,
+                            a[8].data, a[9].data);
+    release(a, 10);
+    if (info < 0)
+        return PyErr_NoMemory();
+    return Py_BuildValue("(in)", info, count);
 }
 
 static PyMethodDef METHODS[] = {
@@ -656,6 +761,7 @@ static PyMethodDef METHODS[] = {
     {"check_waypoints", check_waypoints, METH_VARARGS, "A request's one-pass check."},
     {"first_duplicate", first_duplicate, METH_VARARGS, "A repeated waypoint (replan.py)."},
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
+    {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -8,6 +8,7 @@ is the extension module and its numpy twin otherwise; the two give the same numb
 (test/test_kernels.py: bit for bit, but for the norm bounds, which agree to rounding).
 """
 
+from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -184,6 +185,54 @@ def align_signs(quats: np.ndarray) -> np.ndarray:
     flips = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
     q[1:] *= flips[:, None]
     return q
+
+
+@dataclass(frozen=True, slots=True)
+class PoseSplineSolve:
+    """
+    The default plan's spline solved (``pose_spline``): coefficients and norm bounds.
+
+    ``aligned`` (n, 4): the waypoint quaternions as the spline takes them (signs aligned);
+    ``columns`` (4, 7, n - 1): p, then raw quaternion z; ``bounds``, ``scale`` (n - 1,) and
+    ``suspects`` (segment indexes) of ``norm_bounds`` on components 3 to 6.
+    """
+
+    aligned: np.ndarray
+    columns: np.ndarray
+    bounds: np.ndarray
+    scale: np.ndarray
+    suspects: np.ndarray
+
+
+def pose_spline(times: np.ndarray, points: np.ndarray, quats: np.ndarray, shortest: bool,
+                start_slope: np.ndarray, end_slope: np.ndarray, min_norm: float,
+                resolution: float) -> PoseSplineSolve:
+    """
+    Solve the 7-component spline of ``points`` (n, 3) m and ``quats`` (n, 4) on ``times`` (n,).
+
+    One call for what align_signs (if ``shortest``), spline_columns and norm_bounds do in turn,
+    with the same numbers; ``start_slope``, ``end_slope`` (7,): v, then xi_dot (eq. 10) of the
+    quaternions as given (the end's is negated when its quaternion is flipped). Times from 0,
+    float arrays, checked (validate_request).
+    """
+    if COMPILED is not None:
+        n = len(times)
+        aligned, columns = np.empty((n, 4)), np.empty((4, 7, n - 1))
+        bounds, scale, suspects = np.empty(n - 1), np.empty(n - 1), np.empty(n - 1)
+        info, count = COMPILED.pose_spline(
+            times, np.ascontiguousarray(points), np.ascontiguousarray(quats), shortest,
+            start_slope, end_slope, min_norm ** 2, resolution, aligned, columns, bounds, scale,
+            suspects)
+        if info != 0:
+            raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
+        return PoseSplineSolve(aligned, columns, bounds, scale, suspects[:count].astype(int))
+    aligned = align_signs(quats) if shortest else np.array(quats, dtype=float)
+    if not np.array_equal(aligned[-1], quats[-1]):      # flipped: xi_dot too
+        end_slope = np.concatenate([end_slope[:3], -end_slope[3:]])
+    columns = spline_columns(times, np.ascontiguousarray(np.hstack([points, aligned]).T),
+                             start_slope, end_slope)
+    return PoseSplineSolve(aligned, columns, *norm_bounds(times, columns, 3, min_norm,
+                                                          resolution))
 
 
 def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -20,7 +20,8 @@ from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
-from .kernels import align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS
+from .kernels import (align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS,
+                      PoseSplineSolve)
 from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
 from .timing import _normalised_law, check_law, timing_law
 
@@ -306,25 +307,30 @@ class QuaternionSpline:
 
     @classmethod
     def on_spline(cls, spline: ClampedCubicSpline, times: np.ndarray, quats: np.ndarray,
-                  min_norm: float = DEFAULT_MIN_NORM) -> 'QuaternionSpline':
-        """Return the orientation of ``spline``, built on times - times[0] from ``knots()``."""
+                  min_norm: float = DEFAULT_MIN_NORM,
+                  solved: PoseSplineSolve | None = None) -> 'QuaternionSpline':
+        """
+        Return the orientation of ``spline``, built on times - times[0] from ``knots()``.
+
+        ``solved``: the norm bounds ``kernels.pose_spline`` found for it with ``min_norm``.
+        """
         orientation = cls.__new__(cls)
-        orientation._attach(times, quats, spline, min_norm)
+        orientation._attach(times, quats, spline, min_norm, solved)
         return orientation
 
     def _attach(self, times: np.ndarray, quats: np.ndarray, spline: ClampedCubicSpline,
-                min_norm: float) -> None:
+                min_norm: float, solved: PoseSplineSolve | None = None) -> None:
         """Take the spline through (times - times[0], quats); PlanningError where its norm dips."""
         self.times = times
         self.start_time = float(times[0])
         self.duration = float(spline.times[-1])
         self.quats = quats
         self._spline = spline
-        bounds, scales = _segment_norm_bounds(self._spline, min_norm)
+        bounds, scales = _segment_norm_bounds(self._spline, min_norm, solved)
         refused = bounds < min_norm
         if np.any(refused):
             # The first segment that dips; where rounding alone refuses, the worst conditioned.
-            unresolved = _RESOLUTION * scales ** 2 >= min_norm ** 2
+            unresolved = NORM_RESOLUTION * scales ** 2 >= min_norm ** 2
             dips = refused & ~unresolved
             k = int(np.argmax(dips) if np.any(dips) else np.argmax(np.where(refused, scales, 0)))
             unresolved = (f' (its coefficients reach {scales[k]:.3g}: more than double '
@@ -363,7 +369,7 @@ class QuaternionSpline:
 
 
 #: Rounding of |z|^2 relative to the squared sum of a segment's coefficients (256 eps).
-_RESOLUTION = 256 * np.finfo(float).eps
+NORM_RESOLUTION = 256 * np.finfo(float).eps
 
 
 def _segment_polynomials(spline, segments=slice(None)):
@@ -371,21 +377,25 @@ def _segment_polynomials(spline, segments=slice(None)):
     return (PAIRS_TO_POWERS @ pair_products(spline.times, spline._columns, segments)).T
 
 
-def _segment_norm_bounds(spline, min_norm):
+def _segment_norm_bounds(spline, min_norm, solved=None):
     """
     Certified lower bounds of |z(t)| and coefficient scales S of the segments, shapes (m,).
 
     The squared norm of a segment whose coefficients sum to S is computed to within about
-    ``_RESOLUTION * S**2``; the bound subtracts that, so the guard's verdict is the same on any
+    ``NORM_RESOLUTION * S**2``; the bound subtracts that, so the guard's verdict is the same on any
     IEEE machine: a segment whose norm is lost in rounding (a big step between knots 1 ns
-    apart) is refused, not accepted or refused by its last bits. A segment whose Bernstein
+    apart) is refused, not accepted or refused by its last bits. ``solved``: the bounds found
+    with the spline's solve (``kernels.pose_spline``), else found here. A segment whose Bernstein
     lower bound clears ``min_norm`` with that margin keeps that bound; the others are solved
     for their exact minimum.
     """
-    bounds, scale, suspect = norm_bounds(spline.times, spline._base, spline._first, min_norm,
-                                         _RESOLUTION)
+    if solved is None:
+        bounds, scale, suspect = norm_bounds(spline.times, spline._base, spline._first, min_norm,
+                                             NORM_RESOLUTION)
+    else:                       # found with the solve (kernels.pose_spline)
+        bounds, scale, suspect = solved.bounds, solved.scale, solved.suspects
     if len(suspect):
-        exact = _segment_min_norms(spline, suspect) ** 2 - _RESOLUTION * scale[suspect] ** 2
+        exact = _segment_min_norms(spline, suspect) ** 2 - NORM_RESOLUTION * scale[suspect] ** 2
         bounds[suspect] = np.sqrt(np.maximum(exact, 0.0))
     return bounds, scale
 

@@ -9,12 +9,14 @@ take one tridiagonal solve, and each sampling one pass (``kernels.pose_rows``) i
 takes them one at a time.
 """
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import format_numbers, PlanningError
-from .kernels import A, ALPHA, OMEGA, P, pose_rows, Q, V
-from .orientation import align_signs, QuaternionSpline
+from .kernels import A, ALPHA, OMEGA, P, pose_rows, pose_spline, Q, V
+from .orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION, QuaternionSpline
 from .position import SplinePath
 from .spline import ClampedCubicSpline, Kinematics
 
@@ -72,14 +74,15 @@ class PoseSpline:
         the end derivatives (3,) are checked finite here. The constructor's spline, to within
         rounding (xi_dot from omega is computed in another order: last-bit differences).
         """
-        quats = align_signs(quats_wxyz) if shortest_path else quats_wxyz
-        start = _slopes(quats[0], start_velocity, start_omega, 'start state')
-        end = _slopes(quats[-1], end_velocity, end_omega, 'end state')
-        spline = ClampedCubicSpline(times - times[0], np.hstack([points, quats]), start, end,
-                                    checked=True)
+        start = _slopes(quats_wxyz[0], start_velocity, start_omega, 'start state')
+        end = _slopes(quats_wxyz[-1], end_velocity, end_omega, 'end state')
+        knots = times - times[0]
+        solved = pose_spline(knots, points, quats_wxyz, shortest_path, start, end,
+                             DEFAULT_MIN_NORM, NORM_RESOLUTION)
+        spline = ClampedCubicSpline.from_columns(knots, solved.columns)
         joint = cls.__new__(cls)
         joint.orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,
-                                                       quats)
+                                                       solved.aligned, solved=solved)
         joint.position = SplinePath.on_spline(spline.components(slice(0, 3)), times, points,
                                               start[:3], end[:3])
         joint.start_time = joint.position.start_time
@@ -94,8 +97,11 @@ class PoseSpline:
         One pass (``kernels.pose_rows``); columns as ``kernels.P`` to ``kernels.ALPHA`` name
         them. t is on the clock of ``times``.
         """
-        t = np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time
-        return pose_rows(self._spline.times, self._spline._columns, t)
+        return self.rows_from_start(np.atleast_1d(np.asarray(t, dtype=float)) - self.start_time)
+
+    def rows_from_start(self, s: np.ndarray) -> np.ndarray:
+        """Sample both at ``s`` (m,) float, s after the first knot -> (m, 19) as ``rows``."""
+        return pose_rows(self._spline.times, self._spline._columns, s)
 
     def evaluate(self, t: ArrayLike) -> tuple[Kinematics, Kinematics]:
         """
@@ -127,12 +133,11 @@ def _slopes(quat: np.ndarray, velocity: np.ndarray | None, omega: np.ndarray | N
     ``quat`` (4,) is that end's unit quaternion; None is at rest. PlanningError names ``end``
     when a value is not finite.
     """
-    slopes = np.zeros(7)
-    if velocity is not None:
-        slopes[:3] = velocity
-    if omega is not None:
-        slopes[3:] = _rate_from_omega(quat, np.asarray(omega, dtype=float))
-    if not np.isfinite(slopes).all():
+    values = [0.0, 0.0, 0.0] if velocity is None else [float(v) for v in velocity]
+    values += ([0.0] * 4 if omega is None
+               else _rate_from_omega(quat, np.asarray(omega, dtype=float)))
+    slopes = np.array(values)
+    if not all(map(math.isfinite, values)):
         raise PlanningError(f'{end}: velocity and omega must be finite, got '
                             f'{format_numbers(slopes)} (v, xi_dot)')
     return slopes

@@ -140,7 +140,7 @@ class StartOffset:
         """Return the offset of ``request``'s (validated) waypoint 0 from ``state``."""
         position = (None if request.positions is None
                     or request.options.position_path == 'helix'
-                    else float(np.linalg.norm(request.positions[0] - state.position)))
+                    else math.dist(request.positions[0].tolist(), state.position.tolist()))
         orientation = _angle(state.orientation, request.orientations[0])
         far = (orientation > config.start_tolerance_orientation or position is not None
                and position > config.start_tolerance_position)

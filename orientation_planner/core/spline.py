@@ -65,6 +65,16 @@ class ClampedCubicSpline:
         self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
         self._base, self._first = columns, 0               # the whole solve, and where in it
 
+    @classmethod
+    def from_columns(cls, times: np.ndarray, columns: np.ndarray) -> 'ClampedCubicSpline':
+        """Return the spline of coefficients ``columns`` (4, d, n - 1) solved on ``times`` (n,)."""
+        spline = object.__new__(cls)
+        spline.times = times
+        spline._columns = columns
+        spline._coefficients = columns.transpose(2, 0, 1)
+        spline._base, spline._first = columns, 0
+        return spline
+
     def components(self, rows: slice) -> 'ClampedCubicSpline':
         """Return the spline of components ``rows`` (a slice): a view of these coefficients."""
         part = object.__new__(ClampedCubicSpline)

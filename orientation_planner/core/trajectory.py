@@ -124,6 +124,10 @@ class TrajectorySample:
         return TrajectorySample(self.t[index], self.p[index], self.v[index], self.a[index],
                                 self.q[index], self.omega[index], self.alpha[index])
 
+    def rows(self) -> np.ndarray:
+        """Return the samples as (n, 19) rows p, q, v, omega, a, alpha (``kernels.pose_rows``)."""
+        return np.hstack([self.p, self.q, self.v, self.omega, self.a, self.alpha])
+
     def state(self, i: int) -> StartState:
         """Return the StartState of sample i (for replanning from it)."""
         return StartState(self.p[i].copy(), self.v[i].copy(), self.q[i].copy(),
@@ -246,6 +250,18 @@ class PoseTrajectory:
         if k != 1.0:
             v, a, omega, alpha = v / k, a / k ** 2, omega / k, alpha / k ** 2
         return TrajectorySample(t, p, v, a, q, omega, alpha)
+
+    def rows(self, times: np.ndarray) -> np.ndarray:
+        """
+        Sample at ``times`` (n,) s from the start -> (n, 19) rows p, q, v, omega, a, alpha.
+
+        The values of ``sample`` in the layout of ``kernels.pose_rows`` (``kernels.P`` to
+        ``kernels.ALPHA``); the default plan on its own clock is sampled straight into it.
+        """
+        joint = self._joint
+        if joint is not None and self._timing is None and self.time_scale == 1.0:
+            return joint.rows_from_start(times)
+        return self.sample(times).rows()
 
     def sample_uniform(self, rate_hz: float) -> TrajectorySample:
         """Sample every 1 / rate_hz s from 0 to the end (the end included) -> TrajectorySample."""

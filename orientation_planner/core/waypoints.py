@@ -96,7 +96,7 @@ class EndRates:
 
     def moving(self) -> bool:
         """Tell whether either rate is nonzero."""
-        return bool(np.any(self.velocity) or np.any(self.omega))
+        return bool(self.velocity.any() or self.omega.any())
 
 
 @dataclass(frozen=True)
@@ -568,8 +568,8 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
     allow: it bends harder than they let the state brake), it is planned again with r the
     start rate they keep lowered by as much as it fell short, up to START_RATE_ROUNDS times.
     """
-    moving = start_state is not None and bool(np.any(start_state.velocity)
-                                              or np.any(start_state.omega))
+    moving = start_state is not None and bool(start_state.velocity.any()
+                                              or start_state.omega.any())
     rate = 1.0
     trajectory = _plan(request, start_state, rate if moving else None)
     for _ in range(START_RATE_ROUNDS - 1):

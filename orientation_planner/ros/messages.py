@@ -327,7 +327,7 @@ class SampleRows(list):
 
 def sample_array(sample: TrajectorySample) -> np.ndarray:
     """Turn a TrajectorySample into an (n, 19) float64 array, columns ROW_FIELDS (q is wxyz)."""
-    return np.hstack([sample.p, sample.q, sample.v, sample.omega, sample.a, sample.alpha])
+    return sample.rows()        # the layout of kernels.pose_rows is that of ROW_FIELDS
 
 
 def sample_rows(sample: TrajectorySample) -> SampleRows:

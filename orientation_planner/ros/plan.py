@@ -9,6 +9,7 @@ decided in plan time.
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -257,19 +258,24 @@ class Plan:
             count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
             times = (grid.stamps(j, count) - self.start_ns) / NS
             scaling, moving = None, count
-        if check_knots:         # one sampling pass for both (bench/results/costs.md)
-            knot_times = self.trajectory.knot_times
-            knots = len(knot_times)
-            sample = self.trajectory.sample(np.concatenate([knot_times, times]))
-            if not np.isfinite(messages.sample_array(sample.part(slice(knots)))).all():
-                require_finite_at_knots(sample.part(slice(knots)))  # name waypoint and value
-            sample = sample.part(slice(knots, None))
+        trajectory = self.trajectory
+        knots = len(trajectory.knot_times) if check_knots else 0
+        if knots:               # one sampling pass for both (bench/results/costs.md)
+            times = np.concatenate([trajectory.knot_times, times])
+        if scaling is None:     # sampled straight into rows (the default plan's one pass)
+            array = trajectory.rows(times)
+            at_knots, array = array[:knots], array[knots:]
         else:
-            sample = self.trajectory.sample(times)
-        if scaling is not None:
-            sample = scale_sample(sample, scaling)
-        rows = messages.sample_rows(sample)
-        omega = rows.array[:, messages.OMEGA]
-        peak = max(self.block.peak_omega, float(np.linalg.norm(omega, axis=1).max()))
+            sample = trajectory.sample(times)
+            at_knots = sample.part(slice(knots)).rows()
+            array = scale_sample(sample.part(slice(knots, None)), scaling).rows()
+        # A sum that is not finite flags any NaN or inf (or an overflow, which the full check
+        # then passes); it names the waypoint and the value.
+        if knots and not math.isfinite(np.add.reduce(at_knots, axis=None)):
+            require_finite_at_knots(trajectory.sample(trajectory.knot_times))
+        rows = messages.SampleRows(array)
+        omega = array[:, messages.OMEGA]
+        peak = max(self.block.peak_omega,
+                   math.sqrt(np.maximum.reduce(np.add.reduce(omega * omega, axis=1))))
         self.block = SampleBlock(grid, j, rows, peak, schedule, moving)
         return rows
