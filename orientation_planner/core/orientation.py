@@ -327,8 +327,8 @@ class QuaternionSpline:
         self.quats = quats
         self._spline = spline
         bounds, scales = _segment_norm_bounds(self._spline, min_norm, solved)
-        refused = bounds < min_norm
-        if np.any(refused):
+        if np.fmin.reduce(bounds) < min_norm:       # any bound below (fmin skips NaN)
+            refused = bounds < min_norm
             # The first segment that dips; where rounding alone refuses, the worst conditioned.
             unresolved = NORM_RESOLUTION * scales ** 2 >= min_norm ** 2
             dips = refused & ~unresolved

@@ -133,9 +133,8 @@ def _slopes(quat: np.ndarray, velocity: np.ndarray | None, omega: np.ndarray | N
     ``quat`` (4,) is that end's unit quaternion; None is at rest. PlanningError names ``end``
     when a value is not finite.
     """
-    values = [0.0, 0.0, 0.0] if velocity is None else [float(v) for v in velocity]
-    values += ([0.0] * 4 if omega is None
-               else _rate_from_omega(quat, np.asarray(omega, dtype=float)))
+    values = [0.0, 0.0, 0.0] if velocity is None else np.asarray(velocity, float).tolist()
+    values += [0.0] * 4 if omega is None else _rate_from_omega(quat, np.asarray(omega, float))
     slopes = np.array(values)
     if not all(map(math.isfinite, values)):
         raise PlanningError(f'{end}: velocity and omega must be finite, got '

@@ -38,7 +38,12 @@ class Grid:
 
     def stamps(self, j: int, count: int) -> np.ndarray:
         """Return the stamps of ``count`` ticks from tick j, (count,) int64 ns."""
-        return self.epoch_ns + (j + np.arange(count, dtype=np.int64)) * self.period_ns
+        return self.since(j, count, 0)
+
+    def since(self, j: int, count: int, origin_ns: int) -> np.ndarray:
+        """Return the stamps of ``count`` ticks from tick j less ``origin_ns``, (count,) int64."""
+        first = self.stamp(j) - origin_ns
+        return np.arange(first, first + count * self.period_ns, self.period_ns, dtype=np.int64)
 
     def index(self, stamp_ns: int) -> int:
         """Return the last tick at or before ``stamp_ns``."""
@@ -256,7 +261,7 @@ class Plan:
             scaling = schedule.at(stamps)
         else:
             count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
-            times = (grid.stamps(j, count) - self.start_ns) / NS
+            times = grid.since(j, count, self.start_ns) / NS
             scaling, moving = None, count
         trajectory = self.trajectory
         knots = len(trajectory.knot_times) if check_knots else 0
