@@ -7,7 +7,7 @@ import numpy as np
 from orientation_planner.core.scaling import SpeedSchedule
 from orientation_planner.core.waypoints import build_trajectory, load_waypoint_file
 from orientation_planner.ros import messages
-from orientation_planner.ros.plan import Grid, Plan
+from orientation_planner.ros.plan import FIRST_BLOCK, Grid, Plan
 
 HELIX = Path(__file__).resolve().parent.parent / 'config' / 'paper_helix.yaml'
 UNSCALED = SpeedSchedule.start(1.0, 0)
@@ -25,8 +25,8 @@ def test_a_plan_moved_by_whole_ticks_keeps_its_rows():
     fresh = Plan(trajectory, grid.stamp(13), 'waypoints', 5, None)
     fresh.first_block(grid, 13, UNSCALED)
     assert [moved.rows_at(grid, j, UNSCALED)
-            for j in range(13, 29)] == [(rows, k) for k in range(16)]
-    assert rows == fresh.block.rows
+            for j in range(13, 13 + FIRST_BLOCK)] == [(rows, k) for k in range(FIRST_BLOCK)]
+    assert np.array_equal(rows.array, fresh.block.rows.array)
     moved.shift(1, UNSCALED, False)                 # not a whole period: sampled again
     assert moved.block.grid is None
     expected = messages.sample_rows(trajectory.sample([(grid.stamp(14) - moved.start_ns) / 1e9]))
@@ -41,7 +41,7 @@ def test_a_scaled_plan_is_sampled_on_its_own_clock_and_ends_in_plan_time():
     half = SpeedSchedule.start(0.5, grid.epoch_ns)
     plan = Plan(trajectory, grid.stamp(10), 'waypoints', 5, None)
     plan.first_block(grid, 10, half)
-    stamps = grid.stamps(10, 16)
+    stamps = grid.stamps(10, FIRST_BLOCK)
     expected = trajectory.sample((stamps - plan.start_ns) / 1e9 * 0.5)
     array = plan.block.rows.array
     assert np.allclose(array[:, messages.POSITION], expected.p, rtol=0, atol=1e-12)

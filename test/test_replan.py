@@ -252,3 +252,12 @@ def test_a_trajectorys_waypoint_0_further_than_max_start_delay_is_refused():
         plan_input(_config(), late, NOW, SWITCH, None)
     assert plan_input(_config(max_start_delay=62.0), late, NOW, SWITCH, None).start_ns == (
         SWITCH + 61 * NS)
+
+
+def test_a_held_pose_is_sampled_into_rows_at_rest():
+    """Hold.rows: the pose at every time, twist and accel zero (the node samples rows)."""
+    hold = Hold(np.array([1.0, 2.0, 3.0]), quat.normalize(np.array([0.5, 0.5, -0.5, 0.5])))
+    rows = hold.rows(np.array([0.0, 0.5, 7.0]))
+    assert rows.shape == (3, 19)
+    assert np.array_equal(rows[:, :7], np.tile([1.0, 2.0, 3.0, 0.5, 0.5, -0.5, 0.5], (3, 1)))
+    assert not rows[:, 7:].any()

@@ -78,6 +78,10 @@ class Hold:
         pose, zeros = np.tile(self._pose, (len(t), 1)), np.zeros((len(t), 3))
         return TrajectorySample(t, pose[:, :3], zeros, zeros, pose[:, 3:], zeros, zeros)
 
+    def rows(self, times: np.ndarray) -> np.ndarray:
+        """Return the pose at rest at ``times`` (n,) s as rows, as PoseTrajectory.rows does."""
+        return self.sample(times).rows()
+
 
 #: What the node serves and verify samples: a planned trajectory or the initial pose held.
 Trajectory = PoseTrajectory | Hold

@@ -310,19 +310,28 @@ def read_trajectory(data: bytes | MultiDOFJointTrajectory) -> Waypoints:
 
 # --- outputs -----------------------------------------------------------------------------------
 
-class SampleRows(list):
+class SampleRows:
     """
-    n sample rows: lists of 19 floats, columns ROW_FIELDS (q is wxyz), for ``struct`` packing.
+    n sample rows, columns ROW_FIELDS (q is wxyz): ``rows[k]`` is row k as a list of 19 floats.
 
-    ``array`` is the (n, 19) float64 array they were made from, for packing many at once.
+    ``array`` is the (n, 19) float64 array, for packing many at once. A row becomes a list (for
+    ``struct`` packing) when it is read: a tick reads one, a block of rows is never converted
+    whole (a block of 256 would cost the tick thread that samples it many times the one row).
     """
 
     __slots__ = ('array',)
 
     def __init__(self, array: np.ndarray) -> None:
-        """Make the rows of ``array`` (n, 19)."""
-        super().__init__(array.tolist())
+        """Take the rows of ``array`` (n, 19)."""
         self.array = array
+
+    def __len__(self) -> int:
+        """Return the number of rows n."""
+        return len(self.array)
+
+    def __getitem__(self, k: int) -> list[float]:
+        """Return row k as a list of 19 floats."""
+        return self.array[k].tolist()
 
 
 def sample_array(sample: TrajectorySample) -> np.ndarray:

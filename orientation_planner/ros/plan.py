@@ -19,7 +19,10 @@ from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
 from ..core.waypoints import require_finite_at_knots
 
-FIRST_BLOCK = 16            # ticks sampled when a plan starts (small: replan latency)
+#: Ticks sampled when a plan starts (small: replan latency): those the first tick call can
+#: publish at once (ticker.CATCH_UP_TICKS, 5) and some; the tick thread samples the next block
+#: after that first tick.
+FIRST_BLOCK = 8
 BLOCK = 256                 # ticks sampled at a time afterwards
 REFILL = 32                 # sample the next block when fewer rows than this are left
 INITIAL_POSE = 'initial_pose'   # the source of the plan that holds initial_pose
