@@ -459,3 +459,18 @@ def test_a_sample_not_finite_at_a_knot_names_the_waypoint():
     at_knots.omega[2, 1] = np.inf
     with pytest.raises(PlanningError, match=r'waypoint 2: the plan is not finite there \(omega'):
         require_finite_at_knots(at_knots)
+
+
+def test_validation_keeps_every_field_it_does_not_check():
+    """validate_request copies each field of WaypointRequest (a new field is not dropped)."""
+    from dataclasses import fields
+    from orientation_planner.core.waypoints import EndRates, PlanOptions
+    rates = EndRates(np.array([0.1, 0.0, 0.0]), np.array([0.0, 0.2, 0.0]))
+    request = WaypointRequest(np.array([0.0, 1.0]), np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]]),
+                              np.zeros((2, 3)), 'map', PlanOptions(shortest_path=False),
+                              ('given',), (('orientation.method', 'spline'),), rates, rates)
+    checked = validate_request(request)
+    for field in fields(WaypointRequest):
+        if field.name not in ('times', 'orientations', 'positions', 'checked'):
+            assert getattr(checked, field.name) is getattr(request, field.name), field.name
+    assert checked.checked and not request.checked

@@ -173,9 +173,10 @@ class PoseTrajectory:
         self._timing = None
         self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
         self._retimed_knots = None
-        if limits is not None and limits.active and limits.retime == 'optimal':
+        limited = limits is not None and limits.active
+        if limited and limits.retime == 'optimal':
             self._retime_optimally(limits, start_rate)
-        elif limits is not None and limits.active:
+        elif limited:
             nominal = self.peaks
             k = self.time_scale = limits.time_scale(nominal)
             self.duration = self.nominal_duration * k

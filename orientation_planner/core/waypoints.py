@@ -6,7 +6,7 @@ format of the README; the node builds requests from PoseArray and Path messages.
 is a PlanningError whose message names the waypoint index, the field and the value.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import math
 from os import PathLike
 from typing import Sequence
@@ -161,8 +161,10 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
     if not (ok and shaped):
         warnings += tuple(_scan(times, quats, norms, positions))
     _check_rates(request, n)
-    return replace(request, times=times, orientations=quats / norms[:, None], positions=positions,
-                   warnings=warnings, checked=True)
+    # The fields in order (dataclasses.replace costs a planning more than the checks above).
+    return WaypointRequest(times, quats / norms[:, None], positions, request.frame_id,
+                           request.options, warnings, request.file_options, request.start_rates,
+                           request.end_rates, checked=True)
 
 
 def _scan(times, quats, norms, positions):
