@@ -3,7 +3,8 @@ Benchmark of planner_node at 1 kHz: tick regularity and replan latency, over rea
 
 The node runs as its own process (``python -m orientation_planner.ros.node``), as in a robot graph,
 with this process subscribed to its ``pose`` and its tick thread under SCHED_FIFO
-(``tick_priority`` 10, ``--tick-priority``; 0 for normal scheduling). Three phases:
+(the node's default ``tick_priority``, 50, or ``--tick-priority``; 0 for normal scheduling).
+Three phases:
 
 1. steady: a 99-s plan of 100 waypoints is served for ``--duration`` s (60 by default). Ticks
    missed (gaps in the stamps) and the period error |t_k+1 - t_k - 1/rate|, p50/p99/max, of
@@ -46,8 +47,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from orientation_planner.ros import messages
 from orientation_planner.core import quaternion as quat
+from orientation_planner.core.config import DEFAULTS
+from orientation_planner.ros import messages
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 RESULTS = REPOSITORY / 'bench' / 'results'
@@ -56,8 +58,9 @@ QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 WAYPOINTS = 100
 MARK = 1000.0               # replan i starts at x = MARK + i
 REPLANS = 1000              # a p99 of 1000 is the 10th largest (of 200, the 2nd: noisy)
-TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread, as a robot would run it
-TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 2.0}
+TICK_PRIORITY = DEFAULTS['tick_priority']      # SCHED_FIFO of the tick thread, as started
+#: Issue 14's tick targets and issue 18's replan latency target.
+TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 1.0}
 
 
 def _environment(domain):
@@ -370,8 +373,8 @@ def markdown(results):
         f'{replan["node_receipt_to_first_pose"]["p50_ms"]:.3f} ms, p99 '
         f'{replan["node_receipt_to_first_pose"]["p99_ms"]:.3f} ms.',
         '',
-        'Targets: no missed ticks, p99 period error < 0.25 ms, replan latency p99 < 2 ms above '
-        'the floor. Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}'
+        f'Targets: no missed ticks, p99 period error < {TARGETS["period_error_p99_ms"]:g} ms, '
+        f'replan latency p99 < {TARGETS["replan_above_floor_p99_ms"]:g} ms above the floor. Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}'
                                        for k, v in results['met'].items()) + '.',
         '',
         'Reading the numbers: stamps are exact (grid times, whatever the jitter); the period '
