@@ -374,8 +374,9 @@ def markdown(results):
         f'{replan["node_receipt_to_first_pose"]["p99_ms"]:.3f} ms.',
         '',
         f'Targets: no missed ticks, p99 period error < {TARGETS["period_error_p99_ms"]:g} ms, '
-        f'replan latency p99 < {TARGETS["replan_above_floor_p99_ms"]:g} ms above the floor. Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}'
-                                       for k, v in results['met'].items()) + '.',
+        f'replan latency p99 < {TARGETS["replan_above_floor_p99_ms"]:g} ms above the floor. '
+        'Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}' for k, v in results['met'].items())
+        + '.',
         '',
         'Reading the numbers: stamps are exact (grid times, whatever the jitter); the period '
         'error of the publish times is the node\'s tick thread waking late (the OS, or the '
