@@ -202,6 +202,24 @@ def test_the_pose_spline_in_one_call_is_the_three_steps_in_turn(shortest, uneven
     assert np.array_equal(compiled.bounds, bounds) and np.array_equal(compiled.scale, scale)
 
 
+def test_row_figures_are_the_numpy_ones():
+    """Finite knots and the peak omega of a sampled block, compiled and numpy, NaN and inf too."""
+    rows = RNG.normal(0.0, 2.0, (40, kernels.POSE_ROW))
+    for first in (0, 1, 17, 39):
+        compiled, twin = both(kernels.row_figures, rows, first)
+        assert compiled == twin and compiled.finite
+        omega = rows[first:, kernels.OMEGA]
+        assert compiled.peak_omega == np.linalg.norm(omega, axis=1).max()
+    bad = rows.copy()
+    bad[3, 5], bad[30, 11] = np.inf, np.nan
+    for first, finite in ((3, True), (4, False)):
+        compiled, twin = both(kernels.row_figures, bad, first)
+        assert compiled.finite is twin.finite is finite
+        assert np.isnan(compiled.peak_omega) and np.isnan(twin.peak_omega)
+    compiled, twin = both(kernels.row_figures, rows, len(rows))    # no rows after first
+    assert np.isnan(compiled.peak_omega) and np.isnan(twin.peak_omega)
+
+
 def test_a_flipped_last_waypoint_keeps_its_end_omega():
     """PoseSpline.checked plans the end omega of a last waypoint whose sign it aligns."""
     request = _request(12)

@@ -751,6 +751,42 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
     return Py_BuildValue("(in)", info, count);
 }
 
+/*
+ * row_figures(rows (m, 19), first) -> (finite, peak)
+ *
+ * Of pose rows (p, q, v, omega, a, alpha): whether rows[:first] are all finite, and the largest
+ * |omega|^2 of rows[first:] (w_x^2 + w_y^2 + w_z^2 in that order; NaN if one is NaN, -inf if
+ * there are none), as kernels.py's numpy twin.
+ */
+static PyObject *row_figures(PyObject *self, PyObject *args)
+{
+    PyObject *object;
+    Array a[1];
+    Py_ssize_t first;
+    if (!PyArg_ParseTuple(args, "On", &object, &first))
+        return NULL;
+    if (take_all(&object, a, 1, 1) < 0)
+        return NULL;
+    Py_ssize_t m = a[0].size / 19;
+    if (a[0].size != 19 * m || first < 0 || first > m)
+        return size_error(a, 1, "row_figures: sizes do not match");
+    const double *rows = a[0].data;
+    int finite = 1;
+    for (Py_ssize_t k = 0; k < 19 * first && finite; k++)
+        finite = isfinite(rows[k]);
+    double peak = -INFINITY;
+    for (Py_ssize_t r = first; r < m && !isnan(peak); r++) {
+        const double *w = rows + 19 * r + 10;
+        double squared = w[0] * w[0];
+        squared += w[1] * w[1];
+        squared += w[2] * w[2];
+        if (isnan(squared) || squared > peak)
+            peak = squared;
+    }
+    release(a, 1);
+    return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
+}
+
 static PyMethodDef METHODS[] = {
     {"spline", spline, METH_VARARGS, "Clamped cubic spline coefficients (core/kernels.py)."},
     {"norm_bounds", norm_bounds, METH_VARARGS, "Lower bounds of |z| (core/kernels.py)."},
@@ -762,6 +798,7 @@ static PyMethodDef METHODS[] = {
     {"first_duplicate", first_duplicate, METH_VARARGS, "A repeated waypoint (replan.py)."},
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
     {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
+    {"row_figures", row_figures, METH_VARARGS, "Pose rows finite, peak omega (kernels.py)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -269,6 +269,30 @@ def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarr
     return rows
 
 
+@dataclass(frozen=True, slots=True)
+class RowFigures:
+    """Of pose rows split at ``first``: rows[:first] all finite; the largest |omega| of the rest."""
+
+    finite: bool
+    peak_omega: float
+
+
+def row_figures(rows: np.ndarray, first: int) -> RowFigures:
+    """
+    Check rows[:first] of pose rows (m, POSE_ROW) finite and find max |omega| of rows[first:].
+
+    One pass for what the node checks of a sampled block (knots first, then its ticks): rad/s,
+    NaN if an omega is NaN, nan for no rows after ``first``.
+    """
+    if COMPILED is not None:
+        finite, peak = COMPILED.row_figures(rows, first)
+    else:
+        omega = rows[first:, OMEGA]
+        finite = bool(np.isfinite(rows[:first]).all())
+        peak = float(np.max(np.sum(omega * omega, axis=1), initial=-np.inf))
+    return RowFigures(finite, math.sqrt(peak) if peak >= 0 else math.nan)
+
+
 def backward(top_x: np.ndarray, top_y: np.ndarray, xcap: np.ndarray, ellipses: list,
              binding: list, end: float) -> np.ndarray:
     """

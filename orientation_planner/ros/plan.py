@@ -9,11 +9,11 @@ decided in plan time.
 """
 
 from dataclasses import dataclass
-import math
 
 import numpy as np
 
 from . import messages
+from ..core.kernels import row_figures
 from ..core.replan import Continuity, NS, StartOffset, Trajectory
 from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
@@ -272,18 +272,14 @@ class Plan:
             times = np.concatenate([trajectory.knot_times, times])
         if scaling is None:     # sampled straight into rows (the default plan's one pass)
             array = trajectory.rows(times)
-            at_knots, array = array[:knots], array[knots:]
         else:
             sample = trajectory.sample(times)
-            at_knots = sample.part(slice(knots)).rows()
-            array = scale_sample(sample.part(slice(knots, None)), scaling).rows()
-        # A sum that is not finite flags any NaN or inf (or an overflow, which the full check
-        # then passes); it names the waypoint and the value.
-        if knots and not math.isfinite(np.add.reduce(at_knots, axis=None)):
+            array = np.vstack([sample.part(slice(knots)).rows(),
+                               scale_sample(sample.part(slice(knots, None)), scaling).rows()])
+        figures = row_figures(array, knots)
+        if not figures.finite:      # name the waypoint and the value
             require_finite_at_knots(trajectory.sample(trajectory.knot_times))
-        rows = messages.SampleRows(array)
-        omega = array[:, messages.OMEGA]
-        peak = max(self.block.peak_omega,
-                   math.sqrt(np.maximum.reduce(np.add.reduce(omega * omega, axis=1))))
+        rows = messages.SampleRows(array[knots:])
+        peak = max(self.block.peak_omega, figures.peak_omega)
         self.block = SampleBlock(grid, j, rows, peak, schedule, moving)
         return rows
