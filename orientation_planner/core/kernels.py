@@ -271,7 +271,7 @@ def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarr
 
 @dataclass(frozen=True, slots=True)
 class RowFigures:
-    """Of pose rows split at ``first``: rows[:first] all finite; the largest |omega| of the rest."""
+    """Of pose rows split at ``first``: rows[:first] all finite; the largest |omega| after."""
 
     finite: bool
     peak_omega: float
