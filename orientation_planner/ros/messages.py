@@ -125,8 +125,16 @@ class _Cdr:
         sec, nanosec = struct.unpack_from(self.order + 'iI', self.data, self._take(4, 2))
         return sec * NS + nanosec
 
+    def header(self):
+        """Read a std_msgs/Header -> (stamp ns, frame_id): one unpack of stamp and length."""
+        start = self._take(4, 3)        # sec, nanosec and the frame_id's length, 4-aligned
+        sec, nanosec, size = struct.unpack_from(self.order + 'iII', self.data, start)
+        return sec * NS + nanosec, self._text(size)
+
     def string(self):
-        size = self.uint32()
+        return self._text(self.uint32())
+
+    def _text(self, size):
         start = self._take(1, size)
         return bytes(self.data[start:start + max(size - 1, 0)]).decode('utf-8', 'replace')
 
@@ -226,7 +234,7 @@ def read_pose_array(data: bytes | PoseArray) -> Waypoints:
         cdr = _Cdr(data)
     except _Cdr.Unsupported:
         return read_pose_array(_deserialize(data, PoseArray))
-    stamp, frame = cdr.stamp_ns(), cdr.string()
+    stamp, frame = cdr.header()
     count = cdr.uint32()
     positions, quats = _split_poses(cdr.doubles(7 * count))
     return Waypoints(stamp, frame, positions, quats)
@@ -235,7 +243,7 @@ def read_pose_array(data: bytes | PoseArray) -> Waypoints:
 def read_pose_stamped(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
     """geometry_msgs/PoseStamped CDR bytes -> (stamp ns, position (3,), orientation (4,) wxyz)."""
     cdr = _Cdr(data)
-    stamp, _ = cdr.stamp_ns(), cdr.string()
+    stamp, _ = cdr.header()
     positions, quats = _split_poses(cdr.doubles(7))
     return stamp, positions[0], quats[0]
 
@@ -252,11 +260,12 @@ def read_path(data: bytes | Path) -> Waypoints:
             cdr = _Cdr(data)
         except _Cdr.Unsupported:
             return read_path(_deserialize(data, Path))
-        stamp, frame = cdr.stamp_ns(), cdr.string()
+        stamp, frame = cdr.header()
         rows, stamps, frames = [], [], []
         for _ in range(cdr.uint32()):
-            stamps.append(cdr.stamp_ns())
-            frames.append(cdr.string())
+            pose_stamp, pose_frame = cdr.header()
+            stamps.append(pose_stamp)
+            frames.append(pose_frame)
             rows.append(cdr.doubles(7))
         frames = tuple(frames)
     positions, quats = _split_poses(rows)
@@ -279,7 +288,7 @@ def read_trajectory(data: bytes | MultiDOFJointTrajectory) -> Waypoints:
         cdr = _Cdr(data)
     except _Cdr.Unsupported:
         return read_trajectory(_deserialize(data, MultiDOFJointTrajectory))
-    stamp, frame = cdr.stamp_ns(), cdr.string()
+    stamp, frame = cdr.header()
     joints = [cdr.string() for _ in range(cdr.uint32())]
     if len(joints) != 1:
         raise PlanningError(f'joint_names: need exactly one joint (the planned frame), got '
