@@ -3,7 +3,8 @@ core/kernels: the compiled loops and their numpy twins give the same plans.
 
 Each test runs a computation twice, with the C extension (``kernels.COMPILED``) and with it
 switched off (the numpy twin, what runs where the extension is not built), and compares: the
-spline solve, the pose sampling and the optimal timing's passes bit for bit; the norm bounds
+spline solve, the pose sampling and the optimal timing's stage set-up, stage tops and passes bit
+for bit; the norm bounds
 (sums of products in another order) to within eps S^2 of a segment's coefficient scale S, far
 inside the 256 eps S^2 that the norm guard leaves for rounding.
 """
@@ -14,6 +15,7 @@ from dataclasses import replace
 import numpy as np
 from orientation_planner.core import kernels
 from orientation_planner.core import quaternion as quat
+from orientation_planner.core import retime
 from orientation_planner.core.chain import Chain
 from orientation_planner.core.orientation import align_signs, PiecewisePointToPoint, PointToPoint
 from orientation_planner.core.pose_spline import PoseSpline
@@ -150,6 +152,104 @@ def test_an_optimal_timing_is_the_same_with_either(moving):
         assert np.array_equal(getattr(compiled._timing, name), getattr(twin._timing, name))
     for got, expected in zip(_samples(compiled), _samples(twin)):
         assert np.array_equal(got, expected)
+
+
+def _stage_samples(intervals, per, wide, broken=False):
+    """
+    Random (v_s, a_s, omega_s, alpha_s) in stage_set_up's layout and stage lengths (N,).
+
+    Magnitudes over two and a half decades; some samples at rest, some with omega_s parallel to
+    alpha_s (a flat cone: a strip), ``broken`` a few NaN and inf. ``wide``: column views of one
+    array (strided, as the pose rows are), else contiguous copies.
+    """
+    n = intervals * per
+    m = n + 1 + intervals - 1 + len(retime.INSIDE) * n
+    table = RNG.normal(0.0, 1.0, (m, 13)) * 10.0 ** RNG.uniform(-1.5, 1.0, (m, 1))
+    table[:, 1:4] *= 0.1                # v_s, omega_s: the caps of R2 near r or below
+    table[:, 7:10] *= 0.1
+    rows = RNG.permutation(m)[:m // 10]
+    table[rows[:m // 30]] = 0.0
+    table[rows[m // 30:], 10:13] = 2.5 * table[rows[m // 30:], 7:10]     # alpha_s || omega_s
+    if broken:
+        table[rows[:3], 2], table[rows[3:6], 8] = np.nan, np.inf
+    samples = tuple(table[:, 1 + 3 * k:4 + 3 * k] for k in range(4))
+    if not wide:
+        samples = tuple(np.ascontiguousarray(v) for v in samples)
+    return samples, RNG.uniform(0.05, 1.0, n) * 10.0 ** RNG.uniform(-1.0, 1.0, n)
+
+
+def _same_stages(compiled, twin):
+    for name in ('xcap', 'ycap', 'ellipses', 'binding'):
+        assert np.array_equal(getattr(compiled, name), getattr(twin, name), equal_nan=True), name
+
+
+@pytest.mark.parametrize('limits', [(0.8, 0.4, 1.0, 1.5, 0.8), (0.8, 0.0, 1.0, 0.0, 0.8),
+                                    (0.0, 0.3, 0.5, 2.0, 0.0), (0.0, 0.0, 1.0, 0.0, 0.0)])
+@pytest.mark.parametrize('broken', [False, True])
+@pytest.mark.filterwarnings('ignore:invalid value:RuntimeWarning')     # the twin, on NaN
+def test_the_stage_set_up_and_tops_are_the_numpy_ones_bit_for_bit(limits, broken):
+    """Caps, ellipses, binding flags and tops of (W, V, r, A, L), 0: no limit."""
+    binding = []
+    for intervals, per, wide in ((1, 64, False), (5, 8, True), (40, 8, True), (3, 22, False)):
+        samples, step = _stage_samples(intervals, per, wide, broken)
+        compiled, twin = both(kernels.stage_set_up, samples, step, per, retime.INSIDE, limits)
+        count = 3 * ((limits[3] > 0) + (limits[4] > 0))
+        assert compiled.ellipses.shape == (count, 4, len(step))
+        assert compiled.binding.shape == (count, len(step))
+        _same_stages(compiled, twin)
+        binding.append(compiled.binding.ravel())
+        (top_x, top_y), (twin_x, twin_y) = both(kernels.stage_tops, compiled)
+        assert np.array_equal(top_x, twin_x, equal_nan=True)
+        assert np.array_equal(top_y, twin_y, equal_nan=True)
+        beta, twin_beta = both(kernels.backward, top_x, top_y, compiled, 0.0)
+        assert np.array_equal(beta, twin_beta, equal_nan=True)
+    binding = np.concatenate(binding)
+    assert 0 < np.sum(binding) < len(binding) or not len(binding)     # both kinds of stage
+
+
+def _path_stages(limits, intervals=12):
+    """stage_set_up of a random plan's path on the optimal timing's grid, and the grid."""
+    plan = build_trajectory(_request(intervals + 1))
+    grid, marks = retime.path_grid(np.arange(intervals + 1) * 0.7)
+    step, per = np.diff(grid), int(marks[1])
+    samples = plan._derivatives(retime._sample_times(grid, step, per))
+    return kernels.stage_set_up(samples, step, per, retime.INSIDE, limits), grid
+
+
+def test_a_stage_top_is_the_largest_x_of_the_box_and_all_ellipses():
+    """Against a dense grid of each stage's box: no feasible point lies further right."""
+    stages, _ = _path_stages((0.8, 0.4, 1.0, 1.5, 0.8))
+    top_x, top_y = kernels.stage_tops(stages)
+    (xx, xy, yy, _), cuts = stages.ellipses.transpose(1, 0, 2), stages.binding != 0
+    assert np.any(cuts) and not np.all(cuts)
+    u = np.linspace(0.0, 1.0, 301)
+    for i in range(len(top_x)):
+        x, y = np.meshgrid(u * stages.xcap[i], u * stages.ycap[i])
+        inside = np.all(xx[:, i, None, None] * x * x + 2.0 * xy[:, i, None, None] * x * y
+                        + yy[:, i, None, None] * y * y <= 1.0, axis=0)
+        assert inside[0, 0]
+        assert top_x[i] >= x[inside].max() * (1.0 - 1e-12)
+        x, y = top_x[i], top_y[i]
+        form = xx[:, i] * x * x + 2.0 * xy[:, i] * x * y + yy[:, i] * y * y
+        assert np.all(form <= 1.0 + 1e-6)
+        assert 0.0 <= top_x[i] <= stages.xcap[i] and 0.0 <= top_y[i] <= stages.ycap[i]
+        if not np.any(cuts[:, i]):
+            assert (top_x[i], top_y[i]) == (stages.xcap[i], 0.0)
+
+
+def test_the_stage_set_up_refuses_samples_it_cannot_take():
+    samples, step = _stage_samples(2, 8, wide=True)
+    arguments = (step, np.array(retime.INSIDE), 8, 3, np.ones(5), kernels.TINY, np.empty(16),
+                 np.empty(16), np.empty((6, 4, 16)), np.empty((6, 16)))
+    with pytest.raises(ValueError, match='sizes'):
+        kernels.COMPILED.stage_set_up(*(v[:-1] for v in samples), *arguments)
+    with pytest.raises(ValueError, match='sizes'):
+        kernels.COMPILED.stage_set_up(*samples, step, np.array(retime.INSIDE), 8, 2,
+                                      *arguments[4:])
+    with pytest.raises(TypeError, match='float64'):
+        kernels.COMPILED.stage_set_up(samples[0].astype(np.float32), *samples[1:], *arguments)
+    with pytest.raises(TypeError, match='shape'):
+        kernels.COMPILED.stage_set_up(np.zeros((len(samples[0]), 4)), *samples[1:], *arguments)
 
 
 def test_a_checked_request_is_planned_without_checking_again():

@@ -346,6 +346,222 @@ static PyObject *pose(PyObject *self, PyObject *args)
 }
 
 /*
+ * The optimal timing's stage set-up (retime.py, R2 to R4; kernels.py's stage_set_up is the
+ * numpy twin). NaN-propagating minimum as np.minimum, NaN-ignoring as np.fmin.
+ */
+static double least(double a, double b)
+{
+    return isnan(a) ? a : isnan(b) ? b : a < b ? a : b;
+}
+
+static double least_number(double a, double b)
+{
+    return isnan(a) ? b : isnan(b) ? a : a < b ? a : b;
+}
+
+/* A (rows, 3) float64 array of any strides (a column view of a wider sample array). */
+typedef struct {
+    Py_buffer view;
+    Py_ssize_t rows;
+} Vectors;
+
+static void release_vectors(Vectors *vectors, int count)
+{
+    for (int k = 0; k < count; k++)
+        PyBuffer_Release(&vectors[k].view);
+}
+
+/* Take count arrays of vectors (read-only); on failure none is held. */
+static int take_vectors(PyObject **objects, Vectors *vectors, int count)
+{
+    for (int k = 0; k < count; k++) {
+        if (PyObject_GetBuffer(objects[k], &vectors[k].view, PyBUF_STRIDES | PyBUF_FORMAT) < 0) {
+            release_vectors(vectors, k);
+            return -1;
+        }
+        Py_buffer *view = &vectors[k].view;
+        if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0 ||
+                view->ndim != 2 || view->shape[1] != 3) {
+            release_vectors(vectors, k + 1);
+            PyErr_SetString(PyExc_TypeError, "kernels: samples must be float64 of shape (n, 3)");
+            return -1;
+        }
+        vectors[k].rows = view->shape[0];
+    }
+    return 0;
+}
+
+static void vector_at(const Vectors *vectors, Py_ssize_t row, double *out)
+{
+    const char *base = (const char *)vectors->view.buf + row * vectors->view.strides[0];
+    for (int c = 0; c < 3; c++)
+        out[c] = *(const double *)(base + c * vectors->view.strides[1]);
+}
+
+static double dot(const double *u, const double *w)
+{
+    return (u[0] * w[0] + u[2] * w[2]) + u[1] * w[1];
+}
+
+/* The sample of stage i's end (of n, per a breakpoint interval): from its left at a breakpoint. */
+static Py_ssize_t end_row(Py_ssize_t i, Py_ssize_t n, Py_ssize_t per)
+{
+    return (i + 1) % per == 0 && i + 1 < n ? n + (i + 1) / per : i + 1;
+}
+
+/* x's cap of R2 at one sample: min(r^2, (W / |omega_s|)^2, (V / |v_s|)^2), 0: no limit. */
+static double velocity_cap(const Vectors *samples, Py_ssize_t row, const double *limits)
+{
+    double cap = limits[2] * limits[2], u[3];
+    for (int k = 0; k < 2; k++) {
+        if (!(limits[k] > 0.0))
+            continue;
+        vector_at(&samples[k == 0 ? 2 : 0], row, u);
+        double bound = limits[k] / sqrt(dot(u, u));
+        cap = least(cap, bound * bound);
+    }
+    return cap;
+}
+
+/* The ellipse R4 (xx, xy, yy, det) of first, second (omega_s, alpha_s or v_s, a_s) at fraction. */
+static void cone(const double *first, const double *second, double step, double bound,
+                 double fraction, double *out)
+{
+    double twice = 2.0 * step, a[3], c[3], u[3], w[3], cross[3];
+    for (int k = 0; k < 3; k++) {
+        double rate = first[k] / twice;
+        a[k] = (rate + fraction * second[k]) / bound;
+        c[k] = ((1.0 - fraction) * second[k] - rate) / bound;
+        u[k] = rate / bound;
+        w[k] = second[k] / bound;
+    }
+    cross[0] = u[1] * w[2] - u[2] * w[1];
+    cross[1] = u[2] * w[0] - u[0] * w[2];
+    cross[2] = u[0] * w[1] - u[1] * w[0];
+    out[0] = dot(c, c);
+    out[1] = dot(a, c);
+    out[2] = dot(a, a);
+    out[3] = dot(cross, cross);
+}
+
+/*
+ * stage_set_up(v_s, a_s, omega_s, alpha_s (M, 3) each, step (N,), inside (F,), per, middle,
+ *              limits (5,), tiny, xcap (N,), ycap (N,), ellipses (E, 4, N), binding (E, N))
+ *
+ * kernels.py's stage_set_up: the samples are the path's at the grid (N + 1), just left of
+ * every interior breakpoint (every per-th grid point), then at the fractions inside (F N,
+ * fraction-major); limits are W, V, r, A, L (kept; 0: none); inside[middle] is 0.5. Writes
+ * the velocity caps of R2 (lowered for the samples inside), the ellipses of R4 at fractions
+ * 0, 0.5, 1 of every stage (angular, then linear, for each acceleration limit given), the
+ * caps of their strips and whether each cuts its stage's box (1.0) or not (0.0).
+ */
+static PyObject *stage_set_up(PyObject *self, PyObject *args)
+{
+    PyObject *vector_objects[4], *objects[7];
+    Vectors samples[4];
+    Array a[7];
+    Py_ssize_t per, middle;
+    double tiny;
+    if (!PyArg_ParseTuple(args, "OOOOOOnnOdOOOO", &vector_objects[0], &vector_objects[1],
+                          &vector_objects[2], &vector_objects[3], &objects[0], &objects[1],
+                          &per, &middle, &objects[2], &tiny, &objects[3], &objects[4],
+                          &objects[5], &objects[6]))
+        return NULL;
+    if (take_vectors(vector_objects, samples, 4) < 0)
+        return NULL;
+    if (take_all(objects, a, 7, 3) < 0) {
+        release_vectors(samples, 4);
+        return NULL;
+    }
+    const double *step = a[0].data, *inside = a[1].data, *limits = a[2].data;
+    double *xcap = a[3].data, *ycap = a[4].data, *ellipses = a[5].data, *binding = a[6].data;
+    Py_ssize_t n = a[0].size, fractions = a[1].size, inner = per > 0 ? n / per - 1 : -1;
+    Py_ssize_t first = n + 1 + inner, rows = first + fractions * n;
+    Py_ssize_t count = 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
+    int sizes = a[2].size == 5 && n > 0 && per > 0 && n % per == 0 && middle >= 0 &&
+                middle < fractions && inside[middle] == 0.5 && a[3].size == n &&
+                a[4].size == n && a[5].size == 4 * count * n && a[6].size == count * n;
+    for (int k = 0; k < 4; k++)
+        sizes = sizes && samples[k].rows == rows;
+    if (!sizes) {
+        release_vectors(samples, 4);
+        return size_error(a, 7, "stage_set_up: sizes do not match");
+    }
+    double *factor = PyMem_Malloc(sizeof(double) * (size_t)n);
+    if (factor == NULL) {
+        release_vectors(samples, 4);
+        release(a, 7);
+        return PyErr_NoMemory();
+    }
+    /* R2 at both ends; the chord of the two caps kept below the caps inside. */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double start_cap = velocity_cap(samples, i, limits);
+        double end_cap = velocity_cap(samples, end_row(i, n, per), limits), low = NAN;
+        for (Py_ssize_t k = 0; k < fractions; k++) {
+            double f = inside[k];
+            low = least_number(low, velocity_cap(samples, first + k * n + i, limits) /
+                                ((1.0 - f) * start_cap + f * end_cap));
+        }
+        factor[i] = isfinite(start_cap) && isfinite(end_cap) ? least(1.0, low) : 1.0;
+        xcap[i] = start_cap;
+        ycap[i] = end_cap;
+    }
+    /* Both stages of a grid point lowered alike, then the point's cap the smaller of both. */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        xcap[i] *= least(factor[i], i > 0 ? factor[i - 1] : 1.0);
+        ycap[i] *= least(i + 1 < n ? factor[i + 1] : 1.0, factor[i]);
+    }
+    double before = INFINITY;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double x = least(xcap[i], before), y = least(i + 1 < n ? xcap[i + 1] : INFINITY,
+                                                         ycap[i]);
+        before = ycap[i];
+        xcap[i] = x;
+        ycap[i] = y;
+    }
+    PyMem_Free(factor);
+    /* R4 at fractions 0, 0.5 and 1 of every stage, then the strips' caps. */
+    static const double AT[3] = {0.0, 0.5, 1.0};
+    Py_ssize_t k = 0;
+    for (int which = 0; which < 2; which++) {
+        double bound = limits[3 + which];
+        if (!(bound > 0.0))
+            continue;
+        const Vectors *first_vectors = &samples[which == 0 ? 2 : 0];
+        const Vectors *second_vectors = &samples[which == 0 ? 3 : 1];
+        for (int j = 0; j < 3; j++, k++)
+            for (Py_ssize_t i = 0; i < n; i++) {
+                Py_ssize_t row = j == 0 ? i : j == 1 ? first + middle * n + i :
+                                 end_row(i, n, per);
+                double u[3], w[3], e[4];
+                vector_at(first_vectors, row, u);
+                vector_at(second_vectors, row, w);
+                cone(u, w, step[i], bound, AT[j], e);
+                for (int field = 0; field < 4; field++)
+                    ellipses[(4 * k + field) * n + i] = e[field];
+            }
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (k = 0; k < count; k++) {
+            double xx = ellipses[4 * k * n + i], yy = ellipses[(4 * k + 2) * n + i];
+            if (yy <= tiny)
+                xcap[i] = least(xcap[i], 1.0 / sqrt(xx));
+            if (xx <= tiny)
+                ycap[i] = least(ycap[i], 1.0 / sqrt(yy));
+        }
+    for (k = 0; k < count; k++)
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double xx = ellipses[4 * k * n + i], xy = ellipses[(4 * k + 1) * n + i],
+                   yy = ellipses[(4 * k + 2) * n + i], x = xcap[i], y = ycap[i];
+            binding[k * n + i] = xx * x * x > 1.0 || yy * y * y > 1.0 ||
+                                 xx * x * x + 2.0 * xy * x * y + yy * y * y > 1.0;
+        }
+    release_vectors(samples, 4);
+    release(a, 7);
+    Py_RETURN_NONE;
+}
+
+/*
  * min(value, p at + sqrt(q - r at^2)) over stage i's binding ellipses (R5 of retime.py), with
  * (p, q, r) = (-xy, 1, det / scale) / scale and scale = xx, or yy when exchange (kernels.py's
  * _rows); an ellipse that does not bind the stage, or is flat in that direction, bounds nothing.
@@ -439,96 +655,110 @@ static double root_at(double xx, double xy, double det, double other, double sig
     return (-xy * other + sign * sqrt(xx - det * other * other)) / xx;
 }
 
+/* The best candidate of a stage so far: its x (-1: none feasible yet) and y. */
+typedef struct {
+    const double *e;            /* the stage's ellipses: field f of ellipse k at e[(4k + f) n] */
+    Py_ssize_t n, count;
+    double xcap, ycap, above, slack, x, y;
+} Top;
+
+/* Whether (x, y) is in the box and every ellipse, both within the slack. */
+static int feasible(const Top *top, double x, double y)
+{
+    int ok = isfinite(x) && isfinite(y) && x <= top->xcap * top->above &&
+             y >= -top->slack * top->ycap && y <= top->ycap * top->above;
+    for (Py_ssize_t k = 0; k < top->count && ok; k++) {
+        const double *e = top->e + 4 * k * top->n;
+        ok = e[0] * x * x + 2.0 * e[top->n] * x * y + e[2 * top->n] * y * y <= top->above;
+    }
+    return ok;
+}
+
+/* Offer the candidate (x, y): kept when feasible and of larger x than the best so far. */
+static void offer(Top *top, double x, double y)
+{
+    if (x > top->x && feasible(top, x, y)) {
+        top->x = x;
+        top->y = y;
+    }
+}
+
 /*
- * stage_tops(ellipses (E, 4, N), xcap (N,), ycap (N,), top_x (N,), top_y (N,), slack)
+ * stage_tops(ellipses (E, 4, N), binding (E, N), xcap (N,), ycap (N,), top_x (N,), top_y (N,),
+ *            slack)
  *
- * kernels.py's stage_tops (retime.py): per stage, every candidate for the largest x of the
- * ellipses' intersection with the box, tested against all, the first best kept.
+ * kernels.py's stage_tops (retime.py): per stage that an ellipse binds, the candidates for the
+ * largest x of the binding ellipses' intersection with the box, tested against all ellipses,
+ * the first best kept; (xcap, 0) where none binds. A candidate's y is computed only when its x
+ * can win, since an earlier candidate wins a tie.
  */
 static PyObject *stage_tops(PyObject *self, PyObject *args)
 {
-    PyObject *objects[5];
-    Array a[5];
+    PyObject *objects[6];
+    Array a[6];
     double slack;
-    if (!PyArg_ParseTuple(args, "OOOOOd", &objects[0], &objects[1], &objects[2], &objects[3],
-                          &objects[4], &slack))
+    if (!PyArg_ParseTuple(args, "OOOOOOd", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4], &objects[5], &slack))
         return NULL;
-    if (take_all(objects, a, 5, 3) < 0)
+    if (take_all(objects, a, 6, 4) < 0)
         return NULL;
-    Py_ssize_t n = a[1].size, count = n > 0 ? a[0].size / (4 * n) : 0;
-    if (a[0].size != 4 * count * n || a[2].size != n || a[3].size != n || a[4].size != n)
-        return size_error(a, 5, "stage_tops: sizes do not match");
-    const double *e = a[0].data, *xcap = a[1].data, *ycap = a[2].data;
-    double *top_x = a[3].data, *top_y = a[4].data;
-    Py_ssize_t candidates = 2 + 5 * count + count * (count - 1);
-    double *x = PyMem_Malloc(sizeof(double) * (size_t)(2 * candidates));
-    if (x == NULL) {
-        release(a, 5);
-        return PyErr_NoMemory();
-    }
-    double *y = x + candidates, above = 1.0 + slack;
-#define E(k, field) e[((k) * 4 + (field)) * n + i]
+    Py_ssize_t n = a[2].size, count = n > 0 ? a[1].size / n : 0;
+    if (a[0].size != 4 * count * n || a[1].size != count * n || a[3].size != n ||
+            a[4].size != n || a[5].size != n)
+        return size_error(a, 6, "stage_tops: sizes do not match");
+    const double *binding = a[1].data, *xcap = a[2].data, *ycap = a[3].data;
+    double *top_x = a[4].data, *top_y = a[5].data;
     for (Py_ssize_t i = 0; i < n; i++) {
-        x[0] = x[1] = xcap[i];
-        y[0] = 0.0;
-        y[1] = ycap[i];
-        Py_ssize_t row = 2;
+        Top top = {a[0].data + i, n, count, xcap[i], ycap[i], 1.0 + slack, slack, -1.0, 0.0};
+        int cuts = 0;
+        for (Py_ssize_t k = 0; k < count; k++)
+            cuts = cuts || binding[k * n + i] != 0.0;
+        if (!cuts) {
+            top_x[i] = xcap[i];
+            top_y[i] = 0.0;
+            continue;
+        }
+        offer(&top, top.xcap, 0.0);
+        offer(&top, top.xcap, top.ycap);
+#define E(k, field) top.e[(4 * (k) + (field)) * n]
         for (Py_ssize_t k = 0; k < count; k++) {
-            double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2), det = E(k, 3);
-            x[row] = sqrt(yy / det);
-            y[row] = -xy / sqrt(yy * det);
-            x[row + 1] = 1.0 / sqrt(xx);
-            y[row + 1] = 0.0;
-            x[row + 2] = root_at(xx, xy, det, ycap[i], 1.0);
-            y[row + 2] = ycap[i];
-            x[row + 3] = x[row + 4] = xcap[i];
-            y[row + 3] = root_at(yy, xy, det, xcap[i], 1.0);
-            y[row + 4] = root_at(yy, xy, det, xcap[i], -1.0);
-            row += 5;
+            if (binding[k * n + i] == 0.0)
+                continue;
+            double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2), det = E(k, 3), x;
+            if ((x = sqrt(yy / det)) > top.x)
+                offer(&top, x, -xy / sqrt(yy * det));
+            offer(&top, 1.0 / sqrt(xx), 0.0);
+            offer(&top, root_at(xx, xy, det, top.ycap, 1.0), top.ycap);
+            if (top.xcap > top.x) {
+                offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, 1.0));
+                offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, -1.0));
+            }
         }
         for (Py_ssize_t k = 0; k < count; k++)
             for (Py_ssize_t l = k + 1; l < count; l++) {
+                if (binding[k * n + i] == 0.0 || binding[l * n + i] == 0.0)
+                    continue;
+                /* Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t). */
                 double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2);
                 double dxx = xx - E(l, 0), dxy = xy - E(l, 1), dyy = yy - E(l, 2);
-                double q = -(dxy + copysign(sqrt(dxy * dxy - dxx * dyy), dxy));
+                double discriminant = dxy * dxy - dxx * dyy;
+                if (!(discriminant >= 0.0))         /* no real root: both NaN */
+                    continue;
+                double q = -(dxy + copysign(sqrt(discriminant), dxy));
                 double slopes[2] = {q / dyy, dxx / q};
                 for (int j = 0; j < 2; j++) {
-                    double t = slopes[j];
-                    x[row] = 1.0 / sqrt(xx + 2.0 * xy * t + yy * t * t);
-                    y[row] = t * x[row];
-                    row++;
+                    double t = slopes[j], x = 1.0 / sqrt(xx + 2.0 * xy * t + yy * t * t);
+                    if (x > top.x)
+                        offer(&top, x, t * x);
                 }
             }
-        Py_ssize_t best = 0;
-        double best_x = -INFINITY;
-        for (Py_ssize_t c = 0; c < candidates; c++) {
-            double cx = x[c], cy = y[c];
-            if (!(cx > best_x)) {       /* cannot win feasible; infeasible it counts as -1 */
-                if (best_x < -1.0) {
-                    best_x = -1.0;
-                    best = c;
-                }
-                continue;
-            }
-            int ok = isfinite(cx) && isfinite(cy) && cx <= xcap[i] * above &&
-                     cy >= -slack * ycap[i] && cy <= ycap[i] * above;
-            for (Py_ssize_t k = 0; k < count && ok; k++)
-                ok = E(k, 0) * cx * cx + 2.0 * E(k, 1) * cx * cy + E(k, 2) * cy * cy <= above;
-            if (!ok)
-                cx = -1.0;
-            if (cx > best_x) {
-                best_x = cx;
-                best = c;
-            }
-        }
-        double bx = best_x > 0.0 ? best_x : 0.0, by = y[best];    /* np.clip */
+#undef E
+        double bx = top.x > 0.0 ? top.x : 0.0, by = top.y;      /* np.clip */
         top_x[i] = bx < xcap[i] ? bx : xcap[i];
         by = by > 0.0 ? by : 0.0;
         top_y[i] = by < ycap[i] ? by : ycap[i];
     }
-#undef E
-    PyMem_Free(x);
-    release(a, 5);
+    release(a, 6);
     Py_RETURN_NONE;
 }
 
@@ -653,6 +883,7 @@ static PyMethodDef METHODS[] = {
     {"pose", pose, METH_VARARGS, "Pose spline samples as rows (core/kernels.py)."},
     {"backward", backward, METH_VARARGS, "Optimal timing, backward pass (core/kernels.py)."},
     {"forward", forward, METH_VARARGS, "Optimal timing, forward pass (core/kernels.py)."},
+    {"stage_set_up", stage_set_up, METH_VARARGS, "Optimal timing, stages (core/kernels.py)."},
     {"check_waypoints", check_waypoints, METH_VARARGS, "A request's one-pass check."},
     {"first_duplicate", first_duplicate, METH_VARARGS, "A repeated waypoint (replan.py)."},
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},

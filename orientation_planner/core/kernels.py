@@ -8,6 +8,7 @@ is the extension module and its numpy twin otherwise; the two give the same numb
 (test/test_kernels.py: bit for bit, but for the norm bounds, which agree to rounding).
 """
 
+from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -220,24 +221,156 @@ def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarr
     return rows
 
 
-def backward(top_x: np.ndarray, top_y: np.ndarray, xcap: np.ndarray, ellipses: list,
-             binding: list, end: float) -> np.ndarray:
+@dataclass(slots=True)
+class Stages:
+    """
+    The grid stages of an optimal timing (retime.py), N of them, with E ellipses.
+
+    ``xcap``, ``ycap`` (N,): the largest x at the start and at the end of every stage (R2,
+    lowered for the samples inside, and the strips of R4); ``ellipses`` (E, 4, N): (xx, xy, yy,
+    det) of R4 (angular at fractions 0, 0.5, 1 of the stage, then linear, for each acceleration
+    limit given); ``binding`` (E, N): 1.0 where the ellipse cuts the stage's box [0, xcap] x
+    [0, ycap], else 0.0.
+    """
+
+    xcap: np.ndarray
+    ycap: np.ndarray
+    ellipses: np.ndarray
+    binding: np.ndarray
+
+
+def stage_set_up(samples: tuple, step: np.ndarray, per: int, inside: tuple,
+                 limits: tuple) -> Stages:
+    """
+    Set up the stages of an optimal timing from the path's samples (retime.py, R2 to R4).
+
+    ``samples``: (v_s, a_s, omega_s, alpha_s), each (M, 3) float64 (any strides), at the grid's
+    N + 1 points, then just left of every interior breakpoint (every ``per``-th grid point),
+    then at the fractions ``inside`` (0.5 among them) of every stage, fraction-major: M = N + 1
+    + N / per - 1 + len(inside) N. ``step`` (N,) the stage lengths; ``limits``: the kept W, V
+    (rad/s, m/s), the largest rate r, the kept A, L (rad/s^2, m/s^2), 0: no limit.
+    """
+    n = len(step)
+    count = 3 * ((limits[3] > 0) + (limits[4] > 0))
+    if COMPILED is not None:
+        stages = Stages(np.empty(n), np.empty(n), np.empty((count, 4, n)),
+                        np.empty((count, n)))
+        COMPILED.stage_set_up(*samples, step, np.array(inside), per, inside.index(0.5),
+                              np.array(limits, dtype=float), TINY, stages.xcap, stages.ycap,
+                              stages.ellipses, stages.binding)
+        return stages
+    by_fraction = _by_fraction(samples, n, per, inside)
+    xcap, ycap = _velocity_caps(by_fraction, inside, *limits[:3])
+    ellipses = [_ellipse(*by_fraction[fraction][k:k + 2], step, bound, fraction)
+                for bound, k in ((limits[3], 2), (limits[4], 0)) if bound > 0
+                for fraction in (0.0, 0.5, 1.0)]
+    for xx, _, yy, _ in ellipses:      # strips |c x| <= 1 (a = 0) and |a y| <= 1 (c = 0)
+        with np.errstate(divide='ignore'):
+            np.minimum(xcap, np.where(yy <= TINY, 1.0 / np.sqrt(xx), np.inf), out=xcap)
+            np.minimum(ycap, np.where(xx <= TINY, 1.0 / np.sqrt(yy), np.inf), out=ycap)
+    binding = [_binding(ellipse, xcap, ycap) for ellipse in ellipses]
+    return Stages(xcap, ycap, np.array(ellipses, dtype=float).reshape(count, 4, n),
+                  np.array(binding, dtype=float).reshape(count, n))
+
+
+def _by_fraction(samples, n, per, inside):
+    """
+    Return stage_set_up's samples as a dict fraction -> (v_s, a_s, omega_s, alpha_s), (N, 3).
+
+    Fraction 0 is the sample at s_i, fraction 1 the one at s_i+1, from its left at a breakpoint.
+    """
+    inner = np.arange(per, n, per)              # the grid indexes of the interior breakpoints
+    out = {0.0: tuple(v[:n] for v in samples)}
+    ends = tuple(v[1:n + 1].copy() for v in samples)
+    for end, v in zip(ends, samples):
+        end[inner - 1] = v[n + 1:n + 1 + len(inner)]
+    out[1.0] = ends
+    first = n + 1 + len(inner)
+    for k, fraction in enumerate(inside):
+        out[fraction] = tuple(v[first + k * n:first + (k + 1) * n] for v in samples)
+    return out
+
+
+def _dot(u, w):
+    """Row-wise dot products (N,) of (N, 3) arrays, summed as the C kernel sums them."""
+    return (u[:, 0] * w[:, 0] + u[:, 2] * w[:, 2]) + u[:, 1] * w[:, 1]
+
+
+def _velocity_caps(samples, inside, angular, linear, max_rate):
+    """
+    Largest x at the start and at the end of every stage by R2: (xcap (N,), ycap (N,)).
+
+    x is linear over a stage while the caps W^2 / |omega_s|^2 need not be: both ends are
+    lowered by the factor that keeps the chord of the two caps below the caps at the fractions
+    ``inside`` of the stage, so the samples there meet R2 whatever x does at the ends.
+    """
+    caps = {}
+    for fraction, values in samples.items():
+        cap = np.full(len(values[0]), max_rate * max_rate)
+        for bound, vectors in ((angular, values[2]), (linear, values[0])):
+            if bound > 0:
+                with np.errstate(divide='ignore'):
+                    np.minimum(cap, (bound / np.sqrt(_dot(vectors, vectors))) ** 2, out=cap)
+        caps[fraction] = cap
+    start, end = caps[0.0], caps[1.0]
+    with np.errstate(invalid='ignore'):
+        factor = np.minimum(1.0, np.fmin.reduce([caps[f] / ((1.0 - f) * start + f * end)
+                                                 for f in inside]))
+    factor = np.where(np.isfinite(start) & np.isfinite(end), factor, 1.0)
+    node = np.minimum(np.append(factor, 1.0), np.insert(factor, 0, 1.0))  # both stages of a node
+    xcap, ycap = start * node[:-1], end * node[1:]
+    node_cap = np.minimum(np.append(xcap, np.inf), np.insert(ycap, 0, np.inf))
+    return node_cap[:-1].copy(), node_cap[1:].copy()
+
+
+def _ellipse(first, second, step, bound, fraction):
+    """
+    Return the ellipse R4 of one cone at ``fraction`` (lambda) of every stage, (N,) each.
+
+    ``first`` and ``second`` (N, 3) are the path's derivatives (omega_s, alpha_s or v_s, a_s)
+    there. With x(lambda) = (1 - lambda) x + lambda y and u = (y - x) / (2 d), the cone is
+    |a y + c x| <= 1 with a = (w / (2 d) + lambda alpha) / A, c = (-w / (2 d) + (1 - lambda)
+    alpha) / A and a x c = (w x alpha) / (2 d A^2); xx = |c|^2, xy = a.c, yy = |a|^2,
+    det = |a x c|^2.
+    """
+    rate = first / (2.0 * step[:, None])
+    a = (rate + fraction * second) / bound
+    c = ((1.0 - fraction) * second - rate) / bound
+    cross = _cross(rate / bound, second / bound)
+    return _dot(c, c), _dot(a, c), _dot(a, a), _dot(cross, cross)
+
+
+def _cross(u, w):
+    """Row-wise cross products of (N, 3) arrays (np.cross without its axis handling)."""
+    return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2],
+                     u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], axis=1)
+
+
+def _binding(ellipse, xcap, ycap):
+    """Tell per stage (N,) whether the ellipse cuts the box [0, xcap] x [0, ycap]."""
+    xx, xy, yy, _ = ellipse
+    with np.errstate(invalid='ignore'):             # 0 * inf of a degenerate cone: not binding
+        return ((xx * xcap * xcap > 1.0) | (yy * ycap * ycap > 1.0)
+                | (xx * xcap * xcap + 2.0 * xy * xcap * ycap + yy * ycap * ycap > 1.0))
+
+
+def backward(top_x: np.ndarray, top_y: np.ndarray, stages: Stages, end: float) -> np.ndarray:
     """
     Compute the controllable set's upper ends beta (N + 1,), from beta_N = ``end``.
 
-    beta_i = x_top_i when beta_i+1 reaches the stage's top, else min(xcap_i, x_hi(beta_i+1))
-    over the stage's binding ellipses (retime's ``_ellipse`` (xx, xy, yy, det) and
-    ``_binding``, lists of (N,) arrays).
+    beta_i = x_top_i when beta_i+1 reaches the stage's top (``top_x``, ``top_y`` (N,)), else
+    min(xcap_i, x_hi(beta_i+1)) over the stage's binding ellipses.
     """
-    n = len(xcap)
+    n = len(stages.xcap)
     if COMPILED is not None:
         beta = np.empty(n + 1)
-        COMPILED.backward(top_x, top_y, xcap, *_packed(ellipses, binding), float(end), TINY, beta)
+        COMPILED.backward(top_x, top_y, stages.xcap, stages.ellipses, stages.binding, float(end),
+                          TINY, beta)
         return beta
-    row, offsets = _rows(ellipses, binding, n, exchange=False)
+    row, offsets = _rows(stages, exchange=False)
     beta = [0.0] * (n + 1)
     beta[n] = b = end
-    tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), xcap.tolist()
+    tops_x, tops_y, caps = top_x.tolist(), top_y.tolist(), stages.xcap.tolist()
     for i in range(n - 1, -1, -1):
         if b >= tops_y[i]:
             b = tops_x[i]
@@ -247,18 +380,18 @@ def backward(top_x: np.ndarray, top_y: np.ndarray, xcap: np.ndarray, ellipses: l
     return np.array(beta)
 
 
-def forward(start: float, beta: np.ndarray, ycap: np.ndarray, ellipses: list,
-            binding: list) -> np.ndarray:
+def forward(start: float, beta: np.ndarray, stages: Stages) -> np.ndarray:
     """Compute the fastest profile x (N + 1,) from x_0 = ``start``: largest y below beta."""
-    n = len(ycap)
+    n = len(stages.ycap)
     if COMPILED is not None:
         x = np.empty(n + 1)
-        COMPILED.forward(float(start), beta, ycap, *_packed(ellipses, binding), TINY, x)
+        COMPILED.forward(float(start), beta, stages.ycap, stages.ellipses, stages.binding, TINY,
+                         x)
         return x
-    row, offsets = _rows(ellipses, binding, n, exchange=True)
+    row, offsets = _rows(stages, exchange=True)
     x = [0.0] * (n + 1)
     x[0] = value = start
-    caps, limits = ycap.tolist(), beta.tolist()
+    caps, limits = stages.ycap.tolist(), beta.tolist()
     for i in range(n):
         reach = _smallest_bound(row, offsets[i], offsets[i + 1], value,
                                 min(limits[i + 1], caps[i]))
@@ -266,12 +399,7 @@ def forward(start: float, beta: np.ndarray, ycap: np.ndarray, ellipses: list,
     return np.array(x)
 
 
-def _packed(ellipses, binding):
-    """Pack the ellipses (E, 4, N) and their binding flags (E, N) as float64 for the C passes."""
-    return np.array(ellipses, dtype=float).reshape(-1), np.array(binding, dtype=float).reshape(-1)
-
-
-def _rows(ellipses, binding, n, exchange):
+def _rows(stages, exchange):
     """
     List the bounds of every stage's binding ellipses as (flat, offsets) lists.
 
@@ -279,13 +407,14 @@ def _rows(ellipses, binding, n, exchange):
     p y + sqrt(q - r y^2) of R5, or (``exchange``) y_hi(x) with a and c exchanged; an ellipse
     flat in the bounded direction (xx or yy zero) bounds nothing there.
     """
-    if not ellipses:
+    count, n = stages.binding.shape
+    if not count:
         return [], [0] * (n + 1)
-    table = np.empty((n, len(ellipses), 3))
-    keep = np.empty((n, len(ellipses)), dtype=bool)
-    for k, ((xx, xy, yy, det), cuts) in enumerate(zip(ellipses, binding)):
+    table = np.empty((n, count, 3))
+    keep = np.empty((n, count), dtype=bool)
+    for k, ((xx, xy, yy, det), cuts) in enumerate(zip(stages.ellipses, stages.binding)):
         scale = yy if exchange else xx
-        keep[:, k] = cuts & (scale > TINY)
+        keep[:, k] = (cuts != 0) & (scale > TINY)
         safe = np.where(keep[:, k], scale, 1.0)
         table[:, k, 0] = -xy / safe
         table[:, k, 1] = 1.0 / safe
@@ -295,49 +424,62 @@ def _rows(ellipses, binding, n, exchange):
     return table[keep].ravel().tolist(), offsets.tolist()
 
 
-def stage_tops(ellipses: list, xcap: np.ndarray, ycap: np.ndarray) -> tuple:
+def stage_tops(stages: Stages) -> tuple:
     """
     Find the point of largest x of each stage's feasible set, (x (N,), y (N,)).
 
-    The set is the ellipses' intersection with the box [0, xcap] x [0, ycap]: its largest x lies
-    at a box corner, the top of an ellipse, where an ellipse meets a side of the box or where two
-    ellipses' boundaries meet; every such candidate is tested against all and the best kept.
-    ``ellipses``: (xx, xy, yy, det) of retime's ``_ellipse``, each (N,).
+    The set is the binding ellipses' intersection with the box [0, xcap] x [0, ycap] (an
+    ellipse that does not bind holds the whole box): its largest x lies at a box corner, the top
+    of a binding ellipse, where one meets a side of the box or where two meet; every such
+    candidate is tested against all ellipses and the first best kept. Where none binds, the
+    box's corner (xcap, 0).
     """
+    n = len(stages.xcap)
+    top_x, top_y = stages.xcap.copy(), np.zeros(n)
     if COMPILED is not None:
-        top_x, top_y = np.empty(len(xcap)), np.empty(len(xcap))
-        COMPILED.stage_tops(np.array(ellipses, dtype=float).reshape(-1), xcap, ycap, top_x, top_y,
-                            CORNER_SLACK)
+        COMPILED.stage_tops(stages.ellipses, stages.binding, stages.xcap, stages.ycap, top_x,
+                            top_y, CORNER_SLACK)
         return top_x, top_y
+    binds = stages.binding != 0
+    cut = np.flatnonzero(np.any(binds, axis=0))
+    if not len(cut):
+        return top_x, top_y
+    ellipses, binds = stages.ellipses[:, :, cut], binds[:, cut]
+    xcap, ycap = stages.xcap[cut], stages.ycap[cut]
     count = 2 + 5 * len(ellipses) + len(ellipses) * (len(ellipses) - 1)
-    x, y = np.zeros((count, len(xcap))), np.zeros((count, len(xcap)))
+    x, y = np.zeros((count, len(cut))), np.zeros((count, len(cut)))
+    usable = np.ones((count, len(cut)), dtype=bool)       # a candidate of binding ellipses
     x[:2], y[1] = xcap, ycap
     row = 2
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        for xx, xy, yy, det in ellipses:
+        for (xx, xy, yy, det), binding in zip(ellipses, binds):
             x[row], y[row] = np.sqrt(yy / det), -xy / np.sqrt(yy * det)
             x[row + 1] = 1.0 / np.sqrt(xx)
             x[row + 2], y[row + 2] = _root(xx, xy, det, ycap, 1.0), ycap
             x[row + 3:row + 5] = xcap
             y[row + 3], y[row + 4] = _root(yy, xy, det, xcap, 1.0), _root(yy, xy, det, xcap, -1.0)
+            usable[row:row + 5] = binding
             row += 5
         for k, (xx, xy, yy, _) in enumerate(ellipses):
-            for other in ellipses[k + 1:]:
+            for other, binding in zip(ellipses[k + 1:], binds[k + 1:]):
                 # Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t).
                 dxx, dxy, dyy = xx - other[0], xy - other[1], yy - other[2]
                 q = -(dxy + np.copysign(np.sqrt(dxy * dxy - dxx * dyy), dxy))
                 for t in (q / dyy, dxx / q):
                     x[row] = 1.0 / np.sqrt(xx + 2.0 * xy * t + yy * t * t)
                     y[row] = t * x[row]
+                    usable[row] = binds[k] & binding
                     row += 1
-        ok = np.isfinite(x) & np.isfinite(y) & (x <= xcap * (1 + CORNER_SLACK))
+        ok = usable & np.isfinite(x) & np.isfinite(y) & (x <= xcap * (1 + CORNER_SLACK))
         ok &= (y >= -CORNER_SLACK * ycap) & (y <= ycap * (1 + CORNER_SLACK))
         for xx, xy, yy, _ in ellipses:
             ok &= xx * x * x + 2.0 * xy * x * y + yy * y * y <= 1.0 + CORNER_SLACK
     x[~ok] = -1.0                       # (0, 0) is always feasible
     best = np.argmax(x, axis=0)
-    columns = np.arange(len(xcap))
-    return np.clip(x[best, columns], 0.0, xcap), np.clip(y[best, columns], 0.0, ycap)
+    columns = np.arange(len(cut))
+    top_x[cut] = np.clip(x[best, columns], 0.0, xcap)
+    top_y[cut] = np.clip(y[best, columns], 0.0, ycap)
+    return top_x, top_y
 
 
 def _root(xx, xy, det, other, sign):

@@ -45,7 +45,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..errors import PlanningError
-from .kernels import backward, forward, stage_tops, TINY
+from .kernels import backward, forward, stage_set_up, stage_tops
 
 #: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
 STAGES_PER_INTERVAL = 8
@@ -171,114 +171,29 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
     if not (math.isfinite(max_rate) and max_rate > 0):
         raise PlanningError(f'retime: max_rate must be positive and finite, got {max_rate!r}')
     grid, marks = path_grid(breakpoints, stages)
-    step = np.diff(grid)
-    samples = _stage_samples(derivatives, grid, marks)
+    step, per = np.diff(grid), int(marks[1])
     keep, keep_acceleration = 1.0 - margins[0], 1.0 - margins[1]
-    xcap, ycap = _velocity_caps(samples, keep * limits.max_angular_velocity,
-                                keep * limits.max_linear_velocity, max_rate)
-    ellipses = [_ellipse(*samples[fraction][k:k + 2], step, keep_acceleration * bound, fraction)
-                for bound, k in ((limits.max_angular_acceleration, 2),
-                                 (limits.max_linear_acceleration, 0)) if bound > 0
-                for fraction in (0.0, 0.5, 1.0)]
-    for xx, _, yy, _ in ellipses:      # strips |c x| <= 1 (a = 0) and |a y| <= 1 (c = 0)
-        with np.errstate(divide='ignore'):
-            np.minimum(xcap, np.where(yy <= TINY, 1.0 / np.sqrt(xx), np.inf), out=xcap)
-            np.minimum(ycap, np.where(xx <= TINY, 1.0 / np.sqrt(yy), np.inf), out=ycap)
-    binding = [_binding(ellipse, xcap, ycap) for ellipse in ellipses]
-    top_x, top_y = xcap.copy(), np.zeros_like(ycap)       # the box's corner where none binds
-    cut = np.flatnonzero(np.any(binding, axis=0)) if ellipses else np.empty(0, dtype=int)
-    top_x[cut], top_y[cut] = stage_tops([tuple(e[cut] for e in ellipse) for ellipse in ellipses],
-                                        xcap[cut], ycap[cut])
-    beta = backward(top_x, top_y, xcap, ellipses, binding, float(ycap[-1]))
+    set_up = stage_set_up(derivatives(_sample_times(grid, step, per)), step, per, INSIDE,
+                          (keep * limits.max_angular_velocity, keep * limits.max_linear_velocity,
+                           max_rate, keep_acceleration * limits.max_angular_acceleration,
+                           keep_acceleration * limits.max_linear_acceleration))
+    top_x, top_y = stage_tops(set_up)
+    beta = backward(top_x, top_y, set_up, float(set_up.ycap[-1]))
     start = beta[0] if start_rate is None else float(start_rate) ** 2
-    x = forward(start, beta, ycap, ellipses, binding)
+    x = forward(start, beta, set_up)
     return _timing(grid, np.sqrt(x), math.sqrt(beta[0]))
 
 
-def _stage_samples(derivatives, grid, marks):
+def _sample_times(grid, step, per):
     """
-    Sample the path's derivatives on every stage i at fractions 0, INSIDE and 1 of it.
+    Return where the path is sampled for the stages (kernels.stage_set_up's layout).
 
-    Returns a dict fraction -> (v_s, a_s, omega_s, alpha_s), each (N, 3); fraction 0 is taken
-    from the right of s_i, fraction 1 from the left of s_i+1 (just before a breakpoint).
+    The grid (N + 1,), then just left of every interior breakpoint (every ``per``-th grid
+    point, the one-sided end of the stage before it), then the fractions INSIDE of every stage
+    (fraction-major).
     """
-    n = len(grid) - 1
-    step = np.diff(grid)
-    inner = marks[1:-1]
-    inside = [grid[:-1] + fraction * step for fraction in INSIDE]
-    at = np.concatenate([grid, np.nextafter(grid[inner], -np.inf), *inside])
-    values = derivatives(at)
-    out = {0.0: tuple(v[:n] for v in values)}
-    ends = tuple(v[1:n + 1].copy() for v in values)
-    for end, v in zip(ends, values):
-        end[inner - 1] = v[n + 1:n + 1 + len(inner)]
-    out[1.0] = ends
-    first = n + 1 + len(inner)
-    for k, fraction in enumerate(INSIDE):
-        out[fraction] = tuple(v[first + k * n:first + (k + 1) * n] for v in values)
-    return out
-
-
-def _speed_squared(vectors):
-    return np.einsum('ij,ij->i', vectors, vectors)
-
-
-def _velocity_caps(samples, angular, linear, max_rate):
-    """
-    Largest x at the start and at the end of every stage by R2: (xcap (N,), ycap (N,)).
-
-    x is linear over a stage while the caps W^2 / |omega_s|^2 need not be: both ends are
-    lowered by the factor that keeps the chord of the two caps below the caps at the fractions
-    INSIDE of the stage, so the samples there meet R2 whatever x does at the ends.
-    """
-    caps = {}
-    for fraction, values in samples.items():
-        cap = np.full(len(values[0]), max_rate * max_rate)
-        for bound, vectors in ((angular, values[2]), (linear, values[0])):
-            if bound > 0:
-                with np.errstate(divide='ignore'):
-                    np.minimum(cap, (bound / np.sqrt(_speed_squared(vectors))) ** 2, out=cap)
-        caps[fraction] = cap
-    start, end = caps[0.0], caps[1.0]
-    with np.errstate(invalid='ignore'):
-        factor = np.minimum(1.0, np.fmin.reduce([caps[f] / ((1.0 - f) * start + f * end)
-                                                 for f in INSIDE]))
-    factor = np.where(np.isfinite(start) & np.isfinite(end), factor, 1.0)
-    node = np.minimum(np.append(factor, 1.0), np.insert(factor, 0, 1.0))  # both stages of a node
-    xcap, ycap = start * node[:-1], end * node[1:]
-    node_cap = np.minimum(np.append(xcap, np.inf), np.insert(ycap, 0, np.inf))
-    return node_cap[:-1].copy(), node_cap[1:].copy()
-
-
-def _ellipse(first, second, step, bound, fraction):
-    """
-    Return the ellipse R4 of one cone at ``fraction`` (lambda) of every stage, (N,) each.
-
-    ``first`` and ``second`` (N, 3) are the path's derivatives (omega_s, alpha_s or v_s, a_s)
-    there. With x(lambda) = (1 - lambda) x + lambda y and u = (y - x) / (2 d), the cone is
-    |a y + c x| <= 1 with a = (w / (2 d) + lambda alpha) / A, c = (-w / (2 d) + (1 - lambda)
-    alpha) / A and a x c = (w x alpha) / (2 d A^2); xx = |c|^2, xy = a.c, yy = |a|^2,
-    det = |a x c|^2.
-    """
-    rate = first / (2.0 * step[:, None])
-    a = (rate + fraction * second) / bound
-    c = ((1.0 - fraction) * second - rate) / bound
-    return (_speed_squared(c), np.einsum('ij,ij->i', a, c), _speed_squared(a),
-            _speed_squared(_cross(rate / bound, second / bound)))
-
-
-def _cross(u, w):
-    """Row-wise cross products of (N, 3) arrays (np.cross without its axis handling)."""
-    return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2],
-                     u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], axis=1)
-
-
-def _binding(ellipse, xcap, ycap):
-    """Tell per stage (N,) whether the ellipse cuts the box [0, xcap] x [0, ycap]."""
-    xx, xy, yy, _ = ellipse
-    with np.errstate(invalid='ignore'):             # 0 * inf of a degenerate cone: not binding
-        return ((xx * xcap * xcap > 1.0) | (yy * ycap * ycap > 1.0)
-                | (xx * xcap * xcap + 2.0 * xy * xcap * ycap + yy * ycap * ycap > 1.0))
+    inside = grid[:-1] + np.multiply.outer(INSIDE, step)
+    return np.concatenate([grid, np.nextafter(grid[per:-1:per], -np.inf), inside.ravel()])
 
 
 def _timing(grid, rate, start_bound):
