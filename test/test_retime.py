@@ -16,10 +16,11 @@ import math
 import numpy as np
 from orientation_planner.core import quaternion as quat
 from orientation_planner.core import retime
+from orientation_planner.core import waypoints
 from orientation_planner.errors import PlanningError
 from orientation_planner.core.orientation import align_signs, PointToPoint, QuaternionSpline
 from orientation_planner.core.position import HoldPath, PiecewiseLinePath
-from orientation_planner.core.trajectory import Limits, PoseTrajectory
+from orientation_planner.core.trajectory import Limits, PoseTrajectory, StartState
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file,
                                                 parse_waypoints, PlanOptions, validate_request,
                                                 WaypointRequest)
@@ -289,6 +290,43 @@ def test_a_replan_from_a_moving_state_keeps_its_speed():
     np.testing.assert_allclose(start.omega[0], state.omega, atol=1e-9)
     np.testing.assert_allclose(start.v[0], state.velocity, atol=1e-9)
     np.testing.assert_allclose(start.q[0], state.orientation, atol=1e-12)
+
+
+def test_a_round_planned_again_keeps_the_stages_where_the_path_is_the_same(monkeypatch):
+    """
+    Plan build_trajectory's next start-rate round on the stages of the round before.
+
+    Other start derivatives change the path's spline only over its first tens of knots; the
+    stages after are the round before's, and the timing is the one set up anew, bit for bit.
+    """
+    request = random_walk(80, 5)
+    limited = with_limits(request, **peak_limits(request, 0.5))
+    state = StartState(limited.positions[0], np.array([0.3, -0.1, 0.2]), limited.orientations[0],
+                       np.array([0.4, 0.2, -0.3]))
+    rate = 0.6
+    scaled = StartState(state.position, state.velocity / rate, state.orientation,
+                        state.omega / rate)
+    set_up = []
+    stage_set_up = retime.stage_set_up
+    monkeypatch.setattr(retime, 'stage_set_up', lambda *a: set_up.append(len(a[1])) or
+                        stage_set_up(*a))
+    first = waypoints._plan(limited, state, 1.0)
+    again = waypoints._plan(limited, scaled, rate, first)
+    anew = waypoints._plan(limited, scaled, rate)
+    stages = len(first._timing.grid) - 1
+    assert set_up[0] == set_up[2] == stages and set_up[1] < stages / 2     # reused
+    for name in ('grid', 'rate', 'times', 'change'):
+        assert np.array_equal(getattr(again._timing, name), getattr(anew._timing, name))
+    # The spline is the same from same_from on, and not just before it.
+    same_from = again._joint._spline.same_from(first._joint._spline)
+    assert 0.0 < same_from < 0.5 * again.nominal_duration
+    after = np.linspace(same_from, again.nominal_duration, 400)
+    assert np.array_equal(again._joint.rows(after), first._joint.rows(after))
+    before = np.linspace(same_from - 0.3, same_from, 5, endpoint=False)
+    assert not np.any(np.all(again._joint.rows(before) == first._joint.rows(before), axis=1))
+    # build_trajectory plans in rounds alike and keeps no stages in the plan it returns.
+    planned = build_trajectory(limited, start_state=state)
+    assert planned._timing.staging is None and planned.start_rate_bound is not None
 
 
 @pytest.mark.parametrize('value', ['fast', 3, None])

@@ -720,8 +720,10 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
         }
         offer(&top, top.xcap, 0.0);
         offer(&top, top.xcap, top.ycap);
+        /* A corner at x = xcap is feasible: what lies further right does only within the slack */
+        Py_ssize_t others = top.x >= top.xcap ? 0 : count;
 #define E(k, field) top.e[(4 * (k) + (field)) * n]
-        for (Py_ssize_t k = 0; k < count; k++) {
+        for (Py_ssize_t k = 0; k < others; k++) {
             if (binding[k * n + i] == 0.0)
                 continue;
             double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2), det = E(k, 3), x;
@@ -734,8 +736,8 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
                 offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, -1.0));
             }
         }
-        for (Py_ssize_t k = 0; k < count; k++)
-            for (Py_ssize_t l = k + 1; l < count; l++) {
+        for (Py_ssize_t k = 0; k < others; k++)
+            for (Py_ssize_t l = k + 1; l < others; l++) {
                 if (binding[k * n + i] == 0.0 || binding[l * n + i] == 0.0)
                     continue;
                 /* Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t). */

@@ -474,6 +474,7 @@ def stage_tops(stages: Stages) -> tuple:
         ok &= (y >= -CORNER_SLACK * ycap) & (y <= ycap * (1 + CORNER_SLACK))
         for xx, xy, yy, _ in ellipses:
             ok &= xx * x * x + 2.0 * xy * x * y + yy * y * y <= 1.0 + CORNER_SLACK
+    ok[2:, ok[0] | ok[1]] = False       # a corner at x = xcap: the others pass only in the slack
     x[~ok] = -1.0                       # (0, 0) is always feasible
     best = np.argmax(x, axis=0)
     columns = np.arange(len(cut))

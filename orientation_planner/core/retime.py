@@ -38,14 +38,14 @@ exchanged. So the backward pass (beta_i, the largest x_i from which the end can 
 the forward pass (the largest x_i+1 reachable from x_i, below beta_i+1) are closed forms.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import Callable, Protocol
 
 import numpy as np
 
 from ..errors import PlanningError
-from .kernels import backward, forward, stage_set_up, stage_tops
+from .kernels import backward, forward, stage_set_up, stage_tops, Stages
 
 #: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
 STAGES_PER_INTERVAL = 8
@@ -73,6 +73,24 @@ class LimitValues(Protocol):
     max_linear_acceleration: float
 
 
+@dataclass(frozen=True, slots=True)
+class Staging:
+    """
+    A timing's grid stages as set up, with their tops.
+
+    What a timing of a path that is the same from some s on reuses from there
+    (``optimal_timing``'s ``previous``). ``grid`` (N + 1,) with ``per`` stages a breakpoint interval, ``bounds`` the limits as
+    kernels.stage_set_up took them, ``stages`` its result, ``top_x``, ``top_y`` (N,) the tops.
+    """
+
+    grid: np.ndarray
+    per: int
+    bounds: tuple
+    stages: Stages
+    top_x: np.ndarray
+    top_y: np.ndarray
+
+
 @dataclass(frozen=True)
 class PathTiming:
     """
@@ -80,7 +98,8 @@ class PathTiming:
 
     ``grid`` (N + 1,) s on the nominal clock, ``rate`` (N + 1,) sdot there, ``times`` (N + 1,)
     when each grid point is reached, s; ``change`` (N,) sddot on each stage, 1/s;
-    ``start_bound`` the largest sdot at the start from which the limits can be kept.
+    ``start_bound`` the largest sdot at the start from which the limits can be kept;
+    ``staging`` its stages (None once the plan is made: ``without_staging``).
     """
 
     grid: np.ndarray
@@ -88,6 +107,11 @@ class PathTiming:
     times: np.ndarray
     change: np.ndarray
     start_bound: float
+    staging: Staging | None = field(default=None, repr=False, compare=False)
+
+    def without_staging(self) -> 'PathTiming':
+        """Return this timing without its stages (what sampling it needs)."""
+        return PathTiming(self.grid, self.rate, self.times, self.change, self.start_bound)
 
     @property
     def duration(self) -> float:
@@ -140,7 +164,8 @@ def path_grid(breakpoints: np.ndarray, stages: int = STAGES_PER_INTERVAL) -> tup
 def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
                    start_rate: float | None = None, max_rate: float = 1.0,
                    stages: int = STAGES_PER_INTERVAL,
-                   margins: tuple = (VELOCITY_MARGIN, ACCELERATION_MARGIN)) -> PathTiming:
+                   margins: tuple = (VELOCITY_MARGIN, ACCELERATION_MARGIN),
+                   previous: Staging | None = None, same_from: float = math.inf) -> PathTiming:
     """
     Find the fastest timing of a path within ``limits`` (R1 to R3, exact norms).
 
@@ -161,6 +186,9 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
         Grid stages per interval between breakpoints.
     margins : (float, float)
         Plan to (1 - margin) times each velocity and each acceleration limit.
+    previous, same_from : Staging, float
+        The staging of a timing of a path that this one is, bit for bit, from s = same_from
+        on (the same grid and limits): its stages there are kept, not set up again.
 
     Returns
     -------
@@ -171,17 +199,48 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
     if not (math.isfinite(max_rate) and max_rate > 0):
         raise PlanningError(f'retime: max_rate must be positive and finite, got {max_rate!r}')
     grid, marks = path_grid(breakpoints, stages)
-    step, per = np.diff(grid), int(marks[1])
     keep, keep_acceleration = 1.0 - margins[0], 1.0 - margins[1]
-    set_up = stage_set_up(derivatives(_sample_times(grid, step, per)), step, per, INSIDE,
-                          (keep * limits.max_angular_velocity, keep * limits.max_linear_velocity,
-                           max_rate, keep_acceleration * limits.max_angular_acceleration,
-                           keep_acceleration * limits.max_linear_acceleration))
-    top_x, top_y = stage_tops(set_up)
-    beta = backward(top_x, top_y, set_up, float(set_up.ycap[-1]))
+    bounds = (keep * limits.max_angular_velocity, keep * limits.max_linear_velocity, max_rate,
+              keep_acceleration * limits.max_angular_acceleration,
+              keep_acceleration * limits.max_linear_acceleration)
+    staging = _staging(derivatives, grid, int(marks[1]), bounds, previous, same_from)
+    beta = backward(staging.top_x, staging.top_y, staging.stages,
+                    float(staging.stages.ycap[-1]))
     start = beta[0] if start_rate is None else float(start_rate) ** 2
-    x = forward(start, beta, set_up)
-    return _timing(grid, np.sqrt(x), math.sqrt(beta[0]))
+    x = forward(start, beta, staging.stages)
+    return _timing(grid, np.sqrt(x), math.sqrt(beta[0]), staging)
+
+
+def _staging(derivatives, grid, per, bounds, previous, same_from):
+    """
+    Set up the stages of ``grid`` and find their tops -> Staging.
+
+    A stage's caps depend on the samples of its two neighbours too (R2's lowering is shared at a
+    grid point), so with ``previous`` the stages from the second one past ``same_from`` on are
+    previous's; those before are set up on the grid's first breakpoint intervals that hold two
+    stages more (the last two lack a right neighbour as the whole grid has it).
+    """
+    step = np.diff(grid)
+    n = count = len(step)
+    if (previous is not None and previous.per == per and previous.bounds == bounds
+            and np.array_equal(previous.grid, grid)):
+        first = int(np.searchsorted(grid, same_from))    # from here on every sample is the same
+        count = min(n, -(-(first + 3) // per) * per)
+    part = slice(0, count)
+    stages = stage_set_up(derivatives(_sample_times(grid[:count + 1], step[part], per)),
+                          step[part], per, INSIDE, bounds)
+    top_x, top_y = stage_tops(stages)
+    if count < n:
+        kept = count - 2
+        old = previous.stages
+        stages = Stages(np.concatenate([stages.xcap[:kept], old.xcap[kept:]]),
+                        np.concatenate([stages.ycap[:kept], old.ycap[kept:]]),
+                        np.concatenate([stages.ellipses[:, :, :kept], old.ellipses[:, :, kept:]],
+                                       axis=2),
+                        np.concatenate([stages.binding[:, :kept], old.binding[:, kept:]], axis=1))
+        top_x = np.concatenate([top_x[:kept], previous.top_x[kept:]])
+        top_y = np.concatenate([top_y[:kept], previous.top_y[kept:]])
+    return Staging(grid, per, bounds, stages, top_x, top_y)
 
 
 def _sample_times(grid, step, per):
@@ -196,7 +255,7 @@ def _sample_times(grid, step, per):
     return np.concatenate([grid, np.nextafter(grid[per:-1:per], -np.inf), inside.ravel()])
 
 
-def _timing(grid, rate, start_bound):
+def _timing(grid, rate, start_bound, staging=None):
     """Return the PathTiming of sdot ``rate`` (N + 1,) at ``grid``: 2 d / (r_i + r_i+1) a stage."""
     step = np.diff(grid)
     total = rate[:-1] + rate[1:]
@@ -206,4 +265,4 @@ def _timing(grid, rate, start_bound):
                             'of the plan\'s clock; the limits leave no speed there')
     dt = 2.0 * step / total
     times = np.concatenate([[0.0], np.cumsum(dt)])
-    return PathTiming(grid, rate, times, (rate[1:] - rate[:-1]) / dt, start_bound)
+    return PathTiming(grid, rate, times, (rate[1:] - rate[:-1]) / dt, start_bound, staging)

@@ -6,6 +6,8 @@ LAPACK's: ``kernels.spline_columns``); evaluation finds each sample's segment on
 the value and its derivatives in one Horner pass.
 """
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 from ..errors import PlanningError
@@ -73,6 +75,23 @@ class ClampedCubicSpline:
         part._coefficients = part._columns.transpose(2, 0, 1)
         part._base, part._first = self._base, self._first + rows.indices(self.dimension)[0]
         return part
+
+    def same_from(self, other: 'ClampedCubicSpline') -> float:
+        """
+        Return the t from which ``other`` is this spline bit for bit, s (inf: not at the end).
+
+        The segments after the last one where a coefficient differs, on the same knots. An end
+        slope reaches every segment through the knot-slope solve, but its effect falls by about
+        2 - sqrt(3) a knot and rounds away after a few tens of them.
+        """
+        if self._columns.shape != other._columns.shape or not np.array_equal(self.times,
+                                                                             other.times):
+            return math.inf
+        differ = np.flatnonzero(np.any(self._columns != other._columns, axis=(0, 1)))
+        if not len(differ):
+            return float(self.times[0])
+        k = int(differ[-1]) + 1
+        return float(self.times[k]) if k < len(self.times) - 1 else math.inf
 
     @property
     def dimension(self) -> int:

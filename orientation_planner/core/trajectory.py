@@ -153,12 +153,16 @@ class PoseTrajectory:
         (the path's start derivatives times it are that state's), so the state stays
         continuous; None: it starts as fast as the limits allow (at rest on a path that
         starts at rest).
+    previous : PoseTrajectory, optional
+        An optimal timing of a joint path that this one's is from some s on (the same knots,
+        other start derivatives): its stages from there are reused (``retime.Staging``).
 
     """
 
     def __init__(self, position, orientation, limits: Limits | None = None,
                  knot_times: ArrayLike | None = None, joint=None,
-                 start_rate: float | None = None) -> None:
+                 start_rate: float | None = None,
+                 previous: 'PoseTrajectory | None' = None) -> None:
         self.position = position
         self.orientation = orientation
         self._joint = joint
@@ -170,7 +174,7 @@ class PoseTrajectory:
         self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
         self._retimed_knots = None
         if limits is not None and limits.active and limits.retime == 'optimal':
-            self._retime_optimally(limits, start_rate)
+            self._retime_optimally(limits, start_rate, previous)
         elif limits is not None and limits.active:
             nominal = self.peaks
             k = self.time_scale = limits.time_scale(nominal)
@@ -183,21 +187,24 @@ class PoseTrajectory:
                                 nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
                                 nominal.angular_velocity_time * k)
 
-    def _retime_optimally(self, limits, start_rate):
+    def _retime_optimally(self, limits, start_rate, previous):
         """Replace the plan's clock by the fastest timing along its path (retime.py, R1)."""
         ends = [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
         knots = [] if self._knot_times is None else self._knot_times
         breakpoints = np.unique(np.clip(np.concatenate([ends, knots]), 0.0,
                                         self.nominal_duration))
+        reuse = {}
+        if (previous is not None and previous._timing is not None and self._joint is not None
+                and previous._joint is not None):
+            reuse = {'previous': previous._timing.staging,
+                     'same_from': self._joint._spline.same_from(previous._joint._spline)}
         self._timing = optimal_timing(self._derivatives, breakpoints, limits,
-                                      start_rate=start_rate)
+                                      start_rate=start_rate, **reuse)
         self.duration = self._timing.duration
         if not self.duration <= MAX_DURATION:
             raise PlanningError(f'limits: meeting them takes {self.duration:.3g} s, longer than '
                                 f'{MAX_DURATION:g} s')
         self.time_scale = self.duration / self.nominal_duration
-        if self._knot_times is not None:
-            self._retimed_knots = self._timing.time_at(self._knot_times)
 
     def _nominal(self, s):
         """(p, v, a, q, omega, alpha) on the plan's own clock at s (n,), from its start."""
@@ -213,6 +220,11 @@ class PoseTrajectory:
         _, v, a, _, omega, alpha = self._nominal(s)
         return v, a, omega, alpha
 
+    def drop_staging(self) -> None:
+        """Forget the optimal timing's stages, kept for a next round of planning (if any)."""
+        if self._timing is not None:
+            self._timing = self._timing.without_staging()
+
     @property
     def start_rate_bound(self):
         """Largest sdot at the start an optimal timing can keep its limits from; else None."""
@@ -224,6 +236,8 @@ class PoseTrajectory:
         if self._knot_times is None:
             return None
         if self._timing is not None:
+            if self._retimed_knots is None:     # once asked (not in a round planned again)
+                self._retimed_knots = self._timing.time_at(self._knot_times)
             return self._retimed_knots
         return self._knot_times * self.time_scale
 

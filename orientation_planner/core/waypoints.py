@@ -579,14 +579,20 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
         rate = bound * bound / rate        # the bound falls with the rate: overshoot it
         scaled = StartState(start_state.position, start_state.velocity / rate,
                             start_state.orientation, start_state.omega / rate)
-        trajectory = _plan(request, scaled, rate)
+        trajectory = _plan(request, scaled, rate, trajectory)
+    trajectory.drop_staging()
     if check_knots:
         require_finite_at_knots(trajectory.sample(trajectory.knot_times))
     return trajectory
 
 
-def _plan(request, start_state, start_rate):
-    """Build the PoseTrajectory of build_trajectory from ``start_state`` at ``start_rate``."""
+def _plan(request, start_state, start_rate, previous=None):
+    """
+    Build the PoseTrajectory of build_trajectory from ``start_state`` at ``start_rate``.
+
+    ``previous``: the round before, whose optimal timing's stages are reused where the path
+    has not changed.
+    """
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
     positions = None if request.positions is None else np.array(request.positions)
@@ -612,7 +618,7 @@ def _plan(request, start_state, start_rate):
         position = _position(options, times, positions, start_state,
                              (start_velocity, end_velocity))
     return PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
-                          joint=joint, start_rate=start_rate)
+                          joint=joint, start_rate=start_rate, previous=previous)
 
 
 def require_finite_at_knots(at_knots: TrajectorySample) -> None:
