@@ -79,8 +79,9 @@ class Staging:
     A timing's grid stages as set up, with their tops.
 
     What a timing of a path that is the same from some s on reuses from there
-    (``optimal_timing``'s ``previous``). ``grid`` (N + 1,) with ``per`` stages a breakpoint interval, ``bounds`` the limits as
-    kernels.stage_set_up took them, ``stages`` its result, ``top_x``, ``top_y`` (N,) the tops.
+    (``optimal_timing``'s ``previous``). ``grid`` (N + 1,) with ``per`` stages a breakpoint
+    interval, ``bounds`` the limits as kernels.stage_set_up took them, ``stages`` its result,
+    ``top_x``, ``top_y`` (N,) the tops.
     """
 
     grid: np.ndarray
