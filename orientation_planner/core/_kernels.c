@@ -391,6 +391,7 @@ static int take_vectors(PyObject **objects, Vectors *vectors, int count)
     return 0;
 }
 
+/* Row ``row`` of the vectors. */
 static void vector_at(const Vectors *vectors, Py_ssize_t row, double *out)
 {
     const char *base = (const char *)vectors->view.buf + row * vectors->view.strides[0];
@@ -398,6 +399,7 @@ static void vector_at(const Vectors *vectors, Py_ssize_t row, double *out)
         out[c] = *(const double *)(base + c * vectors->view.strides[1]);
 }
 
+/* u.w of 3-vectors, summed in the order numpy's einsum sums three products (the plans before). */
 static double dot(const double *u, const double *w)
 {
     return (u[0] * w[0] + u[2] * w[2]) + u[1] * w[1];

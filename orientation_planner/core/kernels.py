@@ -292,7 +292,12 @@ def _by_fraction(samples, n, per, inside):
 
 
 def _dot(u, w):
-    """Row-wise dot products (N,) of (N, 3) arrays, summed as the C kernel sums them."""
+    """
+    Row-wise dot products (N,) of (N, 3) arrays, summed as the C kernel sums them.
+
+    (u0 w0 + u2 w2) + u1 w1: the order numpy's einsum took, which the plans before the kernel
+    were made with, so they stay the same bit for bit.
+    """
     return (u[:, 0] * w[:, 0] + u[:, 2] * w[:, 2]) + u[:, 1] * w[:, 1]
 
 
