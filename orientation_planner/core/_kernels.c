@@ -489,20 +489,21 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
         release_vectors(samples, 4);
         return size_error(a, 7, "stage_set_up: sizes do not match");
     }
-    double *factor = PyMem_Malloc(sizeof(double) * (size_t)n);
+    double *factor = PyMem_Malloc(sizeof(double) * (size_t)(n + rows)), *caps = factor + n;
     if (factor == NULL) {
         release_vectors(samples, 4);
         release(a, 7);
         return PyErr_NoMemory();
     }
-    /* R2 at both ends; the chord of the two caps kept below the caps inside. */
+    /* R2 at every sample; the chord of a stage's end caps kept below its caps inside. */
+    for (Py_ssize_t row = 0; row < rows; row++)
+        caps[row] = velocity_cap(samples, row, limits);
     for (Py_ssize_t i = 0; i < n; i++) {
-        double start_cap = velocity_cap(samples, i, limits);
-        double end_cap = velocity_cap(samples, end_row(i, n, per), limits), low = NAN;
+        double start_cap = caps[i], end_cap = caps[end_row(i, n, per)], low = NAN;
         for (Py_ssize_t k = 0; k < fractions; k++) {
             double f = inside[k];
-            low = least_number(low, velocity_cap(samples, first + k * n + i, limits) /
-                                ((1.0 - f) * start_cap + f * end_cap));
+            low = least_number(low, caps[first + k * n + i] /
+                                    ((1.0 - f) * start_cap + f * end_cap));
         }
         factor[i] = isfinite(start_cap) && isfinite(end_cap) ? least(1.0, low) : 1.0;
         xcap[i] = start_cap;
