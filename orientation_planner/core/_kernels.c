@@ -405,12 +405,6 @@ static double dot(const double *u, const double *w)
     return (u[0] * w[0] + u[2] * w[2]) + u[1] * w[1];
 }
 
-/* The sample of stage i's end (of n, per a breakpoint interval): from its left at a breakpoint. */
-static Py_ssize_t end_row(Py_ssize_t i, Py_ssize_t n, Py_ssize_t per)
-{
-    return (i + 1) % per == 0 && i + 1 < n ? n + (i + 1) / per : i + 1;
-}
-
 /* x's cap of R2 at one sample: min(r^2, (W / |omega_s|)^2, (V / |v_s|)^2), 0: no limit. */
 static double velocity_cap(const Vectors *samples, Py_ssize_t row, const double *limits)
 {
@@ -490,16 +484,22 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
         return size_error(a, 7, "stage_set_up: sizes do not match");
     }
     double *factor = PyMem_Malloc(sizeof(double) * (size_t)(n + rows)), *caps = factor + n;
-    if (factor == NULL) {
+    Py_ssize_t *ends = PyMem_Malloc(sizeof(Py_ssize_t) * (size_t)n);
+    if (factor == NULL || ends == NULL) {
+        PyMem_Free(factor);
+        PyMem_Free(ends);
         release_vectors(samples, 4);
         release(a, 7);
         return PyErr_NoMemory();
     }
+    /* The sample of every stage's end: from its left at an interior breakpoint. */
+    for (Py_ssize_t i = 0, j = 0; i < n; i++)
+        ends[i] = i + 1 == (j + 1) * per && i + 1 < n ? n + ++j : i + 1;
     /* R2 at every sample; the chord of a stage's end caps kept below its caps inside. */
     for (Py_ssize_t row = 0; row < rows; row++)
         caps[row] = velocity_cap(samples, row, limits);
     for (Py_ssize_t i = 0; i < n; i++) {
-        double start_cap = caps[i], end_cap = caps[end_row(i, n, per)], low = NAN;
+        double start_cap = caps[i], end_cap = caps[ends[i]], low = NAN;
         for (Py_ssize_t k = 0; k < fractions; k++) {
             double f = inside[k];
             low = least_number(low, caps[first + k * n + i] /
@@ -534,8 +534,7 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
         const Vectors *second_vectors = &samples[which == 0 ? 3 : 1];
         for (int j = 0; j < 3; j++, k++)
             for (Py_ssize_t i = 0; i < n; i++) {
-                Py_ssize_t row = j == 0 ? i : j == 1 ? first + middle * n + i :
-                                 end_row(i, n, per);
+                Py_ssize_t row = j == 0 ? i : j == 1 ? first + middle * n + i : ends[i];
                 double u[3], w[3], e[4];
                 vector_at(first_vectors, row, u);
                 vector_at(second_vectors, row, w);
@@ -559,6 +558,7 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
             binding[k * n + i] = xx * x * x > 1.0 || yy * y * y > 1.0 ||
                                  xx * x * x + 2.0 * xy * x * y + yy * y * y > 1.0;
         }
+    PyMem_Free(ends);
     release_vectors(samples, 4);
     release(a, 7);
     Py_RETURN_NONE;
