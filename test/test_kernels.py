@@ -11,6 +11,8 @@ inside the 256 eps S^2 that the norm guard leaves for rounding.
 
 from contextlib import contextmanager
 from dataclasses import replace
+from pathlib import Path
+import re
 
 import numpy as np
 from orientation_planner.core import kernels
@@ -67,6 +69,13 @@ def test_the_extension_is_built_by_setup_py():
     """pip, colcon and make build it from setup.py: the installed package has it."""
     assert kernels.COMPILED is not None
     assert kernels.COMPILED.__file__.endswith('.so')
+    # Built from this source, not left from an earlier build (setup.py's optional extension
+    # keeps an old module when a build fails): it has exactly the functions _kernels.c defines.
+    source = (Path(kernels.__file__).parent / '_kernels.c').read_text()
+    table = source[source.index('METHODS[] = {'):source.index('{NULL, NULL')]
+    defined = set(re.findall(r'\{"(\w+)", \w+, METH_VARARGS', table))
+    built = {name for name in dir(kernels.COMPILED) if not name.startswith('__')}
+    assert defined and built == defined
 
 
 @pytest.mark.parametrize('uneven', [False, True])
