@@ -90,6 +90,10 @@ class PoseSpline:
         joint._spline = spline
         return joint
 
+    def same_from(self, other: 'PoseSpline') -> float:
+        """Return the t from which ``other`` is this spline bit for bit (ClampedCubicSpline's)."""
+        return self._spline.same_from(other._spline)
+
     def rows(self, t: ArrayLike) -> np.ndarray:
         """
         Sample both at times ``t`` (s, float or (m,)) -> (m, 19): p, q, v, omega, a, alpha.

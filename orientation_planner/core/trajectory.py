@@ -202,7 +202,7 @@ class PoseTrajectory:
         if (previous is not None and previous._timing is not None and self._joint is not None
                 and previous._joint is not None):
             reuse = {'previous': previous._timing.staging,
-                     'same_from': self._joint._spline.same_from(previous._joint._spline)}
+                     'same_from': self._joint.same_from(previous._joint)}
         self._timing = optimal_timing(self._derivatives, breakpoints, limits,
                                       start_rate=start_rate, **reuse)
         self.duration = self._timing.duration
