@@ -61,7 +61,7 @@ def _worker(tree):
     from orientation_planner.core import quaternion as quat
     from orientation_planner.core.config import DEFAULTS, make_config
     from orientation_planner.ros import messages
-    from orientation_planner.ros.plan import Grid
+    from orientation_planner.ros.plan import FIRST_BLOCK, Grid
     from orientation_planner.ros.replanner import Replanner
     from orientation_planner.ros.ticker import Basis
 
@@ -82,7 +82,7 @@ def _worker(tree):
         quats = quat.from_rotvec(np.cumsum(rng.normal(0.0, 0.3, (n, 3)), axis=0))
         return serialize_message(messages.pose_array_message('', positions, quats))
 
-    print(json.dumps({'ready': str(where)}), flush=True)
+    print(json.dumps({'ready': str(where), 'first_block': FIRST_BLOCK}), flush=True)
     for line in sys.stdin:
         request = json.loads(line)
         waypoints, overrides = CASES[request['case']]
@@ -114,13 +114,13 @@ def _percentile_ms(values, q):
 def run(args):
     """Time every case in both trees, interleaved in batches -> results dict."""
     trees = {'old': str(Path(args.old).resolve()), 'new': str(REPOSITORY)}
-    workers = {}
+    workers, first_blocks = {}, {}
     for name, tree in trees.items():
         env = dict(os.environ, PYTHONPATH=tree, PYTHONDONTWRITEBYTECODE='1')
         workers[name] = subprocess.Popen(
             [sys.executable, __file__, '--worker', tree], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, text=True, env=env, cwd='/')
-        json.loads(workers[name].stdout.readline())
+        first_blocks[name] = json.loads(workers[name].stdout.readline())['first_block']
     samples = {name: {case: [] for case in args.cases} for name in trees}
     batch = max(1, args.samples // args.rounds)
     try:
@@ -140,7 +140,7 @@ def run(args):
     return {'machine': {'python': platform.python_version(), 'cpus': os.cpu_count(),
                         'load_average_1min_at_end': round(load[0], 2),
                         'idle_before_each_s': args.idle},
-            'trees': trees,
+            'trees': trees, 'first_block': first_blocks,
             'cases': {case: {name: {'samples': len(samples[name][case]),
                                     'p50_ms': _percentile_ms(samples[name][case], 50),
                                     'p99_ms': _percentile_ms(samples[name][case], 99)}
@@ -150,9 +150,11 @@ def run(args):
 def markdown(results):
     """Render the results as the text of planning.md."""
     machine = results['machine']
+    counts = results.get('first_block', {})
+    blocks = (f': {counts["old"]} ticks old, {counts["new"]} new' if 'old' in counts else '')
     lines = ['# Planning one input in the node, old and new (bench/bench_planning.py)', '',
-             f'`Replanner.plan` of a PoseArray (read, check, build, first block of 16 ticks at '
-             f'1 kHz with the knot check), continuing a moving served plan, each after '
+             f'`Replanner.plan` of a PoseArray (read, check, build, first block of ticks at '
+             f'1 kHz with the knot check{blocks}), continuing a moving served plan, each after '
              f'{machine["idle_before_each_s"]:g} s idle (cold). Old: `{results["trees"]["old"]}`,'
              f' new: `{results["trees"]["new"]}`, interleaved in one run on '
              f'{machine["cpus"]} cores, Python {machine["python"]}; 1-minute load average '
