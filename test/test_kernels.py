@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 import re
+import sys
 
 import numpy as np
 from orientation_planner.core import kernels
@@ -74,8 +75,33 @@ def test_the_extension_is_built_by_setup_py():
     source = (Path(kernels.__file__).parent / '_kernels.c').read_text()
     table = source[source.index('METHODS[] = {'):source.index('{NULL, NULL')]
     defined = set(re.findall(r'\{"(\w+)", \w+, METH_VARARGS', table))
-    built = {name for name in dir(kernels.COMPILED) if not name.startswith('__')}
+    built = {name for name in dir(kernels.COMPILED)
+             if callable(getattr(kernels.COMPILED, name)) and not name.startswith('__')}
     assert defined and built == defined
+    assert kernels.COMPILED.VERSION == kernels.VERSION
+    assert f'#define KERNELS_VERSION {kernels.VERSION}\n' in source
+
+
+def test_a_module_from_an_earlier_build_is_not_taken(monkeypatch):
+    """A _kernels of another interface version (a failed rebuild left it): numpy plans."""
+    import importlib
+    import types
+    import orientation_planner.core
+    stale = types.ModuleType('orientation_planner.core._kernels')
+    stale.__file__ = '/old/_kernels.so'          # no VERSION: built before there was one
+    monkeypatch.setitem(sys.modules, 'orientation_planner.core._kernels', stale)
+    monkeypatch.setattr(orientation_planner.core, '_kernels', stale)
+    try:
+        with pytest.warns(RuntimeWarning, match='earlier build'):
+            importlib.reload(kernels)
+        assert kernels.COMPILED is None
+        request = _request(8)
+        trajectory = build_trajectory(request)        # the numpy twins plan it
+        assert trajectory.duration == request.times[-1] - request.times[0]
+    finally:
+        monkeypatch.undo()
+        importlib.reload(kernels)
+    assert kernels.COMPILED is not None
 
 
 @pytest.mark.parametrize('uneven', [False, True])

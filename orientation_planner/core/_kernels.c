@@ -513,7 +513,7 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
     double *xcap = a[3].data, *ycap = a[4].data, *ellipses = a[5].data, *binding = a[6].data;
     Py_ssize_t n = a[0].size, fractions = a[1].size, inner = per > 0 ? n / per - 1 : -1;
     Py_ssize_t first = n + 1 + inner, rows = first + fractions * n;
-    Py_ssize_t count = 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
+    Py_ssize_t count = a[2].size == 5 ? 3 * ((limits[3] > 0.0) + (limits[4] > 0.0)) : 0;
     int sizes = a[2].size == 5 && n > 0 && per > 0 && n % per == 0 && middle >= 0 &&
                 middle < fractions && inside[middle] == 0.5 && a[3].size == n &&
                 a[4].size == n && a[5].size == 4 * count * n && a[6].size == count * n;
@@ -1043,7 +1043,17 @@ static struct PyModuleDef MODULE = {
     "Compiled planning loops; see orientation_planner/core/kernels.py.", -1, METHODS,
 };
 
+/* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
+ * a function's name, arguments or results, so that a module left from an earlier build is not
+ * taken for this one. */
+#define KERNELS_VERSION 2
+
 PyMODINIT_FUNC PyInit__kernels(void)
 {
-    return PyModule_Create(&MODULE);
+    PyObject *module = PyModule_Create(&MODULE);
+    if (module != NULL && PyModule_AddIntConstant(module, "VERSION", KERNELS_VERSION) < 0) {
+        Py_DECREF(module);
+        return NULL;
+    }
+    return module;
 }

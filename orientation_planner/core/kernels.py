@@ -10,15 +10,26 @@ is the extension module and its numpy twin otherwise; the two give the same numb
 
 from dataclasses import dataclass
 import math
+import warnings
 
 import numpy as np
 from scipy.linalg.lapack import dgtsv
 
 from ..errors import PlanningError
 
+#: The interface of _kernels.c this module calls (its KERNELS_VERSION).
+VERSION = 2
+
 try:
     from . import _kernels as COMPILED
 except ImportError:             # not built (a source checkout): the numpy twins
+    COMPILED = None
+if COMPILED is not None and getattr(COMPILED, 'VERSION', None) != VERSION:
+    # Left from an earlier build (setup.py's extension is optional: a failed build keeps it):
+    # its functions are not these, so the numpy twins plan.
+    warnings.warn(f'{COMPILED.__file__}: an earlier build of the planning kernels (interface '
+                  f'{getattr(COMPILED, "VERSION", 1)}, not {VERSION}): planning with numpy; '
+                  'rebuild the package (pip install, colcon build or make venv)', RuntimeWarning)
     COMPILED = None
 
 #: Slack of the test of a candidate corner against a stage's ellipses (relative, retime).
