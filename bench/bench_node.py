@@ -47,6 +47,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from bench.soak import ros_environment
 from orientation_planner.core import quaternion as quat
 from orientation_planner.core.config import DEFAULTS
 from orientation_planner.ros import messages
@@ -61,14 +62,6 @@ REPLANS = 1000              # a p99 of 1000 is the 10th largest (of 200, the 2nd
 TICK_PRIORITY = DEFAULTS['tick_priority']      # SCHED_FIFO of the tick thread, as started
 #: Issue 14's tick targets and issue 18's replan latency target.
 TARGETS = {'missed_ticks': 0, 'period_error_p99_ms': 0.25, 'replan_above_floor_p99_ms': 1.0}
-
-
-def _environment(domain):
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_DOMAIN_ID', str(domain))
-    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
-    return env
 
 
 def _waypoints(rng, first_x=None):
@@ -197,8 +190,7 @@ def _ticks(records, period):
 def run(args, tree=REPOSITORY):
     """Run the phases against a planner_node process of checkout ``tree``; return the results."""
     period = round(NS / args.rate)
-    env = _environment(args.domain)
-    os.environ.update(env)
+    env = ros_environment(args.domain)
     record_dir = getattr(args, 'record_dir', None)
     node_cmd = [sys.executable, '-m', 'orientation_planner.ros.node', '--ros-args', '-r',
                 '__ns:=/bench', '-p', f'rate_hz:={args.rate}', '-p', 'replan:=restart',

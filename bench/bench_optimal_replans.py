@@ -22,7 +22,8 @@ import time
 
 import numpy as np
 
-from bench.soak import _waypoints, Driver, Node, NS, read_bag, RESULTS, tick_figures
+from bench.soak import (Driver, Node, NS, read_bag,
+                        RESULTS, ros_environment, tick_figures, _waypoints)
 
 #: The limits of the run: well below what the random waypoints ask for, so the retiming binds.
 LIMITS = {'limits.retime': 'optimal', 'limits.max_angular_velocity': 1.0,
@@ -89,9 +90,7 @@ def main():
     parser.add_argument('--domain', type=int, default=79, help='ROS_DOMAIN_ID if unset')
     parser.add_argument('--out', type=Path, default=RESULTS)
     args = parser.parse_args()
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(args.domain))
-    os.environ.setdefault('AMENT_PREFIX_PATH', str(Path(os.sys.prefix)))
+    ros_environment(args.domain)
     with tempfile.TemporaryDirectory(prefix='optimal_') as work:
         figures = run(args, Path(work))
     results = {'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),

@@ -25,7 +25,8 @@ import time
 
 import numpy as np
 
-from bench.soak import Driver, Node, NS, read_bag, REPOSITORY, RESULTS, tick_figures
+from bench.soak import (Driver, Node, NS, read_bag,
+                        REPOSITORY, RESULTS, ros_environment, tick_figures)
 
 MALFORMED = ('nan position', 'zero quaternion', 'norm 2', 'one pose', 'repeated waypoint')
 
@@ -101,9 +102,7 @@ def main():
     parser.add_argument('--domain', type=int, default=78, help='ROS_DOMAIN_ID if unset')
     parser.add_argument('--out', type=Path, default=RESULTS)
     args = parser.parse_args()
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(args.domain))
-    os.environ.setdefault('AMENT_PREFIX_PATH', str(Path(os.sys.prefix)))
+    ros_environment(args.domain)
     trees = {'old': Path(args.old).resolve(), 'new': REPOSITORY}
     results = {'machine': {'cpus': os.cpu_count(), 'python': platform.python_version()},
                'settings': {k: getattr(args, k) for k in ('runs', 'duration', 'rate', 'bad',

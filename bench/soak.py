@@ -39,11 +39,12 @@ RESULTS = REPOSITORY / 'bench' / 'results'
 NS = 1_000_000_000
 HOLD = '[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]'
 TARGETS = {'rss_growth_mb': 5.0, 'missed_ticks': 0}
-TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread, as in bench_node
+TICK_PRIORITY = 10          # SCHED_FIFO for the node's tick thread (soak.md's runs)
 SCAN_RATES = (500.0, 250.0, 100.0)
 
 
-def _environment(domain):
+def ros_environment(domain: int) -> dict:
+    """Keep DDS on this host, on ``domain`` unless ROS_DOMAIN_ID is set; -> os.environ's copy."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(domain))
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
@@ -429,7 +430,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.rejudge:
         return rejudge(args.rejudge, args.out)
-    env = _environment(args.domain)
+    env = ros_environment(args.domain)
     warmup = min(args.warmup, args.duration / 4)
     report = {'date': time.strftime('%Y-%m-%d %H:%M:%S'), 'load_rate': args.load_rate,
               'replan_period': args.replan_period, 'tick_priority': args.tick_priority,
