@@ -238,8 +238,94 @@ def test_the_stage_set_up_and_tops_are_the_numpy_ones_bit_for_bit(limits, broken
         assert np.array_equal(top_y, twin_y, equal_nan=True)
         beta, twin_beta = both(kernels.backward, top_x, top_y, compiled, 0.0)
         assert np.array_equal(beta, twin_beta, equal_nan=True)
+        grid = np.concatenate([[0.0], np.cumsum(step)])
+        for start in (0.0, 0.5 * np.nanmax(beta)):
+            ran, twin_ran = both(kernels.forward, start, beta, compiled, grid)
+            for name in ('rate', 'times', 'change'):
+                assert np.array_equal(getattr(ran, name), getattr(twin_ran, name),
+                                      equal_nan=True), name
+            assert ran.stop == twin_ran.stop
     binding = np.concatenate(binding)
     assert 0 < np.sum(binding) < len(binding) or not len(binding)     # both kinds of stage
+
+
+def test_a_profile_without_speed_is_told_where_it_stops():
+    """forward's timing of a profile that comes to rest inside: its first stage at rest."""
+    grid = np.linspace(0.0, 1.0, 6)
+    rate = np.array([1.0, 0.5, 0.0, 0.0, 0.5, 1.0])
+    timed = kernels.profile(grid, rate)
+    assert timed.stop == 2
+    assert kernels.profile(grid, np.ones(6)).stop == -1
+    np.testing.assert_allclose(kernels.profile(grid, np.ones(6)).times, grid, rtol=0,
+                               atol=1e-15)
+
+
+def _same_staged(got, expected):
+    _same_stages(got.stages, expected.stages)
+    for name in ('top_x', 'top_y', 'beta'):
+        assert np.array_equal(getattr(got, name), getattr(expected, name), equal_nan=True), name
+
+
+@pytest.mark.parametrize('limits', [(0.8, 0.4, 1.0, 1.5, 0.8), (0.8, 0.0, 1.0, 0.0, 0.8),
+                                    (0.0, 0.3, 0.5, 2.0, 0.0), (0.0, 0.0, 1.0, 0.0, 0.0)])
+@pytest.mark.parametrize('uneven', [False, True])
+def test_a_pose_splines_stages_in_one_call_are_those_of_its_samples(limits, uneven):
+    """
+    spline_stages, compiled and twin, is staged() on the path's pose_rows, bit for bit.
+
+    Also when it keeps the stages of a path that is this one from some stage on: as if set up
+    anew.
+    """
+    times = _knots(25, uneven)
+    y = RNG.normal(0.0, 0.3, (7, 25))              # slow enough for the ellipses to bind
+    y[3] += 3.0                                     # z away from 0
+    columns = kernels.spline_columns(times, np.ascontiguousarray(y), RNG.normal(0.0, 0.3, 7),
+                                     np.zeros(7))
+    grid, marks = retime.path_grid(times)
+    per = int(marks[1])
+
+    def derivatives(of):
+        return lambda s: kernels._path_derivatives(kernels.pose_rows(times, of, s))
+
+    reference = kernels.staged(derivatives(columns), grid, per, retime.INSIDE, limits)
+    assert 0 < np.sum(reference.stages.binding) or not len(reference.stages.binding)
+    for got in both(kernels.spline_stages, times, columns, grid, per, retime.INSIDE, limits):
+        _same_staged(got, reference)
+    changed = columns.copy()
+    changed[:, :, :3] += 0.01 * RNG.normal(0.0, 1.0, (4, 7, 3))     # the same from knot 3 on
+    previous = kernels.spline_stages(times, columns, grid, per, retime.INSIDE, limits)
+    fresh = kernels.spline_stages(times, changed, grid, per, retime.INSIDE, limits)
+    part = grid[:5 * per + 1]       # stages from 5 per - 2 kept: their samples are the same
+    for got in both(kernels.spline_stages, times, changed, part, per, retime.INSIDE, limits,
+                    previous):
+        _same_staged(got, fresh)
+    if limits != (0.0, 0.0, 1.0, 0.0, 0.0):        # the change reaches the stages
+        assert not np.array_equal(fresh.beta, previous.beta)
+
+
+def test_the_spline_stages_refuse_what_they_cannot_take():
+    times = _knots(6, False)
+    columns = kernels.spline_columns(times, np.ascontiguousarray(RNG.normal(0.0, 1.0, (7, 6))),
+                                     np.zeros(7), np.zeros(7))
+    grid, marks = retime.path_grid(times)
+    per, limits = int(marks[1]), (0.8, 0.4, 1.0, 1.5, 0.8)
+    previous = kernels.spline_stages(times, columns, grid, per, retime.INSIDE, limits)
+    with pytest.raises(ValueError, match='sizes'):      # all stages set up: nothing to keep
+        kernels.spline_stages(times, columns, grid, per, retime.INSIDE, limits, previous)
+    with pytest.raises(ValueError, match='sizes'):      # not whole breakpoint intervals
+        kernels.spline_stages(times, columns, grid[:per + 2], per, retime.INSIDE, limits,
+                              previous)
+    with pytest.raises(ValueError, match='sizes'):
+        kernels.spline_stages(times[:-1], columns, grid, per, retime.INSIDE, limits)
+    arguments = (times, columns, grid[:2 * per + 1], per, np.array(retime.INSIDE), 3,
+                 np.array(limits), kernels.TINY, kernels.CORNER_SLACK)
+    outputs = (previous.stages.xcap, previous.stages.ycap, previous.stages.ellipses,
+               previous.stages.binding, previous.top_x, previous.top_y, previous.beta)
+    with pytest.raises(TypeError, match='previous'):
+        kernels.COMPILED.spline_stages(*arguments, outputs[:5], *outputs)
+    with pytest.raises(ValueError, match='sizes'):
+        kernels.COMPILED.spline_stages(*arguments, (outputs[0][:-1],) + outputs[1:6],
+                                       *outputs)
 
 
 def _path_stages(limits, intervals=12):
@@ -247,7 +333,7 @@ def _path_stages(limits, intervals=12):
     plan = build_trajectory(_request(intervals + 1))
     grid, marks = retime.path_grid(np.arange(intervals + 1) * 0.7)
     step, per = np.diff(grid), int(marks[1])
-    samples = plan._derivatives(retime._sample_times(grid, step, per))
+    samples = plan._derivatives(kernels.sample_times(grid, step, per, retime.INSIDE))
     return kernels.stage_set_up(samples, step, per, retime.INSIDE, limits), grid
 
 

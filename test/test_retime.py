@@ -307,14 +307,23 @@ def test_a_round_planned_again_keeps_the_stages_where_the_path_is_the_same(monke
     scaled = StartState(state.position, state.velocity / rate, state.orientation,
                         state.omega / rate)
     set_up = []
-    stage_set_up = retime.stage_set_up
-    monkeypatch.setattr(retime, 'stage_set_up', lambda *a: set_up.append(len(a[1])) or
-                        stage_set_up(*a))
+    spline_stages = retime.spline_stages
+    monkeypatch.setattr(retime, 'spline_stages', lambda *a: set_up.append(len(a[2]) - 1) or
+                        spline_stages(*a))
     first = waypoints._plan(limited, state, 1.0)
     again = waypoints._plan(limited, scaled, rate, first)
     anew = waypoints._plan(limited, scaled, rate)
-    stages = len(first._timing.grid) - 1
+    stages = len(first._staging.grid) - 1
     assert set_up[0] == set_up[2] == stages and set_up[1] < stages / 2     # reused
+    reused, fresh = again._staging.staged, anew._staging.staged
+    for name in ('xcap', 'ycap', 'ellipses', 'binding'):
+        assert np.array_equal(getattr(reused.stages, name), getattr(fresh.stages, name))
+    for name in ('top_x', 'top_y', 'beta'):
+        assert np.array_equal(getattr(reused, name), getattr(fresh, name))
+    # Staged only, until the round kept is finished: then the same timing.
+    assert again._timing is None and again.start_rate_bound == anew.start_rate_bound
+    again.finish_timing()
+    anew.finish_timing()
     for name in ('grid', 'rate', 'times', 'change'):
         assert np.array_equal(getattr(again._timing, name), getattr(anew._timing, name))
     # The spline is the same from same_from on, and not just before it.
@@ -326,7 +335,8 @@ def test_a_round_planned_again_keeps_the_stages_where_the_path_is_the_same(monke
     assert not np.any(np.all(again._joint.rows(before) == first._joint.rows(before), axis=1))
     # build_trajectory plans in rounds alike and keeps no stages in the plan it returns.
     planned = build_trajectory(limited, start_state=state)
-    assert planned._timing.staging is None and planned.start_rate_bound is not None
+    assert planned._staging is None and planned._timing is not None
+    assert planned.start_rate_bound is not None
 
 
 @pytest.mark.parametrize('value', ['fast', 3, None])

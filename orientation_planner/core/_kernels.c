@@ -307,12 +307,72 @@ static void times_e(const double *z, const double *a, double *out)
 }
 
 /*
+ * The 7-component pose spline (p, then the raw quaternion z; columns (4, 7, n - 1) on knots
+ * (n,) from 0) at time: one segment search and one Horner pass, value, first and second
+ * derivative of every component. Outside [knots[0], knots[n - 1]] the end is held at rest.
+ */
+static void spline_at(const double *knots, Py_ssize_t n, const double *columns, double time,
+                      double *value, double *first, double *second)
+{
+    Py_ssize_t segments = n - 1;
+    double t0 = knots[0], tn = knots[n - 1], clamped = time > t0 ? time : t0;
+    clamped = clamped < tn ? clamped : tn;
+    if (isnan(time))
+        clamped = time;
+    /* searchsorted(knots, clamped, side='right') - 1, at most n - 2 */
+    Py_ssize_t low = 0, high = n;
+    while (low < high) {
+        Py_ssize_t mid = low + (high - low) / 2;
+        if (clamped < knots[mid] || isnan(clamped))
+            high = mid;
+        else
+            low = mid + 1;
+    }
+    Py_ssize_t s = low - 1;
+    if (s > n - 2)
+        s = n - 2;
+    if (s < 0)                  /* NaN: searchsorted puts it last */
+        s = n - 2;
+    if (isnan(clamped))
+        s = n - 2;
+    double dt = clamped - knots[s];
+    int outside = time < t0 || time > tn;
+    for (int c = 0; c < 7; c++) {
+        double ca = columns[c * segments + s], cb = columns[(7 + c) * segments + s],
+               cc = columns[(14 + c) * segments + s], cd = columns[(21 + c) * segments + s];
+        double d3 = 3.0 * cd;
+        value[c] = ca + dt * (cb + dt * (cc + dt * cd));
+        first[c] = outside ? 0.0 : cb + dt * (2.0 * cc + dt * d3);
+        second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
+    }
+}
+
+/*
+ * omega = 2 E(z) z' / |z|^2 (eq. 11) and alpha of z, z', z'' (4,) each, as core/orientation.py's
+ * normalised_kinematics; returns 1 / |z|^2.
+ */
+static double angular(const double *z, const double *zd, const double *zdd, double *omega,
+                      double *alpha)
+{
+    double inverse = 1.0 / (z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]);
+    double twice = 2.0 * inverse;
+    times_e(z, zd, omega);
+    double rate = z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2] + z[3] * zd[3];
+    rate *= twice;
+    times_e(z, zdd, alpha);
+    for (int c = 0; c < 3; c++) {
+        omega[c] *= twice;
+        alpha[c] *= twice;
+        alpha[c] -= omega[c] * rate;
+    }
+    return inverse;
+}
+
+/*
  * pose(times (n,), columns (4, 7, n - 1), t (m,), rows (m, 19))
  *
  * The 7-component pose spline (p, then the raw quaternion z) at t (on the clock of times,
- * which starts at 0), written as rows p, q, v, omega, a, alpha: one segment search and one
- * Horner pass per sample, then the normalisation of core/orientation.py's
- * normalised_kinematics. Outside [times[0], times[-1]] the end is held at rest.
+ * which starts at 0), written as rows p, q, v, omega, a, alpha (spline_at, angular).
  */
 static PyObject *pose(PyObject *self, PyObject *args)
 {
@@ -327,51 +387,12 @@ static PyObject *pose(PyObject *self, PyObject *args)
     Py_ssize_t n = a[0].size, segments = n - 1, samples = a[2].size;
     if (n < 2 || a[1].size != 28 * segments || a[3].size != 19 * samples)
         return size_error(a, 4, "pose: sizes do not match");
-    double t0 = knots[0], tn = knots[n - 1];
     for (Py_ssize_t r = 0; r < samples; r++) {
-        double time = t[r], clamped = time > t0 ? time : t0;
-        clamped = clamped < tn ? clamped : tn;
-        if (isnan(time))
-            clamped = time;
-        /* searchsorted(knots, clamped, side='right') - 1, at most n - 2 */
-        Py_ssize_t low = 0, high = n;
-        while (low < high) {
-            Py_ssize_t mid = low + (high - low) / 2;
-            if (clamped < knots[mid] || isnan(clamped))
-                high = mid;
-            else
-                low = mid + 1;
-        }
-        Py_ssize_t s = low - 1;
-        if (s > n - 2)
-            s = n - 2;
-        if (s < 0)                  /* NaN: searchsorted puts it last */
-            s = n - 2;
-        if (isnan(clamped))
-            s = n - 2;
-        double dt = clamped - knots[s];
-        int outside = time < t0 || time > tn;
-        double value[7], first[7], second[7];
-        for (int c = 0; c < 7; c++) {
-            double ca = columns[c * segments + s], cb = columns[(7 + c) * segments + s],
-                   cc = columns[(14 + c) * segments + s], cd = columns[(21 + c) * segments + s];
-            double d3 = 3.0 * cd;
-            value[c] = ca + dt * (cb + dt * (cc + dt * cd));
-            first[c] = outside ? 0.0 : cb + dt * (2.0 * cc + dt * d3);
-            second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
-        }
-        double *row = rows + 19 * r, *z = value + 3, *zd = first + 3, *zdd = second + 3;
-        double inverse = 1.0 / (z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]);
-        double twice = 2.0 * inverse, omega[3], alpha[3];
-        times_e(z, zd, omega);
-        double rate = z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2] + z[3] * zd[3];
-        rate *= twice;
-        times_e(z, zdd, alpha);
-        double root = sqrt(inverse);
+        double value[7], first[7], second[7], omega[3], alpha[3];
+        spline_at(knots, n, columns, t[r], value, first, second);
+        double *row = rows + 19 * r, *z = value + 3;
+        double root = sqrt(angular(z, first + 3, second + 3, omega, alpha));
         for (int c = 0; c < 3; c++) {
-            omega[c] *= twice;
-            alpha[c] *= twice;
-            alpha[c] -= omega[c] * rate;
             row[c] = value[c];
             row[7 + c] = first[c];
             row[10 + c] = omega[c];
@@ -398,6 +419,12 @@ static double least_number(double a, double b)
 {
     return isnan(a) ? b : isnan(b) ? a : a < b ? a : b;
 }
+
+/* Rows of 3-vectors: component c of row r at base + r * row + c * column (bytes). */
+typedef struct {
+    const char *base;
+    Py_ssize_t row, column;
+} Rows;
 
 /* A (rows, 3) float64 array of any strides (a column view of a wider sample array). */
 typedef struct {
@@ -432,11 +459,11 @@ static int take_vectors(PyObject **objects, Vectors *vectors, int count)
 }
 
 /* Row ``row`` of the vectors. */
-static void vector_at(const Vectors *vectors, Py_ssize_t row, double *out)
+static void vector_at(const Rows *rows, Py_ssize_t row, double *out)
 {
-    const char *base = (const char *)vectors->view.buf + row * vectors->view.strides[0];
+    const char *base = rows->base + row * rows->row;
     for (int c = 0; c < 3; c++)
-        out[c] = *(const double *)(base + c * vectors->view.strides[1]);
+        out[c] = *(const double *)(base + c * rows->column);
 }
 
 /* u.w of 3-vectors, summed in the order numpy's einsum sums three products (the plans before). */
@@ -445,14 +472,14 @@ static double dot(const double *u, const double *w)
     return (u[0] * w[0] + u[2] * w[2]) + u[1] * w[1];
 }
 
-/* x's cap of R2 at one sample: min(r^2, (W / |omega_s|)^2, (V / |v_s|)^2), 0: no limit. */
-static double velocity_cap(const Vectors *samples, Py_ssize_t row, const double *limits)
+/* x's cap of R2 at a sample of v_s, omega_s: min(r^2, (W / |omega_s|)^2, (V / |v_s|)^2). */
+static double velocity_cap(const double *v, const double *omega, const double *limits)
 {
-    double cap = limits[2] * limits[2], u[3];
+    double cap = limits[2] * limits[2];
     for (int k = 0; k < 2; k++) {
-        if (!(limits[k] > 0.0))
+        if (!(limits[k] > 0.0))         /* 0: no limit */
             continue;
-        vector_at(&samples[k == 0 ? 2 : 0], row, u);
+        const double *u = k == 0 ? omega : v;
         double bound = limits[k] / sqrt(dot(u, u));
         cap = least(cap, bound * bound);
     }
@@ -478,6 +505,85 @@ static void cone(const double *first, const double *second, double step, double 
     out[1] = dot(a, c);
     out[2] = dot(a, a);
     out[3] = dot(cross, cross);
+}
+
+/*
+ * The set-up of stage_set_up's N stages from the caps of R2 at all its samples (its layout)
+ * and the vectors v_s, a_s, omega_s, alpha_s (at[0..3]) at the grid and just left of the
+ * interior breakpoints (the samples' first rows) and at the middle of every stage (middle[0..3],
+ * N rows). Writes xcap, ycap (N,), ellipses (E, 4, width) and binding (E, width) of stages
+ * 0..N-1; factor (N,) and ends (N,) are its room.
+ */
+static void set_up(Py_ssize_t n, Py_ssize_t per, const double *inside, Py_ssize_t fractions,
+                   const double *caps, const Rows *at, const Rows *middle, const double *step,
+                   const double *limits, double tiny, Py_ssize_t width, double *xcap,
+                   double *ycap, double *ellipses, double *binding, double *factor,
+                   Py_ssize_t *ends)
+{
+    Py_ssize_t first = n + n / per, count = 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
+    /* The sample of every stage's end: from its left at an interior breakpoint. */
+    for (Py_ssize_t i = 0, j = 0; i < n; i++)
+        ends[i] = i + 1 == (j + 1) * per && i + 1 < n ? n + ++j : i + 1;
+    /* The chord of a stage's end caps kept below its caps inside. */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double start_cap = caps[i], end_cap = caps[ends[i]], low = NAN;
+        for (Py_ssize_t k = 0; k < fractions; k++) {
+            double f = inside[k];
+            low = least_number(low, caps[first + k * n + i] /
+                                    ((1.0 - f) * start_cap + f * end_cap));
+        }
+        factor[i] = isfinite(start_cap) && isfinite(end_cap) ? least(1.0, low) : 1.0;
+        xcap[i] = start_cap;
+        ycap[i] = end_cap;
+    }
+    /* Both stages of a grid point lowered alike, then the point's cap the smaller of both. */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        xcap[i] *= least(factor[i], i > 0 ? factor[i - 1] : 1.0);
+        ycap[i] *= least(i + 1 < n ? factor[i + 1] : 1.0, factor[i]);
+    }
+    double before = INFINITY;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double x = least(xcap[i], before), y = least(i + 1 < n ? xcap[i + 1] : INFINITY,
+                                                         ycap[i]);
+        before = ycap[i];
+        xcap[i] = x;
+        ycap[i] = y;
+    }
+    /* R4 at fractions 0, 0.5 and 1 of every stage, then the strips' caps. */
+    static const double AT[3] = {0.0, 0.5, 1.0};
+    Py_ssize_t k = 0;
+    for (int which = 0; which < 2; which++) {
+        double bound = limits[3 + which];
+        if (!(bound > 0.0))
+            continue;
+        int one = which == 0 ? 2 : 0, other = which == 0 ? 3 : 1;
+        for (int j = 0; j < 3; j++, k++)
+            for (Py_ssize_t i = 0; i < n; i++) {
+                const Rows *rows = j == 1 ? middle : at;
+                Py_ssize_t row = j == 0 ? i : j == 1 ? i : ends[i];
+                double u[3], w[3], e[4];
+                vector_at(&rows[one], row, u);
+                vector_at(&rows[other], row, w);
+                cone(u, w, step[i], bound, AT[j], e);
+                for (int field = 0; field < 4; field++)
+                    ellipses[(4 * k + field) * width + i] = e[field];
+            }
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (k = 0; k < count; k++) {
+            double xx = ellipses[4 * k * width + i], yy = ellipses[(4 * k + 2) * width + i];
+            if (yy <= tiny)
+                xcap[i] = least(xcap[i], 1.0 / sqrt(xx));
+            if (xx <= tiny)
+                ycap[i] = least(ycap[i], 1.0 / sqrt(yy));
+        }
+    for (k = 0; k < count; k++)
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double xx = ellipses[4 * k * width + i], xy = ellipses[(4 * k + 1) * width + i],
+                   yy = ellipses[(4 * k + 2) * width + i], x = xcap[i], y = ycap[i];
+            binding[k * width + i] = xx * x * x > 1.0 || yy * y * y > 1.0 ||
+                                     xx * x * x + 2.0 * xy * x * y + yy * y * y > 1.0;
+        }
 }
 
 /*
@@ -510,7 +616,6 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
         return NULL;
     }
     const double *step = a[0].data, *inside = a[1].data, *limits = a[2].data;
-    double *xcap = a[3].data, *ycap = a[4].data, *ellipses = a[5].data, *binding = a[6].data;
     Py_ssize_t n = a[0].size, fractions = a[1].size, inner = per > 0 ? n / per - 1 : -1;
     Py_ssize_t first = n + 1 + inner, rows = first + fractions * n;
     Py_ssize_t count = a[2].size == 5 ? 3 * ((limits[3] > 0.0) + (limits[4] > 0.0)) : 0;
@@ -532,72 +637,22 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
         release(a, 7);
         return PyErr_NoMemory();
     }
-    /* The sample of every stage's end: from its left at an interior breakpoint. */
-    for (Py_ssize_t i = 0, j = 0; i < n; i++)
-        ends[i] = i + 1 == (j + 1) * per && i + 1 < n ? n + ++j : i + 1;
-    /* R2 at every sample; the chord of a stage's end caps kept below its caps inside. */
-    for (Py_ssize_t row = 0; row < rows; row++)
-        caps[row] = velocity_cap(samples, row, limits);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double start_cap = caps[i], end_cap = caps[ends[i]], low = NAN;
-        for (Py_ssize_t k = 0; k < fractions; k++) {
-            double f = inside[k];
-            low = least_number(low, caps[first + k * n + i] /
-                                    ((1.0 - f) * start_cap + f * end_cap));
-        }
-        factor[i] = isfinite(start_cap) && isfinite(end_cap) ? least(1.0, low) : 1.0;
-        xcap[i] = start_cap;
-        ycap[i] = end_cap;
+    Rows at[4], middles[4];
+    for (int k = 0; k < 4; k++) {
+        Py_buffer *view = &samples[k].view;
+        at[k] = (Rows){(const char *)view->buf, view->strides[0], view->strides[1]};
+        middles[k] = at[k];
+        middles[k].base += (first + middle * n) * view->strides[0];
     }
-    /* Both stages of a grid point lowered alike, then the point's cap the smaller of both. */
-    for (Py_ssize_t i = 0; i < n; i++) {
-        xcap[i] *= least(factor[i], i > 0 ? factor[i - 1] : 1.0);
-        ycap[i] *= least(i + 1 < n ? factor[i + 1] : 1.0, factor[i]);
+    for (Py_ssize_t row = 0; row < rows; row++) {      /* R2 at every sample */
+        double v[3], omega[3];
+        vector_at(&at[0], row, v);
+        vector_at(&at[2], row, omega);
+        caps[row] = velocity_cap(v, omega, limits);
     }
-    double before = INFINITY;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double x = least(xcap[i], before), y = least(i + 1 < n ? xcap[i + 1] : INFINITY,
-                                                         ycap[i]);
-        before = ycap[i];
-        xcap[i] = x;
-        ycap[i] = y;
-    }
+    set_up(n, per, inside, fractions, caps, at, middles, step, limits, tiny, n, a[3].data,
+           a[4].data, a[5].data, a[6].data, factor, ends);
     PyMem_Free(factor);
-    /* R4 at fractions 0, 0.5 and 1 of every stage, then the strips' caps. */
-    static const double AT[3] = {0.0, 0.5, 1.0};
-    Py_ssize_t k = 0;
-    for (int which = 0; which < 2; which++) {
-        double bound = limits[3 + which];
-        if (!(bound > 0.0))
-            continue;
-        const Vectors *first_vectors = &samples[which == 0 ? 2 : 0];
-        const Vectors *second_vectors = &samples[which == 0 ? 3 : 1];
-        for (int j = 0; j < 3; j++, k++)
-            for (Py_ssize_t i = 0; i < n; i++) {
-                Py_ssize_t row = j == 0 ? i : j == 1 ? first + middle * n + i : ends[i];
-                double u[3], w[3], e[4];
-                vector_at(first_vectors, row, u);
-                vector_at(second_vectors, row, w);
-                cone(u, w, step[i], bound, AT[j], e);
-                for (int field = 0; field < 4; field++)
-                    ellipses[(4 * k + field) * n + i] = e[field];
-            }
-    }
-    for (Py_ssize_t i = 0; i < n; i++)
-        for (k = 0; k < count; k++) {
-            double xx = ellipses[4 * k * n + i], yy = ellipses[(4 * k + 2) * n + i];
-            if (yy <= tiny)
-                xcap[i] = least(xcap[i], 1.0 / sqrt(xx));
-            if (xx <= tiny)
-                ycap[i] = least(ycap[i], 1.0 / sqrt(yy));
-        }
-    for (k = 0; k < count; k++)
-        for (Py_ssize_t i = 0; i < n; i++) {
-            double xx = ellipses[4 * k * n + i], xy = ellipses[(4 * k + 1) * n + i],
-                   yy = ellipses[(4 * k + 2) * n + i], x = xcap[i], y = ycap[i];
-            binding[k * n + i] = xx * x * x > 1.0 || yy * y * y > 1.0 ||
-                                 xx * x * x + 2.0 * xy * x * y + yy * y * y > 1.0;
-        }
     PyMem_Free(ends);
     release_vectors(samples, 4);
     release(a, 7);
@@ -627,6 +682,22 @@ static double smallest_bound(const double *ellipses, const double *binding, Py_s
     return value;
 }
 
+/* The backward pass of backward over N stages (E ellipses) into beta (N + 1,). */
+static void backward_pass(const double *tops_x, const double *tops_y, const double *caps,
+                          const double *ellipses, const double *binding, Py_ssize_t count,
+                          Py_ssize_t n, double end, double tiny, double *beta)
+{
+    double b = end;
+    beta[n] = b;
+    for (Py_ssize_t i = n - 1; i >= 0; i--) {
+        if (b >= tops_y[i])
+            b = tops_x[i];
+        else
+            b = smallest_bound(ellipses, binding, count, n, i, 0, tiny, b, caps[i]);
+        beta[i] = b;
+    }
+}
+
 /*
  * backward(top_x (N,), top_y (N,), xcap (N,), ellipses (E, 4, N), binding (E, N), end, tiny,
  *          beta (N + 1,))
@@ -647,49 +718,57 @@ static PyObject *backward(PyObject *self, PyObject *args)
     if (a[1].size != n || a[2].size != n || a[3].size != 4 * count * n ||
             a[4].size != count * n || a[5].size != n + 1)
         return size_error(a, 6, "backward: sizes do not match");
-    const double *tops_x = a[0].data, *tops_y = a[1].data, *caps = a[2].data;
-    double *beta = a[5].data, b = end;
-    beta[n] = b;
-    for (Py_ssize_t i = n - 1; i >= 0; i--) {
-        if (b >= tops_y[i])
-            b = tops_x[i];
-        else
-            b = smallest_bound(a[3].data, a[4].data, count, n, i, 0, tiny, b, caps[i]);
-        beta[i] = b;
-    }
+    backward_pass(a[0].data, a[1].data, a[2].data, a[3].data, a[4].data, count, n, end, tiny,
+                  a[5].data);
     release(a, 6);
     Py_RETURN_NONE;
 }
 
 /*
- * forward(start, beta (N + 1,), ycap (N,), ellipses (E, 4, N), binding (E, N), tiny, x (N + 1,))
+ * forward(start, beta (N + 1,), ycap (N,), ellipses (E, 4, N), binding (E, N), tiny,
+ *         grid (N + 1,), rate (N + 1,), times (N + 1,), change (N,)) -> stop
  *
- * kernels.py's forward (retime.py): the fastest profile from x_0 = start, below beta.
+ * kernels.py's forward (retime.py): the fastest profile x from x_0 = start, below beta, as
+ * kernels.py's profile takes it: sdot = sqrt(x) at the grid points, when each is reached (2 d /
+ * (sdot_i + sdot_i+1) a stage, summed in turn) and sddot on every stage; stop is the first
+ * stage with no speed at either end, -1 if none.
  */
 static PyObject *forward(PyObject *self, PyObject *args)
 {
-    PyObject *objects[5];
-    Array a[5];
+    PyObject *objects[8];
+    Array a[8];
     double start, tiny;
-    if (!PyArg_ParseTuple(args, "dOOOOdO", &start, &objects[0], &objects[1], &objects[2],
-                          &objects[3], &tiny, &objects[4]))
+    if (!PyArg_ParseTuple(args, "dOOOOdOOOO", &start, &objects[0], &objects[1], &objects[2],
+                          &objects[3], &tiny, &objects[4], &objects[5], &objects[6],
+                          &objects[7]))
         return NULL;
-    if (take_all(objects, a, 5, 4) < 0)
+    if (take_all(objects, a, 8, 5) < 0)
         return NULL;
     Py_ssize_t n = a[1].size, count = n > 0 ? a[3].size / n : 0;
     if (a[0].size != n + 1 || a[2].size != 4 * count * n || a[3].size != count * n ||
-            a[4].size != n + 1)
-        return size_error(a, 5, "forward: sizes do not match");
-    const double *beta = a[0].data, *caps = a[1].data;
-    double *x = a[4].data, value = start;
-    x[0] = value;
+            a[4].size != n + 1 || a[5].size != n + 1 || a[6].size != n + 1 || a[7].size != n)
+        return size_error(a, 8, "forward: sizes do not match");
+    const double *beta = a[0].data, *caps = a[1].data, *grid = a[4].data;
+    double *rate = a[5].data, *times = a[6].data, *change = a[7].data, value = start;
+    rate[0] = sqrt(value);
     for (Py_ssize_t i = 0; i < n; i++) {
         double cap = caps[i] < beta[i + 1] ? caps[i] : beta[i + 1];   /* Python min() */
         double reach = smallest_bound(a[2].data, a[3].data, count, n, i, 1, tiny, value, cap);
-        x[i + 1] = value = reach > 0.0 ? reach : 0.0;
+        value = reach > 0.0 ? reach : 0.0;
+        rate[i + 1] = sqrt(value);
     }
-    release(a, 5);
-    Py_RETURN_NONE;
+    Py_ssize_t stop = -1;
+    times[0] = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double total = rate[i] + rate[i + 1];
+        if (!(total > 0.0) && stop < 0)
+            stop = i;
+        double dt = 2.0 * (grid[i + 1] - grid[i]) / total;
+        times[i + 1] = times[i] + dt;
+        change[i] = (rate[i + 1] - rate[i]) / dt;
+    }
+    release(a, 8);
+    return PyLong_FromSsize_t(stop);
 }
 
 /* x_hi of R5 at y = other (sign -1: x_lo), as kernels.py's _root. */
@@ -727,6 +806,68 @@ static void offer(Top *top, double x, double y)
 }
 
 /*
+ * The tops of stage_tops of stages 0..n-1 of E = count ellipses (E, 4, width) and binding
+ * (E, width).
+ */
+static void tops(const double *ellipses, const double *binding, Py_ssize_t count,
+                 Py_ssize_t width, Py_ssize_t n, const double *xcap, const double *ycap,
+                 double slack, double *top_x, double *top_y)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Top top = {ellipses + i, width, count, xcap[i], ycap[i], 1.0 + slack, slack, -1.0, 0.0};
+        int cuts = 0;
+        for (Py_ssize_t k = 0; k < count; k++)
+            cuts = cuts || binding[k * width + i] != 0.0;
+        if (!cuts) {
+            top_x[i] = xcap[i];
+            top_y[i] = 0.0;
+            continue;
+        }
+        offer(&top, top.xcap, 0.0);
+        offer(&top, top.xcap, top.ycap);
+        /* A corner at x = xcap is feasible: what lies further right does only within the slack */
+        Py_ssize_t others = top.x >= top.xcap ? 0 : count;
+#define E(k, field) top.e[(4 * (k) + (field)) * width]
+        for (Py_ssize_t k = 0; k < others; k++) {
+            if (binding[k * width + i] == 0.0)
+                continue;
+            double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2), det = E(k, 3), x;
+            if ((x = sqrt(yy / det)) > top.x)
+                offer(&top, x, -xy / sqrt(yy * det));
+            offer(&top, 1.0 / sqrt(xx), 0.0);
+            offer(&top, root_at(xx, xy, det, top.ycap, 1.0), top.ycap);
+            if (top.xcap > top.x) {
+                offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, 1.0));
+                offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, -1.0));
+            }
+        }
+        for (Py_ssize_t k = 0; k < others; k++)
+            for (Py_ssize_t l = k + 1; l < others; l++) {
+                if (binding[k * width + i] == 0.0 || binding[l * width + i] == 0.0)
+                    continue;
+                /* Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t). */
+                double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2);
+                double dxx = xx - E(l, 0), dxy = xy - E(l, 1), dyy = yy - E(l, 2);
+                double discriminant = dxy * dxy - dxx * dyy;
+                if (!(discriminant >= 0.0))         /* no real root: both NaN */
+                    continue;
+                double q = -(dxy + copysign(sqrt(discriminant), dxy));
+                double slopes[2] = {q / dyy, dxx / q};
+                for (int j = 0; j < 2; j++) {
+                    double t = slopes[j], x = 1.0 / sqrt(xx + 2.0 * xy * t + yy * t * t);
+                    if (x > top.x)
+                        offer(&top, x, t * x);
+                }
+            }
+#undef E
+        double bx = top.x > 0.0 ? top.x : 0.0, by = top.y;      /* np.clip */
+        top_x[i] = bx < xcap[i] ? bx : xcap[i];
+        by = by > 0.0 ? by : 0.0;
+        top_y[i] = by < ycap[i] ? by : ycap[i];
+    }
+}
+
+/*
  * stage_tops(ellipses (E, 4, N), binding (E, N), xcap (N,), ycap (N,), top_x (N,), top_y (N,),
  *            slack)
  *
@@ -749,61 +890,128 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
     if (a[0].size != 4 * count * n || a[1].size != count * n || a[3].size != n ||
             a[4].size != n || a[5].size != n)
         return size_error(a, 6, "stage_tops: sizes do not match");
-    const double *binding = a[1].data, *xcap = a[2].data, *ycap = a[3].data;
-    double *top_x = a[4].data, *top_y = a[5].data;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        Top top = {a[0].data + i, n, count, xcap[i], ycap[i], 1.0 + slack, slack, -1.0, 0.0};
-        int cuts = 0;
-        for (Py_ssize_t k = 0; k < count; k++)
-            cuts = cuts || binding[k * n + i] != 0.0;
-        if (!cuts) {
-            top_x[i] = xcap[i];
-            top_y[i] = 0.0;
-            continue;
-        }
-        offer(&top, top.xcap, 0.0);
-        offer(&top, top.xcap, top.ycap);
-        /* A corner at x = xcap is feasible: what lies further right does only within the slack */
-        Py_ssize_t others = top.x >= top.xcap ? 0 : count;
-#define E(k, field) top.e[(4 * (k) + (field)) * n]
-        for (Py_ssize_t k = 0; k < others; k++) {
-            if (binding[k * n + i] == 0.0)
-                continue;
-            double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2), det = E(k, 3), x;
-            if ((x = sqrt(yy / det)) > top.x)
-                offer(&top, x, -xy / sqrt(yy * det));
-            offer(&top, 1.0 / sqrt(xx), 0.0);
-            offer(&top, root_at(xx, xy, det, top.ycap, 1.0), top.ycap);
-            if (top.xcap > top.x) {
-                offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, 1.0));
-                offer(&top, top.xcap, root_at(yy, xy, det, top.xcap, -1.0));
-            }
-        }
-        for (Py_ssize_t k = 0; k < others; k++)
-            for (Py_ssize_t l = k + 1; l < others; l++) {
-                if (binding[k * n + i] == 0.0 || binding[l * n + i] == 0.0)
-                    continue;
-                /* Both boundaries: (M_k - M_l) is zero along y = t x (a quadratic in t). */
-                double xx = E(k, 0), xy = E(k, 1), yy = E(k, 2);
-                double dxx = xx - E(l, 0), dxy = xy - E(l, 1), dyy = yy - E(l, 2);
-                double discriminant = dxy * dxy - dxx * dyy;
-                if (!(discriminant >= 0.0))         /* no real root: both NaN */
-                    continue;
-                double q = -(dxy + copysign(sqrt(discriminant), dxy));
-                double slopes[2] = {q / dyy, dxx / q};
-                for (int j = 0; j < 2; j++) {
-                    double t = slopes[j], x = 1.0 / sqrt(xx + 2.0 * xy * t + yy * t * t);
-                    if (x > top.x)
-                        offer(&top, x, t * x);
-                }
-            }
-#undef E
-        double bx = top.x > 0.0 ? top.x : 0.0, by = top.y;      /* np.clip */
-        top_x[i] = bx < xcap[i] ? bx : xcap[i];
-        by = by > 0.0 ? by : 0.0;
-        top_y[i] = by < ycap[i] ? by : ycap[i];
-    }
+    tops(a[0].data, a[1].data, count, n, n, a[2].data, a[3].data, slack, a[4].data, a[5].data);
     release(a, 6);
+    Py_RETURN_NONE;
+}
+
+/*
+ * spline_stages(knots (K,), columns (4, 7, K - 1), grid (C + 1,), per, inside (F,), middle,
+ *               limits (5,), tiny, slack, previous, xcap (N,), ycap (N,), ellipses (E, 4, N),
+ *               binding (E, N), top_x (N,), top_y (N,), beta (N + 1,))
+ *
+ * kernels.py's spline_stages: stage_set_up, stage_tops and backward (from beta_N = ycap[N - 1])
+ * of the path of a pose spline (pose's columns and knots; the path's parameter is its clock),
+ * sampled here where kernels.py's sample_times puts the samples (spline_at, angular), on the
+ * C stages of grid. Either C = N and previous None, or C < N and previous the (xcap, ycap,
+ * ellipses, binding, top_x, top_y) of the N stages of a path that is this one from stage
+ * C - 2 on: those stages are previous's.
+ */
+static PyObject *spline_stages(PyObject *self, PyObject *args)
+{
+    PyObject *objects[12], *previous, *old_objects[6];
+    Array a[12], old[6];
+    Py_ssize_t per, middle;
+    double tiny, slack;
+    if (!PyArg_ParseTuple(args, "OOOnOnOddOOOOOOOO", &objects[0], &objects[1], &objects[2],
+                          &per, &objects[3], &middle, &objects[4], &tiny, &slack, &previous,
+                          &objects[5], &objects[6], &objects[7], &objects[8], &objects[9],
+                          &objects[10], &objects[11]))
+        return NULL;
+    int reuse = previous != Py_None;
+    if (reuse && !(PyTuple_Check(previous) && PyTuple_GET_SIZE(previous) == 6)) {
+        PyErr_SetString(PyExc_TypeError, "spline_stages: previous must be None or 6 arrays");
+        return NULL;
+    }
+    if (take_all(objects, a, 12, 5) < 0)
+        return NULL;
+    for (int k = 0; k < 6; k++)
+        old_objects[k] = reuse ? PyTuple_GET_ITEM(previous, k) : Py_None;
+    if (reuse && take_all(old_objects, old, 6, 6) < 0) {
+        release(a, 12);
+        return NULL;
+    }
+    const double *knots = a[0].data, *columns = a[1].data, *grid = a[2].data;
+    const double *inside = a[3].data, *limits = a[4].data;
+    double *xcap = a[5].data, *ycap = a[6].data, *ellipses = a[7].data, *binding = a[8].data;
+    double *top_x = a[9].data, *top_y = a[10].data;
+    Py_ssize_t knot_count = a[0].size, c = a[2].size - 1, fractions = a[3].size;
+    Py_ssize_t n = a[5].size, first = per > 0 ? c + c / per : 0, rows = first + fractions * c;
+    Py_ssize_t count = a[4].size == 5 ? 3 * ((limits[3] > 0.0) + (limits[4] > 0.0)) : 0;
+    Py_ssize_t sizes[6] = {n, n, 4 * count * n, count * n, n, n};
+    int fits = knot_count >= 2 && a[1].size == 28 * (knot_count - 1) && c > 0 && per > 0 &&
+               c % per == 0 && middle >= 0 && middle < fractions && inside[middle] == 0.5 &&
+               a[4].size == 5 && (reuse ? 2 < c && c < n : c == n) &&
+               a[11].size == n + 1;
+    for (int k = 0; k < 6; k++)
+        fits = fits && a[5 + k].size == sizes[k] && (!reuse || old[k].size == sizes[k]);
+    if (!fits) {
+        if (reuse)
+            release(old, 6);
+        return size_error(a, 12, "spline_stages: sizes do not match");
+    }
+    /* Room: the caps of every sample, v_s, a_s, omega_s, alpha_s at the first rows and the
+     * middles, the steps and the factors. */
+    double *caps = PyMem_Malloc(sizeof(double) * (size_t)(rows + 12 * (first + c) + 2 * c));
+    Py_ssize_t *ends = PyMem_Malloc(sizeof(Py_ssize_t) * (size_t)c);
+    if (caps == NULL || ends == NULL) {
+        PyMem_Free(caps);
+        PyMem_Free(ends);
+        if (reuse)
+            release(old, 6);
+        release(a, 12);
+        return PyErr_NoMemory();
+    }
+    double *table = caps + rows, *middles = table + 12 * first, *step = middles + 12 * c;
+    double *factor = step + c;
+    Rows at[4], middle_rows[4];
+    for (int k = 0; k < 4; k++) {
+        at[k] = (Rows){(const char *)(table + 3 * k), 12 * sizeof(double), sizeof(double)};
+        middle_rows[k] = (Rows){(const char *)(middles + 3 * k), 12 * sizeof(double),
+                                sizeof(double)};
+    }
+    for (Py_ssize_t i = 0; i < c; i++)
+        step[i] = grid[i + 1] - grid[i];
+    for (Py_ssize_t row = 0; row < rows; row++) {
+        double s, value[7], rate[7], second[7], omega[3], alpha[3];
+        Py_ssize_t k = (row - first) / c, i = (row - first) % c;
+        if (row <= c)
+            s = grid[row];
+        else if (row < first)
+            s = nextafter(grid[(row - c) * per], -INFINITY);
+        else
+            s = grid[i] + inside[k] * step[i];
+        spline_at(knots, knot_count, columns, s, value, rate, second);
+        angular(value + 3, rate + 3, second + 3, omega, alpha);
+        caps[row] = velocity_cap(rate, omega, limits);
+        double *out = row < first ? table + 12 * row : k == middle ? middles + 12 * i : NULL;
+        if (out != NULL)
+            for (int j = 0; j < 3; j++) {
+                out[j] = rate[j];
+                out[3 + j] = second[j];
+                out[6 + j] = omega[j];
+                out[9 + j] = alpha[j];
+            }
+    }
+    set_up(c, per, inside, fractions, caps, at, middle_rows, step, limits, tiny, n, xcap, ycap,
+           ellipses, binding, factor, ends);
+    PyMem_Free(caps);
+    PyMem_Free(ends);
+    Py_ssize_t kept = reuse ? c - 2 : n;
+    tops(ellipses, binding, count, n, kept, xcap, ycap, slack, top_x, top_y);
+    if (reuse) {
+        double *into[6] = {xcap, ycap, ellipses, binding, top_x, top_y};
+        for (int k = 0; k < 6; k++) {
+            Py_ssize_t rows_of = k == 2 ? 4 * count : k == 3 ? count : 1;
+            for (Py_ssize_t r = 0; r < rows_of; r++)
+                memcpy(into[k] + r * n + kept, old[k].data + r * n + kept,
+                       sizeof(double) * (size_t)(n - kept));
+        }
+        release(old, 6);
+    }
+    backward_pass(top_x, top_y, xcap, ellipses, binding, count, n, ycap[n - 1], tiny,
+                  a[11].data);
+    release(a, 12);
     Py_RETURN_NONE;
 }
 
@@ -1035,6 +1243,7 @@ static PyMethodDef METHODS[] = {
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
     {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
     {"row_figures", row_figures, METH_VARARGS, "Pose rows finite, peak omega (kernels.py)."},
+    {"spline_stages", spline_stages, METH_VARARGS, "Optimal timing of a pose spline's stages."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1046,7 +1255,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 2
+#define KERNELS_VERSION 3
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

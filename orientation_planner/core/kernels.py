@@ -18,7 +18,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 2
+VERSION = 3
 
 try:
     from . import _kernels as COMPILED
@@ -468,14 +468,46 @@ def backward(top_x: np.ndarray, top_y: np.ndarray, stages: Stages, end: float) -
     return np.array(beta)
 
 
-def forward(start: float, beta: np.ndarray, stages: Stages) -> np.ndarray:
-    """Compute the fastest profile x (N + 1,) from x_0 = ``start``: largest y below beta."""
+@dataclass(frozen=True, slots=True)
+class Profile:
+    """
+    A profile of sdot over the grid as a timing (retime.PathTiming's numbers).
+
+    ``rate`` (N + 1,) sdot at the grid points, ``times`` (N + 1,) when each is reached, s (2 d /
+    (sdot_i + sdot_i+1) a stage of length d), ``change`` (N,) sddot on each stage, 1/s;
+    ``stop`` the first stage with no speed at either end, -1 if none (its numbers are not).
+    """
+
+    rate: np.ndarray
+    times: np.ndarray
+    change: np.ndarray
+    stop: int
+
+
+def profile(grid: np.ndarray, rate: np.ndarray) -> Profile:
+    """Return the Profile of sdot ``rate`` (N + 1,) at ``grid`` (N + 1,) (forward's numbers)."""
+    step = np.diff(grid)
+    total = rate[:-1] + rate[1:]
+    moving = total > 0
+    stop = -1 if np.all(moving) else int(np.argmax(~moving))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        dt = 2.0 * step / total
+        change = (rate[1:] - rate[:-1]) / dt
+    return Profile(rate, np.concatenate([[0.0], np.cumsum(dt)]), change, stop)
+
+
+def forward(start: float, beta: np.ndarray, stages: Stages, grid: np.ndarray) -> Profile:
+    """
+    Compute the fastest profile x from x_0 = ``start``, largest y below beta (N + 1,).
+
+    Returned as the Profile of sdot = sqrt(x) on ``grid`` (N + 1,).
+    """
     n = len(stages.ycap)
     if COMPILED is not None:
-        x = np.empty(n + 1)
-        COMPILED.forward(float(start), beta, stages.ycap, stages.ellipses, stages.binding, TINY,
-                         x)
-        return x
+        out = Profile(np.empty(n + 1), np.empty(n + 1), np.empty(n), -1)
+        stop = COMPILED.forward(float(start), beta, stages.ycap, stages.ellipses, stages.binding,
+                                TINY, grid, out.rate, out.times, out.change)
+        return Profile(out.rate, out.times, out.change, stop)
     row, offsets = _rows(stages, exchange=True)
     x = [0.0] * (n + 1)
     x[0] = value = start
@@ -484,7 +516,8 @@ def forward(start: float, beta: np.ndarray, stages: Stages) -> np.ndarray:
         reach = _smallest_bound(row, offsets[i], offsets[i + 1], value,
                                 min(limits[i + 1], caps[i]))
         x[i + 1] = value = reach if reach > 0.0 else 0.0
-    return np.array(x)
+    with np.errstate(invalid='ignore'):
+        return profile(grid, np.sqrt(np.array(x)))
 
 
 def _rows(stages, exchange):
@@ -569,6 +602,91 @@ def stage_tops(stages: Stages) -> tuple:
     top_x[cut] = np.clip(x[best, columns], 0.0, xcap)
     top_y[cut] = np.clip(y[best, columns], 0.0, ycap)
     return top_x, top_y
+
+
+@dataclass(frozen=True, slots=True)
+class Staged:
+    """
+    An optimal timing's stages set up, their tops and the backward pass over them.
+
+    ``stages`` (N of them); ``top_x``, ``top_y`` (N,) of stage_tops; ``beta`` (N + 1,) of
+    backward from beta_N = ycap[N - 1].
+    """
+
+    stages: Stages
+    top_x: np.ndarray
+    top_y: np.ndarray
+    beta: np.ndarray
+
+
+def sample_times(grid: np.ndarray, step: np.ndarray, per: int, inside: tuple) -> np.ndarray:
+    """
+    Return where stage_set_up takes the path's samples on ``grid`` (N + 1,) of ``step`` (N,).
+
+    The grid, then just left of every interior breakpoint (every ``per``-th grid point, the
+    one-sided end of the stage before it), then the fractions ``inside`` of every stage
+    (fraction-major).
+    """
+    within = grid[:-1] + np.multiply.outer(inside, step)
+    return np.concatenate([grid, np.nextafter(grid[per:-1:per], -np.inf), within.ravel()])
+
+
+def staged(derivatives, grid: np.ndarray, per: int, inside: tuple, limits: tuple,
+           previous: Staged | None = None) -> Staged:
+    """
+    Set up the stages of ``grid`` (C + 1,), find their tops and run the backward pass.
+
+    ``derivatives``: s (M,) -> (v_s, a_s, omega_s, alpha_s), (M, 3) each (retime.Derivatives);
+    ``per``, ``inside``, ``limits`` as stage_set_up takes them. ``previous``: None, or the
+    Staged of N > C stages of a path that is this one from stage C - 2 on (the last two set up
+    here lack a right neighbour): the stages from there are previous's.
+    """
+    step = np.diff(grid)
+    stages = stage_set_up(derivatives(sample_times(grid, step, per, inside)), step, per, inside,
+                          limits)
+    top_x, top_y = stage_tops(stages)
+    if previous is not None:
+        kept = len(step) - 2
+        old = previous.stages
+        stages = Stages(np.concatenate([stages.xcap[:kept], old.xcap[kept:]]),
+                        np.concatenate([stages.ycap[:kept], old.ycap[kept:]]),
+                        np.concatenate([stages.ellipses[:, :, :kept], old.ellipses[:, :, kept:]],
+                                       axis=2),
+                        np.concatenate([stages.binding[:, :kept], old.binding[:, kept:]], axis=1))
+        top_x = np.concatenate([top_x[:kept], previous.top_x[kept:]])
+        top_y = np.concatenate([top_y[:kept], previous.top_y[kept:]])
+    return Staged(stages, top_x, top_y, backward(top_x, top_y, stages, float(stages.ycap[-1])))
+
+
+def spline_stages(times: np.ndarray, columns: np.ndarray, grid: np.ndarray, per: int,
+                  inside: tuple, limits: tuple, previous: Staged | None = None) -> Staged:
+    """
+    Return ``staged`` of the path of a pose spline, in one call.
+
+    ``columns`` (4, 7, K - 1) C-contiguous on ``times`` (K,) from 0 (pose_rows'); the path's
+    parameter s is the spline's clock, its derivatives those of pose_rows.
+    """
+    if COMPILED is None:
+        return staged(lambda s: _path_derivatives(pose_rows(times, columns, s)), grid, per,
+                      inside, limits, previous)
+    n = len(grid) - 1 if previous is None else len(previous.top_x)
+    count = 3 * ((limits[3] > 0) + (limits[4] > 0))
+    out = Staged(Stages(np.empty(n), np.empty(n), np.empty((count, 4, n)), np.empty((count, n))),
+                 np.empty(n), np.empty(n), np.empty(n + 1))
+    old = None if previous is None else (previous.stages.xcap, previous.stages.ycap,
+                                         previous.stages.ellipses, previous.stages.binding,
+                                         previous.top_x, previous.top_y)
+    stages = out.stages
+    COMPILED.spline_stages(times, columns, grid, per, np.array(inside), inside.index(0.5),
+                           np.array(limits, dtype=float), TINY, CORNER_SLACK, old, stages.xcap,
+                           stages.ycap, stages.ellipses, stages.binding, out.top_x, out.top_y,
+                           out.beta)
+    return out
+
+
+def _path_derivatives(rows):
+    """(v_s, a_s, omega_s, alpha_s) of pose rows (M, POSE_ROW): column views."""
+    return rows[:, V], rows[:, A], rows[:, OMEGA], rows[:, ALPHA]
 
 
 def _root(xx, xy, det, other, sign):

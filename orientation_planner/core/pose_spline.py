@@ -94,6 +94,11 @@ class PoseSpline:
         """Return the t from which ``other`` is this spline bit for bit (ClampedCubicSpline's)."""
         return self._spline.same_from(other._spline)
 
+    @property
+    def solved(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return (knots (n,) from 0, columns (4, 7, n - 1)) as kernels.pose_rows takes them."""
+        return self._spline.times, self._spline._columns
+
     def rows(self, t: ArrayLike) -> np.ndarray:
         """
         Sample both at times ``t`` (s, float or (m,)) -> (m, 19): p, q, v, omega, a, alpha.

@@ -38,14 +38,14 @@ exchanged. So the backward pass (beta_i, the largest x_i from which the end can 
 the forward pass (the largest x_i+1 reachable from x_i, below beta_i+1) are closed forms.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 from typing import Callable, Protocol
 
 import numpy as np
 
 from ..errors import PlanningError
-from .kernels import backward, forward, stage_set_up, stage_tops, Stages
+from .kernels import forward, Profile, profile, spline_stages, staged, Staged
 
 #: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
 STAGES_PER_INTERVAL = 8
@@ -76,20 +76,34 @@ class LimitValues(Protocol):
 @dataclass(frozen=True, slots=True)
 class Staging:
     """
-    A timing's grid stages as set up, with their tops.
+    A timing's grid stages as set up, with their tops and the backward pass over them.
 
     What a timing of a path that is the same from some s on reuses from there
-    (``optimal_timing``'s ``previous``). ``grid`` (N + 1,) with ``per`` stages a breakpoint
-    interval, ``bounds`` the limits as kernels.stage_set_up took them, ``stages`` its result,
-    ``top_x``, ``top_y`` (N,) the tops.
+    (``optimal_staging``'s ``previous``), and what the forward pass of ``timing`` starts from.
+    ``grid`` (N + 1,) with ``per`` stages a breakpoint interval, ``bounds`` the limits as
+    kernels.stage_set_up took them, ``staged`` the stages, their tops and beta.
     """
 
     grid: np.ndarray
     per: int
     bounds: tuple
-    stages: Stages
-    top_x: np.ndarray
-    top_y: np.ndarray
+    staged: Staged
+
+    @property
+    def start_bound(self) -> float:
+        """Return the largest sdot at the start from which the limits can be kept."""
+        return math.sqrt(self.staged.beta[0])
+
+    def timing(self, start_rate: float | None = None) -> 'PathTiming':
+        """
+        Return the fastest timing from sdot = ``start_rate`` (None: start_bound): the forward pass.
+
+        The end is reached at the fastest rate the limits allow there.
+        """
+        beta = self.staged.beta
+        start = beta[0] if start_rate is None else float(start_rate) ** 2
+        return _path_timing(self.grid, forward(start, beta, self.staged.stages, self.grid),
+                            self.start_bound)
 
 
 @dataclass(frozen=True)
@@ -99,8 +113,7 @@ class PathTiming:
 
     ``grid`` (N + 1,) s on the nominal clock, ``rate`` (N + 1,) sdot there, ``times`` (N + 1,)
     when each grid point is reached, s; ``change`` (N,) sddot on each stage, 1/s;
-    ``start_bound`` the largest sdot at the start from which the limits can be kept;
-    ``staging`` its stages (None once the plan is made: ``without_staging``).
+    ``start_bound`` the largest sdot at the start from which the limits can be kept.
     """
 
     grid: np.ndarray
@@ -108,11 +121,6 @@ class PathTiming:
     times: np.ndarray
     change: np.ndarray
     start_bound: float
-    staging: Staging | None = field(default=None, repr=False, compare=False)
-
-    def without_staging(self) -> 'PathTiming':
-        """Return this timing without its stages (what sampling it needs)."""
-        return PathTiming(self.grid, self.rate, self.times, self.change, self.start_bound)
 
     @property
     def duration(self) -> float:
@@ -197,6 +205,23 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
         The end is reached at the fastest rate the limits allow there.
 
     """
+    return optimal_staging(derivatives, breakpoints, limits, max_rate, stages, margins,
+                           previous, same_from).timing(start_rate)
+
+
+def optimal_staging(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
+                    max_rate: float = 1.0, stages: int = STAGES_PER_INTERVAL,
+                    margins: tuple = (VELOCITY_MARGIN, ACCELERATION_MARGIN),
+                    previous: Staging | None = None, same_from: float = math.inf,
+                    spline: tuple | None = None) -> Staging:
+    """
+    Set up the stages of ``optimal_timing`` and run its backward pass -> Staging.
+
+    The arguments are optimal_timing's; ``Staging.timing(start_rate)`` is its result, and
+    ``Staging.start_bound`` the largest start rate it can take. ``spline``: (knots (K,),
+    columns (4, 7, K - 1)) of a pose spline (kernels.pose_rows') whose clock from 0 is s and
+    whose derivatives ``derivatives`` gives: sampled in the one call of kernels.spline_stages.
+    """
     if not (math.isfinite(max_rate) and max_rate > 0):
         raise PlanningError(f'retime: max_rate must be positive and finite, got {max_rate!r}')
     grid, marks = path_grid(breakpoints, stages)
@@ -204,66 +229,41 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
     bounds = (keep * limits.max_angular_velocity, keep * limits.max_linear_velocity, max_rate,
               keep_acceleration * limits.max_angular_acceleration,
               keep_acceleration * limits.max_linear_acceleration)
-    staging = _staging(derivatives, grid, int(marks[1]), bounds, previous, same_from)
-    beta = backward(staging.top_x, staging.top_y, staging.stages,
-                    float(staging.stages.ycap[-1]))
-    start = beta[0] if start_rate is None else float(start_rate) ** 2
-    x = forward(start, beta, staging.stages)
-    return _timing(grid, np.sqrt(x), math.sqrt(beta[0]), staging)
+    return _staging(derivatives, spline, grid, int(marks[1]), bounds, previous, same_from)
 
 
-def _staging(derivatives, grid, per, bounds, previous, same_from):
+def _staging(derivatives, spline, grid, per, bounds, previous, same_from):
     """
-    Set up the stages of ``grid`` and find their tops -> Staging.
+    Set up the stages of ``grid``, find their tops and beta -> Staging.
 
     A stage's caps depend on the samples of its two neighbours too (R2's lowering is shared at a
     grid point), so with ``previous`` the stages from the second one past ``same_from`` on are
     previous's; those before are set up on the grid's first breakpoint intervals that hold two
     stages more (the last two lack a right neighbour as the whole grid has it).
     """
-    step = np.diff(grid)
-    n = count = len(step)
+    n = count = len(grid) - 1
     if (previous is not None and previous.per == per and previous.bounds == bounds
             and np.array_equal(previous.grid, grid)):
         first = int(np.searchsorted(grid, same_from))    # from here on every sample is the same
         count = min(n, -(-(first + 3) // per) * per)
-    part = slice(0, count)
-    stages = stage_set_up(derivatives(_sample_times(grid[:count + 1], step[part], per)),
-                          step[part], per, INSIDE, bounds)
-    top_x, top_y = stage_tops(stages)
-    if count < n:
-        kept = count - 2
-        old = previous.stages
-        stages = Stages(np.concatenate([stages.xcap[:kept], old.xcap[kept:]]),
-                        np.concatenate([stages.ycap[:kept], old.ycap[kept:]]),
-                        np.concatenate([stages.ellipses[:, :, :kept], old.ellipses[:, :, kept:]],
-                                       axis=2),
-                        np.concatenate([stages.binding[:, :kept], old.binding[:, kept:]], axis=1))
-        top_x = np.concatenate([top_x[:kept], previous.top_x[kept:]])
-        top_y = np.concatenate([top_y[:kept], previous.top_y[kept:]])
-    return Staging(grid, per, bounds, stages, top_x, top_y)
+    reuse = previous.staged if count < n else None
+    part = grid[:count + 1]
+    if spline is not None:
+        stages = spline_stages(*spline, part, per, INSIDE, bounds, reuse)
+    else:
+        stages = staged(derivatives, part, per, INSIDE, bounds, reuse)
+    return Staging(grid, per, bounds, stages)
 
 
-def _sample_times(grid, step, per):
-    """
-    Return where the path is sampled for the stages (kernels.stage_set_up's layout).
-
-    The grid (N + 1,), then just left of every interior breakpoint (every ``per``-th grid
-    point, the one-sided end of the stage before it), then the fractions INSIDE of every stage
-    (fraction-major).
-    """
-    inside = grid[:-1] + np.multiply.outer(INSIDE, step)
-    return np.concatenate([grid, np.nextafter(grid[per:-1:per], -np.inf), inside.ravel()])
-
-
-def _timing(grid, rate, start_bound, staging=None):
+def _timing(grid, rate, start_bound):
     """Return the PathTiming of sdot ``rate`` (N + 1,) at ``grid``: 2 d / (r_i + r_i+1) a stage."""
-    step = np.diff(grid)
-    total = rate[:-1] + rate[1:]
-    if not np.all(total > 0):
-        k = int(np.argmax(~(total > 0)))
-        raise PlanningError(f'limits: the optimal timing stops on the path at s = {grid[k]:g} s '
-                            'of the plan\'s clock; the limits leave no speed there')
-    dt = 2.0 * step / total
-    times = np.concatenate([[0.0], np.cumsum(dt)])
-    return PathTiming(grid, rate, times, (rate[1:] - rate[:-1]) / dt, start_bound, staging)
+    return _path_timing(grid, profile(grid, rate), start_bound)
+
+
+def _path_timing(grid: np.ndarray, timed: Profile, start_bound: float) -> PathTiming:
+    """Return the PathTiming of a Profile on ``grid``; PlanningError where it has no speed."""
+    if timed.stop >= 0:
+        raise PlanningError(f'limits: the optimal timing stops on the path at s = '
+                            f'{grid[timed.stop]:g} s of the plan\'s clock; the limits leave no '
+                            'speed there')
+    return PathTiming(grid, timed.rate, timed.times, timed.change, start_bound)

@@ -8,7 +8,7 @@ Pose trajectories: a position path and an orientation on one clock.
   1/k^2, so the smallest k >= 1 that meets every limit is applied and reported as
   ``time_scale``.
 - ``optimal``: the fastest timing s(t) along the same path, nowhere faster than the plan's own
-  clock (``retime.optimal_timing``); ``time_scale`` is then the mean stretch, duration over the
+  clock (``retime.optimal_staging``); ``time_scale`` is then the mean stretch, duration over the
   plan's own duration.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import clip, PlanningError
-from .retime import optimal_timing
+from .retime import optimal_staging
 
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
 PEAK_SAMPLE_RATE = 1000.0
@@ -160,13 +160,16 @@ class PoseTrajectory:
     previous : PoseTrajectory, optional
         An optimal timing of a joint path that this one's is from some s on (the same knots,
         other start derivatives): its stages from there are reused (``retime.Staging``).
+    pending : bool
+        An optimal timing is only staged (``start_rate_bound`` is known) until
+        ``finish_timing``: a start-rate round that is planned again needs no forward pass.
 
     """
 
     def __init__(self, position, orientation, limits: Limits | None = None,
                  knot_times: ArrayLike | None = None, joint=None,
                  start_rate: float | None = None,
-                 previous: 'PoseTrajectory | None' = None) -> None:
+                 previous: 'PoseTrajectory | None' = None, pending: bool = False) -> None:
         self.position = position
         self.orientation = orientation
         self._joint = joint
@@ -175,11 +178,15 @@ class PoseTrajectory:
         self.time_scale = 1.0
         self._peaks = None
         self._timing = None
+        self._staging = None            # an optimal timing's stages (retime.Staging), kept
+        self._start_rate = start_rate   # for its forward pass and the next round
         self._knot_times = None if knot_times is None else np.asarray(knot_times, dtype=float)
         self._retimed_knots = None
         limited = limits is not None and limits.active
         if limited and limits.retime == 'optimal':
-            self._retime_optimally(limits, start_rate, previous)
+            self._stage_optimally(limits, previous)
+            if not pending:
+                self.finish_timing()
         elif limited:
             nominal = self.peaks
             k = self.time_scale = limits.time_scale(nominal)
@@ -192,19 +199,30 @@ class PoseTrajectory:
                                 nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
                                 nominal.angular_velocity_time * k)
 
-    def _retime_optimally(self, limits, start_rate, previous):
-        """Replace the plan's clock by the fastest timing along its path (retime.py, R1)."""
+    def _stage_optimally(self, limits, previous):
+        """Set up the fastest timing along the path (retime.py, R1): its stages, no profile yet."""
         ends = [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
         knots = [] if self._knot_times is None else self._knot_times
         breakpoints = np.unique(np.clip(np.concatenate([ends, knots]), 0.0,
                                         self.nominal_duration))
-        reuse = {}
-        if (previous is not None and previous._timing is not None and self._joint is not None
+        joint, reuse = self._joint, {}
+        if joint is not None and joint.start_time == 0.0:     # s is the spline's own clock
+            reuse['spline'] = joint.solved
+        if (previous is not None and previous._staging is not None and joint is not None
                 and previous._joint is not None):
-            reuse = {'previous': previous._timing.staging,
-                     'same_from': self._joint.same_from(previous._joint)}
-        self._timing = optimal_timing(self._derivatives, breakpoints, limits,
-                                      start_rate=start_rate, **reuse)
+            reuse.update(previous=previous._staging, same_from=joint.same_from(previous._joint))
+        self._staging = optimal_staging(self._derivatives, breakpoints, limits, **reuse)
+
+    def finish_timing(self) -> None:
+        """
+        Plan the staged optimal timing's profile, from sdot = start_rate, and forget its stages.
+
+        Nothing to do for a plan without one, or one already finished.
+        """
+        if self._staging is None:
+            return
+        self._timing = self._staging.timing(self._start_rate)
+        self._staging = None
         self.duration = self._timing.duration
         if not self.duration <= MAX_DURATION:
             raise PlanningError(f'limits: meeting them takes {self.duration:.3g} s, longer than '
@@ -225,14 +243,11 @@ class PoseTrajectory:
         _, v, a, _, omega, alpha = self._nominal(s)
         return v, a, omega, alpha
 
-    def drop_staging(self) -> None:
-        """Forget the optimal timing's stages, kept for a next round of planning (if any)."""
-        if self._timing is not None:
-            self._timing = self._timing.without_staging()
-
     @property
     def start_rate_bound(self):
         """Largest sdot at the start an optimal timing can keep its limits from; else None."""
+        if self._staging is not None:
+            return self._staging.start_bound
         return None if self._timing is None else self._timing.start_bound
 
     @property

@@ -574,7 +574,7 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
                                               or start_state.omega.any())
     rate = 1.0
     trajectory = _plan(request, start_state, rate if moving else None)
-    for _ in range(START_RATE_ROUNDS - 1):
+    for _ in range(START_RATE_ROUNDS - 1):      # the rounds are staged, the last one timed
         bound = trajectory.start_rate_bound
         if not moving or bound is None or bound >= rate or bound <= 0:
             break
@@ -582,7 +582,7 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
         scaled = StartState(start_state.position, start_state.velocity / rate,
                             start_state.orientation, start_state.omega / rate)
         trajectory = _plan(request, scaled, rate, trajectory)
-    trajectory.drop_staging()
+    trajectory.finish_timing()
     if check_knots:
         require_finite_at_knots(trajectory.sample(trajectory.knot_times))
     return trajectory
@@ -593,7 +593,8 @@ def _plan(request, start_state, start_rate, previous=None):
     Build the PoseTrajectory of build_trajectory from ``start_state`` at ``start_rate``.
 
     ``previous``: the round before, whose optimal timing's stages are reused where the path
-    has not changed.
+    has not changed. An optimal timing is staged only (``PoseTrajectory``'s ``pending``): the
+    round build_trajectory keeps is finished there.
     """
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
@@ -620,7 +621,7 @@ def _plan(request, start_state, start_rate, previous=None):
         position = _position(options, times, positions, start_state,
                              (start_velocity, end_velocity))
     return PoseTrajectory(position, orientation, limits=options.limits, knot_times=times,
-                          joint=joint, start_rate=start_rate, previous=previous)
+                          joint=joint, start_rate=start_rate, previous=previous, pending=True)
 
 
 def require_finite_at_knots(at_knots: TrajectorySample) -> None:
