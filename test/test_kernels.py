@@ -250,7 +250,7 @@ def test_the_stage_set_up_and_tops_are_the_numpy_ones_bit_for_bit(limits, broken
 
 
 def test_a_profile_without_speed_is_told_where_it_stops():
-    """forward's timing of a profile that comes to rest inside: its first stage at rest."""
+    """A profile that comes to rest inside is told by its first stage at rest (profile.stop)."""
     grid = np.linspace(0.0, 1.0, 6)
     rate = np.array([1.0, 0.5, 0.0, 0.0, 0.5, 1.0])
     timed = kernels.profile(grid, rate)
