@@ -307,49 +307,60 @@ static void times_e(const double *z, const double *a, double *out)
 }
 
 /*
+ * searchsorted(knots, clamped, side='right') - 1 of knots (n,) sorted, at most n - 2 (NaN: n - 2,
+ * where searchsorted puts it): ``hint`` (0 .. n - 2) first, the segment of the sample before.
+ */
+static Py_ssize_t segment_of(const double *knots, Py_ssize_t n, double clamped, Py_ssize_t hint)
+{
+    if (isnan(clamped))
+        return n - 2;
+    if (knots[hint] <= clamped && (hint == n - 2 || clamped < knots[hint + 1]))
+        return hint;
+    Py_ssize_t low = 0, high = n;
+    while (low < high) {
+        Py_ssize_t mid = low + (high - low) / 2;
+        if (clamped < knots[mid])
+            high = mid;
+        else
+            low = mid + 1;
+    }
+    return low - 1 > n - 2 ? n - 2 : low - 1;
+}
+
+/*
  * The 7-component pose spline (p, then the raw quaternion z; columns (4, 7, n - 1) on knots
- * (n,) from 0) at time: one segment search and one Horner pass, value, first and second
- * derivative of every component. Outside [knots[0], knots[n - 1]] the end is held at rest.
+ * (n,) from 0) at time, in segment *segment (segment_of, hinted by its value before): one
+ * Horner pass, the value, first and second derivative of every component, or (``full`` 0) the
+ * values of z and the first derivatives only. Outside [knots[0], knots[n - 1]] the end is held
+ * at rest.
  */
 static void spline_at(const double *knots, Py_ssize_t n, const double *columns, double time,
-                      double *value, double *first, double *second)
+                      int full, Py_ssize_t *segment, double *value, double *first,
+                      double *second)
 {
     Py_ssize_t segments = n - 1;
     double t0 = knots[0], tn = knots[n - 1], clamped = time > t0 ? time : t0;
     clamped = clamped < tn ? clamped : tn;
     if (isnan(time))
         clamped = time;
-    /* searchsorted(knots, clamped, side='right') - 1, at most n - 2 */
-    Py_ssize_t low = 0, high = n;
-    while (low < high) {
-        Py_ssize_t mid = low + (high - low) / 2;
-        if (clamped < knots[mid] || isnan(clamped))
-            high = mid;
-        else
-            low = mid + 1;
-    }
-    Py_ssize_t s = low - 1;
-    if (s > n - 2)
-        s = n - 2;
-    if (s < 0)                  /* NaN: searchsorted puts it last */
-        s = n - 2;
-    if (isnan(clamped))
-        s = n - 2;
+    Py_ssize_t s = *segment = segment_of(knots, n, clamped, *segment);
     double dt = clamped - knots[s];
     int outside = time < t0 || time > tn;
     for (int c = 0; c < 7; c++) {
         double ca = columns[c * segments + s], cb = columns[(7 + c) * segments + s],
                cc = columns[(14 + c) * segments + s], cd = columns[(21 + c) * segments + s];
         double d3 = 3.0 * cd;
-        value[c] = ca + dt * (cb + dt * (cc + dt * cd));
+        if (full || c >= 3)
+            value[c] = ca + dt * (cb + dt * (cc + dt * cd));
         first[c] = outside ? 0.0 : cb + dt * (2.0 * cc + dt * d3);
-        second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
+        if (full)
+            second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
     }
 }
 
 /*
  * omega = 2 E(z) z' / |z|^2 (eq. 11) and alpha of z, z', z'' (4,) each, as core/orientation.py's
- * normalised_kinematics; returns 1 / |z|^2.
+ * normalised_kinematics (alpha NULL: omega only); returns 1 / |z|^2.
  */
 static double angular(const double *z, const double *zd, const double *zdd, double *omega,
                       double *alpha)
@@ -357,11 +368,14 @@ static double angular(const double *z, const double *zd, const double *zdd, doub
     double inverse = 1.0 / (z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]);
     double twice = 2.0 * inverse;
     times_e(z, zd, omega);
+    for (int c = 0; c < 3; c++)
+        omega[c] *= twice;
+    if (alpha == NULL)
+        return inverse;
     double rate = z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2] + z[3] * zd[3];
     rate *= twice;
     times_e(z, zdd, alpha);
     for (int c = 0; c < 3; c++) {
-        omega[c] *= twice;
         alpha[c] *= twice;
         alpha[c] -= omega[c] * rate;
     }
@@ -387,9 +401,10 @@ static PyObject *pose(PyObject *self, PyObject *args)
     Py_ssize_t n = a[0].size, segments = n - 1, samples = a[2].size;
     if (n < 2 || a[1].size != 28 * segments || a[3].size != 19 * samples)
         return size_error(a, 4, "pose: sizes do not match");
+    Py_ssize_t segment = 0;
     for (Py_ssize_t r = 0; r < samples; r++) {
         double value[7], first[7], second[7], omega[3], alpha[3];
-        spline_at(knots, n, columns, t[r], value, first, second);
+        spline_at(knots, n, columns, t[r], 1, &segment, value, first, second);
         double *row = rows + 19 * r, *z = value + 3;
         double root = sqrt(angular(z, first + 3, second + 3, omega, alpha));
         for (int c = 0; c < 3; c++) {
@@ -972,6 +987,7 @@ static PyObject *spline_stages(PyObject *self, PyObject *args)
     }
     for (Py_ssize_t i = 0; i < c; i++)
         step[i] = grid[i + 1] - grid[i];
+    Py_ssize_t segment = 0;
     for (Py_ssize_t row = 0; row < rows; row++) {
         double s, value[7], rate[7], second[7], omega[3], alpha[3];
         Py_ssize_t k = (row - first) / c, i = (row - first) % c;
@@ -981,10 +997,11 @@ static PyObject *spline_stages(PyObject *self, PyObject *args)
             s = nextafter(grid[(row - c) * per], -INFINITY);
         else
             s = grid[i] + inside[k] * step[i];
-        spline_at(knots, knot_count, columns, s, value, rate, second);
-        angular(value + 3, rate + 3, second + 3, omega, alpha);
-        caps[row] = velocity_cap(rate, omega, limits);
         double *out = row < first ? table + 12 * row : k == middle ? middles + 12 * i : NULL;
+        /* a_s and alpha_s only where the ellipses take them */
+        spline_at(knots, knot_count, columns, s, out != NULL, &segment, value, rate, second);
+        angular(value + 3, rate + 3, second + 3, omega, out != NULL ? alpha : NULL);
+        caps[row] = velocity_cap(rate, omega, limits);
         if (out != NULL)
             for (int j = 0; j < 3; j++) {
                 out[j] = rate[j];

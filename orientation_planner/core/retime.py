@@ -80,10 +80,12 @@ class Staging:
 
     What a timing of a path that is the same from some s on reuses from there
     (``optimal_staging``'s ``previous``), and what the forward pass of ``timing`` starts from.
-    ``grid`` (N + 1,) with ``per`` stages a breakpoint interval, ``bounds`` the limits as
-    kernels.stage_set_up took them, ``staged`` the stages, their tops and beta.
+    ``grid`` (N + 1,) over ``breakpoints`` with ``per`` stages a breakpoint interval,
+    ``bounds`` the limits as kernels.stage_set_up took them, ``staged`` the stages, their tops
+    and beta.
     """
 
+    breakpoints: np.ndarray
     grid: np.ndarray
     per: int
     bounds: tuple
@@ -165,9 +167,14 @@ def path_grid(breakpoints: np.ndarray, stages: int = STAGES_PER_INTERVAL) -> tup
     so that there are MIN_STAGES in all; the breakpoints are grid values exactly.
     """
     b = np.asarray(breakpoints, dtype=float)
-    per = max(stages, -(-MIN_STAGES // (len(b) - 1)))
+    per = _per_interval(len(b), stages)
     grid = (b[:-1, None] + np.diff(b)[:, None] * (np.arange(per) / per)).ravel()
     return np.append(grid, b[-1]), np.arange(len(b)) * per
+
+
+def _per_interval(count: int, stages: int) -> int:
+    """Return path_grid's stages per interval between ``count`` breakpoints."""
+    return max(stages, -(-MIN_STAGES // (count - 1)))
 
 
 def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
@@ -224,35 +231,40 @@ def optimal_staging(derivatives: Derivatives, breakpoints: np.ndarray, limits: L
     """
     if not (math.isfinite(max_rate) and max_rate > 0):
         raise PlanningError(f'retime: max_rate must be positive and finite, got {max_rate!r}')
-    grid, marks = path_grid(breakpoints, stages)
     keep, keep_acceleration = 1.0 - margins[0], 1.0 - margins[1]
     bounds = (keep * limits.max_angular_velocity, keep * limits.max_linear_velocity, max_rate,
               keep_acceleration * limits.max_angular_acceleration,
               keep_acceleration * limits.max_linear_acceleration)
-    return _staging(derivatives, spline, grid, int(marks[1]), bounds, previous, same_from)
+    per = _per_interval(len(breakpoints), stages)
+    if (previous is not None and previous.per == per and previous.bounds == bounds
+            and (previous.breakpoints is breakpoints
+                 or np.array_equal(previous.breakpoints, breakpoints))):
+        grid = previous.grid                            # the same grid: its stages may be kept
+    else:
+        grid, previous = path_grid(breakpoints, stages)[0], None
+    return Staging(breakpoints, grid, per, bounds,
+                   _staged(derivatives, spline, grid, per, bounds, previous, same_from))
 
 
-def _staging(derivatives, spline, grid, per, bounds, previous, same_from):
+def _staged(derivatives, spline, grid, per, bounds, previous, same_from):
     """
-    Set up the stages of ``grid``, find their tops and beta -> Staging.
+    Set up the stages of ``grid``, find their tops and beta -> kernels.Staged.
 
     A stage's caps depend on the samples of its two neighbours too (R2's lowering is shared at a
-    grid point), so with ``previous`` the stages from the second one past ``same_from`` on are
-    previous's; those before are set up on the grid's first breakpoint intervals that hold two
-    stages more (the last two lack a right neighbour as the whole grid has it).
+    grid point), so with ``previous`` (a Staging on the same grid) the stages from the second
+    one past ``same_from`` on are previous's; those before are set up on the grid's first
+    breakpoint intervals that hold two stages more (the last two lack a right neighbour as the
+    whole grid has it).
     """
     n = count = len(grid) - 1
-    if (previous is not None and previous.per == per and previous.bounds == bounds
-            and np.array_equal(previous.grid, grid)):
+    if previous is not None:
         first = int(np.searchsorted(grid, same_from))    # from here on every sample is the same
         count = min(n, -(-(first + 3) // per) * per)
     reuse = previous.staged if count < n else None
     part = grid[:count + 1]
     if spline is not None:
-        stages = spline_stages(*spline, part, per, INSIDE, bounds, reuse)
-    else:
-        stages = staged(derivatives, part, per, INSIDE, bounds, reuse)
-    return Staging(grid, per, bounds, stages)
+        return spline_stages(*spline, part, per, INSIDE, bounds, reuse)
+    return staged(derivatives, part, per, INSIDE, bounds, reuse)
 
 
 def _timing(grid, rate, start_bound):

@@ -201,17 +201,25 @@ class PoseTrajectory:
 
     def _stage_optimally(self, limits, previous):
         """Set up the fastest timing along the path (retime.py, R1): its stages, no profile yet."""
-        ends = [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
-        knots = [] if self._knot_times is None else self._knot_times
-        breakpoints = np.unique(np.clip(np.concatenate([ends, knots]), 0.0,
-                                        self.nominal_duration))
         joint, reuse = self._joint, {}
         if joint is not None and joint.start_time == 0.0:     # s is the spline's own clock
             reuse['spline'] = joint.solved
+        breakpoints = None
         if (previous is not None and previous._staging is not None and joint is not None
                 and previous._joint is not None):
             reuse.update(previous=previous._staging, same_from=joint.same_from(previous._joint))
+            if previous._ends() == self._ends() and np.array_equal(previous._knot_times,
+                                                                   self._knot_times):
+                breakpoints = previous._staging.breakpoints     # its grid, too
+        if breakpoints is None:
+            knots = [] if self._knot_times is None else self._knot_times
+            breakpoints = np.unique(np.clip(np.concatenate([self._ends(), knots]), 0.0,
+                                            self.nominal_duration))
         self._staging = optimal_staging(self._derivatives, breakpoints, limits, **reuse)
+
+    def _ends(self):
+        """The ends of the path's parts on its own clock, s (breakpoints of an optimal timing)."""
+        return [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
 
     def finish_timing(self) -> None:
         """
