@@ -189,6 +189,31 @@ def test_an_optimal_timing_is_the_same_with_either(moving):
         assert np.array_equal(got, expected)
 
 
+@pytest.mark.filterwarnings('ignore:invalid value:RuntimeWarning')     # the twin, on NaN
+def test_a_pose_spline_on_an_optimal_timing_is_sampled_alike():
+    """
+    timed_rows and time_at, compiled and twin, bit for bit; timed_rows is the plan's sample.
+
+    Inside and outside the plan, at its grid times, at NaN.
+    """
+    request = _request(max_angular_velocity=0.8, max_angular_acceleration=1.5,
+                       max_linear_velocity=0.4, max_linear_acceleration=0.8, retime='optimal')
+    state = StartState(request.positions[0], np.array([0.3, 0.0, 0.1]), request.orientations[0],
+                       np.array([0.0, 0.6, 0.0]))
+    plan = build_trajectory(request, state)
+    timing = plan._timing
+    t = np.concatenate([RNG.uniform(-1.0, plan.duration + 1.0, 400), timing.times,
+                        [np.nan, -0.0, plan.duration]])
+    compiled, twin = both(kernels.timed_rows, *plan._joint.solved, timing, t)
+    assert np.array_equal(compiled, twin, equal_nan=True)
+    assert np.array_equal(compiled, plan.sample(t).rows(), equal_nan=True)
+    assert np.isfinite(compiled[:-3]).all() and np.isnan(compiled[-3]).all()
+    s = np.concatenate([RNG.uniform(0.0, plan.nominal_duration, 300), timing.grid, [np.nan]])
+    compiled, twin = both(kernels.time_at, timing, s)
+    assert np.array_equal(compiled, twin, equal_nan=True)
+    np.testing.assert_allclose(timing.evaluate(compiled[:-1])[0], s[:-1], rtol=0, atol=1e-9)
+
+
 def _stage_samples(intervals, per, wide, broken=False):
     """
     Random (v_s, a_s, omega_s, alpha_s) in stage_set_up's layout and stage lengths (N,).

@@ -1033,6 +1033,130 @@ static PyObject *spline_stages(PyObject *self, PyObject *args)
 }
 
 
+/* NaN-propagating maximum, as np.maximum. */
+static double most(double a, double b)
+{
+    return isnan(a) ? a : isnan(b) ? b : a > b ? a : b;
+}
+
+/* The Array sizes of a PathTiming: grid, rate, times (N + 1,) and change (N,). */
+static int timing_sizes(const Array *timing)
+{
+    Py_ssize_t n = timing[3].size;
+    return n > 0 && timing[0].size == n + 1 && timing[1].size == n + 1 && timing[2].size == n + 1;
+}
+
+/*
+ * s, sdot, sddot at time t of a timing (grid, rate, times (N + 1,), change (N,)), as kernels.py's
+ * timing_at: before 0 the start and after times[N] the end, at rest.
+ */
+static void timing_at(const double *grid, const double *rate, const double *times,
+                      const double *change, Py_ssize_t n, double t, double *out)
+{
+    double end = times[n], clamped = least(most(t, 0.0), end);
+    /* searchsorted(times, clamped, side='right') - 1, at most n - 1 (NaN: n - 1) */
+    Py_ssize_t low = 0, high = n + 1;
+    while (low < high) {
+        Py_ssize_t mid = low + (high - low) / 2;
+        if (clamped < times[mid])
+            high = mid;
+        else
+            low = mid + 1;
+    }
+    Py_ssize_t i = low - 1 < n - 1 && !isnan(clamped) ? low - 1 : n - 1;
+    double tau = clamped - times[i], r = rate[i], c = change[i];
+    int inside = t >= 0.0 && t <= end;
+    out[0] = clamped >= end ? grid[n] : least(grid[i] + tau * (r + 0.5 * c * tau), grid[i + 1]);
+    out[1] = inside ? r + c * tau : 0.0;
+    out[2] = inside ? c : 0.0;
+}
+
+/*
+ * timed_pose(knots (K,), columns (4, 7, K - 1), grid, rate, times (N + 1,), change (N,), t (m,),
+ *            rows (m, 19))
+ *
+ * kernels.py's timed_rows: the pose spline on the timing s(t) (its clock is s), rows as pose's
+ * with the chain rule R1 of retime.py: v sdot, omega sdot, v sddot + a sdot^2, omega sddot +
+ * alpha sdot^2.
+ */
+static PyObject *timed_pose(PyObject *self, PyObject *args)
+{
+    PyObject *objects[8];
+    Array a[8];
+    if (!PyArg_ParseTuple(args, "OOOOOOOO", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4], &objects[5], &objects[6], &objects[7]))
+        return NULL;
+    if (take_all(objects, a, 8, 7) < 0)
+        return NULL;
+    Py_ssize_t knot_count = a[0].size, n = a[5].size, samples = a[6].size;
+    if (knot_count < 2 || a[1].size != 28 * (knot_count - 1) || !timing_sizes(a + 2) ||
+            a[7].size != 19 * samples)
+        return size_error(a, 8, "timed_pose: sizes do not match");
+    const double *knots = a[0].data, *columns = a[1].data, *t = a[6].data;
+    Py_ssize_t segment = 0;
+    for (Py_ssize_t r = 0; r < samples; r++) {
+        double at[3], value[7], first[7], second[7], omega[3], alpha[3];
+        timing_at(a[2].data, a[3].data, a[4].data, a[5].data, n, t[r], at);
+        spline_at(knots, knot_count, columns, at[0], 1, &segment, value, first, second);
+        double *row = a[7].data + 19 * r, *z = value + 3;
+        double root = sqrt(angular(z, first + 3, second + 3, omega, alpha));
+        double squared = at[1] * at[1];
+        for (int c = 0; c < 3; c++) {
+            row[c] = value[c];
+            row[7 + c] = first[c] * at[1];
+            row[10 + c] = omega[c] * at[1];
+            row[13 + c] = first[c] * at[2] + second[c] * squared;
+            row[16 + c] = omega[c] * at[2] + alpha[c] * squared;
+        }
+        for (int c = 0; c < 4; c++)
+            row[3 + c] = z[c] * root;
+    }
+    release(a, 8);
+    Py_RETURN_NONE;
+}
+
+/*
+ * time_at(grid, rate, times (N + 1,), change (N,), s (m,), out (m,))
+ *
+ * kernels.py's time_at: when a timing reaches s, from ds = sdot tau + sddot tau^2 / 2 solved
+ * without cancellation.
+ */
+static PyObject *time_at(PyObject *self, PyObject *args)
+{
+    PyObject *objects[6];
+    Array a[6];
+    if (!PyArg_ParseTuple(args, "OOOOOO", &objects[0], &objects[1], &objects[2], &objects[3],
+                          &objects[4], &objects[5]))
+        return NULL;
+    if (take_all(objects, a, 6, 5) < 0)
+        return NULL;
+    Py_ssize_t n = a[3].size, m = a[4].size;
+    if (!timing_sizes(a) || a[5].size != m)
+        return size_error(a, 6, "time_at: sizes do not match");
+    const double *grid = a[0].data, *rate = a[1].data, *times = a[2].data, *change = a[3].data;
+    const double *s = a[4].data;
+    double *out = a[5].data;
+    for (Py_ssize_t r = 0; r < m; r++) {
+        double at = s[r];
+        /* clip(searchsorted(grid, s, side='right') - 1, 0, N - 1) (NaN: N - 1) */
+        Py_ssize_t low = 0, high = n + 1;
+        while (low < high) {
+            Py_ssize_t mid = low + (high - low) / 2;
+            if (at < grid[mid])
+                high = mid;
+            else
+                low = mid + 1;
+        }
+        Py_ssize_t i = isnan(at) || low - 1 > n - 1 ? n - 1 : low - 1 < 0 ? 0 : low - 1;
+        double ds = at - grid[i], r0 = rate[i];
+        double root = sqrt(most(r0 * r0 + 2.0 * change[i] * ds, 0.0));
+        double tau = ds > 0.0 ? 2.0 * ds / (r0 + root) : 0.0;
+        out[r] = at >= grid[n] ? times[n] : times[i] + tau;
+    }
+    release(a, 6);
+    Py_RETURN_NONE;
+}
+
 /*
  * check_waypoints(times (n,), quats (n, 4), positions (n, 3) or None, max_time, min_step,
  *                 silent, max_coordinate, norms (n,)) -> bool
@@ -1261,6 +1385,8 @@ static PyMethodDef METHODS[] = {
     {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
     {"row_figures", row_figures, METH_VARARGS, "Pose rows finite, peak omega (kernels.py)."},
     {"spline_stages", spline_stages, METH_VARARGS, "Optimal timing of a pose spline's stages."},
+    {"timed_pose", timed_pose, METH_VARARGS, "A pose spline on an optimal timing (kernels.py)."},
+    {"time_at", time_at, METH_VARARGS, "When an optimal timing reaches s (kernels.py)."},
     {NULL, NULL, 0, NULL},
 };
 

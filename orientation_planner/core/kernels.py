@@ -280,6 +280,66 @@ def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarr
     return rows
 
 
+def timing_at(timing, t: np.ndarray) -> tuple:
+    """
+    Return (s, sdot, sddot), each (m,), of a timing at times t (m,), s.
+
+    ``timing``: grid, rate, times (N + 1,) and change (N,) of a retime.PathTiming. Before 0 the
+    start and after times[N] the end is held with zero sdot and sddot.
+    """
+    t = np.asarray(t, dtype=float)
+    times = timing.times
+    inside = (t >= 0.0) & (t <= times[-1])
+    clamped = np.minimum(np.maximum(t, 0.0), times[-1])
+    i = np.minimum(np.searchsorted(times, clamped, side='right') - 1, len(timing.change) - 1)
+    tau = clamped - times[i]
+    rate, change = timing.rate[i], timing.change[i]
+    s = np.minimum(timing.grid[i] + tau * (rate + 0.5 * change * tau), timing.grid[i + 1])
+    s[clamped >= times[-1]] = timing.grid[-1]
+    return s, np.where(inside, rate + change * tau, 0.0), np.where(inside, change, 0.0)
+
+
+def time_at(timing, s: np.ndarray) -> np.ndarray:
+    """Return when a timing (as timing_at's) reaches s (m,) on [grid[0], grid[N]], s (m,)."""
+    s = np.ascontiguousarray(s, dtype=float)
+    if COMPILED is not None:
+        out = np.empty(len(s))
+        COMPILED.time_at(timing.grid, timing.rate, timing.times, timing.change, s, out)
+        return out
+    grid = timing.grid
+    i = np.clip(np.searchsorted(grid, s, side='right') - 1, 0, len(timing.change) - 1)
+    ds = s - grid[i]
+    rate = timing.rate[i]
+    # ds = rate tau + change tau^2 / 2, solved without cancellation.
+    root = np.sqrt(np.maximum(rate * rate + 2.0 * timing.change[i] * ds, 0.0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        tau = np.where(ds > 0, 2.0 * ds / (rate + root), 0.0)
+    return np.where(s >= grid[-1], timing.times[-1], timing.times[i] + tau)
+
+
+def timed_rows(times: np.ndarray, columns: np.ndarray, timing, t: np.ndarray) -> np.ndarray:
+    """
+    Sample a pose spline on a timing s(t) at t (m,) -> (m, POSE_ROW), pose_rows' layout.
+
+    ``times``, ``columns`` as pose_rows takes them, its clock the path parameter s of
+    ``timing`` (as timing_at's); the derivatives by the chain rule R1 of retime.py.
+    """
+    t = np.ascontiguousarray(t, dtype=float)
+    if COMPILED is not None:
+        rows = np.empty((len(t), POSE_ROW))
+        COMPILED.timed_pose(times, columns, timing.grid, timing.rate, timing.times,
+                            timing.change, t, rows)
+        return rows
+    s, rate, change = timing_at(timing, t)
+    rows = pose_rows(times, columns, s)
+    rate, change, squared = rate[:, None], change[:, None], (rate * rate)[:, None]
+    rows[:, A] = rows[:, V] * change + rows[:, A] * squared
+    rows[:, ALPHA] = rows[:, OMEGA] * change + rows[:, ALPHA] * squared
+    rows[:, V] *= rate
+    rows[:, OMEGA] *= rate
+    return rows
+
+
 @dataclass(frozen=True, slots=True)
 class RowFigures:
     """Of pose rows split at ``first``: rows[:first] all finite; the largest |omega| after."""

@@ -45,7 +45,8 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..errors import PlanningError
-from .kernels import forward, Profile, profile, spline_stages, staged, Staged
+from .kernels import (forward, Profile, profile, spline_stages, staged, Staged, time_at,
+                      timing_at)
 
 #: Grid stages per interval between breakpoints (waypoints, ends of the path's parts) ...
 STAGES_PER_INTERVAL = 8
@@ -135,28 +136,11 @@ class PathTiming:
 
         Before 0 the start and after ``duration`` the end is held with zero sdot and sddot.
         """
-        t = np.asarray(t, dtype=float)
-        inside = (t >= 0.0) & (t <= self.times[-1])
-        clamped = np.minimum(np.maximum(t, 0.0), self.times[-1])
-        i = np.minimum(np.searchsorted(self.times, clamped, side='right') - 1,
-                       len(self.change) - 1)
-        tau = clamped - self.times[i]
-        rate, change = self.rate[i], self.change[i]
-        s = np.minimum(self.grid[i] + tau * (rate + 0.5 * change * tau), self.grid[i + 1])
-        s[clamped >= self.times[-1]] = self.grid[-1]
-        return s, np.where(inside, rate + change * tau, 0.0), np.where(inside, change, 0.0)
+        return timing_at(self, t)
 
     def time_at(self, s: np.ndarray) -> np.ndarray:
         """Return when the path parameter reaches s (n,) on [grid[0], grid[-1]], s (n,)."""
-        s = np.asarray(s, dtype=float)
-        i = np.clip(np.searchsorted(self.grid, s, side='right') - 1, 0, len(self.change) - 1)
-        ds = s - self.grid[i]
-        rate = self.rate[i]
-        # ds = rate tau + change tau^2 / 2, solved without cancellation.
-        root = np.sqrt(np.maximum(rate * rate + 2.0 * self.change[i] * ds, 0.0))
-        with np.errstate(divide='ignore', invalid='ignore'):
-            tau = np.where(ds > 0, 2.0 * ds / (rate + root), 0.0)
-        return np.where(s >= self.grid[-1], self.times[-1], self.times[i] + tau)
+        return time_at(self, s)
 
 
 def path_grid(breakpoints: np.ndarray, stages: int = STAGES_PER_INTERVAL) -> tuple:

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import clip, PlanningError
+from .kernels import timed_rows
 from .retime import optimal_staging
 
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
@@ -218,7 +219,7 @@ class PoseTrajectory:
         self._staging = optimal_staging(self._derivatives, breakpoints, limits, **reuse)
 
     def _ends(self):
-        """The ends of the path's parts on its own clock, s (breakpoints of an optimal timing)."""
+        """Return the ends of the path's parts on its own clock, s (breakpoints of its retiming)."""
         return [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
 
     def finish_timing(self) -> None:
@@ -294,11 +295,14 @@ class PoseTrajectory:
         Sample at ``times`` (n,) s from the start -> (n, 19) rows p, q, v, omega, a, alpha.
 
         The values of ``sample`` in the layout of ``kernels.pose_rows`` (``kernels.P`` to
-        ``kernels.ALPHA``); the default plan on its own clock is sampled straight into it.
+        ``kernels.ALPHA``); the default plan on its own clock, or on an optimal timing, is sampled
+        straight into it.
         """
         joint = self._joint
         if joint is not None and self._timing is None and self.time_scale == 1.0:
             return joint.rows_from_start(times)
+        if joint is not None and self._timing is not None and joint.start_time == 0.0:
+            return timed_rows(*joint.solved, self._timing, times)   # s is the spline's clock
         return self.sample(times).rows()
 
     def sample_uniform(self, rate_hz: float) -> TrajectorySample:
