@@ -219,7 +219,7 @@ class PoseTrajectory:
         self._staging = optimal_staging(self._derivatives, breakpoints, limits, **reuse)
 
     def _ends(self):
-        """Return the ends of the path's parts on its own clock, s (breakpoints of its retiming)."""
+        """Return the ends of the path's parts on its own clock, s (breakpoints of a retiming)."""
         return [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
 
     def finish_timing(self) -> None:
