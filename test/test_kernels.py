@@ -214,6 +214,20 @@ def test_a_pose_spline_on_an_optimal_timing_is_sampled_alike():
     np.testing.assert_allclose(timing.evaluate(compiled[:-1])[0], s[:-1], rtol=0, atol=1e-9)
 
 
+def test_the_last_difference_of_two_splines_is_found_alike():
+    """last_difference, compiled and twin: the last segment where a coefficient differs."""
+    a = RNG.normal(0.0, 1.0, (4, 7, 30))
+    assert both(kernels.last_difference, a, a.copy()) == (-1, -1)
+    for k, value in ((0, 1.0), (13, np.nan), (29, -0.5), (29, np.nan)):
+        b = a.copy()
+        b[3, 2, k] = value
+        b[1, 6, :k] += 1.0
+        assert both(kernels.last_difference, a, b) == (k, k)
+    assert both(kernels.last_difference, -0.0 * a, 0.0 * a) == (-1, -1)
+    view = a[:, 3:]                 # not contiguous
+    assert both(kernels.last_difference, view, view.copy()) == (-1, -1)
+
+
 def _stage_samples(intervals, per, wide, broken=False):
     """
     Random (v_s, a_s, omega_s, alpha_s) in stage_set_up's layout and stage lengths (N,).

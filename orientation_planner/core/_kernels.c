@@ -1158,6 +1158,34 @@ static PyObject *time_at(PyObject *self, PyObject *args)
 }
 
 /*
+ * last_difference(a, b, columns) -> k
+ *
+ * kernels.py's last_difference: a and b of one size, as (size / columns, columns) rows; the last
+ * column where they differ (NaN differs from everything), -1 if none.
+ */
+static PyObject *last_difference(PyObject *self, PyObject *args)
+{
+    PyObject *objects[2];
+    Array a[2];
+    Py_ssize_t columns;
+    if (!PyArg_ParseTuple(args, "OOn", &objects[0], &objects[1], &columns))
+        return NULL;
+    if (take_all(objects, a, 2, 2) < 0)
+        return NULL;
+    if (a[0].size != a[1].size || columns <= 0 || a[0].size % columns != 0)
+        return size_error(a, 2, "last_difference: sizes do not match");
+    Py_ssize_t rows = a[0].size / columns, last = -1;
+    for (Py_ssize_t k = columns - 1; k >= 0 && last < 0; k--)
+        for (Py_ssize_t r = 0; r < rows; r++)
+            if (a[0].data[r * columns + k] != a[1].data[r * columns + k]) {
+                last = k;
+                break;
+            }
+    release(a, 2);
+    return PyLong_FromSsize_t(last);
+}
+
+/*
  * check_waypoints(times (n,), quats (n, 4), positions (n, 3) or None, max_time, min_step,
  *                 silent, max_coordinate, norms (n,)) -> bool
  *
@@ -1387,6 +1415,7 @@ static PyMethodDef METHODS[] = {
     {"spline_stages", spline_stages, METH_VARARGS, "Optimal timing of a pose spline's stages."},
     {"timed_pose", timed_pose, METH_VARARGS, "A pose spline on an optimal timing (kernels.py)."},
     {"time_at", time_at, METH_VARARGS, "When an optimal timing reaches s (kernels.py)."},
+    {"last_difference", last_difference, METH_VARARGS, "Where two splines last differ."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -80,6 +80,19 @@ def first_duplicate(positions: np.ndarray, quats: np.ndarray,
     return int(np.argmax(same)) + 1 if np.any(same) else None
 
 
+def last_difference(a: np.ndarray, b: np.ndarray) -> int:
+    """
+    Return the last index k of the last axis where a[..., k] and b[..., k] differ, -1 if none.
+
+    ``a``, ``b`` float arrays of one shape (NaN differs from everything).
+    """
+    if COMPILED is not None:
+        return COMPILED.last_difference(np.ascontiguousarray(a, dtype=float),
+                                        np.ascontiguousarray(b, dtype=float), a.shape[-1])
+    differ = np.flatnonzero(np.any(a != b, axis=tuple(range(a.ndim - 1))))
+    return int(differ[-1]) if len(differ) else -1
+
+
 def spline_columns(times: np.ndarray, y: np.ndarray, start_slope: np.ndarray,
                    end_slope: np.ndarray) -> np.ndarray:
     """

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 from ..errors import PlanningError
-from .kernels import spline_columns
+from .kernels import last_difference, spline_columns
 
 #: A value and its first two time derivatives, each (n, d): (q, omega, alpha) or (p, v, a).
 Kinematics = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -94,13 +94,10 @@ class ClampedCubicSpline:
         slope reaches every segment through the knot-slope solve, but its effect falls by about
         2 - sqrt(3) a knot and rounds away after a few tens of them.
         """
-        if self._columns.shape != other._columns.shape or not np.array_equal(self.times,
-                                                                             other.times):
+        if (self._columns.shape != other._columns.shape
+                or last_difference(self.times, other.times) >= 0):
             return math.inf
-        differ = np.flatnonzero(np.any(self._columns != other._columns, axis=(0, 1)))
-        if not len(differ):
-            return float(self.times[0])
-        k = int(differ[-1]) + 1
+        k = last_difference(self._columns, other._columns) + 1
         return float(self.times[k]) if k < len(self.times) - 1 else math.inf
 
     @property
