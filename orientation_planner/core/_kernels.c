@@ -306,6 +306,20 @@ static void times_e(const double *z, const double *a, double *out)
     out[2] = w * a[3] - zz * a[0] + x * a[2] - y * a[1];
 }
 
+/* searchsorted(values, x, side='right') of sorted values (count,): NaN x after them all. */
+static Py_ssize_t right_of(const double *values, Py_ssize_t count, double x)
+{
+    Py_ssize_t low = 0, high = count;
+    while (low < high) {
+        Py_ssize_t mid = low + (high - low) / 2;
+        if (x < values[mid])
+            high = mid;
+        else
+            low = mid + 1;
+    }
+    return low;
+}
+
 /*
  * searchsorted(knots, clamped, side='right') - 1 of knots (n,) sorted, at most n - 2 (NaN: n - 2,
  * where searchsorted puts it): ``hint`` (0 .. n - 2) first, the segment of the sample before.
@@ -316,14 +330,7 @@ static Py_ssize_t segment_of(const double *knots, Py_ssize_t n, double clamped, 
         return n - 2;
     if (knots[hint] <= clamped && (hint == n - 2 || clamped < knots[hint + 1]))
         return hint;
-    Py_ssize_t low = 0, high = n;
-    while (low < high) {
-        Py_ssize_t mid = low + (high - low) / 2;
-        if (clamped < knots[mid])
-            high = mid;
-        else
-            low = mid + 1;
-    }
+    Py_ssize_t low = right_of(knots, n, clamped);
     return low - 1 > n - 2 ? n - 2 : low - 1;
 }
 
@@ -1055,15 +1062,7 @@ static void timing_at(const double *grid, const double *rate, const double *time
 {
     double end = times[n], clamped = least(most(t, 0.0), end);
     /* searchsorted(times, clamped, side='right') - 1, at most n - 1 (NaN: n - 1) */
-    Py_ssize_t low = 0, high = n + 1;
-    while (low < high) {
-        Py_ssize_t mid = low + (high - low) / 2;
-        if (clamped < times[mid])
-            high = mid;
-        else
-            low = mid + 1;
-    }
-    Py_ssize_t i = low - 1 < n - 1 && !isnan(clamped) ? low - 1 : n - 1;
+    Py_ssize_t low = right_of(times, n + 1, clamped), i = low - 1 < n - 1 ? low - 1 : n - 1;
     double tau = clamped - times[i], r = rate[i], c = change[i];
     int inside = t >= 0.0 && t <= end;
     out[0] = clamped >= end ? grid[n] : least(grid[i] + tau * (r + 0.5 * c * tau), grid[i + 1]);
@@ -1139,15 +1138,8 @@ static PyObject *time_at(PyObject *self, PyObject *args)
     for (Py_ssize_t r = 0; r < m; r++) {
         double at = s[r];
         /* clip(searchsorted(grid, s, side='right') - 1, 0, N - 1) (NaN: N - 1) */
-        Py_ssize_t low = 0, high = n + 1;
-        while (low < high) {
-            Py_ssize_t mid = low + (high - low) / 2;
-            if (at < grid[mid])
-                high = mid;
-            else
-                low = mid + 1;
-        }
-        Py_ssize_t i = isnan(at) || low - 1 > n - 1 ? n - 1 : low - 1 < 0 ? 0 : low - 1;
+        Py_ssize_t low = right_of(grid, n + 1, at);
+        Py_ssize_t i = low - 1 > n - 1 ? n - 1 : low - 1 < 0 ? 0 : low - 1;
         double ds = at - grid[i], r0 = rate[i];
         double root = sqrt(most(r0 * r0 + 2.0 * change[i] * ds, 0.0));
         double tau = ds > 0.0 ? 2.0 * ds / (r0 + root) : 0.0;
