@@ -356,8 +356,8 @@ def test_the_spline_stages_refuse_what_they_cannot_take():
                               previous)
     with pytest.raises(ValueError, match='sizes'):
         kernels.spline_stages(times[:-1], columns, grid, per, retime.INSIDE, limits)
-    arguments = (times, columns, grid[:2 * per + 1], per, np.array(retime.INSIDE), 3,
-                 np.array(limits), kernels.TINY, kernels.CORNER_SLACK)
+    arguments = (times, columns, grid[:2 * per + 1], per, np.array(retime.INSIDE), 3, limits,
+                 kernels.TINY, kernels.CORNER_SLACK)
     outputs = (previous.stages.xcap, previous.stages.ycap, previous.stages.ellipses,
                previous.stages.binding, previous.top_x, previous.top_y, previous.beta)
     with pytest.raises(TypeError, match='previous'):

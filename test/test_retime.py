@@ -310,9 +310,10 @@ def test_a_round_planned_again_keeps_the_stages_where_the_path_is_the_same(monke
     spline_stages = retime.spline_stages
     monkeypatch.setattr(retime, 'spline_stages', lambda *a: set_up.append(len(a[2]) - 1) or
                         spline_stages(*a))
-    first = waypoints._plan(limited, state, 1.0)
-    again = waypoints._plan(limited, scaled, rate, first)
-    anew = waypoints._plan(limited, scaled, rate)
+    knots = waypoints._knots(limited, state)       # the scaled state's too: the same pose
+    first = waypoints._plan(limited, knots, state, 1.0)
+    again = waypoints._plan(limited, knots, scaled, rate, first)
+    anew = waypoints._plan(limited, waypoints._knots(limited, scaled), scaled, rate)
     stages = len(first._staging.grid) - 1
     assert set_up[0] == set_up[2] == stages and set_up[1] < stages / 2     # reused
     reused, fresh = again._staging.staged, anew._staging.staged

@@ -919,7 +919,7 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
 
 /*
  * spline_stages(knots (K,), columns (4, 7, K - 1), grid (C + 1,), per, inside (F,), middle,
- *               limits (5,), tiny, slack, previous, xcap (N,), ycap (N,), ellipses (E, 4, N),
+ *               limits (a tuple of 5), tiny, slack, previous, xcap (N,), ycap (N,), ellipses (E, 4, N),
  *               binding (E, N), top_x (N,), top_y (N,), beta (N + 1,))
  *
  * kernels.py's spline_stages: stage_set_up, stage_tops and backward (from beta_N = ycap[N - 1])
@@ -931,46 +931,46 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
  */
 static PyObject *spline_stages(PyObject *self, PyObject *args)
 {
-    PyObject *objects[12], *previous, *old_objects[6];
-    Array a[12], old[6];
+    PyObject *objects[11], *previous, *old_objects[6];
+    Array a[11], old[6];
     Py_ssize_t per, middle;
-    double tiny, slack;
-    if (!PyArg_ParseTuple(args, "OOOnOnOddOOOOOOOO", &objects[0], &objects[1], &objects[2],
-                          &per, &objects[3], &middle, &objects[4], &tiny, &slack, &previous,
-                          &objects[5], &objects[6], &objects[7], &objects[8], &objects[9],
-                          &objects[10], &objects[11]))
+    double limits[5], tiny, slack;
+    if (!PyArg_ParseTuple(args, "OOOnOn(ddddd)ddOOOOOOOO", &objects[0], &objects[1],
+                          &objects[2], &per, &objects[3], &middle, &limits[0], &limits[1],
+                          &limits[2], &limits[3], &limits[4], &tiny, &slack, &previous,
+                          &objects[4], &objects[5], &objects[6], &objects[7], &objects[8],
+                          &objects[9], &objects[10]))
         return NULL;
     int reuse = previous != Py_None;
     if (reuse && !(PyTuple_Check(previous) && PyTuple_GET_SIZE(previous) == 6)) {
         PyErr_SetString(PyExc_TypeError, "spline_stages: previous must be None or 6 arrays");
         return NULL;
     }
-    if (take_all(objects, a, 12, 5) < 0)
+    if (take_all(objects, a, 11, 4) < 0)
         return NULL;
     for (int k = 0; k < 6; k++)
         old_objects[k] = reuse ? PyTuple_GET_ITEM(previous, k) : Py_None;
     if (reuse && take_all(old_objects, old, 6, 6) < 0) {
-        release(a, 12);
+        release(a, 11);
         return NULL;
     }
     const double *knots = a[0].data, *columns = a[1].data, *grid = a[2].data;
-    const double *inside = a[3].data, *limits = a[4].data;
-    double *xcap = a[5].data, *ycap = a[6].data, *ellipses = a[7].data, *binding = a[8].data;
-    double *top_x = a[9].data, *top_y = a[10].data;
+    const double *inside = a[3].data;
+    double *xcap = a[4].data, *ycap = a[5].data, *ellipses = a[6].data, *binding = a[7].data;
+    double *top_x = a[8].data, *top_y = a[9].data;
     Py_ssize_t knot_count = a[0].size, c = a[2].size - 1, fractions = a[3].size;
-    Py_ssize_t n = a[5].size, first = per > 0 ? c + c / per : 0, rows = first + fractions * c;
-    Py_ssize_t count = a[4].size == 5 ? 3 * ((limits[3] > 0.0) + (limits[4] > 0.0)) : 0;
+    Py_ssize_t n = a[4].size, first = per > 0 ? c + c / per : 0, rows = first + fractions * c;
+    Py_ssize_t count = 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
     Py_ssize_t sizes[6] = {n, n, 4 * count * n, count * n, n, n};
     int fits = knot_count >= 2 && a[1].size == 28 * (knot_count - 1) && c > 0 && per > 0 &&
                c % per == 0 && middle >= 0 && middle < fractions && inside[middle] == 0.5 &&
-               a[4].size == 5 && (reuse ? 2 < c && c < n : c == n) &&
-               a[11].size == n + 1;
+               (reuse ? 2 < c && c < n : c == n) && a[10].size == n + 1;
     for (int k = 0; k < 6; k++)
-        fits = fits && a[5 + k].size == sizes[k] && (!reuse || old[k].size == sizes[k]);
+        fits = fits && a[4 + k].size == sizes[k] && (!reuse || old[k].size == sizes[k]);
     if (!fits) {
         if (reuse)
             release(old, 6);
-        return size_error(a, 12, "spline_stages: sizes do not match");
+        return size_error(a, 11, "spline_stages: sizes do not match");
     }
     /* Room: the caps of every sample, v_s, a_s, omega_s, alpha_s at the first rows and the
      * middles, the steps and the factors. */
@@ -981,7 +981,7 @@ static PyObject *spline_stages(PyObject *self, PyObject *args)
         PyMem_Free(ends);
         if (reuse)
             release(old, 6);
-        release(a, 12);
+        release(a, 11);
         return PyErr_NoMemory();
     }
     double *table = caps + rows, *middles = table + 12 * first, *step = middles + 12 * c;
@@ -1034,8 +1034,8 @@ static PyObject *spline_stages(PyObject *self, PyObject *args)
         release(old, 6);
     }
     backward_pass(top_x, top_y, xcap, ellipses, binding, count, n, ycap[n - 1], tiny,
-                  a[11].data);
-    release(a, 12);
+                  a[10].data);
+    release(a, 11);
     Py_RETURN_NONE;
 }
 

@@ -731,6 +731,10 @@ def staged(derivatives, grid: np.ndarray, per: int, inside: tuple, limits: tuple
     return Staged(stages, top_x, top_y, backward(top_x, top_y, stages, float(stages.ycap[-1])))
 
 
+#: The fractions inside a stage as arrays, by their tuple (spline_stages takes a buffer).
+_FRACTIONS: dict = {}
+
+
 def spline_stages(times: np.ndarray, columns: np.ndarray, grid: np.ndarray, per: int,
                   inside: tuple, limits: tuple, previous: Staged | None = None) -> Staged:
     """
@@ -750,8 +754,11 @@ def spline_stages(times: np.ndarray, columns: np.ndarray, grid: np.ndarray, per:
                                          previous.stages.ellipses, previous.stages.binding,
                                          previous.top_x, previous.top_y)
     stages = out.stages
-    COMPILED.spline_stages(times, columns, grid, per, np.array(inside), inside.index(0.5),
-                           np.array(limits, dtype=float), TINY, CORNER_SLACK, old, stages.xcap,
+    fractions = _FRACTIONS.get(inside)
+    if fractions is None:
+        fractions = _FRACTIONS[inside] = np.array(inside, dtype=float)
+    COMPILED.spline_stages(times, columns, grid, per, fractions, inside.index(0.5),
+                           tuple(map(float, limits)), TINY, CORNER_SLACK, old, stages.xcap,
                            stages.ycap, stages.ellipses, stages.binding, out.top_x, out.top_y,
                            out.beta)
     return out

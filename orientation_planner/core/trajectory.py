@@ -209,8 +209,9 @@ class PoseTrajectory:
         if (previous is not None and previous._staging is not None and joint is not None
                 and previous._joint is not None):
             reuse.update(previous=previous._staging, same_from=joint.same_from(previous._joint))
-            if previous._ends() == self._ends() and np.array_equal(previous._knot_times,
-                                                                   self._knot_times):
+            knots = previous._knot_times
+            if previous._ends() == self._ends() and (knots is self._knot_times or np.array_equal(
+                    knots, self._knot_times)):
                 breakpoints = previous._staging.breakpoints     # its grid, too
         if breakpoints is None:
             knots = [] if self._knot_times is None else self._knot_times

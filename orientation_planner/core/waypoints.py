@@ -572,8 +572,8 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
     """
     moving = start_state is not None and bool(start_state.velocity.any()
                                               or start_state.omega.any())
-    rate = 1.0
-    trajectory = _plan(request, start_state, rate if moving else None)
+    rate, knots = 1.0, _knots(request, start_state)     # every round's, the same pose
+    trajectory = _plan(request, knots, start_state, rate if moving else None)
     for _ in range(START_RATE_ROUNDS - 1):      # the rounds are staged, the last one timed
         bound = trajectory.start_rate_bound
         if not moving or bound is None or bound >= rate or bound <= 0:
@@ -581,32 +581,54 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
         rate = bound * bound / rate        # the bound falls with the rate: overshoot it
         scaled = StartState(start_state.position, start_state.velocity / rate,
                             start_state.orientation, start_state.omega / rate)
-        trajectory = _plan(request, scaled, rate, trajectory)
+        trajectory = _plan(request, knots, scaled, rate, trajectory)
     trajectory.finish_timing()
     if check_knots:
         require_finite_at_knots(trajectory.sample(trajectory.knot_times))
     return trajectory
 
 
-def _plan(request, start_state, start_rate, previous=None):
+@dataclass(frozen=True, slots=True)
+class _Knots:
     """
-    Build the PoseTrajectory of build_trajectory from ``start_state`` at ``start_rate``.
+    A request's waypoints as _plan takes them, the same for every start-rate round.
 
-    ``previous``: the round before, whose optimal timing's stages are reused where the path
-    has not changed. An optimal timing is staged only (``PoseTrajectory``'s ``pending``): the
-    round build_trajectory keeps is finished there.
+    ``times`` (n,) from 0, s, ``quats`` (n, 4), ``positions`` (n, 3) m or None; waypoint 0 is
+    the start state's pose, if one is given.
     """
+
+    times: np.ndarray
+    quats: np.ndarray
+    positions: np.ndarray | None
+
+
+def _knots(request, start_state):
+    """Return the _Knots of ``request`` from ``start_state`` (or its own waypoint 0)."""
     times = request.times - request.times[0]
     quats = np.array(request.orientations)
     positions = None if request.positions is None else np.array(request.positions)
+    if start_state is not None:
+        quats[0] = start_state.orientation
+        if positions is not None:
+            positions[0] = start_state.position
+    return _Knots(times, quats, positions)
+
+
+def _plan(request, knots, start_state, start_rate, previous=None):
+    """
+    Build the PoseTrajectory of build_trajectory from ``start_state`` at ``start_rate``.
+
+    ``knots``: the _Knots of the request with ``start_state``'s pose. ``previous``: the round
+    before, whose optimal timing's stages are reused where the path has not changed. An
+    optimal timing is staged only (``PoseTrajectory``'s ``pending``): the round
+    build_trajectory keeps is finished there.
+    """
+    times, quats, positions = knots.times, knots.quats, knots.positions
     start = request.start_rates
     start_velocity, start_omega = (None, None) if start is None else (start.velocity,
                                                                       start.omega)
     if start_state is not None:
-        quats[0] = start_state.orientation
         start_velocity, start_omega = start_state.velocity, start_state.omega
-        if positions is not None:
-            positions[0] = start_state.position
     end = request.end_rates
     end_velocity, end_omega = (None, None) if end is None else (end.velocity, end.omega)
     options, joint = request.options, None
