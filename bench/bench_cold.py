@@ -1,0 +1,215 @@
+"""
+What a call costs cold on this host: why the default plan misses issue 18's 0.5 ms, measured.
+
+Each probe runs after ``--idle`` s (0.1) of sleep, as a replan in a robot graph comes, and again
+at once (warm); medians of ``--samples``. Probes, smallest first: a Python call; distinct numpy
+calls; compiled kernels on prepared arrays (one, and the three a default plan's solve and first
+block need); the node's own steps of a 100-waypoint default replan, each alone (read, the plan,
+the first block) and together (``Replanner.plan``, what bench_planning times). One more probe
+spins for the idle time instead of sleeping: if it is as cold, idle CPU states are not the
+cause, the caches are (other tenants of the host between our calls).
+
+Writes bench/results/cold.json and cold.md. From the repository root::
+
+    .venv/bin/python -m bench.bench_cold [--samples 60] [--idle 0.1]
+"""
+
+import argparse
+import json
+from pathlib import Path
+import platform
+import statistics
+import time
+from types import SimpleNamespace
+
+import numpy as np
+from rclpy.serialization import serialize_message
+
+from orientation_planner.core import kernels, quaternion as quat
+from orientation_planner.core.config import DEFAULTS, make_config
+from orientation_planner.core.replan import plan_input
+from orientation_planner.core.scaling import SpeedSchedule
+from orientation_planner.ros import messages
+from orientation_planner.ros.plan import Grid, Plan
+from orientation_planner.ros.replanner import Replanner
+from orientation_planner.ros.ticker import Basis
+
+RESULTS = Path(__file__).resolve().parent / 'results'
+PERIOD_NS = 1_000_000           # 1 kHz
+NOW_NS = 500 * PERIOD_NS        # the served plan is moving here
+WAYPOINTS = 100
+
+
+def _numpy_calls(count):
+    """Return a probe making ``count`` (1, 5 or 10) distinct numpy calls on small arrays."""
+    a, b = np.random.default_rng(1).random((WAYPOINTS, 7)), np.arange(1.0, WAYPOINTS + 1.0)
+    calls = [lambda: np.empty(WAYPOINTS), lambda: np.ascontiguousarray(a[:, :3]),
+             lambda: np.arange(8), lambda: np.concatenate([b, b]), lambda: a[:, 3:] / b[:, None],
+             lambda: np.empty(7), lambda: np.ascontiguousarray(a[:, 3:]), lambda: np.zeros(3),
+             lambda: b.any(), lambda: np.minimum(b, 1.0)][:count]
+
+    def probe():
+        for call in calls:
+            call()
+    return probe
+
+
+def _python_calls(count):
+    """Return a probe making ``count`` calls of a small Python function."""
+    def step(x):
+        return x + 1
+
+    def probe():
+        x = 0
+        for _ in range(count):
+            x = step(x)
+    return probe
+
+
+class DefaultReplan:
+    """A 100-waypoint default replan continuing a moving served plan at 1 kHz, and its steps."""
+
+    def __init__(self) -> None:
+        """Plan a served plan and four inputs, as bench_planning does."""
+        rng = np.random.default_rng(7)
+
+        def message():
+            positions = np.cumsum(rng.normal(0.0, 0.3, (WAYPOINTS, 3)), axis=0)
+            quats = quat.from_rotvec(np.cumsum(rng.normal(0.0, 0.3, (WAYPOINTS, 3)), axis=0))
+            return serialize_message(messages.pose_array_message('', positions, quats))
+
+        self.parameters = SimpleNamespace(config=make_config({**DEFAULTS, 'rate_hz': 1000.0}),
+                                          changes=0)
+        self.replanner = Replanner(None, {'waypoints': SimpleNamespace(
+            read=messages.read_pose_array)}, self.parameters, time.monotonic_ns)
+        self.grid, self.schedule = Grid(0, PERIOD_NS), SpeedSchedule.start(1.0, 0)
+        self.served, _ = self.replanner.plan('waypoints', message(), 0,
+                                             Basis(None, self.grid, 0, 0, self.schedule))
+        self.basis = Basis(self.served, self.grid, NOW_NS + PERIOD_NS, 1, self.schedule)
+        self.served.refill(self.grid, self.grid.first_at(NOW_NS + PERIOD_NS), self.schedule)
+        self.data = message()
+        self.waypoints = messages.read_pose_array(self.data)
+        self.replan = self.plan_input()
+
+    def replanner_plan(self) -> None:
+        """Replanner.plan: read, check, plan, first block with the knot check."""
+        self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
+
+    def read(self) -> None:
+        """The PoseArray's CDR bytes read (messages.read_pose_array)."""
+        messages.read_pose_array(self.data)
+
+    def plan_input(self):
+        """core.replan.plan_input of the read waypoints, from the served plan's state."""
+        served, grid, schedule = self.served, self.grid, self.schedule
+        return plan_input(self.parameters.config, self.waypoints, NOW_NS, NOW_NS + PERIOD_NS,
+                          lambda stamp: served.state(grid, stamp, schedule), check_knots=False)
+
+    def first_block(self) -> None:
+        """The planned trajectory's first block of ticks and the knot check (Plan.first_block)."""
+        replan = self.replan
+        plan = Plan(replan.trajectory, replan.start_ns, 'waypoints', WAYPOINTS,
+                    replan.start_state)
+        plan.first_block(self.grid, self.grid.first_at(replan.start_ns), self.schedule)
+
+
+def _kernel_probes():
+    """Return probes of compiled kernels on prepared arrays: one call, and the solve's three."""
+    compiled = kernels.COMPILED
+    if compiled is None:
+        return {}
+    rng = np.random.default_rng(3)
+    times, points = 0.5 * np.arange(float(WAYPOINTS)), rng.random((WAYPOINTS, 3))
+    quats = quat.normalize(rng.normal(size=(WAYPOINTS, 4)))
+    slope = np.zeros(7)
+    outputs = (np.empty((WAYPOINTS, 4)), np.empty((4, 7, WAYPOINTS - 1)),
+               np.empty(WAYPOINTS - 1), np.empty(WAYPOINTS - 1), np.empty(WAYPOINTS - 1))
+    ticks, rows = 0.001 * np.arange(8.0), np.empty((8, kernels.POSE_ROW))
+
+    def solve_and_first_block():
+        compiled.pose_spline(times, points, quats, True, slope, slope, 0.25, 1e-3, *outputs)
+        compiled.pose(times, outputs[1], ticks, rows)
+        compiled.row_figures(rows, 0)
+    return {'1 kernel call (first_duplicate)': lambda: compiled.first_duplicate(points, quats,
+                                                                                None),
+            '3 kernel calls (spline solve, 8 tick rows, row check)': solve_and_first_block}
+
+
+def _time(probe, idle, samples, spin=False):
+    """Time ``probe`` cold (after ``idle`` s asleep, or spinning) and warm -> medians, us."""
+    cold, warm = [], []
+    for _ in range(samples):
+        if spin:
+            end = time.perf_counter() + idle
+            while time.perf_counter() < end:
+                pass
+        else:
+            time.sleep(idle)
+        began = time.perf_counter_ns()
+        probe()
+        middle = time.perf_counter_ns()
+        probe()
+        warm.append(time.perf_counter_ns() - middle)
+        cold.append(middle - began)
+    return {'cold_us': statistics.median(cold) / 1e3, 'warm_us': statistics.median(warm) / 1e3,
+            'cold_p99_us': sorted(cold)[min(len(cold) - 1, int(0.99 * len(cold)))] / 1e3}
+
+
+def run(args):
+    """Time every probe -> results dict."""
+    replan = DefaultReplan()
+    probes = {'an empty Python call': _python_calls(0), '10 Python calls': _python_calls(10),
+              '1 numpy call': _numpy_calls(1), '5 distinct numpy calls': _numpy_calls(5),
+              '10 distinct numpy calls': _numpy_calls(10), **_kernel_probes(),
+              'default replan, read only': replan.read,
+              'default replan, plan_input only': replan.plan_input,
+              'default replan, first block only': replan.first_block,
+              'default replan, Replanner.plan (all of it)': replan.replanner_plan}
+    results = {name: _time(probe, args.idle, args.samples) for name, probe in probes.items()}
+    results['Replanner.plan after spinning, not sleeping'] = _time(
+        replan.replanner_plan, args.idle, args.samples, spin=True)
+    return {'machine': {'python': platform.python_version(), 'idle_s': args.idle,
+                        'samples': args.samples, 'compiled_kernels': kernels.COMPILED is not None},
+            'probes': results}
+
+
+def markdown(results):
+    """Render results as bench/results/cold.md."""
+    machine = results['machine']
+    lines = ['# What a call costs cold (bench/bench_cold.py)', '',
+             f'Each probe after {machine["idle_s"]:g} s asleep (cold), then again at once (warm); '
+             f'medians of {machine["samples"]}, Python {machine["python"]}, compiled kernels: '
+             f'{"yes" if machine["compiled_kernels"] else "no"}.', '',
+             '| probe | cold us | cold p99 us | warm us | cold / warm |',
+             '| --- | ---: | ---: | ---: | ---: |']
+    for name, row in results['probes'].items():
+        ratio = row['cold_us'] / row['warm_us'] if row['warm_us'] > 0 else float('nan')
+        lines.append(f'| {name} | {row["cold_us"]:.1f} | {row["cold_p99_us"]:.1f} | '
+                     f'{row["warm_us"]:.1f} | {ratio:.1f}x |')
+    lines += ['', 'Reading: cold, a numpy call costs tens of microseconds and a Python call a '
+              'few, where warm they cost about one; a replan of a few hundred of them is cold '
+              'several times its warm time. The steps alone add up to more than the whole '
+              '(they share what the first one brings back into the caches). Spinning instead '
+              'of sleeping leaves it as cold: not idle CPU states, but what else runs on the '
+              'host between two replans. The three kernel calls are the compiled floor of the '
+              'same solve and first block.', '']
+    return '\n'.join(lines)
+
+
+def main():
+    """Run the probes and write bench/results/cold.json and cold.md."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--samples', type=int, default=60, help='timings per probe')
+    parser.add_argument('--idle', type=float, default=0.1, help='sleep before each, s')
+    parser.add_argument('--output', default=str(RESULTS / 'cold'),
+                        help='results path without extension')
+    args = parser.parse_args()
+    results = run(args)
+    output = Path(args.output)
+    output.with_suffix('.json').write_text(json.dumps(results, indent=2) + '\n')
+    output.with_suffix('.md').write_text(markdown(results))
+    print(markdown(results))
+
+
+if __name__ == '__main__':
+    main()
