@@ -92,21 +92,21 @@ class DefaultReplan:
         self.replan = self.plan_input()
 
     def replanner_plan(self) -> None:
-        """Replanner.plan: read, check, plan, first block with the knot check."""
+        """Run Replanner.plan: read, check, plan, first block with the knot check."""
         self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
 
     def read(self) -> None:
-        """The PoseArray's CDR bytes read (messages.read_pose_array)."""
+        """Read the PoseArray's CDR bytes (messages.read_pose_array)."""
         messages.read_pose_array(self.data)
 
     def plan_input(self):
-        """core.replan.plan_input of the read waypoints, from the served plan's state."""
+        """Run core.replan.plan_input on the read waypoints, from the served plan's state."""
         served, grid, schedule = self.served, self.grid, self.schedule
         return plan_input(self.parameters.config, self.waypoints, NOW_NS, NOW_NS + PERIOD_NS,
                           lambda stamp: served.state(grid, stamp, schedule), check_knots=False)
 
     def first_block(self) -> None:
-        """The planned trajectory's first block of ticks and the knot check (Plan.first_block)."""
+        """Sample the first block of ticks with the knot check (Plan.first_block)."""
         replan = self.replan
         plan = Plan(replan.trajectory, replan.start_ns, 'waypoints', WAYPOINTS,
                     replan.start_state)

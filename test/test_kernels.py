@@ -382,7 +382,7 @@ def test_the_kernels_refuse_arrays_they_cannot_take():
 
 
 def test_the_one_pass_check_agrees_with_numpy():
-    """Verdict and norms (np.linalg.norm's, bit for bit) on good and broken requests."""
+    """Verdict, norms (np.linalg.norm's) and unit quaternions, bit for bit, good or broken."""
     bounds = (1e9, 0.5e-9, 1e-6, 1e9)
     for trial in range(200):
         n = int(RNG.integers(1, 40))
@@ -402,10 +402,28 @@ def test_the_one_pass_check_agrees_with_numpy():
             positions[k, 2] = np.inf
         elif broken == 5:
             quats[k, 1] = np.nan
-        (ok, norms), (ok_twin, norms_twin) = both(kernels.check_waypoints, times, quats,
-                                                  positions, bounds)
-        assert ok == ok_twin
-        assert np.array_equal(norms, norms_twin, equal_nan=True)
+        elif broken == 6:
+            quats[k] = 0.0
+        check, twin = both(kernels.check_waypoints, times, quats, positions, bounds)
+        assert check.ok == twin.ok
+        unchanged = broken == 0 or (broken == 2 and n == 1) or (broken == 4 and positions is None)
+        assert check.ok == unchanged
+        assert np.array_equal(check.norms, twin.norms, equal_nan=True)
+        assert np.array_equal(check.unit, twin.unit, equal_nan=True)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            assert np.array_equal(check.unit, quats / check.norms[:, None], equal_nan=True)
+
+
+def test_poses_split_alike_into_positions_and_wxyz():
+    """Rows of x y z qx qy qz qw as the readers get them, big-endian too (numpy only)."""
+    rows = RNG.normal(0.0, 1.0, (9, 7))
+    for given in (rows, rows.ravel(), rows.astype('>f8'), rows[:0]):
+        (positions, quats), (positions_twin, quats_twin) = both(kernels.split_poses, given)
+        for got in (positions, positions_twin):
+            assert got.dtype == float and np.array_equal(got, rows[:len(got), :3])
+        for got in (quats, quats_twin):
+            assert got.dtype == float and np.array_equal(got, rows[:len(got)][:, [6, 3, 4, 5]])
+        assert len(positions) == len(quats) == len(given.reshape(-1, 7))
 
 
 def test_repeated_waypoints_are_found_alike():

@@ -21,13 +21,25 @@ typedef struct {
     Py_ssize_t size;        /* number of doubles */
 } Array;
 
+/* A buffer format of native float64: "d", or with a byte order that is this machine's. */
+static int native_double(const char *format)
+{
+    const unsigned one = 1;
+    int little = *(const unsigned char *)&one == 1;
+    if (format == NULL)
+        return 0;
+    if (format[0] == '@' || format[0] == '=' || format[0] == (little ? '<' : '>') ||
+            (!little && format[0] == '!'))
+        format++;
+    return strcmp(format, "d") == 0;
+}
+
 static int take(PyObject *object, Array *array, int writable)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(object, &array->view, flags) < 0)
         return -1;
-    if (array->view.itemsize != 8 || array->view.format == NULL ||
-            strcmp(array->view.format, "d") != 0) {
+    if (array->view.itemsize != 8 || !native_double(array->view.format)) {
         PyBuffer_Release(&array->view);
         PyErr_SetString(PyExc_TypeError, "kernels: arrays must be float64");
         return -1;
@@ -810,29 +822,31 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
 
 /*
  * check_waypoints(times (n,), quats (n, 4), positions (n, 3) or None, max_time, min_step,
- *                 silent, max_coordinate, norms (n,)) -> bool
+ *                 silent, max_coordinate, norms (n,), unit (n, 4)) -> bool
  *
  * waypoints.py's one-pass check of a request: every |t| <= max_time, every step >= min_step,
  * every quaternion norm within silent of 1, every |coordinate| <= max_coordinate (NaN fails
- * each). The norms (as np.linalg.norm: squares summed in order) are written whatever the verdict.
+ * each). The norms (as np.linalg.norm: squares summed in order) and the quaternions divided by
+ * them (unit) are written whatever the verdict.
  */
 static PyObject *check_waypoints(PyObject *self, PyObject *args)
 {
-    PyObject *objects[4], *positions;
-    Array a[4];
+    PyObject *objects[5], *positions;
+    Array a[5];
     double max_time, min_step, silent, max_coordinate;
-    if (!PyArg_ParseTuple(args, "OOOddddO", &objects[0], &objects[1], &positions, &max_time,
-                          &min_step, &silent, &max_coordinate, &objects[3]))
+    if (!PyArg_ParseTuple(args, "OOOddddOO", &objects[0], &objects[1], &positions, &max_time,
+                          &min_step, &silent, &max_coordinate, &objects[3], &objects[4]))
         return NULL;
     int with_positions = positions != Py_None;
     objects[2] = with_positions ? positions : objects[0];
-    if (take_all(objects, a, 4, 3) < 0)
+    if (take_all(objects, a, 5, 3) < 0)
         return NULL;
     Py_ssize_t n = a[0].size;
-    if (a[1].size != 4 * n || (with_positions && a[2].size != 3 * n) || a[3].size != n)
-        return size_error(a, 4, "check_waypoints: sizes do not match");
+    if (a[1].size != 4 * n || (with_positions && a[2].size != 3 * n) || a[3].size != n ||
+            a[4].size != 4 * n)
+        return size_error(a, 5, "check_waypoints: sizes do not match");
     const double *t = a[0].data, *q = a[1].data, *p = a[2].data;
-    double *norms = a[3].data;
+    double *norms = a[3].data, *unit = a[4].data;
     int ok = 1;
     for (Py_ssize_t k = 0; k < n; k++) {
         const double *row = q + 4 * k;
@@ -841,6 +855,8 @@ static PyObject *check_waypoints(PyObject *self, PyObject *args)
         sum += row[2] * row[2];
         sum += row[3] * row[3];
         norms[k] = sqrt(sum);
+        for (int c = 0; c < 4; c++)
+            unit[4 * k + c] = row[c] / norms[k];
         if (!(fabs(t[k]) <= max_time) || (k > 0 && !(t[k] - t[k - 1] >= min_step)) ||
                 !(fabs(norms[k] - 1.0) <= silent))
             ok = 0;
@@ -849,8 +865,40 @@ static PyObject *check_waypoints(PyObject *self, PyObject *args)
                 if (!(fabs(p[3 * k + c]) <= max_coordinate))
                     ok = 0;
     }
-    release(a, 4);
+    release(a, 5);
     return PyBool_FromLong(ok);
+}
+
+/*
+ * split_poses(rows (n, 7), positions (n, 3), quats (n, 4))
+ *
+ * Poses as messages give them, x y z qx qy qz qw, into positions and wxyz quaternions (the
+ * readers of messages.py: a copy and a column reorder).
+ */
+static PyObject *split_poses(PyObject *self, PyObject *args)
+{
+    PyObject *objects[3];
+    Array a[3];
+    if (!PyArg_ParseTuple(args, "OOO", &objects[0], &objects[1], &objects[2]))
+        return NULL;
+    if (take_all(objects, a, 3, 1) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size / 7;
+    if (a[0].size != 7 * n || a[1].size != 3 * n || a[2].size != 4 * n)
+        return size_error(a, 3, "split_poses: sizes do not match");
+    const double *rows = a[0].data;
+    double *p = a[1].data, *q = a[2].data;
+    for (Py_ssize_t k = 0; k < n; k++, rows += 7, p += 3, q += 4) {
+        p[0] = rows[0];
+        p[1] = rows[1];
+        p[2] = rows[2];
+        q[0] = rows[6];
+        q[1] = rows[3];
+        q[2] = rows[4];
+        q[3] = rows[5];
+    }
+    release(a, 3);
+    Py_RETURN_NONE;
 }
 
 /*
@@ -1032,6 +1080,7 @@ static PyMethodDef METHODS[] = {
     {"stage_set_up", stage_set_up, METH_VARARGS, "Optimal timing, stages (core/kernels.py)."},
     {"check_waypoints", check_waypoints, METH_VARARGS, "A request's one-pass check."},
     {"first_duplicate", first_duplicate, METH_VARARGS, "A repeated waypoint (replan.py)."},
+    {"split_poses", split_poses, METH_VARARGS, "Poses into positions and wxyz (messages)."},
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
     {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
     {"row_figures", row_figures, METH_VARARGS, "Pose rows finite, peak omega (kernels.py)."},
@@ -1046,7 +1095,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 2
+#define KERNELS_VERSION 3
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

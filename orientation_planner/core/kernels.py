@@ -18,7 +18,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 2
+VERSION = 3
 
 try:
     from . import _kernels as COMPILED
@@ -42,28 +42,56 @@ P, Q, V, OMEGA, A, ALPHA = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13
                             slice(13, 16), slice(16, 19))
 
 
+@dataclass(frozen=True, slots=True)
+class WaypointCheck:
+    """check_waypoints' verdict: all good; the quaternion norms (n,); quats / norms (n, 4)."""
+
+    ok: bool
+    norms: np.ndarray
+    unit: np.ndarray
+
+
+_POSE_WXYZ = np.array([6, 3, 4, 5])     # a pose's x y z qx qy qz qw -> its wxyz columns
+NO_INDICES = np.empty(0, dtype=int)     # pose_spline's suspects when there are none (shared)
+NO_INDICES.flags.writeable = False
+
+
 def check_waypoints(times: np.ndarray, quats: np.ndarray, positions: np.ndarray | None,
-                    bounds: tuple) -> tuple[bool, np.ndarray]:
+                    bounds: tuple) -> WaypointCheck:
     """
-    Check a request in one pass -> (all good, quaternion norms (n,)).
+    Check a request in one pass -> WaypointCheck.
 
     ``times`` (n,), ``quats`` (n, 4), ``positions`` (n, 3) or None, float; ``bounds``: largest
     |t| s, smallest step s, largest norm deviation from 1, largest |coordinate| m. All good: every
     value within them (NaN is not); the norms are np.linalg.norm's.
     """
     max_time, min_step, silent, max_coordinate = bounds
+    norms, unit = np.empty(len(times)), np.empty((len(times), 4))
     if COMPILED is not None:
-        norms = np.empty(len(times))
         ok = COMPILED.check_waypoints(
             np.ascontiguousarray(times), np.ascontiguousarray(quats),
             None if positions is None else np.ascontiguousarray(positions), max_time, min_step,
-            silent, max_coordinate, norms)
-        return ok, norms
-    norms = np.linalg.norm(quats, axis=1)
-    return bool((np.abs(times) <= max_time).all()
-                and (times[1:] - times[:-1] >= min_step).all()
-                and (np.abs(norms - 1.0) <= silent).all()
-                and (positions is None or (np.abs(positions) <= max_coordinate).all())), norms
+            silent, max_coordinate, norms, unit)
+        return WaypointCheck(ok, norms, unit)
+    norms[:] = np.linalg.norm(quats, axis=1)
+    with np.errstate(divide='ignore', invalid='ignore'):      # a bad norm is refused after
+        np.divide(quats, norms[:, None], out=unit)
+    return WaypointCheck(bool((np.abs(times) <= max_time).all()
+                              and (times[1:] - times[:-1] >= min_step).all()
+                              and (np.abs(norms - 1.0) <= silent).all()
+                              and (positions is None
+                                   or (np.abs(positions) <= max_coordinate).all())),
+                         norms, unit)
+
+
+def split_poses(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (n, 7) or (7 n,) x y z qx qy qz qw -> positions (n, 3), quaternions (n, 4) wxyz."""
+    rows = rows.reshape(-1, 7)
+    if COMPILED is not None and rows.dtype.isnative:
+        positions, quats = np.empty((len(rows), 3)), np.empty((len(rows), 4))
+        COMPILED.split_poses(np.ascontiguousarray(rows, dtype=float), positions, quats)
+        return positions, quats
+    return rows[:, :3].astype(float), rows[:, _POSE_WXYZ].astype(float)
 
 
 def first_duplicate(positions: np.ndarray, quats: np.ndarray,
@@ -236,7 +264,8 @@ def pose_spline(times: np.ndarray, points: np.ndarray, quats: np.ndarray, shorte
             suspects)
         if info != 0:
             raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
-        return PoseSplineSolve(aligned, columns, bounds, scale, suspects[:count].astype(int))
+        return PoseSplineSolve(aligned, columns, bounds, scale,
+                               suspects[:count].astype(int) if count else NO_INDICES)
     aligned = align_signs(quats) if shortest else np.array(quats, dtype=float)
     if not np.array_equal(aligned[-1], quats[-1]):      # flipped: xi_dot too
         end_slope = np.concatenate([end_slope[:3], -end_slope[3:]])

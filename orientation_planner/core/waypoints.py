@@ -155,14 +155,13 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
     positions = None if request.positions is None else np.asarray(request.positions, float)
     warnings = tuple(request.warnings)
     shaped = positions is None or positions.shape == (n, 3)
-    ok, norms = check_waypoints(times, quats, positions if shaped else None,
-                                (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION,
-                                 MAX_COORDINATE))
-    if not (ok and shaped):
-        warnings += tuple(_scan(times, quats, norms, positions))
+    check = check_waypoints(times, quats, positions if shaped else None,
+                            (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION, MAX_COORDINATE))
+    if not (check.ok and shaped):
+        warnings += tuple(_scan(times, quats, check.norms, positions))
     _check_rates(request, n)
     # The fields in order (dataclasses.replace costs a planning more than the checks above).
-    return WaypointRequest(times, quats / norms[:, None], positions, request.frame_id,
+    return WaypointRequest(times, check.unit, positions, request.frame_id,
                            request.options, warnings, request.file_options, request.start_rates,
                            request.end_rates, checked=True)
 
@@ -570,8 +569,9 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
     allow: it bends harder than they let the state brake), it is planned again with r the
     start rate they keep lowered by as much as it fell short, up to START_RATE_ROUNDS times.
     """
-    moving = start_state is not None and bool(start_state.velocity.any()
-                                              or start_state.omega.any())
+    # any() of lists: a numpy reduction would be one more distinct numpy call (bench_cold.py)
+    moving = start_state is not None and (any(start_state.velocity.tolist())
+                                          or any(start_state.omega.tolist()))
     rate = 1.0
     trajectory = _plan(request, start_state, rate if moving else None)
     for _ in range(START_RATE_ROUNDS - 1):

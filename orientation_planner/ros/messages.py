@@ -25,6 +25,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
+from ..core.kernels import split_poses
 from ..core.replan import NS, Waypoints
 from ..errors import PlanningError
 from ..core.trajectory import StartState, TrajectorySample
@@ -48,7 +49,6 @@ POSE = [ROW_FIELDS.index(name) for name in ('px', 'py', 'pz', 'qx', 'qy', 'qz', 
 _pose_values = itemgetter(*POSE)
 _XYZW = [1, 2, 3, 0]        # wxyz -> xyzw columns
 _WXYZ = [3, 0, 1, 2]        # xyzw -> wxyz columns
-_POSE_WXYZ = np.array([6, 3, 4, 5])     # a pose's x y z qx qy qz qw -> its wxyz columns
 _AXIS_COLORS = ((1.0, 0.0, 0.0), (0.0, 0.8, 0.0), (0.0, 0.3, 1.0))   # x red, y green, z blue
 
 
@@ -87,8 +87,7 @@ def seconds_ns(text: str) -> int:
 
 def _split_poses(rows):
     """Rows (n, 7) of x, y, z, qx, qy, qz, qw -> positions (n, 3), orientations (n, 4) wxyz."""
-    rows = np.asarray(rows, dtype=float).reshape(-1, 7)
-    return rows[:, :3].copy(), rows[:, _POSE_WXYZ]
+    return split_poses(np.asarray(rows, dtype=float))
 
 
 def _pose_row(pose):
