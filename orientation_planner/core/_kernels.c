@@ -977,13 +977,14 @@ static PyObject *align_signs(PyObject *self, PyObject *args)
 /*
  * pose_spline(times (n,), points (n, 3), quats (n, 4), shortest, start (7,), end (7,),
  *             min_squared, resolution, aligned (n, 4), columns (4, 7, n - 1), bounds (n - 1,),
- *             scale (n - 1,), suspects (n - 1,)) -> (info, count)
+ *             scale (n - 1,), suspects (n - 1,)) -> (info, count, lowest)
  *
  * The default plan's spline in one call (core/pose_spline.py): the quaternions sign-aligned
  * into aligned (if shortest, else copied), the 7-component spline of points and aligned
  * through times (solve_spline: info) and the norm bounds of its quaternion part (bound_norms:
- * count suspects; not computed when info is not 0). The end slopes are v, then xi_dot of the
- * quaternions as given: the end's xi_dot is negated where its quaternion was flipped.
+ * count suspects, lowest: the least bound, NaN skipped; not computed when info is not 0). The
+ * end slopes are v, then xi_dot of the quaternions as given: the end's xi_dot is negated where
+ * its quaternion was flipped.
  */
 static PyObject *pose_spline(PyObject *self, PyObject *args)
 {
@@ -1025,13 +1026,17 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
     int info = solve_spline(n, 7, a[0].data, y, a[3].data, end, a[6].data);
     PyMem_RawFree(y);
     Py_ssize_t count = 0;
-    if (info == 0)
+    double lowest = NAN;
+    if (info == 0) {
         count = bound_norms(n, 7, 3, a[0].data, a[6].data, min_squared, resolution, a[7].data,
                             a[8].data, a[9].data);
+        for (Py_ssize_t k = 0; k < n - 1; k++)
+            lowest = fmin(lowest, a[7].data[k]);        /* np.fmin.reduce: NaN skipped */
+    }
     release(a, 10);
     if (info < 0)
         return PyErr_NoMemory();
-    return Py_BuildValue("(in)", info, count);
+    return Py_BuildValue("(ind)", info, count, lowest);
 }
 
 /*

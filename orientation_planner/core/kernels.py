@@ -233,7 +233,8 @@ class PoseSplineSolve:
 
     ``aligned`` (n, 4): the waypoint quaternions as the spline takes them (signs aligned);
     ``columns`` (4, 7, n - 1): p, then raw quaternion z; ``bounds``, ``scale`` (n - 1,) and
-    ``suspects`` (segment indexes) of ``norm_bounds`` on components 3 to 6.
+    ``suspects`` (segment indexes) of ``norm_bounds`` on components 3 to 6; ``lowest``: the
+    least of ``bounds`` (np.fmin.reduce's: NaN skipped).
     """
 
     aligned: np.ndarray
@@ -241,6 +242,7 @@ class PoseSplineSolve:
     bounds: np.ndarray
     scale: np.ndarray
     suspects: np.ndarray
+    lowest: float
 
 
 def pose_spline(times: np.ndarray, points: np.ndarray, quats: np.ndarray, shortest: bool,
@@ -258,21 +260,22 @@ def pose_spline(times: np.ndarray, points: np.ndarray, quats: np.ndarray, shorte
         n = len(times)
         aligned, columns = np.empty((n, 4)), np.empty((4, 7, n - 1))
         bounds, scale, suspects = np.empty(n - 1), np.empty(n - 1), np.empty(n - 1)
-        info, count = COMPILED.pose_spline(
+        info, count, lowest = COMPILED.pose_spline(
             times, np.ascontiguousarray(points), np.ascontiguousarray(quats), shortest,
             start_slope, end_slope, min_norm ** 2, resolution, aligned, columns, bounds, scale,
             suspects)
         if info != 0:
             raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
         return PoseSplineSolve(aligned, columns, bounds, scale,
-                               suspects[:count].astype(int) if count else NO_INDICES)
+                               suspects[:count].astype(int) if count else NO_INDICES, lowest)
     aligned = align_signs(quats) if shortest else np.array(quats, dtype=float)
     if not np.array_equal(aligned[-1], quats[-1]):      # flipped: xi_dot too
         end_slope = np.concatenate([end_slope[:3], -end_slope[3:]])
     columns = spline_columns(times, np.ascontiguousarray(np.hstack([points, aligned]).T),
                              start_slope, end_slope)
-    return PoseSplineSolve(aligned, columns, *norm_bounds(times, columns, 3, min_norm,
-                                                          resolution))
+    bounds, scale, suspects = norm_bounds(times, columns, 3, min_norm, resolution)
+    return PoseSplineSolve(aligned, columns, bounds, scale, suspects,
+                           float(np.fmin.reduce(bounds)))
 
 
 def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -327,7 +327,10 @@ class QuaternionSpline:
         self.quats = quats
         self._spline = spline
         bounds, scales = _segment_norm_bounds(self._spline, min_norm, solved)
-        if np.fmin.reduce(bounds) < min_norm:       # any bound below (fmin skips NaN)
+        # Any bound below (fmin skips NaN); the solve's least bound holds if none was refined.
+        lowest = (solved.lowest if solved is not None and not len(solved.suspects)
+                  else np.fmin.reduce(bounds))
+        if lowest < min_norm:
             refused = bounds < min_norm
             # The first segment that dips; where rounding alone refuses, the worst conditioned.
             unresolved = NORM_RESOLUTION * scales ** 2 >= min_norm ** 2
