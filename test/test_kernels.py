@@ -335,6 +335,7 @@ def test_the_pose_spline_in_one_call_is_the_three_steps_in_turn(shortest, uneven
     assert np.array_equal(compiled.columns, columns)
     bounds, scale, suspects = kernels.norm_bounds(times, columns, 3, 0.1, 256 * EPS)
     assert np.array_equal(compiled.bounds, bounds) and np.array_equal(compiled.scale, scale)
+    assert compiled.lowest == bounds.min() and twin.lowest == twin.bounds.min()
 
 
 def test_row_figures_are_the_numpy_ones():
