@@ -338,6 +338,29 @@ def test_the_pose_spline_in_one_call_is_the_three_steps_in_turn(shortest, uneven
     assert compiled.lowest == bounds.min() and twin.lowest == twin.bounds.min()
 
 
+
+@pytest.mark.parametrize('knots', [False, True])
+def test_a_block_of_ticks_is_the_rows_and_figures_of_its_times(knots):
+    """pose_block: pose_rows at the knots and at int64 tick ns / 1e9, then row_figures."""
+    n = 30
+    times = _knots(n, uneven=False)
+    points = RNG.normal(0.0, 1.0, (n, 3))
+    quats = quat.from_rotvec(np.cumsum(RNG.normal(0.0, 0.4, (n, 3)), axis=0))
+    solved = kernels.pose_spline(times, points, quats, True, np.zeros(7), np.zeros(7), 0.1,
+                                 256 * EPS)
+    # From before the start to past the end (held at rest there), on a 7 ms grid.
+    first_ns, period_ns, count = -3_000_001, 7_000_000, int(times[-1] / 0.007) + 5
+    (rows, figures), (rows_twin, figures_twin) = both(kernels.pose_block, times, solved.columns,
+                                                      knots, first_ns, period_ns, count)
+    stamps = np.arange(first_ns, first_ns + count * period_ns, period_ns, dtype=np.int64)
+    at = np.concatenate([times if knots else [], stamps / 1e9])
+    expected = kernels.pose_rows(times, solved.columns, at)
+    assert rows.shape == (len(at), kernels.POSE_ROW)
+    assert np.array_equal(rows, expected) and np.array_equal(rows_twin, expected)
+    assert figures == figures_twin == kernels.row_figures(expected, n if knots else 0)
+    assert figures.finite and figures.peak_omega > 0.0
+
+
 def test_row_figures_are_the_numpy_ones():
     """Finite knots and the peak omega of a sampled block, compiled and numpy, NaN and inf too."""
     rows = RNG.normal(0.0, 2.0, (40, kernels.POSE_ROW))

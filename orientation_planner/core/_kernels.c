@@ -319,12 +319,73 @@ static void times_e(const double *z, const double *a, double *out)
 }
 
 /*
+ * The 7-component pose spline (p, then the raw quaternion z) on knots (n,) from 0 with
+ * coefficients columns (4, 7, n - 1) at time, written as a row p, q, v, omega, a, alpha: one
+ * segment search and one Horner pass, then the normalisation of core/orientation.py's
+ * normalised_kinematics. Outside [knots[0], knots[n - 1]] the end is held at rest.
+ */
+static void sample_pose(const double *knots, Py_ssize_t n, const double *columns, double time,
+                        double *row)
+{
+    Py_ssize_t segments = n - 1;
+    double t0 = knots[0], tn = knots[n - 1];
+    double clamped = time > t0 ? time : t0;
+    clamped = clamped < tn ? clamped : tn;
+    if (isnan(time))
+        clamped = time;
+    /* searchsorted(knots, clamped, side='right') - 1, at most n - 2 */
+    Py_ssize_t low = 0, high = n;
+    while (low < high) {
+        Py_ssize_t mid = low + (high - low) / 2;
+        if (clamped < knots[mid] || isnan(clamped))
+            high = mid;
+        else
+            low = mid + 1;
+    }
+    Py_ssize_t s = low - 1;
+    if (s > n - 2)
+        s = n - 2;
+    if (s < 0)                  /* NaN: searchsorted puts it last */
+        s = n - 2;
+    if (isnan(clamped))
+        s = n - 2;
+    double dt = clamped - knots[s];
+    int outside = time < t0 || time > tn;
+    double value[7], first[7], second[7];
+    for (int c = 0; c < 7; c++) {
+        double ca = columns[c * segments + s], cb = columns[(7 + c) * segments + s],
+               cc = columns[(14 + c) * segments + s], cd = columns[(21 + c) * segments + s];
+        double d3 = 3.0 * cd;
+        value[c] = ca + dt * (cb + dt * (cc + dt * cd));
+        first[c] = outside ? 0.0 : cb + dt * (2.0 * cc + dt * d3);
+        second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
+    }
+    double *z = value + 3, *zd = first + 3, *zdd = second + 3;
+    double inverse = 1.0 / (z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]);
+    double twice = 2.0 * inverse, omega[3], alpha[3];
+    times_e(z, zd, omega);
+    double rate = z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2] + z[3] * zd[3];
+    rate *= twice;
+    times_e(z, zdd, alpha);
+    double root = sqrt(inverse);
+    for (int c = 0; c < 3; c++) {
+        omega[c] *= twice;
+        alpha[c] *= twice;
+        alpha[c] -= omega[c] * rate;
+        row[c] = value[c];
+        row[7 + c] = first[c];
+        row[10 + c] = omega[c];
+        row[13 + c] = second[c];
+        row[16 + c] = alpha[c];
+    }
+    for (int c = 0; c < 4; c++)
+        row[3 + c] = z[c] * root;
+}
+
+/*
  * pose(times (n,), columns (4, 7, n - 1), t (m,), rows (m, 19))
  *
- * The 7-component pose spline (p, then the raw quaternion z) at t (on the clock of times,
- * which starts at 0), written as rows p, q, v, omega, a, alpha: one segment search and one
- * Horner pass per sample, then the normalisation of core/orientation.py's
- * normalised_kinematics. Outside [times[0], times[-1]] the end is held at rest.
+ * The pose spline at t (on the clock of times, which starts at 0) as rows (sample_pose).
  */
 static PyObject *pose(PyObject *self, PyObject *args)
 {
@@ -334,65 +395,11 @@ static PyObject *pose(PyObject *self, PyObject *args)
         return NULL;
     if (take_all(objects, a, 4, 3) < 0)
         return NULL;
-    const double *knots = a[0].data, *columns = a[1].data, *t = a[2].data;
-    double *rows = a[3].data;
-    Py_ssize_t n = a[0].size, segments = n - 1, samples = a[2].size;
-    if (n < 2 || a[1].size != 28 * segments || a[3].size != 19 * samples)
+    Py_ssize_t n = a[0].size, samples = a[2].size;
+    if (n < 2 || a[1].size != 28 * (n - 1) || a[3].size != 19 * samples)
         return size_error(a, 4, "pose: sizes do not match");
-    double t0 = knots[0], tn = knots[n - 1];
-    for (Py_ssize_t r = 0; r < samples; r++) {
-        double time = t[r], clamped = time > t0 ? time : t0;
-        clamped = clamped < tn ? clamped : tn;
-        if (isnan(time))
-            clamped = time;
-        /* searchsorted(knots, clamped, side='right') - 1, at most n - 2 */
-        Py_ssize_t low = 0, high = n;
-        while (low < high) {
-            Py_ssize_t mid = low + (high - low) / 2;
-            if (clamped < knots[mid] || isnan(clamped))
-                high = mid;
-            else
-                low = mid + 1;
-        }
-        Py_ssize_t s = low - 1;
-        if (s > n - 2)
-            s = n - 2;
-        if (s < 0)                  /* NaN: searchsorted puts it last */
-            s = n - 2;
-        if (isnan(clamped))
-            s = n - 2;
-        double dt = clamped - knots[s];
-        int outside = time < t0 || time > tn;
-        double value[7], first[7], second[7];
-        for (int c = 0; c < 7; c++) {
-            double ca = columns[c * segments + s], cb = columns[(7 + c) * segments + s],
-                   cc = columns[(14 + c) * segments + s], cd = columns[(21 + c) * segments + s];
-            double d3 = 3.0 * cd;
-            value[c] = ca + dt * (cb + dt * (cc + dt * cd));
-            first[c] = outside ? 0.0 : cb + dt * (2.0 * cc + dt * d3);
-            second[c] = outside ? 0.0 : 2.0 * cc + (2.0 * dt) * d3;
-        }
-        double *row = rows + 19 * r, *z = value + 3, *zd = first + 3, *zdd = second + 3;
-        double inverse = 1.0 / (z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]);
-        double twice = 2.0 * inverse, omega[3], alpha[3];
-        times_e(z, zd, omega);
-        double rate = z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2] + z[3] * zd[3];
-        rate *= twice;
-        times_e(z, zdd, alpha);
-        double root = sqrt(inverse);
-        for (int c = 0; c < 3; c++) {
-            omega[c] *= twice;
-            alpha[c] *= twice;
-            alpha[c] -= omega[c] * rate;
-            row[c] = value[c];
-            row[7 + c] = first[c];
-            row[10 + c] = omega[c];
-            row[13 + c] = second[c];
-            row[16 + c] = alpha[c];
-        }
-        for (int c = 0; c < 4; c++)
-            row[3 + c] = z[c] * root;
-    }
+    for (Py_ssize_t r = 0; r < samples; r++)
+        sample_pose(a[0].data, n, a[1].data, a[2].data[r], a[3].data + 19 * r);
     release(a, 4);
     Py_RETURN_NONE;
 }
@@ -1046,19 +1053,9 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
  * |omega|^2 of rows[first:] (w_x^2 + w_y^2 + w_z^2 in that order; NaN if one is NaN, -inf if
  * there are none), as kernels.py's numpy twin.
  */
-static PyObject *row_figures(PyObject *self, PyObject *args)
+/* row_figures of rows (m, 19) split at first: rows[:first] finite, the peak |omega|^2 after. */
+static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
 {
-    PyObject *object;
-    Array a[1];
-    Py_ssize_t first;
-    if (!PyArg_ParseTuple(args, "On", &object, &first))
-        return NULL;
-    if (take_all(&object, a, 1, 1) < 0)
-        return NULL;
-    Py_ssize_t m = a[0].size / 19;
-    if (a[0].size != 19 * m || first < 0 || first > m)
-        return size_error(a, 1, "row_figures: sizes do not match");
-    const double *rows = a[0].data;
     int finite = 1;
     for (Py_ssize_t k = 0; k < 19 * first && finite; k++)
         finite = isfinite(rows[k]);
@@ -1071,8 +1068,59 @@ static PyObject *row_figures(PyObject *self, PyObject *args)
         if (isnan(squared) || squared > peak)
             peak = squared;
     }
-    release(a, 1);
     return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
+}
+
+static PyObject *row_figures(PyObject *self, PyObject *args)
+{
+    PyObject *object;
+    Array a[1];
+    Py_ssize_t first;
+    if (!PyArg_ParseTuple(args, "On", &object, &first))
+        return NULL;
+    if (take_all(&object, a, 1, 1) < 0)
+        return NULL;
+    Py_ssize_t m = a[0].size / 19;
+    if (a[0].size != 19 * m || first < 0 || first > m)
+        return size_error(a, 1, "row_figures: sizes do not match");
+    PyObject *result = figures(a[0].data, m, first);
+    release(a, 1);
+    return result;
+}
+
+/*
+ * pose_block(times (n,), columns (4, 7, n - 1), knots, first_ns, period_ns, rows (m, 19))
+ *     -> (finite, peak)
+ *
+ * A block of tick rows of the pose spline and its row_figures in one call (ros/plan.py): with
+ * knots, rows[:n] at the knot times, then the ticks; tick k at (first_ns + k period_ns) / 1e9 s
+ * (int64 ns converted, then divided, as numpy divides an int64 array by NS). finite: the knot
+ * rows; peak: of the tick rows.
+ */
+static PyObject *pose_block(PyObject *self, PyObject *args)
+{
+    PyObject *objects[3];
+    Array a[3];
+    int knots;
+    long long first_ns, period_ns;
+    if (!PyArg_ParseTuple(args, "OOpLLO", &objects[0], &objects[1], &knots, &first_ns,
+                          &period_ns, &objects[2]))
+        return NULL;
+    if (take_all(objects, a, 3, 2) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size, m = a[2].size / 19, at_knots = knots ? n : 0;
+    if (n < 2 || a[1].size != 28 * (n - 1) || a[2].size != 19 * m || m < at_knots)
+        return size_error(a, 3, "pose_block: sizes do not match");
+    double *rows = a[2].data;
+    for (Py_ssize_t r = 0; r < at_knots; r++)
+        sample_pose(a[0].data, n, a[1].data, a[0].data[r], rows + 19 * r);
+    for (Py_ssize_t r = at_knots; r < m; r++)
+        sample_pose(a[0].data, n, a[1].data,
+                    (double)(first_ns + (long long)(r - at_knots) * period_ns) / 1e9,
+                    rows + 19 * r);
+    PyObject *result = figures(rows, m, at_knots);
+    release(a, 3);
+    return result;
 }
 
 static PyMethodDef METHODS[] = {
@@ -1089,6 +1137,7 @@ static PyMethodDef METHODS[] = {
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
     {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
     {"row_figures", row_figures, METH_VARARGS, "Pose rows finite, peak omega (kernels.py)."},
+    {"pose_block", pose_block, METH_VARARGS, "A block of tick rows and its figures."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1100,7 +1149,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 3
+#define KERNELS_VERSION 4
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

@@ -18,7 +18,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 3
+VERSION = 4
 
 try:
     from . import _kernels as COMPILED
@@ -328,12 +328,39 @@ def row_figures(rows: np.ndarray, first: int) -> RowFigures:
     NaN if an omega is NaN, nan for no rows after ``first``.
     """
     if COMPILED is not None:
-        finite, peak = COMPILED.row_figures(rows, first)
-    else:
-        omega = rows[first:, OMEGA]
-        finite = bool(np.isfinite(rows[:first]).all())
-        peak = float(np.max(np.sum(omega * omega, axis=1), initial=-np.inf))
-    return RowFigures(finite, math.sqrt(peak) if peak >= 0 else math.nan)
+        return _figures(*COMPILED.row_figures(rows, first))
+    omega = rows[first:, OMEGA]
+    return _figures(bool(np.isfinite(rows[:first]).all()),
+                    float(np.max(np.sum(omega * omega, axis=1), initial=-np.inf)))
+
+
+def _figures(finite: bool, peak_squared: float) -> RowFigures:
+    return RowFigures(finite, math.sqrt(peak_squared) if peak_squared >= 0 else math.nan)
+
+
+def pose_block(times: np.ndarray, columns: np.ndarray, knots: bool, first_ns: int,
+               period_ns: int, count: int) -> tuple[np.ndarray, RowFigures]:
+    """
+    Sample ``count`` ticks of a pose spline, after its knots if ``knots`` -> (rows, RowFigures).
+
+    ``times`` (n,) from 0 and ``columns`` as pose_rows takes them; tick k at (first_ns + k
+    period_ns) / 1e9 s on that clock (int ns). Rows ((n if knots else 0) + count, POSE_ROW) as
+    pose_rows samples them; the figures of row_figures split after the knots. One call for
+    what a block of the node takes (ros/plan.py).
+    """
+    at_knots = len(times) if knots else 0
+    if COMPILED is not None:
+        rows = np.empty((at_knots + count, POSE_ROW))
+        return rows, _figures(*COMPILED.pose_block(times, columns, knots, first_ns, period_ns,
+                                                   rows))
+    rows = pose_rows(times, columns, np.concatenate([times[:at_knots],
+                                                     tick_times(first_ns, period_ns, count)]))
+    return rows, row_figures(rows, at_knots)
+
+
+def tick_times(first_ns: int, period_ns: int, count: int) -> np.ndarray:
+    """Return (first_ns + k period_ns) / 1e9 for k < ``count``, (count,) s (int64 divided)."""
+    return np.arange(first_ns, first_ns + count * period_ns, period_ns, dtype=np.int64) / 1e9
 
 
 @dataclass(slots=True)

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import format_numbers, PlanningError
-from .kernels import A, ALPHA, OMEGA, P, pose_rows, pose_spline, Q, V
+from .kernels import A, ALPHA, OMEGA, P, pose_block, pose_rows, pose_spline, Q, RowFigures, V
 from .orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION, QuaternionSpline
 from .position import SplinePath
 from .spline import ClampedCubicSpline, Kinematics
@@ -106,6 +106,12 @@ class PoseSpline:
     def rows_from_start(self, s: np.ndarray) -> np.ndarray:
         """Sample both at ``s`` (m,) float, s after the first knot -> (m, 19) as ``rows``."""
         return pose_rows(self._spline.times, self._spline._columns, s)
+
+    def tick_rows(self, knots: bool, first_ns: int, period_ns: int,
+                  count: int) -> tuple[np.ndarray, RowFigures]:
+        """Sample ``count`` ticks, after the knots if ``knots``: ``kernels.pose_block``."""
+        return pose_block(self._spline.times, self._spline._columns, knots, first_ns, period_ns,
+                          count)
 
     def evaluate(self, t: ArrayLike) -> tuple[Kinematics, Kinematics]:
         """

@@ -27,9 +27,9 @@ import numpy as np
 from . import quaternion as quat
 from .config import Config
 from ..errors import clip, PlanningError
-from .kernels import first_duplicate
+from .kernels import first_duplicate, RowFigures
 from .timing import NS
-from .trajectory import PoseTrajectory, StartState, TrajectorySample
+from .trajectory import PoseTrajectory, StartState, tick_rows, TrajectorySample
 from .waypoints import build_trajectory, EndRates, validate_request, WaypointRequest
 
 
@@ -81,6 +81,11 @@ class Hold:
     def rows(self, times: np.ndarray) -> np.ndarray:
         """Return the pose at rest at ``times`` (n,) s as rows, as PoseTrajectory.rows does."""
         return self.sample(times).rows()
+
+    def tick_rows(self, knots: bool, first_ns: int, period_ns: int,
+                  count: int) -> tuple[np.ndarray, RowFigures]:
+        """Sample ticks as PoseTrajectory.tick_rows does (a Hold has no knots)."""
+        return tick_rows(self, False, first_ns, period_ns, count)
 
 
 #: What the node serves and verify samples: a planned trajectory or the initial pose held.

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import clip, PlanningError
+from .kernels import row_figures, RowFigures, tick_times
 from .retime import optimal_timing
 
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
@@ -273,10 +274,29 @@ class PoseTrajectory:
         The values of ``sample`` in the layout of ``kernels.pose_rows`` (``kernels.P`` to
         ``kernels.ALPHA``); the default plan on its own clock is sampled straight into it.
         """
-        joint = self._joint
-        if joint is not None and self._timing is None and self.time_scale == 1.0:
+        joint = self._own_clock_joint
+        if joint is not None:
             return joint.rows_from_start(times)
         return self.sample(times).rows()
+
+    def tick_rows(self, knots: bool, first_ns: int, period_ns: int,
+                  count: int) -> tuple[np.ndarray, RowFigures]:
+        """
+        Sample ``count`` ticks, after the knots if ``knots`` -> (rows, RowFigures) (tick_rows).
+
+        The default plan on its own clock in one compiled pass (``kernels.pose_block``).
+        """
+        joint = self._own_clock_joint
+        if joint is not None:
+            return joint.tick_rows(knots, first_ns, period_ns, count)
+        return tick_rows(self, knots, first_ns, period_ns, count)
+
+    @property
+    def _own_clock_joint(self):
+        """Return the PoseSpline of a default plan neither retimed nor time-scaled, else None."""
+        if self._timing is None and self.time_scale == 1.0:
+            return self._joint
+        return None
 
     def sample_uniform(self, rate_hz: float) -> TrajectorySample:
         """Sample every 1 / rate_hz s from 0 to the end (the end included) -> TrajectorySample."""
@@ -310,3 +330,20 @@ class PoseTrajectory:
                                 float(np.linalg.norm(s.a, axis=1).max()),
                                 float(s.t[np.argmax(speed)]))
         return self._peaks
+
+
+def tick_rows(trajectory, knots: bool, first_ns: int, period_ns: int,
+              count: int) -> tuple[np.ndarray, RowFigures]:
+    """
+    Sample ``count`` ticks of ``trajectory``, after its knots if ``knots`` -> (rows, RowFigures).
+
+    Tick k at (first_ns + k period_ns) / 1e9 s on the trajectory's clock (int ns); rows
+    ((knots if ``knots``) + count, 19) of its ``rows``; the figures of ``kernels.row_figures``
+    split after the knots (ros/plan.py's block of ticks).
+    """
+    times = tick_times(first_ns, period_ns, count)
+    at_knots = len(trajectory.knot_times) if knots else 0
+    if at_knots:
+        times = np.concatenate([trajectory.knot_times, times])
+    rows = trajectory.rows(times)
+    return rows, row_figures(rows, at_knots)

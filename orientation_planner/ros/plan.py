@@ -41,11 +41,7 @@ class Grid:
 
     def stamps(self, j: int, count: int) -> np.ndarray:
         """Return the stamps of ``count`` ticks from tick j, (count,) int64 ns."""
-        return self.since(j, count, 0)
-
-    def since(self, j: int, count: int, origin_ns: int) -> np.ndarray:
-        """Return the stamps of ``count`` ticks from tick j less ``origin_ns``, (count,) int64."""
-        first = self.stamp(j) - origin_ns
+        first = self.stamp(j)
         return np.arange(first, first + count * self.period_ns, self.period_ns, dtype=np.int64)
 
     def index(self, stamp_ns: int) -> int:
@@ -264,19 +260,20 @@ class Plan:
             scaling = schedule.at(stamps)
         else:
             count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
-            times = grid.since(j, count, self.start_ns) / NS
             scaling, moving = None, count
         trajectory = self.trajectory
+        # The knots and the ticks in one sampling pass (bench/results/costs.md).
         knots = len(trajectory.knot_times) if check_knots else 0
-        if knots:               # one sampling pass for both (bench/results/costs.md)
-            times = np.concatenate([trajectory.knot_times, times])
-        if scaling is None:     # sampled straight into rows (the default plan's one pass)
-            array = trajectory.rows(times)
+        if scaling is None:     # the default plan: sampled and checked in one compiled call
+            array, figures = trajectory.tick_rows(check_knots, grid.stamp(j) - self.start_ns,
+                                                  grid.period_ns, count)
         else:
+            if knots:
+                times = np.concatenate([trajectory.knot_times, times])
             sample = trajectory.sample(times)
             array = np.vstack([sample.part(slice(knots)).rows(),
                                scale_sample(sample.part(slice(knots, None)), scaling).rows()])
-        figures = row_figures(array, knots)
+            figures = row_figures(array, knots)
         if not figures.finite:      # name the waypoint and the value
             require_finite_at_knots(trajectory.sample(trajectory.knot_times))
         rows = messages.SampleRows(array[knots:])
