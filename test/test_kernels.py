@@ -338,7 +338,6 @@ def test_the_pose_spline_in_one_call_is_the_three_steps_in_turn(shortest, uneven
     assert compiled.lowest == bounds.min() and twin.lowest == twin.bounds.min()
 
 
-
 @pytest.mark.parametrize('knots', [False, True])
 def test_a_block_of_ticks_is_the_rows_and_figures_of_its_times(knots):
     """pose_block: pose_rows at the knots and at int64 tick ns / 1e9, then row_figures."""
