@@ -460,6 +460,29 @@ def test_the_pose_spline_in_one_call_is_the_three_steps_in_turn(shortest, uneven
     assert np.array_equal(compiled.columns, columns)
     bounds, scale, suspects = kernels.norm_bounds(times, columns, 3, 0.1, 256 * EPS)
     assert np.array_equal(compiled.bounds, bounds) and np.array_equal(compiled.scale, scale)
+    assert compiled.lowest == bounds.min() and twin.lowest == twin.bounds.min()
+
+
+@pytest.mark.parametrize('knots', [False, True])
+def test_a_block_of_ticks_is_the_rows_and_figures_of_its_times(knots):
+    """pose_block: pose_rows at the knots and at int64 tick ns / 1e9, then row_figures."""
+    n = 30
+    times = _knots(n, uneven=False)
+    points = RNG.normal(0.0, 1.0, (n, 3))
+    quats = quat.from_rotvec(np.cumsum(RNG.normal(0.0, 0.4, (n, 3)), axis=0))
+    solved = kernels.pose_spline(times, points, quats, True, np.zeros(7), np.zeros(7), 0.1,
+                                 256 * EPS)
+    # From before the start to past the end (held at rest there), on a 7 ms grid.
+    first_ns, period_ns, count = -3_000_001, 7_000_000, int(times[-1] / 0.007) + 5
+    (rows, figures), (rows_twin, figures_twin) = both(kernels.pose_block, times, solved.columns,
+                                                      knots, first_ns, period_ns, count)
+    stamps = np.arange(first_ns, first_ns + count * period_ns, period_ns, dtype=np.int64)
+    at = np.concatenate([times if knots else [], stamps / 1e9])
+    expected = kernels.pose_rows(times, solved.columns, at)
+    assert rows.shape == (len(at), kernels.POSE_ROW)
+    assert np.array_equal(rows, expected) and np.array_equal(rows_twin, expected)
+    assert figures == figures_twin == kernels.row_figures(expected, n if knots else 0)
+    assert figures.finite and figures.peak_omega > 0.0
 
 
 def test_row_figures_are_the_numpy_ones():
@@ -507,7 +530,7 @@ def test_the_kernels_refuse_arrays_they_cannot_take():
 
 
 def test_the_one_pass_check_agrees_with_numpy():
-    """Verdict and norms (np.linalg.norm's, bit for bit) on good and broken requests."""
+    """Verdict, norms (np.linalg.norm's) and unit quaternions, bit for bit, good or broken."""
     bounds = (1e9, 0.5e-9, 1e-6, 1e9)
     for trial in range(200):
         n = int(RNG.integers(1, 40))
@@ -527,10 +550,28 @@ def test_the_one_pass_check_agrees_with_numpy():
             positions[k, 2] = np.inf
         elif broken == 5:
             quats[k, 1] = np.nan
-        (ok, norms), (ok_twin, norms_twin) = both(kernels.check_waypoints, times, quats,
-                                                  positions, bounds)
-        assert ok == ok_twin
-        assert np.array_equal(norms, norms_twin, equal_nan=True)
+        elif broken == 6:
+            quats[k] = 0.0
+        check, twin = both(kernels.check_waypoints, times, quats, positions, bounds)
+        assert check.ok == twin.ok
+        unchanged = broken == 0 or (broken == 2 and n == 1) or (broken == 4 and positions is None)
+        assert check.ok == unchanged
+        assert np.array_equal(check.norms, twin.norms, equal_nan=True)
+        assert np.array_equal(check.unit, twin.unit, equal_nan=True)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            assert np.array_equal(check.unit, quats / check.norms[:, None], equal_nan=True)
+
+
+def test_poses_split_alike_into_positions_and_wxyz():
+    """Rows of x y z qx qy qz qw as the readers get them, big-endian too (numpy only)."""
+    rows = RNG.normal(0.0, 1.0, (9, 7))
+    for given in (rows, rows.ravel(), rows.astype('>f8'), rows[:0]):
+        (positions, quats), (positions_twin, quats_twin) = both(kernels.split_poses, given)
+        for got in (positions, positions_twin):
+            assert got.dtype == float and np.array_equal(got, rows[:len(got), :3])
+        for got in (quats, quats_twin):
+            assert got.dtype == float and np.array_equal(got, rows[:len(got)][:, [6, 3, 4, 5]])
+        assert len(positions) == len(quats) == len(given.reshape(-1, 7))
 
 
 def test_repeated_waypoints_are_found_alike():

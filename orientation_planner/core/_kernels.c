@@ -21,13 +21,25 @@ typedef struct {
     Py_ssize_t size;        /* number of doubles */
 } Array;
 
+/* A buffer format of native float64: "d", or with a byte order that is this machine's. */
+static int native_double(const char *format)
+{
+    const unsigned one = 1;
+    int little = *(const unsigned char *)&one == 1;
+    if (format == NULL)
+        return 0;
+    if (format[0] == '@' || format[0] == '=' || format[0] == (little ? '<' : '>') ||
+            (!little && format[0] == '!'))
+        format++;
+    return strcmp(format, "d") == 0;
+}
+
 static int take(PyObject *object, Array *array, int writable)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(object, &array->view, flags) < 0)
         return -1;
-    if (array->view.itemsize != 8 || array->view.format == NULL ||
-            strcmp(array->view.format, "d") != 0) {
+    if (array->view.itemsize != 8 || !native_double(array->view.format)) {
         PyBuffer_Release(&array->view);
         PyErr_SetString(PyExc_TypeError, "kernels: arrays must be float64");
         return -1;
@@ -390,10 +402,32 @@ static double angular(const double *z, const double *zd, const double *zdd, doub
 }
 
 /*
+ * The pose spline at time as a row p, q, v, omega, a, alpha (spline_at, angular); *segment is
+ * spline_at's hint, the segment of the sample before.
+ */
+static void pose_row(const double *knots, Py_ssize_t n, const double *columns, double time,
+                     Py_ssize_t *segment, double *row)
+{
+    double value[7], first[7], second[7], omega[3], alpha[3];
+    spline_at(knots, n, columns, time, 1, segment, value, first, second);
+    double *z = value + 3;
+    double root = sqrt(angular(z, first + 3, second + 3, omega, alpha));
+    for (int c = 0; c < 3; c++) {
+        row[c] = value[c];
+        row[7 + c] = first[c];
+        row[10 + c] = omega[c];
+        row[13 + c] = second[c];
+        row[16 + c] = alpha[c];
+    }
+    for (int c = 0; c < 4; c++)
+        row[3 + c] = z[c] * root;
+}
+
+/*
  * pose(times (n,), columns (4, 7, n - 1), t (m,), rows (m, 19))
  *
  * The 7-component pose spline (p, then the raw quaternion z) at t (on the clock of times,
- * which starts at 0), written as rows p, q, v, omega, a, alpha (spline_at, angular).
+ * which starts at 0), written as rows p, q, v, omega, a, alpha (pose_row).
  */
 static PyObject *pose(PyObject *self, PyObject *args)
 {
@@ -403,27 +437,11 @@ static PyObject *pose(PyObject *self, PyObject *args)
         return NULL;
     if (take_all(objects, a, 4, 3) < 0)
         return NULL;
-    const double *knots = a[0].data, *columns = a[1].data, *t = a[2].data;
-    double *rows = a[3].data;
-    Py_ssize_t n = a[0].size, segments = n - 1, samples = a[2].size;
-    if (n < 2 || a[1].size != 28 * segments || a[3].size != 19 * samples)
+    Py_ssize_t n = a[0].size, samples = a[2].size, segment = 0;
+    if (n < 2 || a[1].size != 28 * (n - 1) || a[3].size != 19 * samples)
         return size_error(a, 4, "pose: sizes do not match");
-    Py_ssize_t segment = 0;
-    for (Py_ssize_t r = 0; r < samples; r++) {
-        double value[7], first[7], second[7], omega[3], alpha[3];
-        spline_at(knots, n, columns, t[r], 1, &segment, value, first, second);
-        double *row = rows + 19 * r, *z = value + 3;
-        double root = sqrt(angular(z, first + 3, second + 3, omega, alpha));
-        for (int c = 0; c < 3; c++) {
-            row[c] = value[c];
-            row[7 + c] = first[c];
-            row[10 + c] = omega[c];
-            row[13 + c] = second[c];
-            row[16 + c] = alpha[c];
-        }
-        for (int c = 0; c < 4; c++)
-            row[3 + c] = z[c] * root;
-    }
+    for (Py_ssize_t r = 0; r < samples; r++)
+        pose_row(a[0].data, n, a[1].data, a[2].data[r], &segment, a[3].data + 19 * r);
     release(a, 4);
     Py_RETURN_NONE;
 }
@@ -1179,29 +1197,31 @@ static PyObject *last_difference(PyObject *self, PyObject *args)
 
 /*
  * check_waypoints(times (n,), quats (n, 4), positions (n, 3) or None, max_time, min_step,
- *                 silent, max_coordinate, norms (n,)) -> bool
+ *                 silent, max_coordinate, norms (n,), unit (n, 4)) -> bool
  *
  * waypoints.py's one-pass check of a request: every |t| <= max_time, every step >= min_step,
  * every quaternion norm within silent of 1, every |coordinate| <= max_coordinate (NaN fails
- * each). The norms (as np.linalg.norm: squares summed in order) are written whatever the verdict.
+ * each). The norms (as np.linalg.norm: squares summed in order) and the quaternions divided by
+ * them (unit) are written whatever the verdict.
  */
 static PyObject *check_waypoints(PyObject *self, PyObject *args)
 {
-    PyObject *objects[4], *positions;
-    Array a[4];
+    PyObject *objects[5], *positions;
+    Array a[5];
     double max_time, min_step, silent, max_coordinate;
-    if (!PyArg_ParseTuple(args, "OOOddddO", &objects[0], &objects[1], &positions, &max_time,
-                          &min_step, &silent, &max_coordinate, &objects[3]))
+    if (!PyArg_ParseTuple(args, "OOOddddOO", &objects[0], &objects[1], &positions, &max_time,
+                          &min_step, &silent, &max_coordinate, &objects[3], &objects[4]))
         return NULL;
     int with_positions = positions != Py_None;
     objects[2] = with_positions ? positions : objects[0];
-    if (take_all(objects, a, 4, 3) < 0)
+    if (take_all(objects, a, 5, 3) < 0)
         return NULL;
     Py_ssize_t n = a[0].size;
-    if (a[1].size != 4 * n || (with_positions && a[2].size != 3 * n) || a[3].size != n)
-        return size_error(a, 4, "check_waypoints: sizes do not match");
+    if (a[1].size != 4 * n || (with_positions && a[2].size != 3 * n) || a[3].size != n ||
+            a[4].size != 4 * n)
+        return size_error(a, 5, "check_waypoints: sizes do not match");
     const double *t = a[0].data, *q = a[1].data, *p = a[2].data;
-    double *norms = a[3].data;
+    double *norms = a[3].data, *unit = a[4].data;
     int ok = 1;
     for (Py_ssize_t k = 0; k < n; k++) {
         const double *row = q + 4 * k;
@@ -1210,6 +1230,8 @@ static PyObject *check_waypoints(PyObject *self, PyObject *args)
         sum += row[2] * row[2];
         sum += row[3] * row[3];
         norms[k] = sqrt(sum);
+        for (int c = 0; c < 4; c++)
+            unit[4 * k + c] = row[c] / norms[k];
         if (!(fabs(t[k]) <= max_time) || (k > 0 && !(t[k] - t[k - 1] >= min_step)) ||
                 !(fabs(norms[k] - 1.0) <= silent))
             ok = 0;
@@ -1218,8 +1240,40 @@ static PyObject *check_waypoints(PyObject *self, PyObject *args)
                 if (!(fabs(p[3 * k + c]) <= max_coordinate))
                     ok = 0;
     }
-    release(a, 4);
+    release(a, 5);
     return PyBool_FromLong(ok);
+}
+
+/*
+ * split_poses(rows (n, 7), positions (n, 3), quats (n, 4))
+ *
+ * Poses as messages give them, x y z qx qy qz qw, into positions and wxyz quaternions (the
+ * readers of messages.py: a copy and a column reorder).
+ */
+static PyObject *split_poses(PyObject *self, PyObject *args)
+{
+    PyObject *objects[3];
+    Array a[3];
+    if (!PyArg_ParseTuple(args, "OOO", &objects[0], &objects[1], &objects[2]))
+        return NULL;
+    if (take_all(objects, a, 3, 1) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size / 7;
+    if (a[0].size != 7 * n || a[1].size != 3 * n || a[2].size != 4 * n)
+        return size_error(a, 3, "split_poses: sizes do not match");
+    const double *rows = a[0].data;
+    double *p = a[1].data, *q = a[2].data;
+    for (Py_ssize_t k = 0; k < n; k++, rows += 7, p += 3, q += 4) {
+        p[0] = rows[0];
+        p[1] = rows[1];
+        p[2] = rows[2];
+        q[0] = rows[6];
+        q[1] = rows[3];
+        q[2] = rows[4];
+        q[3] = rows[5];
+    }
+    release(a, 3);
+    Py_RETURN_NONE;
 }
 
 /*
@@ -1298,13 +1352,14 @@ static PyObject *align_signs(PyObject *self, PyObject *args)
 /*
  * pose_spline(times (n,), points (n, 3), quats (n, 4), shortest, start (7,), end (7,),
  *             min_squared, resolution, aligned (n, 4), columns (4, 7, n - 1), bounds (n - 1,),
- *             scale (n - 1,), suspects (n - 1,)) -> (info, count)
+ *             scale (n - 1,), suspects (n - 1,)) -> (info, count, lowest)
  *
  * The default plan's spline in one call (core/pose_spline.py): the quaternions sign-aligned
  * into aligned (if shortest, else copied), the 7-component spline of points and aligned
  * through times (solve_spline: info) and the norm bounds of its quaternion part (bound_norms:
- * count suspects; not computed when info is not 0). The end slopes are v, then xi_dot of the
- * quaternions as given: the end's xi_dot is negated where its quaternion was flipped.
+ * count suspects, lowest: the least bound, NaN skipped; not computed when info is not 0). The
+ * end slopes are v, then xi_dot of the quaternions as given: the end's xi_dot is negated where
+ * its quaternion was flipped.
  */
 static PyObject *pose_spline(PyObject *self, PyObject *args)
 {
@@ -1346,13 +1401,17 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
     int info = solve_spline(n, 7, a[0].data, y, a[3].data, end, a[6].data);
     PyMem_RawFree(y);
     Py_ssize_t count = 0;
-    if (info == 0)
+    double lowest = NAN;
+    if (info == 0) {
         count = bound_norms(n, 7, 3, a[0].data, a[6].data, min_squared, resolution, a[7].data,
                             a[8].data, a[9].data);
+        for (Py_ssize_t k = 0; k < n - 1; k++)
+            lowest = fmin(lowest, a[7].data[k]);        /* np.fmin.reduce: NaN skipped */
+    }
     release(a, 10);
     if (info < 0)
         return PyErr_NoMemory();
-    return Py_BuildValue("(in)", info, count);
+    return Py_BuildValue("(ind)", info, count, lowest);
 }
 
 /*
@@ -1362,19 +1421,9 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
  * |omega|^2 of rows[first:] (w_x^2 + w_y^2 + w_z^2 in that order; NaN if one is NaN, -inf if
  * there are none), as kernels.py's numpy twin.
  */
-static PyObject *row_figures(PyObject *self, PyObject *args)
+/* row_figures of rows (m, 19) split at first: rows[:first] finite, the peak |omega|^2 after. */
+static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
 {
-    PyObject *object;
-    Array a[1];
-    Py_ssize_t first;
-    if (!PyArg_ParseTuple(args, "On", &object, &first))
-        return NULL;
-    if (take_all(&object, a, 1, 1) < 0)
-        return NULL;
-    Py_ssize_t m = a[0].size / 19;
-    if (a[0].size != 19 * m || first < 0 || first > m)
-        return size_error(a, 1, "row_figures: sizes do not match");
-    const double *rows = a[0].data;
     int finite = 1;
     for (Py_ssize_t k = 0; k < 19 * first && finite; k++)
         finite = isfinite(rows[k]);
@@ -1387,8 +1436,61 @@ static PyObject *row_figures(PyObject *self, PyObject *args)
         if (isnan(squared) || squared > peak)
             peak = squared;
     }
-    release(a, 1);
     return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
+}
+
+static PyObject *row_figures(PyObject *self, PyObject *args)
+{
+    PyObject *object;
+    Array a[1];
+    Py_ssize_t first;
+    if (!PyArg_ParseTuple(args, "On", &object, &first))
+        return NULL;
+    if (take_all(&object, a, 1, 1) < 0)
+        return NULL;
+    Py_ssize_t m = a[0].size / 19;
+    if (a[0].size != 19 * m || first < 0 || first > m)
+        return size_error(a, 1, "row_figures: sizes do not match");
+    PyObject *result = figures(a[0].data, m, first);
+    release(a, 1);
+    return result;
+}
+
+/*
+ * pose_block(times (n,), columns (4, 7, n - 1), knots, first_ns, period_ns, rows (m, 19))
+ *     -> (finite, peak)
+ *
+ * A block of tick rows of the pose spline and its row_figures in one call (ros/plan.py): with
+ * knots, rows[:n] at the knot times, then the ticks; tick k at (first_ns + k period_ns) / 1e9 s
+ * (int64 ns converted, then divided, as numpy divides an int64 array by NS). finite: the knot
+ * rows; peak: of the tick rows.
+ */
+static PyObject *pose_block(PyObject *self, PyObject *args)
+{
+    PyObject *objects[3];
+    Array a[3];
+    int knots;
+    long long first_ns, period_ns;
+    if (!PyArg_ParseTuple(args, "OOpLLO", &objects[0], &objects[1], &knots, &first_ns,
+                          &period_ns, &objects[2]))
+        return NULL;
+    if (take_all(objects, a, 3, 2) < 0)
+        return NULL;
+    Py_ssize_t n = a[0].size, m = a[2].size / 19, at_knots = knots ? n : 0;
+    if (n < 2 || a[1].size != 28 * (n - 1) || a[2].size != 19 * m || m < at_knots)
+        return size_error(a, 3, "pose_block: sizes do not match");
+    double *rows = a[2].data;
+    Py_ssize_t segment = 0;
+    for (Py_ssize_t r = 0; r < at_knots; r++)
+        pose_row(a[0].data, n, a[1].data, a[0].data[r], &segment, rows + 19 * r);
+    segment = 0;
+    for (Py_ssize_t r = at_knots; r < m; r++)
+        pose_row(a[0].data, n, a[1].data,
+                 (double)(first_ns + (long long)(r - at_knots) * period_ns) / 1e9, &segment,
+                 rows + 19 * r);
+    PyObject *result = figures(rows, m, at_knots);
+    release(a, 3);
+    return result;
 }
 
 static PyMethodDef METHODS[] = {
@@ -1401,6 +1503,7 @@ static PyMethodDef METHODS[] = {
     {"stage_set_up", stage_set_up, METH_VARARGS, "Optimal timing, stages (core/kernels.py)."},
     {"check_waypoints", check_waypoints, METH_VARARGS, "A request's one-pass check."},
     {"first_duplicate", first_duplicate, METH_VARARGS, "A repeated waypoint (replan.py)."},
+    {"split_poses", split_poses, METH_VARARGS, "Poses into positions and wxyz (messages)."},
     {"stage_tops", stage_tops, METH_VARARGS, "Optimal timing, stage tops (core/kernels.py)."},
     {"pose_spline", pose_spline, METH_VARARGS, "The default plan's spline (core/kernels.py)."},
     {"row_figures", row_figures, METH_VARARGS, "Pose rows finite, peak omega (kernels.py)."},
@@ -1408,6 +1511,7 @@ static PyMethodDef METHODS[] = {
     {"timed_pose", timed_pose, METH_VARARGS, "A pose spline on an optimal timing (kernels.py)."},
     {"time_at", time_at, METH_VARARGS, "When an optimal timing reaches s (kernels.py)."},
     {"last_difference", last_difference, METH_VARARGS, "Where two splines last differ."},
+    {"pose_block", pose_block, METH_VARARGS, "A block of tick rows and its figures."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1419,7 +1523,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 3
+#define KERNELS_VERSION 5
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

@@ -18,7 +18,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 3
+VERSION = 5
 
 try:
     from . import _kernels as COMPILED
@@ -42,28 +42,56 @@ P, Q, V, OMEGA, A, ALPHA = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13
                             slice(13, 16), slice(16, 19))
 
 
+@dataclass(frozen=True, slots=True)
+class WaypointCheck:
+    """check_waypoints' verdict: all good; the quaternion norms (n,); quats / norms (n, 4)."""
+
+    ok: bool
+    norms: np.ndarray
+    unit: np.ndarray
+
+
+_POSE_WXYZ = np.array([6, 3, 4, 5])     # a pose's x y z qx qy qz qw -> its wxyz columns
+NO_INDICES = np.empty(0, dtype=int)     # pose_spline's suspects when there are none (shared)
+NO_INDICES.flags.writeable = False
+
+
 def check_waypoints(times: np.ndarray, quats: np.ndarray, positions: np.ndarray | None,
-                    bounds: tuple) -> tuple[bool, np.ndarray]:
+                    bounds: tuple) -> WaypointCheck:
     """
-    Check a request in one pass -> (all good, quaternion norms (n,)).
+    Check a request in one pass -> WaypointCheck.
 
     ``times`` (n,), ``quats`` (n, 4), ``positions`` (n, 3) or None, float; ``bounds``: largest
     |t| s, smallest step s, largest norm deviation from 1, largest |coordinate| m. All good: every
     value within them (NaN is not); the norms are np.linalg.norm's.
     """
     max_time, min_step, silent, max_coordinate = bounds
+    norms, unit = np.empty(len(times)), np.empty((len(times), 4))
     if COMPILED is not None:
-        norms = np.empty(len(times))
         ok = COMPILED.check_waypoints(
             np.ascontiguousarray(times), np.ascontiguousarray(quats),
             None if positions is None else np.ascontiguousarray(positions), max_time, min_step,
-            silent, max_coordinate, norms)
-        return ok, norms
-    norms = np.linalg.norm(quats, axis=1)
-    return bool((np.abs(times) <= max_time).all()
-                and (times[1:] - times[:-1] >= min_step).all()
-                and (np.abs(norms - 1.0) <= silent).all()
-                and (positions is None or (np.abs(positions) <= max_coordinate).all())), norms
+            silent, max_coordinate, norms, unit)
+        return WaypointCheck(ok, norms, unit)
+    norms[:] = np.linalg.norm(quats, axis=1)
+    with np.errstate(divide='ignore', invalid='ignore'):      # a bad norm is refused after
+        np.divide(quats, norms[:, None], out=unit)
+    return WaypointCheck(bool((np.abs(times) <= max_time).all()
+                              and (times[1:] - times[:-1] >= min_step).all()
+                              and (np.abs(norms - 1.0) <= silent).all()
+                              and (positions is None
+                                   or (np.abs(positions) <= max_coordinate).all())),
+                         norms, unit)
+
+
+def split_poses(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (n, 7) or (7 n,) x y z qx qy qz qw -> positions (n, 3), quaternions (n, 4) wxyz."""
+    rows = rows.reshape(-1, 7)
+    if COMPILED is not None and rows.dtype.isnative:
+        positions, quats = np.empty((len(rows), 3)), np.empty((len(rows), 4))
+        COMPILED.split_poses(np.ascontiguousarray(rows, dtype=float), positions, quats)
+        return positions, quats
+    return rows[:, :3].astype(float), rows[:, _POSE_WXYZ].astype(float)
 
 
 def first_duplicate(positions: np.ndarray, quats: np.ndarray,
@@ -218,7 +246,8 @@ class PoseSplineSolve:
 
     ``aligned`` (n, 4): the waypoint quaternions as the spline takes them (signs aligned);
     ``columns`` (4, 7, n - 1): p, then raw quaternion z; ``bounds``, ``scale`` (n - 1,) and
-    ``suspects`` (segment indexes) of ``norm_bounds`` on components 3 to 6.
+    ``suspects`` (segment indexes) of ``norm_bounds`` on components 3 to 6; ``lowest``: the
+    least of ``bounds`` (np.fmin.reduce's: NaN skipped).
     """
 
     aligned: np.ndarray
@@ -226,6 +255,7 @@ class PoseSplineSolve:
     bounds: np.ndarray
     scale: np.ndarray
     suspects: np.ndarray
+    lowest: float
 
 
 def pose_spline(times: np.ndarray, points: np.ndarray, quats: np.ndarray, shortest: bool,
@@ -243,20 +273,22 @@ def pose_spline(times: np.ndarray, points: np.ndarray, quats: np.ndarray, shorte
         n = len(times)
         aligned, columns = np.empty((n, 4)), np.empty((4, 7, n - 1))
         bounds, scale, suspects = np.empty(n - 1), np.empty(n - 1), np.empty(n - 1)
-        info, count = COMPILED.pose_spline(
+        info, count, lowest = COMPILED.pose_spline(
             times, np.ascontiguousarray(points), np.ascontiguousarray(quats), shortest,
             start_slope, end_slope, min_norm ** 2, resolution, aligned, columns, bounds, scale,
             suspects)
         if info != 0:
             raise PlanningError(f'spline: the knot-slope system is singular (LAPACK {info})')
-        return PoseSplineSolve(aligned, columns, bounds, scale, suspects[:count].astype(int))
+        return PoseSplineSolve(aligned, columns, bounds, scale,
+                               suspects[:count].astype(int) if count else NO_INDICES, lowest)
     aligned = align_signs(quats) if shortest else np.array(quats, dtype=float)
     if not np.array_equal(aligned[-1], quats[-1]):      # flipped: xi_dot too
         end_slope = np.concatenate([end_slope[:3], -end_slope[3:]])
     columns = spline_columns(times, np.ascontiguousarray(np.hstack([points, aligned]).T),
                              start_slope, end_slope)
-    return PoseSplineSolve(aligned, columns, *norm_bounds(times, columns, 3, min_norm,
-                                                          resolution))
+    bounds, scale, suspects = norm_bounds(times, columns, 3, min_norm, resolution)
+    return PoseSplineSolve(aligned, columns, bounds, scale, suspects,
+                           float(np.fmin.reduce(bounds)))
 
 
 def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -369,12 +401,39 @@ def row_figures(rows: np.ndarray, first: int) -> RowFigures:
     NaN if an omega is NaN, nan for no rows after ``first``.
     """
     if COMPILED is not None:
-        finite, peak = COMPILED.row_figures(rows, first)
-    else:
-        omega = rows[first:, OMEGA]
-        finite = bool(np.isfinite(rows[:first]).all())
-        peak = float(np.max(np.sum(omega * omega, axis=1), initial=-np.inf))
-    return RowFigures(finite, math.sqrt(peak) if peak >= 0 else math.nan)
+        return _figures(*COMPILED.row_figures(rows, first))
+    omega = rows[first:, OMEGA]
+    return _figures(bool(np.isfinite(rows[:first]).all()),
+                    float(np.max(np.sum(omega * omega, axis=1), initial=-np.inf)))
+
+
+def _figures(finite: bool, peak_squared: float) -> RowFigures:
+    return RowFigures(finite, math.sqrt(peak_squared) if peak_squared >= 0 else math.nan)
+
+
+def pose_block(times: np.ndarray, columns: np.ndarray, knots: bool, first_ns: int,
+               period_ns: int, count: int) -> tuple[np.ndarray, RowFigures]:
+    """
+    Sample ``count`` ticks of a pose spline, after its knots if ``knots`` -> (rows, RowFigures).
+
+    ``times`` (n,) from 0 and ``columns`` as pose_rows takes them; tick k at (first_ns + k
+    period_ns) / 1e9 s on that clock (int ns). Rows ((n if knots else 0) + count, POSE_ROW) as
+    pose_rows samples them; the figures of row_figures split after the knots. One call for
+    what a block of the node takes (ros/plan.py).
+    """
+    at_knots = len(times) if knots else 0
+    if COMPILED is not None:
+        rows = np.empty((at_knots + count, POSE_ROW))
+        return rows, _figures(*COMPILED.pose_block(times, columns, knots, first_ns, period_ns,
+                                                   rows))
+    rows = pose_rows(times, columns, np.concatenate([times[:at_knots],
+                                                     tick_times(first_ns, period_ns, count)]))
+    return rows, row_figures(rows, at_knots)
+
+
+def tick_times(first_ns: int, period_ns: int, count: int) -> np.ndarray:
+    """Return (first_ns + k period_ns) / 1e9 for k < ``count``, (count,) s (int64 divided)."""
+    return np.arange(first_ns, first_ns + count * period_ns, period_ns, dtype=np.int64) / 1e9
 
 
 @dataclass(slots=True)
