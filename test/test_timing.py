@@ -1,6 +1,6 @@
 """Timing laws s(t) of the point-to-point planner (paper eq. 14)."""
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 import numpy as np
 from orientation_planner.errors import PlanningError
 from orientation_planner.core.timing import check_law, LAWS, timing_law
@@ -84,10 +84,14 @@ def test_clamped_outside(law):
 @settings(max_examples=50, deadline=None)
 @given(st.sampled_from(LAWS), st.floats(0.01, 100.0), st.floats(-0.5, 1.5))
 def test_duration_scaling(law, duration, tau):
-    # s_T(t) = s_1(t / T); the k-th derivative scales by T^-k.
+    # s_T(t) = s_1(t / T); the k-th derivative scales by T^-k. Compared on the unit law's scale
+    # (rounding of tau T / T moves its values by about 1e-13 there, 1e-3 of the tolerance),
+    # and not within 1e-9 of the ends, where a law's higher derivatives jump and rounding
+    # picks the side (tau = -5e-324, T = 0.5: t = -0.0 is inside the law, tau outside).
+    assume(min(abs(tau), abs(tau - 1.0)) > 1e-9)
     scaled = timing_law(tau * duration, duration, law)
     unit = timing_law(tau, 1.0, law)
-    np.testing.assert_allclose(scaled, unit / duration ** np.arange(4), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(scaled * duration ** np.arange(4), unit, rtol=1e-9, atol=1e-9)
 
 
 def test_shapes():
