@@ -3,8 +3,8 @@ What a call costs cold on this host: why the default plan misses issue 18's 0.5 
 
 Each probe runs after ``--idle`` s (0.1) of sleep, as a replan in a robot graph comes, and again
 at once (warm); medians of ``--samples``. Probes, smallest first: a Python call; distinct numpy
-calls; compiled kernels on prepared arrays (one, and the three a default plan's solve and first
-block need); the node's own steps of a 100-waypoint default replan, each alone (read, the plan,
+calls; compiled kernels on prepared arrays (one, and the two a default plan's solve and first
+block take); the node's own steps of a 100-waypoint default replan, each alone (read, the plan,
 the first block) and together (``Replanner.plan``, what bench_planning times). One more probe
 spins for the idle time instead of sleeping: if it is as cold, idle CPU states are not the
 cause, the caches are (other tenants of the host between our calls).
@@ -114,7 +114,7 @@ class DefaultReplan:
 
 
 def _kernel_probes():
-    """Return probes of compiled kernels on prepared arrays: one call, and the solve's three."""
+    """Return probes of compiled kernels on prepared arrays: one call, and the solve's two."""
     compiled = kernels.COMPILED
     if compiled is None:
         return {}
@@ -124,15 +124,15 @@ def _kernel_probes():
     slope = np.zeros(7)
     outputs = (np.empty((WAYPOINTS, 4)), np.empty((4, 7, WAYPOINTS - 1)),
                np.empty(WAYPOINTS - 1), np.empty(WAYPOINTS - 1), np.empty(WAYPOINTS - 1))
-    ticks, rows = 0.001 * np.arange(8.0), np.empty((8, kernels.POSE_ROW))
+    rows = np.empty((WAYPOINTS + 8, kernels.POSE_ROW))
 
     def solve_and_first_block():
         compiled.pose_spline(times, points, quats, True, slope, slope, 0.25, 1e-3, *outputs)
-        compiled.pose(times, outputs[1], ticks, rows)
-        compiled.row_figures(rows, 0)
+        compiled.pose_block(times, outputs[1], True, 0, PERIOD_NS, rows)
     return {'1 kernel call (first_duplicate)': lambda: compiled.first_duplicate(points, quats,
                                                                                 None),
-            '3 kernel calls (spline solve, 8 tick rows, row check)': solve_and_first_block}
+            '2 kernel calls (spline solve; knots and 8 ticks sampled and checked)':
+                solve_and_first_block}
 
 
 def _time(probe, idle, samples, spin=False):
@@ -191,7 +191,7 @@ def markdown(results):
               'several times its warm time. The steps alone add up to more than the whole '
               '(they share what the first one brings back into the caches). Spinning instead '
               'of sleeping leaves it as cold: not idle CPU states, but what else runs on the '
-              'host between two replans. The three kernel calls are the compiled floor of the '
+              'host between two replans. The two kernel calls are the compiled floor of the '
               'same solve and first block.', '']
     return '\n'.join(lines)
 

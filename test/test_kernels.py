@@ -22,6 +22,7 @@ from orientation_planner.core import retime
 from orientation_planner.core.chain import Chain
 from orientation_planner.core.orientation import align_signs, PiecewisePointToPoint, PointToPoint
 from orientation_planner.core.pose_spline import PoseSpline
+from orientation_planner.core.replan import Hold
 from orientation_planner.core.trajectory import Limits, StartState
 from orientation_planner.core.waypoints import (build_trajectory, PlanOptions, validate_request,
                                                 WaypointRequest)
@@ -483,6 +484,28 @@ def test_a_block_of_ticks_is_the_rows_and_figures_of_its_times(knots):
     assert np.array_equal(rows, expected) and np.array_equal(rows_twin, expected)
     assert figures == figures_twin == kernels.row_figures(expected, n if knots else 0)
     assert figures.finite and figures.peak_omega > 0.0
+
+
+def test_a_plans_tick_rows_are_its_rows_at_its_knots_and_ticks():
+    """tick_rows of a default plan (pose_block), a time-scaled one, an optimal one and a Hold."""
+    requests = [_request(12, **limits) for limits in (
+        {}, {'max_angular_velocity': 0.2}, {'max_angular_velocity': 0.2, 'retime': 'optimal'})]
+    first = requests[0]
+    moving = StartState(first.positions[0], np.array([0.2, 0.0, 0.1]), first.orientations[0],
+                        np.array([0.0, 0.3, 0.0]))
+    plans = [build_trajectory(request, moving) for request in requests]
+    assert plans[0]._on_own_clock and plans[1].time_scale > 1.0 and plans[2]._timing is not None
+    hold = Hold(first.positions[1], first.orientations[1])
+    for plan in plans + [hold]:
+        for knots in (False, True) if plan is not hold else (False,):
+            first_ns, period_ns, count = -2_000_001, 3_000_000, int(plan.duration / 0.003) + 4
+            rows, figures = plan.tick_rows(knots, first_ns, period_ns, count)
+            at = np.arange(first_ns, first_ns + count * period_ns, period_ns) / 1e9
+            if knots:
+                at = np.concatenate([plan.knot_times, at])
+            expected = plan.rows(at)
+            assert np.array_equal(rows, expected)
+            assert figures == kernels.row_figures(expected, len(plan.knot_times) if knots else 0)
 
 
 def test_row_figures_are_the_numpy_ones():

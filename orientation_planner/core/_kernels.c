@@ -1,7 +1,9 @@
 /*
- * Compiled loops of the planning core: a request's checks, the repeated-waypoint test, the sign
- * alignment, the cubic spline solve, the spline norm bounds, the pose sampling and the optimal
- * timing's stage tops and passes (core/kernels.py holds their numpy twins and the dispatch;
+ * Compiled loops of the planning core: a request's checks, the repeated-waypoint test, the
+ * split of an input's poses, the sign alignment, the cubic spline solve, the spline norm bounds,
+ * the pose sampling (blocks of ticks too) with its checks, the optimal timing's stages, tops,
+ * passes and sampling, and where two splines last differ (core/kernels.py holds their numpy
+ * twins and the dispatch;
  * each function here does the same arithmetic in the same order, but for sums of products
  * that numpy orders its own way: the norm bounds, the sign test's dot products).
  *
@@ -450,6 +452,12 @@ static PyObject *pose(PyObject *self, PyObject *args)
  * The optimal timing's stage set-up (retime.py, R2 to R4; kernels.py's stage_set_up is the
  * numpy twin). NaN-propagating minimum as np.minimum, NaN-ignoring as np.fmin.
  */
+/* The acceleration ellipses of a stage: 3 for each of the two acceleration limits that is set. */
+static Py_ssize_t ellipse_count(const double *limits)
+{
+    return 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
+}
+
 static double least(double a, double b)
 {
     return isnan(a) ? a : isnan(b) ? b : a < b ? a : b;
@@ -487,8 +495,8 @@ static int take_vectors(PyObject **objects, Vectors *vectors, int count)
             return -1;
         }
         Py_buffer *view = &vectors[k].view;
-        if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0 ||
-                view->ndim != 2 || view->shape[1] != 3) {
+        if (view->itemsize != 8 || !native_double(view->format) || view->ndim != 2 ||
+                view->shape[1] != 3) {
             release_vectors(vectors, k + 1);
             PyErr_SetString(PyExc_TypeError, "kernels: samples must be float64 of shape (n, 3)");
             return -1;
@@ -560,7 +568,7 @@ static void set_up(Py_ssize_t n, Py_ssize_t per, const double *inside, Py_ssize_
                    double *ycap, double *ellipses, double *binding, double *factor,
                    Py_ssize_t *ends)
 {
-    Py_ssize_t first = n + n / per, count = 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
+    Py_ssize_t first = n + n / per, count = ellipse_count(limits);
     /* The sample of every stage's end: from its left at an interior breakpoint. */
     for (Py_ssize_t i = 0, j = 0; i < n; i++)
         ends[i] = i + 1 == (j + 1) * per && i + 1 < n ? n + ++j : i + 1;
@@ -658,7 +666,7 @@ static PyObject *stage_set_up(PyObject *self, PyObject *args)
     const double *step = a[0].data, *inside = a[1].data, *limits = a[2].data;
     Py_ssize_t n = a[0].size, fractions = a[1].size, inner = per > 0 ? n / per - 1 : -1;
     Py_ssize_t first = n + 1 + inner, rows = first + fractions * n;
-    Py_ssize_t count = a[2].size == 5 ? 3 * ((limits[3] > 0.0) + (limits[4] > 0.0)) : 0;
+    Py_ssize_t count = a[2].size == 5 ? ellipse_count(limits) : 0;
     int sizes = a[2].size == 5 && n > 0 && per > 0 && n % per == 0 && middle >= 0 &&
                 middle < fractions && inside[middle] == 0.5 && a[3].size == n &&
                 a[4].size == n && a[5].size == 4 * count * n && a[6].size == count * n;
@@ -937,8 +945,8 @@ static PyObject *stage_tops(PyObject *self, PyObject *args)
 
 /*
  * spline_stages(knots (K,), columns (4, 7, K - 1), grid (C + 1,), per, inside (F,), middle,
- *               limits (a tuple of 5), tiny, slack, previous, xcap (N,), ycap (N,), ellipses (E, 4, N),
- *               binding (E, N), top_x (N,), top_y (N,), beta (N + 1,))
+ *               limits (a tuple of 5), tiny, slack, previous, xcap (N,), ycap (N,),
+ *               ellipses (E, 4, N), binding (E, N), top_x (N,), top_y (N,), beta (N + 1,))
  *
  * kernels.py's spline_stages: stage_set_up, stage_tops and backward (from beta_N = ycap[N - 1])
  * of the path of a pose spline (pose's columns and knots; the path's parameter is its clock),
@@ -978,7 +986,7 @@ static PyObject *spline_stages(PyObject *self, PyObject *args)
     double *top_x = a[8].data, *top_y = a[9].data;
     Py_ssize_t knot_count = a[0].size, c = a[2].size - 1, fractions = a[3].size;
     Py_ssize_t n = a[4].size, first = per > 0 ? c + c / per : 0, rows = first + fractions * c;
-    Py_ssize_t count = 3 * ((limits[3] > 0.0) + (limits[4] > 0.0));
+    Py_ssize_t count = ellipse_count(limits);
     Py_ssize_t sizes[6] = {n, n, 4 * count * n, count * n, n, n};
     int fits = knot_count >= 2 && a[1].size == 28 * (knot_count - 1) && c > 0 && per > 0 &&
                c % per == 0 && middle >= 0 && middle < fractions && inside[middle] == 0.5 &&
@@ -1112,21 +1120,16 @@ static PyObject *timed_pose(PyObject *self, PyObject *args)
     const double *knots = a[0].data, *columns = a[1].data, *t = a[6].data;
     Py_ssize_t segment = 0;
     for (Py_ssize_t r = 0; r < samples; r++) {
-        double at[3], value[7], first[7], second[7], omega[3], alpha[3];
+        double at[3], *row = a[7].data + 19 * r;
         timing_at(a[2].data, a[3].data, a[4].data, a[5].data, n, t[r], at);
-        spline_at(knots, knot_count, columns, at[0], 1, &segment, value, first, second);
-        double *row = a[7].data + 19 * r, *z = value + 3;
-        double root = sqrt(angular(z, first + 3, second + 3, omega, alpha));
+        pose_row(knots, knot_count, columns, at[0], &segment, row);
         double squared = at[1] * at[1];
-        for (int c = 0; c < 3; c++) {
-            row[c] = value[c];
-            row[7 + c] = first[c] * at[1];
-            row[10 + c] = omega[c] * at[1];
-            row[13 + c] = first[c] * at[2] + second[c] * squared;
-            row[16 + c] = omega[c] * at[2] + alpha[c] * squared;
+        for (int c = 0; c < 3; c++) {       /* the chain rule: d/dt = sdot d/ds */
+            row[13 + c] = row[7 + c] * at[2] + row[13 + c] * squared;
+            row[16 + c] = row[10 + c] * at[2] + row[16 + c] * squared;
+            row[7 + c] *= at[1];
+            row[10 + c] *= at[1];
         }
-        for (int c = 0; c < 4; c++)
-            row[3 + c] = z[c] * root;
     }
     release(a, 8);
     Py_RETURN_NONE;
@@ -1414,13 +1417,6 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
     return Py_BuildValue("(ind)", info, count, lowest);
 }
 
-/*
- * row_figures(rows (m, 19), first) -> (finite, peak)
- *
- * Of pose rows (p, q, v, omega, a, alpha): whether rows[:first] are all finite, and the largest
- * |omega|^2 of rows[first:] (w_x^2 + w_y^2 + w_z^2 in that order; NaN if one is NaN, -inf if
- * there are none), as kernels.py's numpy twin.
- */
 /* row_figures of rows (m, 19) split at first: rows[:first] finite, the peak |omega|^2 after. */
 static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
 {
@@ -1439,6 +1435,13 @@ static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
     return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
 }
 
+/*
+ * row_figures(rows (m, 19), first) -> (finite, peak)
+ *
+ * Of pose rows (p, q, v, omega, a, alpha): whether rows[:first] are all finite, and the largest
+ * |omega|^2 of rows[first:] (w_x^2 + w_y^2 + w_z^2 in that order; NaN if one is NaN, -inf if
+ * there are none), as kernels.py's numpy twin.
+ */
 static PyObject *row_figures(PyObject *self, PyObject *args)
 {
     PyObject *object;

@@ -10,6 +10,7 @@ is the extension module and its numpy twin otherwise; the two give the same numb
 
 from dataclasses import dataclass
 import math
+from typing import Callable, Protocol
 import warnings
 
 import numpy as np
@@ -325,7 +326,16 @@ def pose_rows(times: np.ndarray, columns: np.ndarray, t: np.ndarray) -> np.ndarr
     return rows
 
 
-def timing_at(timing, t: np.ndarray) -> tuple:
+class TimingArrays(Protocol):
+    """A timing as its arrays: grid, rate, times (N + 1,) and change (N,) (retime.PathTiming)."""
+
+    grid: np.ndarray
+    rate: np.ndarray
+    times: np.ndarray
+    change: np.ndarray
+
+
+def timing_at(timing: 'TimingArrays', t: np.ndarray) -> tuple:
     """
     Return (s, sdot, sddot), each (m,), of a timing at times t (m,), s.
 
@@ -344,7 +354,7 @@ def timing_at(timing, t: np.ndarray) -> tuple:
     return s, np.where(inside, rate + change * tau, 0.0), np.where(inside, change, 0.0)
 
 
-def time_at(timing, s: np.ndarray) -> np.ndarray:
+def time_at(timing: 'TimingArrays', s: np.ndarray) -> np.ndarray:
     """Return when a timing (as timing_at's) reaches s (m,) on [grid[0], grid[N]], s (m,)."""
     s = np.ascontiguousarray(s, dtype=float)
     if COMPILED is not None:
@@ -362,7 +372,8 @@ def time_at(timing, s: np.ndarray) -> np.ndarray:
     return np.where(s >= grid[-1], timing.times[-1], timing.times[i] + tau)
 
 
-def timed_rows(times: np.ndarray, columns: np.ndarray, timing, t: np.ndarray) -> np.ndarray:
+def timed_rows(times: np.ndarray, columns: np.ndarray, timing: 'TimingArrays',
+               t: np.ndarray) -> np.ndarray:
     """
     Sample a pose spline on a timing s(t) at t (m,) -> (m, POSE_ROW), pose_rows' layout.
 
@@ -411,6 +422,16 @@ def _figures(finite: bool, peak_squared: float) -> RowFigures:
     return RowFigures(finite, math.sqrt(peak_squared) if peak_squared >= 0 else math.nan)
 
 
+def ellipse_count(limits: tuple | np.ndarray) -> int:
+    """Return the acceleration ellipses of a stage: 3 for each acceleration limit set."""
+    return 3 * ((limits[3] > 0) + (limits[4] > 0))
+
+
+def tick_stamps(first_ns: int, period_ns: int, count: int) -> np.ndarray:
+    """Return first_ns + k period_ns for k < ``count``, (count,) int64 ns."""
+    return np.arange(first_ns, first_ns + count * period_ns, period_ns, dtype=np.int64)
+
+
 def pose_block(times: np.ndarray, columns: np.ndarray, knots: bool, first_ns: int,
                period_ns: int, count: int) -> tuple[np.ndarray, RowFigures]:
     """
@@ -433,7 +454,7 @@ def pose_block(times: np.ndarray, columns: np.ndarray, knots: bool, first_ns: in
 
 def tick_times(first_ns: int, period_ns: int, count: int) -> np.ndarray:
     """Return (first_ns + k period_ns) / 1e9 for k < ``count``, (count,) s (int64 divided)."""
-    return np.arange(first_ns, first_ns + count * period_ns, period_ns, dtype=np.int64) / 1e9
+    return tick_stamps(first_ns, period_ns, count) / 1e9
 
 
 @dataclass(slots=True)
@@ -466,7 +487,7 @@ def stage_set_up(samples: tuple, step: np.ndarray, per: int, inside: tuple,
     (rad/s, m/s), the largest rate r, the kept A, L (rad/s^2, m/s^2), 0: no limit.
     """
     n = len(step)
-    count = 3 * ((limits[3] > 0) + (limits[4] > 0))
+    count = ellipse_count(limits)
     if COMPILED is not None:
         stages = Stages(np.empty(n), np.empty(n), np.empty((count, 4, n)),
                         np.empty((count, n)))
@@ -763,8 +784,8 @@ def sample_times(grid: np.ndarray, step: np.ndarray, per: int, inside: tuple) ->
     return np.concatenate([grid, np.nextafter(grid[per:-1:per], -np.inf), within.ravel()])
 
 
-def staged(derivatives, grid: np.ndarray, per: int, inside: tuple, limits: tuple,
-           previous: Staged | None = None) -> Staged:
+def staged(derivatives: Callable[[np.ndarray], tuple], grid: np.ndarray, per: int,
+           inside: tuple, limits: tuple, previous: Staged | None = None) -> Staged:
     """
     Set up the stages of ``grid`` (C + 1,), find their tops and run the backward pass.
 
@@ -806,7 +827,7 @@ def spline_stages(times: np.ndarray, columns: np.ndarray, grid: np.ndarray, per:
         return staged(lambda s: _path_derivatives(pose_rows(times, columns, s)), grid, per,
                       inside, limits, previous)
     n = len(grid) - 1 if previous is None else len(previous.top_x)
-    count = 3 * ((limits[3] > 0) + (limits[4] > 0))
+    count = ellipse_count(limits)
     out = Staged(Stages(np.empty(n), np.empty(n), np.empty((count, 4, n)), np.empty((count, n))),
                  np.empty(n), np.empty(n), np.empty(n + 1))
     old = None if previous is None else (previous.stages.xcap, previous.stages.ycap,

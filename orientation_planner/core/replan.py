@@ -84,7 +84,7 @@ class Hold:
 
     def tick_rows(self, knots: bool, first_ns: int, period_ns: int,
                   count: int) -> tuple[np.ndarray, RowFigures]:
-        """Sample ticks as PoseTrajectory.tick_rows does (a Hold has no knots)."""
+        """Sample ticks as PoseTrajectory.tick_rows does; a Hold has no knots to add."""
         return tick_rows(self, False, first_ns, period_ns, count)
 
 

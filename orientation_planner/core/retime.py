@@ -164,8 +164,7 @@ def _per_interval(count: int, stages: int) -> int:
 def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
                    start_rate: float | None = None, max_rate: float = 1.0,
                    stages: int = STAGES_PER_INTERVAL,
-                   margins: tuple = (VELOCITY_MARGIN, ACCELERATION_MARGIN),
-                   previous: Staging | None = None, same_from: float = math.inf) -> PathTiming:
+                   margins: tuple = (VELOCITY_MARGIN, ACCELERATION_MARGIN)) -> PathTiming:
     """
     Find the fastest timing of a path within ``limits`` (R1 to R3, exact norms).
 
@@ -186,9 +185,6 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
         Grid stages per interval between breakpoints.
     margins : (float, float)
         Plan to (1 - margin) times each velocity and each acceleration limit.
-    previous, same_from : Staging, float
-        The staging of a timing of a path that this one is, bit for bit, from s = same_from
-        on (the same grid and limits): its stages there are kept, not set up again.
 
     Returns
     -------
@@ -196,8 +192,8 @@ def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: Li
         The end is reached at the fastest rate the limits allow there.
 
     """
-    return optimal_staging(derivatives, breakpoints, limits, max_rate, stages, margins,
-                           previous, same_from).timing(start_rate)
+    return optimal_staging(derivatives, breakpoints, limits, max_rate, stages,
+                           margins).timing(start_rate)
 
 
 def optimal_staging(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
@@ -209,7 +205,9 @@ def optimal_staging(derivatives: Derivatives, breakpoints: np.ndarray, limits: L
     Set up the stages of ``optimal_timing`` and run its backward pass -> Staging.
 
     The arguments are optimal_timing's; ``Staging.timing(start_rate)`` is its result, and
-    ``Staging.start_bound`` the largest start rate it can take. ``spline``: (knots (K,),
+    ``Staging.start_bound`` the largest start rate it can take. ``previous``, ``same_from``: the
+    staging of a timing of a path that this one is, bit for bit, from s = same_from on (the same
+    grid and limits): its stages there are kept, not set up again. ``spline``: (knots (K,),
     columns (4, 7, K - 1)) of a pose spline (kernels.pose_rows') whose clock from 0 is s and
     whose derivatives ``derivatives`` gives: sampled in the one call of kernels.spline_stages.
     """

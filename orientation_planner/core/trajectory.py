@@ -356,12 +356,13 @@ class PoseTrajectory:
         return self._peaks
 
 
-def tick_rows(trajectory, knots: bool, first_ns: int, period_ns: int,
+def tick_rows(trajectory: 'PoseTrajectory', knots: bool, first_ns: int, period_ns: int,
               count: int) -> tuple[np.ndarray, RowFigures]:
     """
     Sample ``count`` ticks of ``trajectory``, after its knots if ``knots`` -> (rows, RowFigures).
 
-    Tick k at (first_ns + k period_ns) / 1e9 s on the trajectory's clock (int ns); rows
+    ``trajectory``: a PoseTrajectory or anything with its ``rows`` and ``knot_times`` (the
+    node's Hold). Tick k at (first_ns + k period_ns) / 1e9 s on the trajectory's clock; rows
     ((knots if ``knots``) + count, 19) of its ``rows``; the figures of ``kernels.row_figures``
     split after the knots (ros/plan.py's block of ticks).
     """

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import messages
-from ..core.kernels import row_figures
+from ..core.kernels import row_figures, tick_stamps
 from ..core.replan import Continuity, NS, StartOffset, Trajectory
 from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
@@ -41,8 +41,7 @@ class Grid:
 
     def stamps(self, j: int, count: int) -> np.ndarray:
         """Return the stamps of ``count`` ticks from tick j, (count,) int64 ns."""
-        first = self.stamp(j)
-        return np.arange(first, first + count * self.period_ns, self.period_ns, dtype=np.int64)
+        return tick_stamps(self.stamp(j), self.period_ns, count)
 
     def index(self, stamp_ns: int) -> int:
         """Return the last tick at or before ``stamp_ns``."""
