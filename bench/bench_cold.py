@@ -6,8 +6,8 @@ at once (warm); medians of ``--samples``. Probes, smallest first: a Python call;
 calls; compiled kernels on prepared arrays (one, and the two a default plan's solve and first
 block take); the node's own steps of a 100-waypoint default replan, each alone (read, the plan,
 the first block) and together (``Replanner.plan``, what bench_planning times). One more probe
-spins for the idle time instead of sleeping: if it is as cold, idle CPU states are not the
-cause, the caches are (other tenants of the host between our calls).
+spins for the idle time instead of sleeping: if it is still cold, idle CPU states are not the
+cause (or not all of it), the caches are (other tenants of the host between our calls).
 
 Writes bench/results/cold.json and cold.md. From the repository root::
 
@@ -186,13 +186,21 @@ def markdown(results):
         ratio = row['cold_us'] / row['warm_us'] if row['warm_us'] > 0 else float('nan')
         lines.append(f'| {name} | {row["cold_us"]:.1f} | {row["cold_p99_us"]:.1f} | '
                      f'{row["warm_us"]:.1f} | {ratio:.1f}x |')
+    probes = results['probes']
+    plan = probes['default replan, Replanner.plan (all of it)']
+    spun = probes['Replanner.plan after spinning, not sleeping']
+    steps = sum(probes[f'default replan, {name} only']['cold_us']
+                for name in ('read', 'plan_input', 'first block'))
     lines += ['', 'Reading: cold, a numpy call costs tens of microseconds and a Python call a '
-              'few, where warm they cost about one; a replan of a few hundred of them is cold '
-              'several times its warm time. The steps alone add up to more than the whole '
-              '(they share what the first one brings back into the caches). Spinning instead '
-              'of sleeping leaves it as cold: not idle CPU states, but what else runs on the '
-              'host between two replans. The two kernel calls are the compiled floor of the '
-              'same solve and first block.', '']
+              'few, where warm they cost a microsecond or two; a replan of a few hundred of '
+              f'them is cold {plan["cold_us"] / plan["warm_us"]:.1f} times its warm time. Its '
+              f'steps alone add up to {steps:.0f} us, more than the whole '
+              f'({plan["cold_us"]:.0f} us): they share what the first one brings back into '
+              f'the caches. After spinning instead of sleeping it takes {spun["cold_us"]:.0f} '
+              f'us, {spun["cold_us"] / spun["warm_us"]:.1f} times warm: idle CPU states are '
+              'not the cause, or not all of it; what else runs on the host between two '
+              'replans is. The two kernel calls are the compiled floor of the same solve and '
+              'first block.', '']
     return '\n'.join(lines)
 
 
