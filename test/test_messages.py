@@ -119,7 +119,7 @@ def test_sample_rows_are_in_the_layout_of_the_pose_kernel():
     assert (messages.POSITION, messages.ORIENTATION, messages.VELOCITY, messages.OMEGA) == (
         kernels.P, kernels.Q, kernels.V, kernels.OMEGA)
     sample = _sample(5)
-    rows = messages.sample_array(sample)
+    rows = sample.rows()
     for name, columns in (('p', kernels.P), ('q', kernels.Q), ('v', kernels.V),
                           ('omega', kernels.OMEGA), ('a', kernels.A), ('alpha', kernels.ALPHA)):
         assert np.array_equal(rows[:, columns], getattr(sample, name))

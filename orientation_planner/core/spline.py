@@ -61,21 +61,21 @@ class ClampedCubicSpline:
         end = np.zeros(d) if end_slope is None else np.asarray(end_slope, dtype=float)
         # Coefficients component-major, (4, d, n-1): power i, component, segment. Evaluation
         # gathers one (4, d) block per sample batch and works on contiguous rows.
-        columns = spline_columns(times, np.ascontiguousarray(values.T), start, end)
-        self.times = times
-        self._columns = columns
-        self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
-        self._base, self._first = columns, 0               # the whole solve, and where in it
+        self._take(times, spline_columns(times, np.ascontiguousarray(values.T), start, end))
 
     @classmethod
     def from_columns(cls, times: np.ndarray, columns: np.ndarray) -> 'ClampedCubicSpline':
         """Return the spline of coefficients ``columns`` (4, d, n - 1) solved on ``times`` (n,)."""
         spline = object.__new__(cls)
-        spline.times = times
-        spline._columns = columns
-        spline._coefficients = columns.transpose(2, 0, 1)
-        spline._base, spline._first = columns, 0
+        spline._take(times, columns)
         return spline
+
+    def _take(self, times: np.ndarray, columns: np.ndarray) -> None:
+        """Hold a whole solve: ``columns`` (4, d, n - 1) on ``times`` (n,)."""
+        self.times = times
+        self._columns = columns
+        self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
+        self._base, self._first = columns, 0               # the whole solve, and where in it
 
     def components(self, rows: slice) -> 'ClampedCubicSpline':
         """Return the spline of components ``rows`` (a slice): a view of these coefficients."""

@@ -343,14 +343,9 @@ class SampleRows:
         return self.array[k].tolist()
 
 
-def sample_array(sample: TrajectorySample) -> np.ndarray:
-    """Turn a TrajectorySample into an (n, 19) float64 array, columns ROW_FIELDS (q is wxyz)."""
-    return sample.rows()        # the layout of kernels.pose_rows is that of ROW_FIELDS
-
-
 def sample_rows(sample: TrajectorySample) -> SampleRows:
     """Turn a TrajectorySample into its SampleRows."""
-    return SampleRows(sample_array(sample))
+    return SampleRows(sample.rows())     # kernels.pose_rows' layout is ROW_FIELDS
 
 
 def row_state(row: list[float]) -> StartState:
@@ -437,7 +432,7 @@ class StateCdr:
         """
         Pack many ticks at once, byte for byte as :meth:`pack` packs each (for recording).
 
-        stamps_ns (m,) int64, rows (m, 19) float64 (see :func:`sample_array`) -> three (m,)
+        stamps_ns (m,) int64, rows (m, 19) float64 (``TrajectorySample.rows``) -> three (m,)
         numpy arrays of a void dtype, one message's bytes each: poses, twists, accels.
         """
         sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS)

@@ -56,7 +56,7 @@ def write_plan_mcap(output: str | os.PathLike, source_file: str | os.PathLike,
             recorder.add_topic(topic, msg_type)
         state_group = recorder.group(topics)
         state = messages.StateCdr(frame)
-        rows = messages.sample_array(sample)
+        rows = sample.rows()
         for first in range(0, len(stamps), RUN_TICKS):
             run = slice(first, first + RUN_TICKS)
             recorder.write_columns(state_group, len(stamps[run]), functools.partial(
