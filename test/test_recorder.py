@@ -671,7 +671,10 @@ def test_sigkill_loses_at_most_a_flush_period(tmp_path):
         child.kill()                    # SIGKILL: no close, no atexit
         child.wait(10)
     reader.join(5)
-    claimed = [line.split() for line in lines if line.startswith('written')]
+    # Whole lines only: a loaded host's run showed a last line cut short by the kill (its
+    # stamp missing); the line before it claims less, which only makes the test stricter.
+    claimed = [line.split() for line in lines
+               if line.startswith('written') and line.endswith('\n')]
     count, last_stamp = int(claimed[-1][1]), int(claimed[-1][2])
     assert count > 150
     (bag_dir,) = tmp_path.iterdir()
