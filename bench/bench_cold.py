@@ -81,7 +81,8 @@ class DefaultReplan:
         self.parameters = SimpleNamespace(config=make_config({**DEFAULTS, 'rate_hz': 1000.0}),
                                           changes=0)
         self.replanner = Replanner(None, {'waypoints': SimpleNamespace(
-            read=messages.read_pose_array)}, self.parameters, time.monotonic_ns)
+            read=messages.read_pose_array, kind=messages.InputKind.POSE_ARRAY)},
+            self.parameters, time.monotonic_ns)
         self.grid, self.schedule = Grid(0, PERIOD_NS), SpeedSchedule.start(1.0, 0)
         self.served, _ = self.replanner.plan('waypoints', message(), 0,
                                              Basis(None, self.grid, 0, 0, self.schedule))

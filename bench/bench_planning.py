@@ -88,8 +88,11 @@ def _worker(tree):
         waypoints, overrides = CASES[request['case']]
         parameters = SimpleNamespace(
             config=make_config({**DEFAULTS, 'rate_hz': 1000.0, **overrides}), changes=0)
-        replanner = Replanner(None, {'waypoints': SimpleNamespace(read=messages.read_pose_array)},
-                              parameters, time.monotonic_ns)
+        # What the node's input topic gives the replanner (older trees: no kind).
+        topic = SimpleNamespace(read=messages.read_pose_array,
+                                kind=getattr(messages, 'InputKind', None) and
+                                messages.InputKind.POSE_ARRAY)
+        replanner = Replanner(None, {'waypoints': topic}, parameters, time.monotonic_ns)
         grid = Grid(0, PERIOD_NS)
         served, _ = replanner.plan('waypoints', message(waypoints), 0,
                                    Basis(None, grid, 0, 0, *schedule))

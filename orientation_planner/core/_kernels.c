@@ -1207,6 +1207,31 @@ static PyObject *last_difference(PyObject *self, PyObject *args)
  * each). The norms (as np.linalg.norm: squares summed in order) and the quaternions divided by
  * them (unit) are written whatever the verdict.
  */
+static int check_rows(Py_ssize_t n, const double *t, const double *q, const double *p,
+                      double max_time, double min_step, double silent, double max_coordinate,
+                      double *norms, double *unit)
+{
+    int ok = 1;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        const double *row = q + 4 * k;
+        double sum = row[0] * row[0];
+        sum += row[1] * row[1];
+        sum += row[2] * row[2];
+        sum += row[3] * row[3];
+        norms[k] = sqrt(sum);
+        for (int c = 0; c < 4; c++)
+            unit[4 * k + c] = row[c] / norms[k];
+        if (!(fabs(t[k]) <= max_time) || (k > 0 && !(t[k] - t[k - 1] >= min_step)) ||
+                !(fabs(norms[k] - 1.0) <= silent))
+            ok = 0;
+        if (p != NULL)
+            for (int c = 0; c < 3; c++)
+                if (!(fabs(p[3 * k + c]) <= max_coordinate))
+                    ok = 0;
+    }
+    return ok;
+}
+
 static PyObject *check_waypoints(PyObject *self, PyObject *args)
 {
     PyObject *objects[5], *positions;
@@ -1223,26 +1248,8 @@ static PyObject *check_waypoints(PyObject *self, PyObject *args)
     if (a[1].size != 4 * n || (with_positions && a[2].size != 3 * n) || a[3].size != n ||
             a[4].size != 4 * n)
         return size_error(a, 5, "check_waypoints: sizes do not match");
-    const double *t = a[0].data, *q = a[1].data, *p = a[2].data;
-    double *norms = a[3].data, *unit = a[4].data;
-    int ok = 1;
-    for (Py_ssize_t k = 0; k < n; k++) {
-        const double *row = q + 4 * k;
-        double sum = row[0] * row[0];
-        sum += row[1] * row[1];
-        sum += row[2] * row[2];
-        sum += row[3] * row[3];
-        norms[k] = sqrt(sum);
-        for (int c = 0; c < 4; c++)
-            unit[4 * k + c] = row[c] / norms[k];
-        if (!(fabs(t[k]) <= max_time) || (k > 0 && !(t[k] - t[k - 1] >= min_step)) ||
-                !(fabs(norms[k] - 1.0) <= silent))
-            ok = 0;
-        if (with_positions)
-            for (int c = 0; c < 3; c++)
-                if (!(fabs(p[3 * k + c]) <= max_coordinate))
-                    ok = 0;
-    }
+    int ok = check_rows(n, a[0].data, a[1].data, with_positions ? a[2].data : NULL, max_time,
+                        min_step, silent, max_coordinate, a[3].data, a[4].data);
     release(a, 5);
     return PyBool_FromLong(ok);
 }
@@ -1253,6 +1260,19 @@ static PyObject *check_waypoints(PyObject *self, PyObject *args)
  * Poses as messages give them, x y z qx qy qz qw, into positions and wxyz quaternions (the
  * readers of messages.py: a copy and a column reorder).
  */
+static void split_rows(Py_ssize_t n, const double *rows, double *p, double *q)
+{
+    for (Py_ssize_t k = 0; k < n; k++, rows += 7, p += 3, q += 4) {
+        p[0] = rows[0];
+        p[1] = rows[1];
+        p[2] = rows[2];
+        q[0] = rows[6];
+        q[1] = rows[3];
+        q[2] = rows[4];
+        q[3] = rows[5];
+    }
+}
+
 static PyObject *split_poses(PyObject *self, PyObject *args)
 {
     PyObject *objects[3];
@@ -1264,17 +1284,7 @@ static PyObject *split_poses(PyObject *self, PyObject *args)
     Py_ssize_t n = a[0].size / 7;
     if (a[0].size != 7 * n || a[1].size != 3 * n || a[2].size != 4 * n)
         return size_error(a, 3, "split_poses: sizes do not match");
-    const double *rows = a[0].data;
-    double *p = a[1].data, *q = a[2].data;
-    for (Py_ssize_t k = 0; k < n; k++, rows += 7, p += 3, q += 4) {
-        p[0] = rows[0];
-        p[1] = rows[1];
-        p[2] = rows[2];
-        q[0] = rows[6];
-        q[1] = rows[3];
-        q[2] = rows[4];
-        q[3] = rows[5];
-    }
+    split_rows(n, a[0].data, a[1].data, a[2].data);
     release(a, 3);
     Py_RETURN_NONE;
 }
@@ -1285,6 +1295,20 @@ static PyObject *split_poses(PyObject *self, PyObject *args)
  * replan.py's check: the first waypoint k >= 1 equal to waypoint k - 1 in position and
  * orientation (and in time, given times), else 0.
  */
+static Py_ssize_t duplicate_at(Py_ssize_t n, const double *p, const double *q, const double *t)
+{
+    for (Py_ssize_t k = 1; k < n; k++) {
+        int same = t == NULL || t[k] == t[k - 1];
+        for (int c = 0; c < 3 && same; c++)
+            same = p[3 * k + c] == p[3 * k - 3 + c];
+        for (int c = 0; c < 4 && same; c++)
+            same = q[4 * k + c] == q[4 * k - 4 + c];
+        if (same)
+            return k;
+    }
+    return 0;
+}
+
 static PyObject *first_duplicate(PyObject *self, PyObject *args)
 {
     PyObject *objects[3], *times;
@@ -1298,17 +1322,7 @@ static PyObject *first_duplicate(PyObject *self, PyObject *args)
     Py_ssize_t n = a[0].size / 3;
     if (a[0].size != 3 * n || a[1].size != 4 * n || (with_times && a[2].size != n))
         return size_error(a, 3, "first_duplicate: sizes do not match");
-    const double *p = a[0].data, *q = a[1].data, *t = a[2].data;
-    Py_ssize_t found = 0;
-    for (Py_ssize_t k = 1; k < n && !found; k++) {
-        int same = !with_times || t[k] == t[k - 1];
-        for (int c = 0; c < 3 && same; c++)
-            same = p[3 * k + c] == p[3 * k - 3 + c];
-        for (int c = 0; c < 4 && same; c++)
-            same = q[4 * k + c] == q[4 * k - 4 + c];
-        if (same)
-            found = k;
-    }
+    Py_ssize_t found = duplicate_at(n, a[0].data, a[1].data, with_times ? a[2].data : NULL);
     release(a, 3);
     return PyLong_FromSsize_t(found);
 }
@@ -1364,6 +1378,39 @@ static PyObject *align_signs(PyObject *self, PyObject *args)
  * end slopes are v, then xi_dot of the quaternions as given: the end's xi_dot is negated where
  * its quaternion was flipped.
  */
+static int solve_pose(Py_ssize_t n, const double *times, const double *points,
+                      const double *quats, int shortest, const double *start,
+                      const double *end_given, double min_squared, double resolution,
+                      double *aligned, double *columns, double *bounds, double *scale,
+                      double *suspects, Py_ssize_t *count, double *lowest)
+{
+    double sign = 1.0, end[7];
+    if (shortest)
+        sign = align(n, quats, aligned);
+    else
+        memcpy(aligned, quats, sizeof(double) * (size_t)(4 * n));
+    for (int c = 0; c < 7; c++)
+        end[c] = c >= 3 && sign < 0 ? -end_given[c] : end_given[c];
+    double *y = PyMem_RawMalloc(sizeof(double) * (size_t)(7 * n));
+    if (y == NULL)
+        return -1;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        for (int c = 0; c < 3; c++)
+            y[c * n + k] = points[3 * k + c];
+        for (int c = 0; c < 4; c++)
+            y[(3 + c) * n + k] = aligned[4 * k + c];
+    }
+    int info = solve_spline(n, 7, times, y, start, end, columns);
+    PyMem_RawFree(y);
+    if (info == 0) {
+        *count = bound_norms(n, 7, 3, times, columns, min_squared, resolution, bounds, scale,
+                             suspects);
+        for (Py_ssize_t k = 0; k < n - 1; k++)
+            *lowest = fmin(*lowest, bounds[k]);         /* np.fmin.reduce: NaN skipped */
+    }
+    return info;
+}
+
 static PyObject *pose_spline(PyObject *self, PyObject *args)
 {
     PyObject *objects[10];
@@ -1381,57 +1428,40 @@ static PyObject *pose_spline(PyObject *self, PyObject *args)
             || a[5].size != 4 * n || a[6].size != 28 * m || a[7].size != m || a[8].size != m
             || a[9].size != m)
         return size_error(a, 10, "pose_spline: sizes do not match");
-    const double *points = a[1].data;
-    double *aligned = a[5].data;
-    double sign = 1.0, end[7];
-    if (shortest)
-        sign = align(n, a[2].data, aligned);
-    else
-        memcpy(aligned, a[2].data, sizeof(double) * (size_t)(4 * n));
-    for (int c = 0; c < 7; c++)
-        end[c] = c >= 3 && sign < 0 ? -a[4].data[c] : a[4].data[c];
-    double *y = PyMem_RawMalloc(sizeof(double) * (size_t)(7 * n));
-    if (y == NULL) {
-        release(a, 10);
-        return PyErr_NoMemory();
-    }
-    for (Py_ssize_t k = 0; k < n; k++) {
-        for (int c = 0; c < 3; c++)
-            y[c * n + k] = points[3 * k + c];
-        for (int c = 0; c < 4; c++)
-            y[(3 + c) * n + k] = aligned[4 * k + c];
-    }
-    int info = solve_spline(n, 7, a[0].data, y, a[3].data, end, a[6].data);
-    PyMem_RawFree(y);
     Py_ssize_t count = 0;
     double lowest = NAN;
-    if (info == 0) {
-        count = bound_norms(n, 7, 3, a[0].data, a[6].data, min_squared, resolution, a[7].data,
-                            a[8].data, a[9].data);
-        for (Py_ssize_t k = 0; k < n - 1; k++)
-            lowest = fmin(lowest, a[7].data[k]);        /* np.fmin.reduce: NaN skipped */
-    }
+    int info = solve_pose(n, a[0].data, a[1].data, a[2].data, shortest, a[3].data, a[4].data,
+                          min_squared, resolution, a[5].data, a[6].data, a[7].data, a[8].data,
+                          a[9].data, &count, &lowest);
     release(a, 10);
     if (info < 0)
         return PyErr_NoMemory();
     return Py_BuildValue("(ind)", info, count, lowest);
 }
 
-/* row_figures of rows (m, 19) split at first: rows[:first] finite, the peak |omega|^2 after. */
-static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
+/* Of rows (m, 19) split at first: rows[:first] finite (returned), the peak |omega|^2 after. */
+static int figure_values(const double *rows, Py_ssize_t m, Py_ssize_t first, double *peak)
 {
     int finite = 1;
     for (Py_ssize_t k = 0; k < 19 * first && finite; k++)
         finite = isfinite(rows[k]);
-    double peak = -INFINITY;
-    for (Py_ssize_t r = first; r < m && !isnan(peak); r++) {
+    *peak = -INFINITY;
+    for (Py_ssize_t r = first; r < m && !isnan(*peak); r++) {
         const double *w = rows + 19 * r + 10;
         double squared = w[0] * w[0];
         squared += w[1] * w[1];
         squared += w[2] * w[2];
-        if (isnan(squared) || squared > peak)
-            peak = squared;
+        if (isnan(squared) || squared > *peak)
+            *peak = squared;
     }
+    return finite;
+}
+
+/* row_figures of rows (m, 19) split at first, as a tuple (finite, peak). */
+static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
+{
+    double peak;
+    int finite = figure_values(rows, m, first, &peak);
     return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
 }
 
@@ -1468,6 +1498,20 @@ static PyObject *row_figures(PyObject *self, PyObject *args)
  * (int64 ns converted, then divided, as numpy divides an int64 array by NS). finite: the knot
  * rows; peak: of the tick rows.
  */
+static void block_rows(Py_ssize_t n, const double *times, const double *columns,
+                       Py_ssize_t at_knots, long long first_ns, long long period_ns,
+                       Py_ssize_t m, double *rows)
+{
+    Py_ssize_t segment = 0;
+    for (Py_ssize_t r = 0; r < at_knots; r++)
+        pose_row(times, n, columns, times[r], &segment, rows + 19 * r);
+    segment = 0;
+    for (Py_ssize_t r = at_knots; r < m; r++)
+        pose_row(times, n, columns,
+                 (double)(first_ns + (long long)(r - at_knots) * period_ns) / 1e9, &segment,
+                 rows + 19 * r);
+}
+
 static PyObject *pose_block(PyObject *self, PyObject *args)
 {
     PyObject *objects[3];
@@ -1482,18 +1526,132 @@ static PyObject *pose_block(PyObject *self, PyObject *args)
     Py_ssize_t n = a[0].size, m = a[2].size / 19, at_knots = knots ? n : 0;
     if (n < 2 || a[1].size != 28 * (n - 1) || a[2].size != 19 * m || m < at_knots)
         return size_error(a, 3, "pose_block: sizes do not match");
-    double *rows = a[2].data;
-    Py_ssize_t segment = 0;
-    for (Py_ssize_t r = 0; r < at_knots; r++)
-        pose_row(a[0].data, n, a[1].data, a[0].data[r], &segment, rows + 19 * r);
-    segment = 0;
-    for (Py_ssize_t r = at_knots; r < m; r++)
-        pose_row(a[0].data, n, a[1].data,
-                 (double)(first_ns + (long long)(r - at_knots) * period_ns) / 1e9, &segment,
-                 rows + 19 * r);
-    PyObject *result = figures(rows, m, at_knots);
+    block_rows(n, a[0].data, a[1].data, at_knots, first_ns, period_ns, m, a[2].data);
+    PyObject *result = figures(a[2].data, m, at_knots);
     release(a, 3);
     return result;
+}
+
+/* xi_dot = E(xi)^T omega / 2 (eq. 10) of q (4,) wxyz and omega (3,), as pose_spline.py's. */
+static void rate_from_omega(const double *q, const double *w, double *out)
+{
+    out[0] = -0.5 * (q[1] * w[0] + q[2] * w[1] + q[3] * w[2]);
+    out[1] = 0.5 * (q[0] * w[0] - (q[2] * w[2] - q[3] * w[1]));
+    out[2] = 0.5 * (q[0] * w[1] - (q[3] * w[0] - q[1] * w[2]));
+    out[3] = 0.5 * (q[0] * w[2] - (q[1] * w[1] - q[2] * w[0]));
+}
+
+enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS, NOT_FINITE_AT_KNOTS };
+
+/*
+ * pose_plan(poses (n, 7), step, lead, state (19,) or None, max_time, min_step, silent,
+ *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns,
+ *           first (7,), slopes (14,), times (N,), points (N, 3), quats (N, 4), aligned (N, 4),
+ *           columns (4, 7, N - 1), bounds (N - 1,), scale (N - 1,), suspects (N - 1,),
+ *           rows (N + m, 19)) -> (status, lowest, peak)
+ *
+ * The default plan of a PoseArray in one call (ros/direct.py), as replan.plan_input and the
+ * first block of ros/plan.py make it: the poses split (split_rows), waypoint k at t = k step,
+ * the request's checks (duplicate_at, check_rows), waypoint 0 (position, unit quaternion) into
+ * first, the knots: with state (a sample row p, q, v, omega, ...) and lead NaN the state's pose
+ * in place of waypoint 0, with lead given before it at t = 0 (N = n + 1, waypoints at lead +
+ * k step); the start slopes from the state (else zero), the end's zero (slopes: start, end);
+ * the spline (solve_pose) and the knot rows and m tick rows after them (block_rows) with their
+ * peak |omega|^2. status: PLANNED, or why the caller plans it the general way (which names
+ * what is wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS (a segment
+ * needs its exact norm minimum), NOT_FINITE_AT_KNOTS.
+ */
+static PyObject *pose_plan(PyObject *self, PyObject *args)
+{
+    PyObject *objects[12], *state_object;
+    Array a[12], state = {0};
+    double step, lead, max_time, min_step, silent, max_coordinate, min_squared, resolution;
+    int shortest;
+    long long first_ns, period_ns;
+    if (!PyArg_ParseTuple(args, "OddOddddpddLLOOOOOOOOOOO", &objects[0], &step, &lead,
+                          &state_object, &max_time, &min_step, &silent, &max_coordinate,
+                          &shortest, &min_squared, &resolution, &first_ns, &period_ns,
+                          &objects[1], &objects[2], &objects[3], &objects[4], &objects[5],
+                          &objects[6], &objects[7], &objects[8], &objects[9], &objects[10],
+                          &objects[11]))
+        return NULL;
+    int with_state = state_object != Py_None, before = !isnan(lead);
+    if (before && !with_state) {
+        PyErr_SetString(PyExc_ValueError, "kernels: pose_plan: a lead needs a state");
+        return NULL;
+    }
+    if (take_all(objects, a, 12, 1) < 0)
+        return NULL;
+    if (with_state && take(state_object, &state, 0) < 0) {
+        release(a, 12);
+        return NULL;
+    }
+    Py_ssize_t n = a[0].size / 7, big = n + before, m = a[11].size / 19 - big;
+    if (n < 2 || a[0].size != 7 * n || (with_state && state.size != 19) || a[1].size != 7 ||
+            a[2].size != 14 || a[3].size != big || a[4].size != 3 * big ||
+            a[5].size != 4 * big || a[6].size != 4 * big || a[7].size != 28 * (big - 1) ||
+            a[8].size != big - 1 || a[9].size != big - 1 || a[10].size != big - 1 ||
+            a[11].size != 19 * (big + m) || m < 0) {
+        release(&state, 1);
+        return size_error(a, 12, "pose_plan: sizes do not match");
+    }
+    double *first = a[1].data, *slopes = a[2].data, *times = a[3].data, *points = a[4].data,
+           *quats = a[5].data;
+    double *scratch = PyMem_RawMalloc(sizeof(double) * (size_t)(6 * n));
+    if (scratch == NULL) {
+        release(&state, 1);
+        release(a, 12);
+        return PyErr_NoMemory();
+    }
+    double *given = scratch, *norms = given + n, *raw = norms + n;     /* times, |q|, q wxyz */
+    int status = PLANNED;
+    Py_ssize_t count = 0;
+    double lowest = NAN, peak = NAN;
+    split_rows(n, a[0].data, points + 3 * before, raw);
+    for (Py_ssize_t k = 0; k < n; k++)
+        given[k] = step * (double)k;
+    if (duplicate_at(n, points + 3 * before, raw, NULL) ||
+            !check_rows(n, given, raw, points + 3 * before, max_time, min_step, silent,
+                        max_coordinate, norms, quats + 4 * before))
+        status = REFUSED;
+    memcpy(first, points + 3 * before, sizeof(double) * 3);
+    memcpy(first + 3, quats + 4 * before, sizeof(double) * 4);
+    for (Py_ssize_t k = 0; k < n; k++)
+        times[k + before] = before ? lead + given[k] : given[k];
+    if (before)
+        times[0] = 0.0;
+    memset(slopes, 0, sizeof(double) * 14);
+    if (with_state) {
+        const double *row = state.data;
+        memcpy(points, row, sizeof(double) * 3);
+        memcpy(quats, row + 3, sizeof(double) * 4);
+        memcpy(slopes, row + 7, sizeof(double) * 3);
+        rate_from_omega(row + 3, row + 10, slopes + 3);
+        for (int c = 0; c < 7; c++)
+            if (!isfinite(slopes[c]))
+                status = status == PLANNED ? STATE_NOT_FINITE : status;
+    }
+    if (status == PLANNED) {
+        int info = solve_pose(big, times, points, quats, shortest, slopes, slopes + 7,
+                              min_squared, resolution, a[6].data, a[7].data, a[8].data,
+                              a[9].data, a[10].data, &count, &lowest);
+        if (info < 0) {
+            PyMem_RawFree(scratch);
+            release(&state, 1);
+            release(a, 12);
+            return PyErr_NoMemory();
+        }
+        status = info ? SINGULAR : count ? NORM_SUSPECTS : PLANNED;
+    }
+    if (status == PLANNED) {
+        block_rows(big, times, a[7].data, big, first_ns, period_ns, big + m, a[11].data);
+        if (!figure_values(a[11].data, big + m, big, &peak))
+            status = NOT_FINITE_AT_KNOTS;
+    }
+    PyMem_RawFree(scratch);
+    release(&state, 1);
+    release(a, 12);
+    return Py_BuildValue("(idd)", status, lowest, peak);
 }
 
 static PyMethodDef METHODS[] = {
@@ -1515,6 +1673,7 @@ static PyMethodDef METHODS[] = {
     {"time_at", time_at, METH_VARARGS, "When an optimal timing reaches s (kernels.py)."},
     {"last_difference", last_difference, METH_VARARGS, "Where two splines last differ."},
     {"pose_block", pose_block, METH_VARARGS, "A block of tick rows and its figures."},
+    {"pose_plan", pose_plan, METH_VARARGS, "A PoseArray's default plan (ros/direct.py)."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1526,7 +1685,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 5
+#define KERNELS_VERSION 6
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

@@ -15,7 +15,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import format_numbers, PlanningError
-from .kernels import A, ALPHA, OMEGA, P, pose_block, pose_rows, pose_spline, Q, RowFigures, V
+from .kernels import (A, ALPHA, OMEGA, P, pose_block, pose_rows, pose_spline, PoseSplineSolve, Q,
+                      RowFigures, V)
 from .orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION, QuaternionSpline
 from .position import SplinePath
 from .spline import ClampedCubicSpline, Kinematics
@@ -79,6 +80,18 @@ class PoseSpline:
         knots = times - times[0]
         solved = pose_spline(knots, points, quats_wxyz, shortest_path, start, end,
                              DEFAULT_MIN_NORM, NORM_RESOLUTION)
+        return cls.from_solve(times, knots, points, solved, start, end)
+
+    @classmethod
+    def from_solve(cls, times: np.ndarray, knots: np.ndarray, points: np.ndarray,
+                   solved: PoseSplineSolve, start: np.ndarray, end: np.ndarray) -> 'PoseSpline':
+        """
+        Return the spline that ``kernels.pose_spline`` solved: no check, no solve again.
+
+        ``times`` (n,) s and ``knots`` = times - times[0], ``points`` (n, 3) m, ``start`` and
+        ``end`` (7,) the slopes it was solved with; PlanningError where its norm dips below
+        DEFAULT_MIN_NORM (QuaternionSpline's guard).
+        """
         spline = ClampedCubicSpline.from_columns(knots, solved.columns)
         joint = cls.__new__(cls)
         joint.orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,

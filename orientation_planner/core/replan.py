@@ -20,7 +20,7 @@ zero stamp is the next tick S.
 
 from dataclasses import dataclass, replace
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -113,16 +113,16 @@ class Continuity:
     def between(cls, before: StartState, after: StartState) -> 'Continuity':
         """Return the jumps from ``before`` to ``after``."""
         return cls(float(np.linalg.norm(after.position - before.position)),
-                   _angle(before.orientation, after.orientation),
+                   _angle(before.orientation.tolist(), after.orientation.tolist()),
                    float(np.linalg.norm(after.velocity - before.velocity)),
                    float(np.linalg.norm(after.omega - before.omega)))
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    """Return the rotation angle from unit quaternion ``a`` to ``b`` (4,) wxyz, rad in [0, pi]."""
+def _angle(a: list[float], b: list[float]) -> float:
+    """Return the rotation angle from unit quaternion ``a`` to ``b`` (4 floats, wxyz), rad."""
     # conj(a) b (eq. 7) in scalars: a replan computes it once or twice, numpy calls cost more.
-    aw, ax, ay, az = a.tolist()
-    bw, bx, by, bz = b.tolist()
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
     w = aw * bw + ax * bx + ay * by + az * bz
     x = aw * bx - bw * ax - (ay * bz - az * by)
     y = aw * by - bw * ay - (az * bx - ax * bz)
@@ -149,11 +149,23 @@ class StartOffset:
         """Return the offset of ``request``'s (validated) waypoint 0 from ``state``."""
         position = (None if request.positions is None
                     or request.options.position_path == 'helix'
-                    else math.dist(request.positions[0].tolist(), state.position.tolist()))
-        orientation = _angle(state.orientation, request.orientations[0])
-        far = (orientation > config.start_tolerance_orientation or position is not None
-               and position > config.start_tolerance_position)
-        return cls(position, orientation, far)
+                    else request.positions[0].tolist())
+        return cls.between(position, request.orientations[0].tolist(), state, config)
+
+    @classmethod
+    def between(cls, position: list[float] | None, orientation: list[float],
+                state: StartState, config: Config) -> 'StartOffset':
+        """
+        Return the offset of waypoint 0 from ``state``.
+
+        ``position``: waypoint 0's, 3 floats m (None: the path does not go through it);
+        ``orientation``: its unit quaternion, 4 floats wxyz.
+        """
+        distance = None if position is None else math.dist(position, state.position.tolist())
+        angle = _angle(state.orientation.tolist(), orientation)
+        far = (angle > config.start_tolerance_orientation or distance is not None
+               and distance > config.start_tolerance_position)
+        return cls(distance, angle, far)
 
     def describe(self) -> str:
         """Say how far waypoint 0 was from the commanded pose that replaced it."""
@@ -233,29 +245,54 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
                 else 'header.stamp')
         raise PlanningError(f'{what}: start {(requested - now_ns) / NS:g} s in the future '
                             f'exceeds max_start_delay = {config.max_start_delay:g} s')
-    start = next_tick_ns
-    note = ''
     continuing = commanded_state is not None and config.replan == 'continuous'
+    start, lead, note = start_rule(config, requested, next_tick_ns, continuing)
+    previous = commanded_state(start) if continuing else None
     offset = None
-    if continuing and requested - start >= round(NS / config.rate_hz):
-        # Waypoint 0 lies later than the switch: the commanded state there is added before it.
-        previous = commanded_state(start)
-        lead = (requested - start) / NS
-        note = f'; from the commanded state now, waypoint 0 at its stamp in {lead:.3f} s'
+    if lead is not None:    # the commanded state at the switch is added before waypoint 0
         trajectory = build_trajectory(_after_state(request, previous, lead), previous,
                                       check_knots)
     else:
-        if requested > start:
-            start = requested
-        elif requested < start:
-            note = f'; start stamp {(start - requested) / NS:.3f} s in the past: starting now'
-        previous = commanded_state(start) if continuing else None
         if previous is not None:
             offset = StartOffset.of(request, previous, config)
         trajectory = build_trajectory(request, previous, check_knots)
     for warning in request.warnings:
         note += f'; {warning}'
     return Replan(trajectory, start, note, previous, offset)
+
+
+class Start(NamedTuple):
+    """
+    When a plan starts, and how.
+
+    ``start_ns`` on the node clock; ``lead``: s from its start to waypoint 0 when the commanded
+    state is added before waypoint 0, None when it replaces it (or nothing is continued);
+    ``note`` for the log.
+    """
+
+    start_ns: int
+    lead: float | None
+    note: str
+
+
+def start_rule(config: Config, requested_ns: int, next_tick_ns: int, continuing: bool) -> Start:
+    """
+    Apply the module docstring's rule to waypoint 0's stamp ``requested_ns`` -> Start.
+
+    ``continuing``: a plan is served and ``replan`` is ``continuous``; ``next_tick_ns``: the
+    first tick S the plan can start at.
+    """
+    start = next_tick_ns
+    if continuing and requested_ns - start >= round(NS / config.rate_hz):
+        lead = (requested_ns - start) / NS      # waypoint 0 lies later than the switch
+        return Start(start, lead, f'; from the commanded state now, waypoint 0 at its stamp in '
+                                  f'{lead:.3f} s')
+    if requested_ns > start:
+        return Start(requested_ns, None, '')
+    if requested_ns < start:
+        return Start(start, None, f'; start stamp {(start - requested_ns) / NS:.3f} s in the '
+                                  'past: starting now')
+    return Start(start, None, '')
 
 
 def _after_state(request: WaypointRequest, state: StartState, lead: float) -> WaypointRequest:

@@ -569,9 +569,7 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
     allow: it bends harder than they let the state brake), it is planned again with r the
     start rate they keep lowered by as much as it fell short, up to START_RATE_ROUNDS times.
     """
-    # any() of lists: a numpy reduction would be one more distinct numpy call (bench_cold.py)
-    moving = start_state is not None and (any(start_state.velocity.tolist())
-                                          or any(start_state.omega.tolist()))
+    moving = is_moving(start_state)
     rate, knots = 1.0, _knots(request, start_state)     # every round's, the same pose
     trajectory = _plan(request, knots, start_state, rate if moving else None)
     for _ in range(START_RATE_ROUNDS - 1):      # the rounds are staged, the last one timed
@@ -586,6 +584,12 @@ def build_trajectory(request: WaypointRequest, start_state: StartState | None = 
     if check_knots:
         require_finite_at_knots(trajectory.sample(trajectory.knot_times))
     return trajectory
+
+
+def is_moving(state: StartState | None) -> bool:
+    """Tell whether a plan starts from a moving state: some velocity or omega not zero."""
+    # any() of lists: a numpy reduction would be one more distinct numpy call (bench_cold.py)
+    return state is not None and (any(state.velocity.tolist()) or any(state.omega.tolist()))
 
 
 @dataclass(frozen=True, slots=True)

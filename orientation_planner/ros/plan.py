@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import messages
-from ..core.kernels import row_figures, tick_stamps
+from ..core.kernels import row_figures, RowFigures, tick_stamps
 from ..core.replan import Continuity, NS, StartOffset, Trajectory
 from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
@@ -213,15 +213,28 @@ class Plan:
             if time[0] > self.trajectory.duration:
                 return messages.row_state(self._end()[0])
             return self.trajectory.sample(time).state(0)
-        j = grid.index(stamp_ns)
-        if grid.stamp(j) == stamp_ns:
-            if stamp_ns > self.end_ns:
-                return messages.row_state(self._end()[0])
-            block = self.block
-            k = block.row(grid, j, schedule)
-            if k is not None:
-                return messages.row_state(block.rows[k])
+        row = self.state_row(grid, stamp_ns, schedule)
+        if row is not None:
+            return messages.row_state(row.tolist())
         return self.trajectory.sample([(stamp_ns - self.start_ns) / NS]).state(0)
+
+    def state_row(self, grid: Grid, stamp_ns: int, schedule: SpeedSchedule) -> np.ndarray | None:
+        """
+        Return the commanded state at ``stamp_ns`` as the sample row (19,) that holds it.
+
+        A tick of the block sampled, or a tick past the end (the final pose); None for any other
+        stamp and under scaling (``state`` samples it).
+        """
+        if schedule.scaled:
+            return None
+        j = grid.index(stamp_ns)
+        if grid.stamp(j) != stamp_ns:
+            return None
+        if stamp_ns > self.end_ns:
+            return self._end().array[0]
+        block = self.block
+        k = block.row(grid, j, schedule)
+        return None if k is None else block.rows.array[k]
 
     def shift(self, ns: int, schedule: SpeedSchedule, with_schedule: bool) -> None:
         """
@@ -258,7 +271,7 @@ class Plan:
             stamps, times = stamps[:count], times[:count]
             scaling = schedule.at(stamps)
         else:
-            count = max(1, min(count, (self.end_ns - grid.stamp(j)) // grid.period_ns + 2))
+            count = tick_count(self.end_ns, grid, j, count)
             scaling, moving = None, count
         trajectory = self.trajectory
         # The knots and the ticks in one sampling pass (bench/results/costs.md).
@@ -275,7 +288,26 @@ class Plan:
             figures = row_figures(array, knots)
         if not figures.finite:      # name the waypoint and the value
             require_finite_at_knots(trajectory.sample(trajectory.knot_times))
+        return self.take_block(grid, j, array, knots, figures, schedule, moving)
+
+    def take_block(self, grid: Grid, j: int, array: np.ndarray, knots: int, figures: RowFigures,
+                   schedule: SpeedSchedule, moving: int) -> messages.SampleRows:
+        """
+        Make ``array[knots:]`` (m, 19), sampled for ticks j on, the block; return its rows.
+
+        ``array``: the rows sampled at the plan's ``knots`` knots (checked finite), then at the
+        ticks; ``figures``: theirs (row_figures); ``moving``: ticks before the end.
+        """
         rows = messages.SampleRows(array[knots:])
         peak = max(self.block.peak_omega, figures.peak_omega)
         self.block = SampleBlock(grid, j, rows, peak, schedule, moving)
         return rows
+
+
+def tick_count(end_ns: int, grid: Grid, j: int, count: int) -> int:
+    """
+    Return the ticks a block of ``count`` from tick j samples of a plan ending at ``end_ns``.
+
+    Up to the first tick past the end, and at least one (a plan on its own clock).
+    """
+    return max(1, min(count, (end_ns - grid.stamp(j)) // grid.period_ns + 2))

@@ -19,7 +19,9 @@ from typing import Callable
 
 from ..core.replan import NS, plan_input
 from ..errors import PlanningError
+from . import direct
 from .inputs import InputTopic
+from .messages import InputKind
 from .parameters import NodeParameters
 from .plan import Origin, Plan
 from .ticker import Basis, Offer, Ticker
@@ -104,11 +106,19 @@ class Replanner:
         """
         basis = self.basis() if basis is None else basis
         served, grid, schedule = basis.served, basis.grid, basis.schedule
-        waypoints = self._inputs[topic].read(data)
-        replan = plan_input(
-            self._parameters.config, waypoints, now_ns, basis.next_tick_ns,
-            None if served is None else (lambda stamp: served.state(grid, stamp, schedule)),
-            check_knots=False)      # done with its first block, below
+        source = self._inputs[topic]
+        config = self._parameters.config
+        fast = (direct.plan(config, data, now_ns, basis)
+                if source.kind is InputKind.POSE_ARRAY else None)
+        if fast is not None:
+            replan, waypoints = fast.replan, fast.waypoints
+        else:
+            read = source.read(data)
+            replan = plan_input(
+                config, read, now_ns, basis.next_tick_ns,
+                None if served is None else (lambda stamp: served.state(grid, stamp, schedule)),
+                check_knots=False)      # done with its first block, below
+            waypoints = len(read)
         # The commanded state at the switch, in either replan mode: continuity is reported.
         previous = replan.start_state
         if previous is None and served is not None:
@@ -116,7 +126,11 @@ class Replanner:
         origin = Origin(now_ns, basis.next_tick_ns,
                         None if served is None else basis.switches, self._parameters.changes,
                         schedule.version, data)
-        plan = Plan(replan.trajectory, replan.start_ns, topic, len(waypoints), previous, origin,
+        plan = Plan(replan.trajectory, replan.start_ns, topic, waypoints, previous, origin,
                     replan.start_offset)
-        plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks now
+        if fast is not None:        # its first ticks, sampled in the same call
+            plan.take_block(grid, fast.first, fast.rows, fast.knots, fast.figures, schedule,
+                            fast.count)
+        else:
+            plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks
         return plan, replan.note

@@ -1,0 +1,103 @@
+"""
+The node's commonest input planned in one compiled call: a PoseArray on the default plan.
+
+A replan in a robot graph comes cold, and cold, each Python and numpy call of the general path
+(``core.replan.plan_input``, then ``Plan.first_block``) costs ten times its warm time
+(bench/results/cold.md). ``plan`` takes a PoseArray in plain CDR of this machine's byte order,
+planned on the default plan (``spline`` position path and orientation, no limits, no speed
+scaling, its waypoints ``segment_duration`` apart), from its bytes to its first block of ticks
+in one call of ``kernels.pose_plan``, and builds around the result the objects that path
+builds. Any other input, and any that the call finds wrong, it leaves to the general path
+(None), which plans it or names what is wrong. The two give the same plan bit for bit: the
+same knots, spline, first block, start state, offset and note (test/test_direct.py).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import messages
+from ..core import kernels
+from ..core.config import Config
+from ..core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
+from ..core.pose_spline import PoseSpline
+from ..core.replan import NS, Replan, start_rule, StartOffset
+from ..core.trajectory import PoseTrajectory
+from ..core.waypoints import (is_moving, MAX_COORDINATE, MAX_TIME, MIN_KNOT_INTERVAL,
+                              SILENT_NORM_DEVIATION)
+from .plan import FIRST_BLOCK, tick_count
+from .ticker import Basis
+
+#: check_waypoints' bounds, as validate_request checks a request.
+BOUNDS = (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION, MAX_COORDINATE)
+
+
+@dataclass(frozen=True, slots=True)
+class DirectPlan:
+    """
+    A PoseArray planned in one call: its Replan and its first block, for ``Plan.take_block``.
+
+    ``waypoints``: their count; ``rows`` (knots + count, 19) at the ``knots`` knots, then at
+    ``count`` ticks from tick ``first``; ``figures``: theirs.
+    """
+
+    replan: Replan
+    waypoints: int
+    rows: np.ndarray
+    knots: int
+    figures: kernels.RowFigures
+    first: int
+    count: int
+
+
+def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan | None:
+    """
+    Plan a PoseArray's CDR bytes received at ``now_ns`` from ``basis`` -> DirectPlan.
+
+    None: the general path plans it (another kind of plan, another encoding, or anything that
+    path would refuse or plan otherwise, such as a served state not sampled yet).
+    """
+    options = config.options
+    if (kernels.COMPILED is None or options.position_path != 'spline'
+            or options.orientation_method != 'spline' or options.limits.active
+            or basis.schedule.scaled):
+        return None
+    read = messages.pose_array_poses(data)
+    if (read is None or not read.poses.dtype.isnative
+            or read.frame_id not in ('', config.frame_id)):
+        return None
+    n = len(read.poses) // 7
+    step = config.segment_duration
+    if (n < 2 or n > config.max_waypoints or len(config.waypoint_times) == n
+            or step * (n - 1) > config.max_knot_time):
+        return None
+    requested = read.stamp_ns or basis.next_tick_ns
+    if requested - now_ns > config.max_start_delay * NS:
+        return None
+    served, grid = basis.served, basis.grid
+    continuing = served is not None and config.replan == 'continuous'
+    start, lead, note = start_rule(config, requested, basis.next_tick_ns, continuing)
+    row = None if not continuing else served.state_row(grid, start, basis.schedule)
+    if continuing and row is None:
+        return None
+    duration = step * (n - 1) if lead is None else lead + step * (n - 1)
+    first = grid.first_at(start)
+    count = tick_count(start + round(duration * NS), grid, first, FIRST_BLOCK)
+    solved = kernels.pose_plan(read.poses, step, lead, row, BOUNDS, options.shortest_path,
+                               DEFAULT_MIN_NORM, NORM_RESOLUTION, grid.stamp(first) - start,
+                               grid.period_ns, count)
+    if solved is None:
+        return None
+    state = None if row is None else messages.row_state(row.tolist())
+    times = solved.times
+    joint = PoseSpline.from_solve(times, times, solved.points, solved.solve,
+                                  solved.slopes[:7], solved.slopes[7:])
+    trajectory = PoseTrajectory(joint.position, joint.orientation, limits=options.limits,
+                                knot_times=times, joint=joint,
+                                start_rate=1.0 if is_moving(state) else None)
+    offset = None
+    if state is not None and lead is None:      # its pose replaced waypoint 0
+        waypoint = solved.first.tolist()
+        offset = StartOffset.between(waypoint[:3], waypoint[3:], state, config)
+    return DirectPlan(Replan(trajectory, start, note, state, offset), n, solved.rows,
+                      len(times), solved.figures, first, count)

@@ -1,0 +1,291 @@
+"""
+The direct path of a PoseArray (ros/direct.py) against the general path it stands in for.
+
+Every input is planned twice by the node's Replanner.plan, once as the node plans it (the
+direct path where it applies) and once with the direct path switched off (core.replan's
+plan_input, then Plan.first_block). The two must give the same plan bit for bit, or the same
+PlanningError: good inputs of every start rule, bad ones of every kind the general path names,
+random ones. The good ones must have taken the direct path, so that these comparisons compare.
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+from orientation_planner.core import kernels, quaternion as quat
+from orientation_planner.core.config import DEFAULTS, make_config
+from orientation_planner.core.scaling import SpeedSchedule
+from orientation_planner.errors import PlanningError
+from orientation_planner.ros import direct, messages
+from orientation_planner.ros.plan import Grid
+from orientation_planner.ros.replanner import Replanner
+from orientation_planner.ros.ticker import Basis
+import pytest
+from rclpy.serialization import serialize_message
+
+PERIOD_NS = 1_000_000                   # 1 kHz
+NOW_NS = 2_000_000_000 + 250_000        # between two ticks, 2 s into the served plan
+NEXT_TICK_NS = 2_001_000_000
+
+needs_kernels = pytest.mark.skipif(kernels.COMPILED is None,
+                                   reason='the direct path needs the compiled kernels')
+
+
+def _replanner(**parameters):
+    config = make_config({**DEFAULTS, 'rate_hz': 1000.0, **parameters})
+    topic = SimpleNamespace(read=messages.read_pose_array, kind=messages.InputKind.POSE_ARRAY)
+    return Replanner(None, {'waypoints': topic}, SimpleNamespace(config=config, changes=0),
+                     lambda: NOW_NS)
+
+
+def _motion(rng, n, step=0.3):
+    positions = np.cumsum(rng.normal(0.0, step, (n, 3)), axis=0)
+    quats = quat.from_rotvec(np.cumsum(rng.normal(0.0, step, (n, 3)), axis=0))
+    return positions, quats
+
+
+def _data(positions, quats, stamp_ns=0, frame='', raw=False):
+    """CDR bytes of a PoseArray; ``raw``: the quaternions as given (not made unit)."""
+    msg = messages.pose_array_message(frame, positions, quats if raw else quats, stamp_ns)
+    return serialize_message(msg)
+
+
+def _basis(served=True, refilled=True):
+    """Return a basis at NOW_NS: nothing served, or a moving plan sampled at the next tick."""
+    grid, schedule = Grid(0, PERIOD_NS), SpeedSchedule.start(1.0, 0)
+    if not served:
+        return Basis(None, grid, NEXT_TICK_NS, 0, schedule)
+    positions, quats = _motion(np.random.default_rng(1), 8)
+    plan, _ = _replanner().plan('waypoints', _data(positions, quats), 0,
+                                Basis(None, grid, 0, 0, schedule))
+    if refilled:
+        plan.refill(grid, grid.first_at(NEXT_TICK_NS), schedule)
+    return Basis(plan, grid, NEXT_TICK_NS, 3, schedule)
+
+
+def _plan(replanner, data, basis):
+    """Plan through Replanner.plan -> (plan, note) or the PlanningError's message."""
+    try:
+        return replanner.plan('waypoints', data, NOW_NS, basis)
+    except PlanningError as error:
+        return str(error)
+
+
+def _both(replanner, data, basis, monkeypatch):
+    """Plan ``data`` on both paths -> (direct taken, as the node plans, the general path's)."""
+    taken = []
+    plan = direct.plan
+
+    def watched(*args):
+        result = plan(*args)
+        taken.append(result is not None)
+        return result
+
+    with monkeypatch.context() as patch:
+        patch.setattr(direct, 'plan', watched)
+        node = _plan(replanner, data, basis)
+    with monkeypatch.context() as patch:
+        patch.setattr(direct, 'plan', lambda *args: None)
+        general = _plan(replanner, data, basis)
+    return any(taken), node, general
+
+
+def _bits(value):
+    return None if value is None else np.ascontiguousarray(value).tobytes()
+
+
+def _same_state(a, b):
+    assert (a is None) == (b is None)
+    if a is not None:
+        for name in ('position', 'velocity', 'orientation', 'omega'):
+            assert _bits(getattr(a, name)) == _bits(getattr(b, name)), name
+
+
+def assert_same(node, general):
+    """Assert the same PlanningError, or the same plan bit for bit."""
+    if isinstance(general, str) or isinstance(node, str):
+        assert node == general
+        return
+    (a, note_a), (b, note_b) = node, general
+    assert note_a == note_b
+    assert (a.start_ns, a.end_ns, a.source, a.waypoints) == (b.start_ns, b.end_ns, b.source,
+                                                             b.waypoints)
+    _same_state(a.previous, b.previous)
+    assert a.start_offset == b.start_offset
+    assert a.origin == b.origin
+    block_a, block_b = a.block, b.block
+    assert (block_a.grid, block_a.first, block_a.moving) == (block_b.grid, block_b.first,
+                                                             block_b.moving)
+    assert block_a.schedule is block_b.schedule
+    assert _bits(block_a.rows.array) == _bits(block_b.rows.array)
+    assert _bits(np.float64(block_a.peak_omega)) == _bits(np.float64(block_b.peak_omega))
+    ta, tb = a.trajectory, b.trajectory
+    assert (ta.duration, ta.nominal_duration, ta.time_scale, ta._start_rate) == (
+        tb.duration, tb.nominal_duration, tb.time_scale, tb._start_rate)
+    assert _bits(ta.knot_times) == _bits(tb.knot_times)
+    times = np.linspace(-0.5, ta.duration + 0.5, 257)
+    assert _bits(ta.rows(times)) == _bits(tb.rows(times))
+    sa, sb = ta.sample(times), tb.sample(times)
+    for name in ('p', 'v', 'a', 'q', 'omega', 'alpha'):
+        assert _bits(getattr(sa, name)) == _bits(getattr(sb, name)), name
+    if ta._joint is not None or tb._joint is not None:     # the default plan's parts
+        assert _bits(ta.orientation.quats) == _bits(tb.orientation.quats)
+        assert _bits(ta.position.points) == _bits(tb.position.points)
+        assert _bits(ta.position.start_velocity) == _bits(tb.position.start_velocity)
+    assert ta.peaks == tb.peaks
+    # What the tick thread samples next: the second block.
+    grid, schedule = block_a.grid, block_a.schedule
+    a.refill(grid, block_a.first + 1, schedule)
+    b.refill(grid, block_b.first + 1, schedule)
+    assert _bits(a.block.rows.array) == _bits(b.block.rows.array)
+
+
+#: name -> (stamp of waypoint 0 relative to the next tick S, ns, or 0 for none; served)
+STARTS = {
+    'nothing served': (0, False),
+    'replaces waypoint 0': (0, True),
+    'waypoint 0 later: the state added before it': (500_000_000, True),
+    'waypoint 0 within a tick of S': (300_000, True),
+    'start stamp in the past': (-700_000_000, True),
+    'a future start, nothing served': (250_000_000, False),
+}
+
+
+@needs_kernels
+@pytest.mark.parametrize('name', STARTS)
+@pytest.mark.parametrize('mode', ['continuous', 'restart'])
+def test_the_start_rules_plan_the_same(name, mode, monkeypatch):
+    lead, served = STARTS[name]
+    replanner = _replanner(replan=mode)
+    basis = _basis(served)
+    positions, quats = _motion(np.random.default_rng(5), 30)
+    stamp = 0 if lead == 0 else NEXT_TICK_NS + lead
+    taken, node, general = _both(replanner, _data(positions, quats, stamp), basis, monkeypatch)
+    # Continuing from a stamp between two ticks: the served plan is sampled there, the general
+    # way (the direct path takes the state from a sampled tick only).
+    assert taken == (mode == 'restart' or name != 'waypoint 0 within a tick of S')
+    assert not isinstance(general, str)
+    assert_same(node, general)
+
+
+def _bad(kind, positions, quats):
+    """Spoil a good input in one way -> (positions, quats, frame)."""
+    positions, quats, frame = positions.copy(), quats.copy(), ''
+    if kind == 'zero quaternion':
+        quats[4] = 0.0
+    elif kind == 'NaN position':
+        positions[3, 1] = np.nan
+    elif kind == 'huge position':
+        positions[2, 0] = 2e9
+    elif kind == 'infinite quaternion':
+        quats[6, 2] = np.inf
+    elif kind == 'repeated waypoint':
+        positions[5], quats[5] = positions[4], quats[4]
+    elif kind == 'norm 1.01':
+        quats[2] *= 1.01
+    elif kind == 'norm off by 1e-5 (normalised, with a warning)':
+        quats[2] *= 1.0 + 1e-5
+    elif kind == 'another frame':
+        frame = 'elsewhere'
+    elif kind == 'one waypoint':
+        positions, quats = positions[:1], quats[:1]
+    elif kind == 'no waypoints':
+        positions, quats = positions[:0], quats[:0]
+    elif kind == 'the signs alternate':
+        quats[1::2] *= -1.0
+    return positions, quats, frame
+
+
+BAD = ('zero quaternion', 'NaN position', 'huge position', 'infinite quaternion',
+       'repeated waypoint', 'norm 1.01', 'norm off by 1e-5 (normalised, with a warning)',
+       'another frame', 'one waypoint', 'no waypoints', 'the signs alternate')
+
+
+@needs_kernels
+@pytest.mark.parametrize('kind', BAD)
+@pytest.mark.parametrize('served', [False, True])
+def test_bad_inputs_are_refused_or_planned_as_before(kind, served, monkeypatch):
+    replanner = _replanner()
+    basis = _basis(served)
+    positions, quats, frame = _bad(kind, *_motion(np.random.default_rng(9), 12))
+    data = serialize_message(messages.pose_array_message(frame, positions, quats))
+    taken, node, general = _both(replanner, data, basis, monkeypatch)
+    assert_same(node, general)
+    if kind == 'the signs alternate':       # a good input: shortest_path aligns them
+        assert taken and not isinstance(node, str)
+    else:
+        assert not taken
+    if kind.startswith('norm off'):
+        assert 'normalised to 1' in node[1]
+
+
+@needs_kernels
+@pytest.mark.parametrize('parameters, why', [
+    ({'max_waypoints': 10}, 'more waypoints than max_waypoints'),
+    ({'max_knot_time': 5.0}, 'beyond max_knot_time'),
+    ({'waypoint_times': tuple(0.5 * k * k + k for k in range(12))}, 'waypoint_times'),
+    ({'shortest_path': False}, None),
+    ({'segment_duration': 0.05}, None),
+    ({'position_path': 'line'}, 'another position path'),
+    ({'orientation_method': 'slerp'}, 'another orientation'),
+    ({'limits.max_angular_velocity': 0.5}, 'limits'),
+    ({'speed_scaling': 0.5}, None),         # the node's factor, not the basis' schedule here
+])
+def test_the_parameters_plan_the_same(parameters, why, monkeypatch):
+    replanner = _replanner(**parameters)
+    basis = _basis(True)
+    positions, quats = _motion(np.random.default_rng(11), 12)
+    taken, node, general = _both(replanner, _data(positions, quats), basis, monkeypatch)
+    assert_same(node, general)
+    assert taken == (why is None)
+
+
+@needs_kernels
+def test_a_stamp_too_far_ahead_and_a_state_not_sampled_go_the_general_way(monkeypatch):
+    replanner = _replanner(max_start_delay=1.0)
+    positions, quats = _motion(np.random.default_rng(13), 6)
+    taken, node, general = _both(replanner, _data(positions, quats, NOW_NS + 2_000_000_000),
+                                 _basis(), monkeypatch)
+    assert not taken and 'max_start_delay' in node
+    assert_same(node, general)
+    # The served plan not sampled at the switch (its block is elsewhere): the general path
+    # samples the state there.
+    taken, node, general = _both(replanner, _data(positions, quats),
+                                 _basis(refilled=False), monkeypatch)
+    assert not taken
+    assert_same(node, general)
+
+
+@needs_kernels
+def test_a_scaled_schedule_goes_the_general_way(monkeypatch):
+    replanner = _replanner()
+    basis = _basis()
+    scaled = Basis(basis.served, basis.grid, basis.next_tick_ns, basis.switches,
+                   SpeedSchedule.start(0.5, 0))
+    positions, quats = _motion(np.random.default_rng(17), 6)
+    taken, node, general = _both(replanner, _data(positions, quats), scaled, monkeypatch)
+    assert not taken
+    assert_same(node, general)
+
+
+@needs_kernels
+@pytest.mark.parametrize('seed', range(24))
+def test_random_inputs_plan_the_same(seed, monkeypatch):
+    rng = np.random.default_rng(100 + seed)
+    replanner = _replanner(segment_duration=float(rng.choice([0.01, 0.2, 1.0, 3.0])),
+                           replan=str(rng.choice(['continuous', 'restart'])))
+    basis = _basis(served=bool(rng.random() < 0.8))
+    n = int(rng.integers(2, 60))
+    positions, quats = _motion(rng, n, step=float(rng.choice([0.05, 0.5, 1.5])))
+    if rng.random() < 0.3:          # rough: any signs, any norms near 1
+        quats = quats * rng.choice([-1.0, 1.0], (n, 1)) * (1.0 + rng.normal(0.0, 1e-7, (n, 1)))
+    stamp = int(rng.choice([0, NEXT_TICK_NS + int(rng.integers(-10**9, 10**9))]))
+    taken, node, general = _both(replanner, _data(positions, quats, stamp), basis, monkeypatch)
+    assert_same(node, general)
+
+
+def test_without_the_extension_there_is_no_direct_path(monkeypatch):
+    monkeypatch.setattr(kernels, 'COMPILED', None)
+    replanner = _replanner()
+    positions, quats = _motion(np.random.default_rng(19), 6)
+    assert direct.plan(replanner._parameters.config, _data(positions, quats), NOW_NS,
+                       _basis(served=False)) is None
