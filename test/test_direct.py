@@ -289,3 +289,36 @@ def test_without_the_extension_there_is_no_direct_path(monkeypatch):
     positions, quats = _motion(np.random.default_rng(19), 6)
     assert direct.plan(replanner._parameters.config, _data(positions, quats), NOW_NS,
                        _basis(served=False)) is None
+
+
+@needs_kernels
+@pytest.mark.parametrize('frame', ['', 'a', 'ab', 'abc', 'abcd', 'world', 'base_link_01', 'é'])
+@pytest.mark.parametrize('n', [0, 1, 3])
+def test_the_compiled_header_reads_as_the_python_reader(frame, n):
+    positions, quats = _motion(np.random.default_rng(23), n) if n else (np.empty((0, 3)),
+                                                                        np.empty((0, 4)))
+    data = serialize_message(messages.pose_array_message(frame, positions, quats, 1234567890123))
+    for cut in range(len(data) + 1):
+        part = data[:cut]
+        header = kernels.pose_array_header(part)
+        try:
+            cdr = messages._Cdr(part)
+            stamp, frame_id = cdr.header()
+            count = cdr.uint32()
+        except (messages._Cdr.Unsupported, PlanningError):
+            assert header is None, cut
+            continue
+        assert header is not None, cut
+        assert (header.stamp_ns, header.frame_id, header.count) == (stamp, frame_id, count)
+        assert messages.input_extent(part) == messages.InputExtent(cut, count)
+        if cut == len(data):
+            assert header.offset + 56 * n == len(data)
+            if n:
+                assert cdr.doubles(7 * n).tobytes() == part[header.offset:]
+
+
+def test_big_endian_bytes_go_the_general_way():
+    data = bytearray(serialize_message(messages.pose_array_message(
+        '', *_motion(np.random.default_rng(29), 4))))
+    data[1] = 0                 # the same bytes said to be big-endian: another message
+    assert kernels.pose_array_header(bytes(data)) is None

@@ -2,19 +2,21 @@
  * Compiled loops of the planning core: a request's checks, the repeated-waypoint test, the
  * split of an input's poses, the sign alignment, the cubic spline solve, the spline norm bounds,
  * the pose sampling (blocks of ticks too) with its checks, the optimal timing's stages, tops,
- * passes and sampling, and where two splines last differ (core/kernels.py holds their numpy
- * twins and the dispatch;
- * each function here does the same arithmetic in the same order, but for sums of products
- * that numpy orders its own way: the norm bounds, the sign test's dot products).
+ * passes and sampling, where two splines last differ, and a PoseArray's CDR header and its
+ * default plan with its first ticks in one call (core/kernels.py holds the numpy twins and the
+ * dispatch; that plan's twin is the general path of replan.py; each function here does the
+ * same arithmetic in the same order, but for sums of products that numpy orders its own way:
+ * the norm bounds, the sign test's dot products).
  *
- * Arrays come in through the buffer protocol as C-contiguous float64 (checked); the caller
- * allocates the outputs. No numpy headers: the module builds with a C compiler alone.
+ * Arrays come in through the buffer protocol as C-contiguous float64 (checked), CDR as bytes;
+ * the caller allocates the outputs. No numpy headers: the module builds with a C compiler alone.
  * Built with -ffp-contract=off so that no multiply-add is fused (the numpy twins round each
  * product).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 typedef struct {
@@ -1532,6 +1534,63 @@ static PyObject *pose_block(PyObject *self, PyObject *args)
     return result;
 }
 
+/* The machine stores float64 and int32 little-endian (the CDR the direct path reads). */
+static int little_endian(void)
+{
+    const unsigned one = 1;
+    return *(const unsigned char *)&one == 1;
+}
+
+/*
+ * pose_array_header(data) -> (stamp_ns, frame_id, count, offset) or None
+ *
+ * A geometry_msgs/PoseArray's plain little-endian CDR bytes read as messages._Cdr reads them:
+ * the header stamp, ns; its frame_id (str, UTF-8 decoded with replacement); the pose count;
+ * the byte offset where its poses (7 float64 each) start, whether or not the bytes hold them.
+ * None for another encapsulation, bytes that end before the count, or a machine of the other
+ * byte order.
+ */
+static PyObject *pose_array_header(PyObject *self, PyObject *args)
+{
+    Py_buffer data;
+    if (!PyArg_ParseTuple(args, "y*", &data))
+        return NULL;
+    const unsigned char *bytes = data.buf;
+    Py_ssize_t size = data.len, at = 16;
+    int32_t sec;
+    uint32_t nanosec, length, count;
+    PyObject *result = NULL, *frame = NULL;
+    if (!little_endian() || size < 16 || bytes[0] != 0 || bytes[1] != 1)
+        goto none;
+    memcpy(&sec, bytes + 4, 4);
+    memcpy(&nanosec, bytes + 8, 4);
+    memcpy(&length, bytes + 12, 4);
+    if ((Py_ssize_t)length > size - at)
+        goto none;
+    frame = PyUnicode_DecodeUTF8((const char *)bytes + at, length > 0 ? (Py_ssize_t)length - 1
+                                 : 0, "replace");
+    if (frame == NULL)
+        goto done;
+    at += length;
+    at += (4 - (at - 4) % 4) % 4;
+    if (at + 4 > size)
+        goto none;
+    memcpy(&count, bytes + at, 4);
+    at += 4;
+    if (count > 0)
+        at += (8 - (at - 4) % 8) % 8;
+    result = Py_BuildValue("(LOnn)", (long long)sec * 1000000000LL + (long long)nanosec, frame,
+                           (Py_ssize_t)count, at);
+    goto done;
+none:
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    Py_XDECREF(frame);
+    PyBuffer_Release(&data);
+    return result;
+}
+
 /* xi_dot = E(xi)^T omega / 2 (eq. 10) of q (4,) wxyz and omega (3,), as pose_spline.py's. */
 static void rate_from_omega(const double *q, const double *w, double *out)
 {
@@ -1544,72 +1603,87 @@ static void rate_from_omega(const double *q, const double *w, double *out)
 enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS, NOT_FINITE_AT_KNOTS };
 
 /*
- * pose_plan(poses (n, 7), step, lead, state (19,) or None, max_time, min_step, silent,
+ * pose_plan(data, offset, n, step, lead, state (19,) or None, max_time, min_step, silent,
  *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns,
- *           first (7,), slopes (14,), times (N,), points (N, 3), quats (N, 4), aligned (N, 4),
- *           columns (4, 7, N - 1), bounds (N - 1,), scale (N - 1,), suspects (N - 1,),
- *           rows (N + m, 19)) -> (status, lowest, peak)
+ *           slopes (14,), times (N,), points (N, 3), aligned (N, 4), columns (4, 7, N - 1),
+ *           bounds (N - 1,), scale (N - 1,), rows (N + m, 19))
+ *     -> (status, lowest, peak, position, orientation)
  *
  * The default plan of a PoseArray in one call (ros/direct.py), as replan.plan_input and the
- * first block of ros/plan.py make it: the poses split (split_rows), waypoint k at t = k step,
- * the request's checks (duplicate_at, check_rows), waypoint 0 (position, unit quaternion) into
- * first, the knots: with state (a sample row p, q, v, omega, ...) and lead NaN the state's pose
- * in place of waypoint 0, with lead given before it at t = 0 (N = n + 1, waypoints at lead +
- * k step); the start slopes from the state (else zero), the end's zero (slopes: start, end);
- * the spline (solve_pose) and the knot rows and m tick rows after them (block_rows) with their
- * peak |omega|^2. status: PLANNED, or why the caller plans it the general way (which names
- * what is wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS (a segment
- * needs its exact norm minimum), NOT_FINITE_AT_KNOTS.
+ * first block of ros/plan.py make it: the n poses at byte offset of data (pose_array_header)
+ * split (split_rows), waypoint k at t = k step, the request's checks (duplicate_at,
+ * check_rows), waypoint 0 (position, unit quaternion: the last two results), the knots (times,
+ * points; their unit quaternions, aligned as solve_pose aligns them): with state (a
+ * sample row p, q, v, omega, ...) and lead NaN the state's pose in place of waypoint 0, with
+ * lead given before it at t = 0 (N = n + 1, waypoints at lead + k step); the start slopes
+ * from the state (else zero), the end's zero (slopes: start, end); the spline (solve_pose)
+ * and the knot rows and m tick rows after them (block_rows) with their peak |omega|^2.
+ * status: PLANNED, or why the caller plans it the general way (which names what is wrong):
+ * REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS (a segment needs its exact
+ * norm minimum), NOT_FINITE_AT_KNOTS.
  */
 static PyObject *pose_plan(PyObject *self, PyObject *args)
 {
-    PyObject *objects[12], *state_object;
-    Array a[12], state = {0};
+    enum { SLOPES, TIMES, POINTS, ALIGNED, COLUMNS, BOUNDS, SCALE, ROWS, OUTPUTS };
+    PyObject *objects[OUTPUTS], *state_object;
+    Array a[OUTPUTS], state = {0};
+    Py_buffer data;
+    Py_ssize_t offset, n;
     double step, lead, max_time, min_step, silent, max_coordinate, min_squared, resolution;
     int shortest;
     long long first_ns, period_ns;
-    if (!PyArg_ParseTuple(args, "OddOddddpddLLOOOOOOOOOOO", &objects[0], &step, &lead,
+    if (!PyArg_ParseTuple(args, "y*nnddOddddpddLLOOOOOOOO", &data, &offset, &n, &step, &lead,
                           &state_object, &max_time, &min_step, &silent, &max_coordinate,
                           &shortest, &min_squared, &resolution, &first_ns, &period_ns,
-                          &objects[1], &objects[2], &objects[3], &objects[4], &objects[5],
-                          &objects[6], &objects[7], &objects[8], &objects[9], &objects[10],
-                          &objects[11]))
+                          &objects[SLOPES], &objects[TIMES], &objects[POINTS], &objects[ALIGNED],
+                          &objects[COLUMNS], &objects[BOUNDS], &objects[SCALE], &objects[ROWS]))
         return NULL;
     int with_state = state_object != Py_None, before = !isnan(lead);
-    if (before && !with_state) {
-        PyErr_SetString(PyExc_ValueError, "kernels: pose_plan: a lead needs a state");
+    if (!little_endian() || (before && !with_state) || n < 2 || offset < 0 ||
+            offset > data.len || n > (data.len - offset) / 56) {
+        PyBuffer_Release(&data);
+        PyErr_SetString(PyExc_ValueError, "kernels: pose_plan: no poses there, or a lead "
+                                          "without a state");
         return NULL;
     }
-    if (take_all(objects, a, 12, 1) < 0)
+    if (take_all(objects, a, OUTPUTS, 0) < 0) {
+        PyBuffer_Release(&data);
         return NULL;
+    }
     if (with_state && take(state_object, &state, 0) < 0) {
-        release(a, 12);
+        PyBuffer_Release(&data);
+        release(a, OUTPUTS);
         return NULL;
     }
-    Py_ssize_t n = a[0].size / 7, big = n + before, m = a[11].size / 19 - big;
-    if (n < 2 || a[0].size != 7 * n || (with_state && state.size != 19) || a[1].size != 7 ||
-            a[2].size != 14 || a[3].size != big || a[4].size != 3 * big ||
-            a[5].size != 4 * big || a[6].size != 4 * big || a[7].size != 28 * (big - 1) ||
-            a[8].size != big - 1 || a[9].size != big - 1 || a[10].size != big - 1 ||
-            a[11].size != 19 * (big + m) || m < 0) {
+    Py_ssize_t big = n + before, m = a[ROWS].size / 19 - big;
+    if ((with_state && state.size != 19) || a[SLOPES].size != 14 || a[TIMES].size != big ||
+            a[POINTS].size != 3 * big || a[ALIGNED].size != 4 * big ||
+            a[COLUMNS].size != 28 * (big - 1) || a[BOUNDS].size != big - 1 ||
+            a[SCALE].size != big - 1 || a[ROWS].size != 19 * (big + m) || m < 0) {
+        PyBuffer_Release(&data);
         release(&state, 1);
-        return size_error(a, 12, "pose_plan: sizes do not match");
+        return size_error(a, OUTPUTS, "pose_plan: sizes do not match");
     }
-    double *first = a[1].data, *slopes = a[2].data, *times = a[3].data, *points = a[4].data,
-           *quats = a[5].data;
-    double *scratch = PyMem_RawMalloc(sizeof(double) * (size_t)(6 * n));
+    double *slopes = a[SLOPES].data, *times = a[TIMES].data, *points = a[POINTS].data, first[7];
+    /* given times, norms, quaternions as sent (n each), the knots' unit ones, suspects */
+    double *scratch = PyMem_RawMalloc(sizeof(double) * (size_t)(6 * n + 5 * big));
     if (scratch == NULL) {
+        PyBuffer_Release(&data);
         release(&state, 1);
-        release(a, 12);
+        release(a, OUTPUTS);
         return PyErr_NoMemory();
     }
-    double *given = scratch, *norms = given + n, *raw = norms + n;     /* times, |q|, q wxyz */
+    double *given = scratch, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
+           *suspects = quats + 4 * big;
     int status = PLANNED;
     Py_ssize_t count = 0;
-    double lowest = NAN, peak = NAN;
-    split_rows(n, a[0].data, points + 3 * before, raw);
-    for (Py_ssize_t k = 0; k < n; k++)
+    double lowest = NAN, peak = NAN, pose[7];
+    const unsigned char *poses = (const unsigned char *)data.buf + offset;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        memcpy(pose, poses + 56 * k, sizeof pose);          /* unaligned in the bytes */
+        split_rows(1, pose, points + 3 * (before + k), raw + 4 * k);
         given[k] = step * (double)k;
+    }
     if (duplicate_at(n, points + 3 * before, raw, NULL) ||
             !check_rows(n, given, raw, points + 3 * before, max_time, min_step, silent,
                         max_coordinate, norms, quats + 4 * before))
@@ -1628,30 +1702,34 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         memcpy(slopes, row + 7, sizeof(double) * 3);
         rate_from_omega(row + 3, row + 10, slopes + 3);
         for (int c = 0; c < 7; c++)
-            if (!isfinite(slopes[c]))
-                status = status == PLANNED ? STATE_NOT_FINITE : status;
+            if (!isfinite(slopes[c]) && status == PLANNED)
+                status = STATE_NOT_FINITE;
     }
     if (status == PLANNED) {
         int info = solve_pose(big, times, points, quats, shortest, slopes, slopes + 7,
-                              min_squared, resolution, a[6].data, a[7].data, a[8].data,
-                              a[9].data, a[10].data, &count, &lowest);
+                              min_squared, resolution, a[ALIGNED].data, a[COLUMNS].data,
+                              a[BOUNDS].data, a[SCALE].data, suspects, &count, &lowest);
         if (info < 0) {
             PyMem_RawFree(scratch);
+            PyBuffer_Release(&data);
             release(&state, 1);
-            release(a, 12);
+            release(a, OUTPUTS);
             return PyErr_NoMemory();
         }
         status = info ? SINGULAR : count ? NORM_SUSPECTS : PLANNED;
     }
     if (status == PLANNED) {
-        block_rows(big, times, a[7].data, big, first_ns, period_ns, big + m, a[11].data);
-        if (!figure_values(a[11].data, big + m, big, &peak))
+        block_rows(big, times, a[COLUMNS].data, big, first_ns, period_ns, big + m,
+                   a[ROWS].data);
+        if (!figure_values(a[ROWS].data, big + m, big, &peak))
             status = NOT_FINITE_AT_KNOTS;
     }
     PyMem_RawFree(scratch);
+    PyBuffer_Release(&data);
     release(&state, 1);
-    release(a, 12);
-    return Py_BuildValue("(idd)", status, lowest, peak);
+    release(a, OUTPUTS);
+    return Py_BuildValue("(idd(ddd)(dddd))", status, lowest, peak, first[0], first[1], first[2],
+                         first[3], first[4], first[5], first[6]);
 }
 
 static PyMethodDef METHODS[] = {
@@ -1674,6 +1752,7 @@ static PyMethodDef METHODS[] = {
     {"last_difference", last_difference, METH_VARARGS, "Where two splines last differ."},
     {"pose_block", pose_block, METH_VARARGS, "A block of tick rows and its figures."},
     {"pose_plan", pose_plan, METH_VARARGS, "A PoseArray's default plan (ros/direct.py)."},
+    {"pose_array_header", pose_array_header, METH_VARARGS, "A PoseArray's CDR header."},
     {NULL, NULL, 0, NULL},
 };
 

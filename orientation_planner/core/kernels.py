@@ -10,7 +10,7 @@ is the extension module and its numpy twin otherwise; the two give the same numb
 
 from dataclasses import dataclass
 import math
-from typing import Callable, Protocol
+from typing import Callable, NamedTuple, Protocol
 import warnings
 
 import numpy as np
@@ -457,57 +457,78 @@ class PosePlan:
     """
     A PoseArray's default plan as ``pose_plan`` solved it: N knots, m ticks after them.
 
-    ``first``: waypoint 0 as sent, position (3,) m and unit quaternion (4,) wxyz; ``slopes``
-    (14,): the spline's start, then end, slopes [v, xi_dot]; ``times`` (N,) s from 0,
-    ``points`` (N, 3) m and ``quats`` (N, 4) unit: the knots; ``solve``: the spline as
-    ``pose_spline`` gives it; ``rows`` (N + m, POSE_ROW) at the knots, then at the ticks, and
-    their ``figures`` (split after the knots).
+    ``position`` (3 floats, m) and ``orientation`` (4 floats, unit wxyz): waypoint 0 as sent;
+    ``slopes`` (14,): the spline's start, then end, slopes [v, xi_dot]; ``times`` (N,) s from
+    0 and ``points`` (N, 3) m: the knots; ``solve``: the spline as ``pose_spline`` gives it;
+    ``rows`` (N + m, POSE_ROW) at the knots, then at the ticks, and their ``figures`` (split
+    after the knots).
     """
 
-    first: np.ndarray
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
     slopes: np.ndarray
     times: np.ndarray
     points: np.ndarray
-    quats: np.ndarray
     solve: PoseSplineSolve
     rows: np.ndarray
     figures: RowFigures
 
 
-def pose_plan(poses: np.ndarray, step: float, lead: float | None, state: np.ndarray | None,
-              bounds: tuple, shortest: bool, min_norm: float, resolution: float,
-              first_ns: int, period_ns: int, count: int) -> PosePlan | None:
+class PoseArrayHeader(NamedTuple):
+    """
+    A PoseArray's CDR bytes up to its poses.
+
+    Header stamp, ns; frame_id; the pose count; the byte offset where the poses start.
+    """
+
+    stamp_ns: int
+    frame_id: str
+    count: int
+    offset: int
+
+
+def pose_array_header(data: bytes) -> PoseArrayHeader | None:
+    """
+    Read a geometry_msgs/PoseArray's header from its CDR bytes, as ``ros/messages.py`` does.
+
+    None unless compiled, for bytes other than plain little-endian CDR on a little-endian
+    machine, and bytes that end before the pose count; the poses may be cut short.
+    """
+    header = None if COMPILED is None else COMPILED.pose_array_header(data)
+    return None if header is None else PoseArrayHeader(*header)
+
+
+def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | None,
+              state: np.ndarray | None, bounds: tuple, shortest: bool, min_norm: float,
+              resolution: float, first_ns: int, period_ns: int, count: int) -> PosePlan | None:
     """
     Plan a PoseArray's default plan and its first block in one compiled call -> PosePlan.
 
-    ``poses`` (n, 7) or (7 n,) float64 x y z qx qy qz qw, of this machine's byte order;
-    waypoint k at t = k ``step`` s. ``state``: a sample row (POSE_ROW,) of the plan served,
-    whose pose replaces waypoint 0 (``lead`` None) or comes before it at t = 0, the waypoints
-    ``lead`` s later; its v and omega are the start slopes (none: at rest). ``bounds`` as
-    check_waypoints takes them; ``shortest``, ``min_norm``, ``resolution`` as pose_spline;
-    ``count`` ticks from first_ns, ``period_ns`` apart, sampled after the knots as pose_block
-    does. None where the extension is not built, and for anything that the general path
-    (``replan.plan_input``, then ``Plan.first_block``) must plan or refuse itself: a check that
-    fails, a repeated waypoint, a start state that is not finite, a singular solve, a segment
-    whose norm needs its exact minimum, a plan not finite at its knots. Where it plans, it
-    plans what that path does, bit for bit (test/test_direct.py): that path is its twin.
+    ``data``: its CDR bytes, of ``header`` (pose_array_header; n >= 2 poses x y z qx qy qz
+    qw, all there); waypoint k at t = k ``step`` s. ``state``: a sample row (POSE_ROW,) of the
+    plan served, whose pose replaces waypoint 0 (``lead`` None) or comes before it at t = 0,
+    the waypoints ``lead`` s later; its v and omega are the start slopes (none: at rest).
+    ``bounds`` as check_waypoints takes them; ``shortest``, ``min_norm``, ``resolution`` as
+    pose_spline; ``count`` ticks from first_ns, ``period_ns`` apart, sampled after the knots as
+    pose_block does. None for anything that the general path (``replan.plan_input``, then
+    ``Plan.first_block``) must plan or refuse itself: a check that fails, a repeated waypoint,
+    a start state that is not finite, a singular solve, a segment whose norm needs its exact
+    minimum, a plan not finite at its knots. Where it plans, it plans what that path does, bit
+    for bit (test/test_direct.py): that path is its twin.
     """
-    if COMPILED is None:
-        return None
-    knots = poses.size // 7 + (lead is not None)
-    first, slopes = np.empty(7), np.empty(14)
-    times, points, quats, aligned = (np.empty(knots), np.empty((knots, 3)), np.empty((knots, 4)),
-                                     np.empty((knots, 4)))
+    knots = header.count + (lead is not None)
+    slopes, times, points, aligned = (np.empty(14), np.empty(knots), np.empty((knots, 3)),
+                                      np.empty((knots, 4)))
     columns = np.empty((4, 7, knots - 1))
-    norm_bounds, scale, suspects = np.empty(knots - 1), np.empty(knots - 1), np.empty(knots - 1)
+    norm_bounds, scale = np.empty(knots - 1), np.empty(knots - 1)
     rows = np.empty((knots + count, POSE_ROW))
-    status, lowest, peak = COMPILED.pose_plan(
-        poses, step, math.nan if lead is None else lead, state, *bounds, shortest,
-        min_norm ** 2, resolution, first_ns, period_ns, first, slopes, times, points, quats,
-        aligned, columns, norm_bounds, scale, suspects, rows)
+    status, lowest, peak, position, orientation = COMPILED.pose_plan(
+        data, header.offset, header.count, step, math.nan if lead is None else lead, state,
+        *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, slopes, times,
+        points, aligned, columns, norm_bounds, scale, rows)
     if status != 0:
         return None
-    return PosePlan(first, slopes, times, points, quats,
+    return PosePlan(position, orientation, slopes, times, points,
                     PoseSplineSolve(aligned, columns, norm_bounds, scale, NO_INDICES, lowest),
                     rows, _figures(True, peak))
 

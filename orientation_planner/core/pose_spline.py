@@ -55,13 +55,14 @@ class PoseSpline:
         spline = ClampedCubicSpline(times - times[0], np.hstack([points, quats]),
                                     *(np.concatenate(pair) for pair in zip(velocities,
                                                                            quat_slopes)))
-        self.orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,
-                                                      quats)
-        self.position = SplinePath.on_spline(spline.components(slice(0, 3)), times, points,
-                                             *velocities)
-        self.start_time = self.position.start_time
-        self.duration = self.position.duration
+        self._orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,
+                                                       quats)
+        self._position = SplinePath.on_spline(spline.components(slice(0, 3)), times, points,
+                                              *velocities)
+        self.start_time = self._position.start_time
+        self.duration = self._position.duration
         self._spline = spline
+        self._parts = None
 
     @classmethod
     def checked(cls, times: np.ndarray, points: np.ndarray, quats_wxyz: np.ndarray,
@@ -90,18 +91,37 @@ class PoseSpline:
 
         ``times`` (n,) s and ``knots`` = times - times[0], ``points`` (n, 3) m, ``start`` and
         ``end`` (7,) the slopes it was solved with; PlanningError where its norm dips below
-        DEFAULT_MIN_NORM (QuaternionSpline's guard).
+        DEFAULT_MIN_NORM (QuaternionSpline's guard). ``position`` and ``orientation`` are built
+        when first asked (sampling needs neither), the orientation at once where the guard has
+        work: segments whose bounds it refines, or a bound below DEFAULT_MIN_NORM.
         """
-        spline = ClampedCubicSpline.from_columns(knots, solved.columns)
         joint = cls.__new__(cls)
-        joint.orientation = QuaternionSpline.on_spline(spline.components(slice(3, 7)), times,
-                                                       solved.aligned, solved=solved)
-        joint.position = SplinePath.on_spline(spline.components(slice(0, 3)), times, points,
-                                              start[:3], end[:3])
-        joint.start_time = joint.position.start_time
-        joint.duration = joint.position.duration
-        joint._spline = spline
+        joint._spline = ClampedCubicSpline.from_columns(knots, solved.columns)
+        joint.start_time = float(times[0])
+        joint.duration = float(knots[-1])
+        joint._parts = (times, points, solved, start, end)
+        joint._orientation = joint._position = None
+        if len(solved.suspects) or solved.lowest < DEFAULT_MIN_NORM:
+            joint.orientation           # the norm guard refines its bounds, or refuses, now
         return joint
+
+    @property
+    def orientation(self) -> QuaternionSpline:
+        """Return the QuaternionSpline of components 3 to 6 (from_solve: built when asked)."""
+        if self._orientation is None:
+            times, _, solved, _, _ = self._parts
+            self._orientation = QuaternionSpline.on_spline(
+                self._spline.components(slice(3, 7)), times, solved.aligned, solved=solved)
+        return self._orientation
+
+    @property
+    def position(self) -> SplinePath:
+        """Return the SplinePath of components 0 to 2 (from_solve: built when first asked)."""
+        if self._position is None:
+            times, points, _, start, end = self._parts
+            self._position = SplinePath.on_spline(self._spline.components(slice(0, 3)), times,
+                                                  points, start[:3], end[:3])
+        return self._position
 
     def same_from(self, other: 'PoseSpline') -> float:
         """Return the t from which ``other`` is this spline bit for bit (ClampedCubicSpline's)."""

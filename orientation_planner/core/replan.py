@@ -20,7 +20,7 @@ zero stamp is the next tick S.
 
 from dataclasses import dataclass, replace
 import math
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -118,7 +118,7 @@ class Continuity:
                    float(np.linalg.norm(after.omega - before.omega)))
 
 
-def _angle(a: list[float], b: list[float]) -> float:
+def _angle(a: Sequence[float], b: Sequence[float]) -> float:
     """Return the rotation angle from unit quaternion ``a`` to ``b`` (4 floats, wxyz), rad."""
     # conj(a) b (eq. 7) in scalars: a replan computes it once or twice, numpy calls cost more.
     aw, ax, ay, az = a
@@ -153,12 +153,12 @@ class StartOffset:
         return cls.between(position, request.orientations[0].tolist(), state, config)
 
     @classmethod
-    def between(cls, position: list[float] | None, orientation: list[float],
+    def between(cls, position: Sequence[float] | None, orientation: Sequence[float],
                 state: StartState, config: Config) -> 'StartOffset':
         """
         Return the offset of waypoint 0 from ``state``.
 
-        ``position``: waypoint 0's, 3 floats m (None: the path does not go through it);
+        ``position``: waypoint 0's, 3 floats, m (None: the path does not go through it);
         ``orientation``: its unit quaternion, 4 floats wxyz.
         """
         distance = None if position is None else math.dist(position, state.position.tolist())

@@ -12,7 +12,7 @@ Pose trajectories: a position path and an orientation on one clock.
   plan's own duration.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -52,6 +52,8 @@ class Limits:
     max_linear_velocity: float = 0.0
     max_linear_acceleration: float = 0.0
     retime: str = 'uniform'
+    #: Whether any limit is set (worked out once: every planning asks).
+    active: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in LIMIT_MAGNITUDES:
@@ -61,11 +63,8 @@ class Limits:
         if self.retime not in RETIME_METHODS:
             raise PlanningError(f'limits.retime: must be one of {", ".join(RETIME_METHODS)}, '
                                 f'got {clip(repr(self.retime))}')
-
-    @property
-    def active(self) -> bool:
-        """Tell whether any limit is set."""
-        return any(getattr(self, name) > 0 for name in LIMIT_MAGNITUDES)
+        object.__setattr__(self, 'active', any(getattr(self, name) > 0
+                                               for name in LIMIT_MAGNITUDES))
 
     def time_scale(self, peaks: 'Peaks') -> float:
         """Return the smallest factor k >= 1 that brings ``peaks`` (a Peaks) within the limits."""
@@ -146,6 +145,7 @@ class PoseTrajectory:
         ``start_time``, ``duration`` and ``evaluate(t)`` returning (p, v, a) and
         (q, omega, alpha). Both start at the trajectory's t = 0 (each is evaluated at
         t + its start_time); the shorter one holds its end until the longer one finishes.
+        Both None with ``joint``: its ``position`` and ``orientation``, of its duration.
     limits : Limits, optional
         Met by uniform time scaling or by the optimal timing (``limits.retime``).
     knot_times : array_like, shape (n,), optional
@@ -171,10 +171,11 @@ class PoseTrajectory:
                  knot_times: ArrayLike | None = None, joint=None,
                  start_rate: float | None = None,
                  previous: 'PoseTrajectory | None' = None, pending: bool = False) -> None:
-        self.position = position
-        self.orientation = orientation
+        self._position = position
+        self._orientation = orientation
         self._joint = joint
-        self.nominal_duration = max(position.duration, orientation.duration)
+        self.nominal_duration = (joint.duration if position is None else
+                                 max(position.duration, orientation.duration))
         self.duration = self.nominal_duration
         self.time_scale = 1.0
         self._peaks = None
@@ -199,6 +200,16 @@ class PoseTrajectory:
                                 nominal.angular_acceleration / k ** 2,
                                 nominal.linear_velocity / k, nominal.linear_acceleration / k ** 2,
                                 nominal.angular_velocity_time * k)
+
+    @property
+    def position(self):
+        """Return the position path (a joint's own, built when first asked)."""
+        return self._joint.position if self._position is None else self._position
+
+    @property
+    def orientation(self):
+        """Return the orientation path of the plan (a joint's own, built when first asked)."""
+        return self._joint.orientation if self._orientation is None else self._orientation
 
     def _stage_optimally(self, limits, previous):
         """Set up the fastest timing along the path (retime.py, R1): its stages, no profile yet."""

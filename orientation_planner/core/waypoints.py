@@ -641,7 +641,7 @@ def _plan(request, knots, start_state, start_rate, previous=None):
         joint = (PoseSpline.checked if request.checked else PoseSpline)(
             times, positions, quats, start_velocity, start_omega, options.shortest_path,
             end_velocity, end_omega)
-        position, orientation = joint.position, joint.orientation
+        position = orientation = None       # the joint's
     else:
         orientation = _orientation(options, times, quats, start_omega, end_omega)
         position = _position(options, times, positions, start_state,

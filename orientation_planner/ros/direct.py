@@ -30,6 +30,7 @@ from .ticker import Basis
 
 #: check_waypoints' bounds, as validate_request checks a request.
 BOUNDS = (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION, MAX_COORDINATE)
+POSE_BYTES = 7 * 8          # a Pose in CDR: position and orientation, 7 float64
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,16 +63,14 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
             or options.orientation_method != 'spline' or options.limits.active
             or basis.schedule.scaled):
         return None
-    read = messages.pose_array_poses(data)
-    if (read is None or not read.poses.dtype.isnative
-            or read.frame_id not in ('', config.frame_id)):
+    header = kernels.pose_array_header(data)
+    if header is None or header.frame_id not in ('', config.frame_id):
         return None
-    n = len(read.poses) // 7
-    step = config.segment_duration
-    if (n < 2 or n > config.max_waypoints or len(config.waypoint_times) == n
-            or step * (n - 1) > config.max_knot_time):
+    n, step = header.count, config.segment_duration
+    if (n < 2 or n > config.max_waypoints or len(data) - header.offset < POSE_BYTES * n
+            or len(config.waypoint_times) == n or step * (n - 1) > config.max_knot_time):
         return None
-    requested = read.stamp_ns or basis.next_tick_ns
+    requested = header.stamp_ns or basis.next_tick_ns
     if requested - now_ns > config.max_start_delay * NS:
         return None
     served, grid = basis.served, basis.grid
@@ -83,7 +82,7 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
     duration = step * (n - 1) if lead is None else lead + step * (n - 1)
     first = grid.first_at(start)
     count = tick_count(start + round(duration * NS), grid, first, FIRST_BLOCK)
-    solved = kernels.pose_plan(read.poses, step, lead, row, BOUNDS, options.shortest_path,
+    solved = kernels.pose_plan(data, header, step, lead, row, BOUNDS, options.shortest_path,
                                DEFAULT_MIN_NORM, NORM_RESOLUTION, grid.stamp(first) - start,
                                grid.period_ns, count)
     if solved is None:
@@ -92,12 +91,11 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
     times = solved.times
     joint = PoseSpline.from_solve(times, times, solved.points, solved.solve,
                                   solved.slopes[:7], solved.slopes[7:])
-    trajectory = PoseTrajectory(joint.position, joint.orientation, limits=options.limits,
+    trajectory = PoseTrajectory(None, None, limits=options.limits,
                                 knot_times=times, joint=joint,
                                 start_rate=1.0 if is_moving(state) else None)
     offset = None
     if state is not None and lead is None:      # its pose replaced waypoint 0
-        waypoint = solved.first.tolist()
-        offset = StartOffset.between(waypoint[:3], waypoint[3:], state, config)
+        offset = StartOffset.between(solved.position, solved.orientation, state, config)
     return DirectPlan(Replan(trajectory, start, note, state, offset), n, solved.rows,
                       len(times), solved.figures, first, count)

@@ -25,7 +25,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
-from ..core.kernels import split_poses
+from ..core.kernels import pose_array_header, split_poses
 from ..core.replan import NS, Waypoints
 from ..errors import PlanningError
 from ..core.trajectory import StartState, TrajectorySample
@@ -182,6 +182,10 @@ class InputExtent:
 
 def input_extent(data: bytes, kind: InputKind = InputKind.POSE_ARRAY) -> InputExtent:
     """Read the pose (point) count of an input's CDR bytes after their header (never raises)."""
+    if kind is InputKind.POSE_ARRAY:
+        header = pose_array_header(data)    # compiled: one call (None: read below)
+        if header is not None:
+            return InputExtent(len(data), header.count)
     joints = None
     try:
         cdr = _Cdr(data)

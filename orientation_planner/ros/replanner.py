@@ -13,7 +13,6 @@ and the subscriptions keep only the newest unread message, so a flood of inputs 
 at the reader. See ros/ticker.py for the hand-over.
 """
 
-from dataclasses import replace
 import time
 from typing import Callable
 
@@ -62,7 +61,7 @@ class Replanner:
             grid = basis.grid
             lead = grid.stamp(grid.first_at(self._now() + round(self._lead * NS)))
             if lead > basis.next_tick_ns:
-                basis = replace(basis, next_tick_ns=lead)
+                basis = Basis(basis.served, grid, lead, basis.switches, basis.schedule)
         return basis
 
     def accept(self, topic: str, data: bytes, now_ns: int) -> tuple[Plan, str]:
