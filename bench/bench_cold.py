@@ -4,10 +4,12 @@ What a call costs cold on this host: why the default plan misses issue 18's 0.5 
 Each probe runs after ``--idle`` s (0.1) of sleep, as a replan in a robot graph comes, and again
 at once (warm); medians of ``--samples``. Probes, smallest first: a Python call; distinct numpy
 calls; compiled kernels on prepared arrays (one, and the two a default plan's solve and first
-block take); the node's own steps of a 100-waypoint default replan, each alone (read, the plan,
-the first block) and together (``Replanner.plan``, what bench_planning times). One more probe
-spins for the idle time instead of sleeping: if it is still cold, idle CPU states are not the
-cause (or not all of it), the caches are (other tenants of the host between our calls).
+block take); the node's own steps of a 100-waypoint default replan on the general path, each
+alone (read, the plan, the first block) and together (``Replanner.plan`` with the direct path
+off); the direct path (ros/direct.py: its kernel call alone, ``direct.plan``, and
+``Replanner.plan``, what bench_planning times). One more probe spins for the idle time instead
+of sleeping: if it is still cold, idle CPU states are not the cause (or not all of it), the
+caches are (other tenants of the host between our calls).
 
 Writes bench/results/cold.json and cold.md. From the repository root::
 
@@ -29,7 +31,7 @@ from orientation_planner.core import kernels, quaternion as quat
 from orientation_planner.core.config import DEFAULTS, make_config
 from orientation_planner.core.replan import plan_input
 from orientation_planner.core.scaling import SpeedSchedule
-from orientation_planner.ros import messages
+from orientation_planner.ros import direct, messages, replanner
 from orientation_planner.ros.plan import Grid, Plan
 from orientation_planner.ros.replanner import Replanner
 from orientation_planner.ros.ticker import Basis
@@ -89,12 +91,32 @@ class DefaultReplan:
         self.basis = Basis(self.served, self.grid, NOW_NS + PERIOD_NS, 1, self.schedule)
         self.served.refill(self.grid, self.grid.first_at(NOW_NS + PERIOD_NS), self.schedule)
         self.data = message()
+        self.header = kernels.pose_array_header(self.data)
         self.waypoints = messages.read_pose_array(self.data)
         self.replan = self.plan_input()
 
     def replanner_plan(self) -> None:
         """Run Replanner.plan: read, check, plan, first block with the knot check."""
         self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
+
+    def general_plan(self) -> None:
+        """Run Replanner.plan with the direct path off: the general path's whole replan."""
+        replanner.direct = SimpleNamespace(plan=lambda *args: None)
+        try:
+            self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
+        finally:
+            replanner.direct = direct
+
+    def direct_plan(self) -> None:
+        """Run direct.plan: the direct path without the Plan made of it."""
+        direct.plan(self.parameters.config, self.data, NOW_NS, self.basis)
+
+    def direct_kernel(self) -> None:
+        """Run the direct path's one kernel call (kernels.pose_plan) from the served row."""
+        basis = self.basis
+        row = basis.served.state_row(basis.grid, basis.next_tick_ns, basis.schedule)
+        kernels.pose_plan(self.data, self.header, 1.0, None, row, direct.BOUNDS, True,
+                          0.1, 2.0 ** -44, 0, PERIOD_NS, 8)
 
     def read(self) -> None:
         """Read the PoseArray's CDR bytes (messages.read_pose_array)."""
@@ -162,10 +184,13 @@ def run(args):
     probes = {'an empty Python call': _python_calls(0), '10 Python calls': _python_calls(10),
               '1 numpy call': _numpy_calls(1), '5 distinct numpy calls': _numpy_calls(5),
               '10 distinct numpy calls': _numpy_calls(10), **_kernel_probes(),
-              'default replan, read only': replan.read,
-              'default replan, plan_input only': replan.plan_input,
-              'default replan, first block only': replan.first_block,
-              'default replan, Replanner.plan (all of it)': replan.replanner_plan}
+              'general path: read only': replan.read,
+              'general path: plan_input only': replan.plan_input,
+              'general path: first block only': replan.first_block,
+              'general path: Replanner.plan, the direct path off': replan.general_plan,
+              'direct path: its kernel call (kernels.pose_plan)': replan.direct_kernel,
+              'direct path: direct.plan': replan.direct_plan,
+              'direct path: Replanner.plan (all of it)': replan.replanner_plan}
     results = {name: _time(probe, args.idle, args.samples) for name, probe in probes.items()}
     results['Replanner.plan after spinning, not sleeping'] = _time(
         replan.replanner_plan, args.idle, args.samples, spin=True)
@@ -188,20 +213,25 @@ def markdown(results):
         lines.append(f'| {name} | {row["cold_us"]:.1f} | {row["cold_p99_us"]:.1f} | '
                      f'{row["warm_us"]:.1f} | {ratio:.1f}x |')
     probes = results['probes']
-    plan = probes['default replan, Replanner.plan (all of it)']
+    general = probes['general path: Replanner.plan, the direct path off']
+    plan = probes['direct path: Replanner.plan (all of it)']
     spun = probes['Replanner.plan after spinning, not sleeping']
-    steps = sum(probes[f'default replan, {name} only']['cold_us']
+    steps = sum(probes[f'general path: {name} only']['cold_us']
                 for name in ('read', 'plan_input', 'first block'))
     lines += ['', 'Reading: cold, a numpy call costs tens of microseconds and a Python call a '
-              'few, where warm they cost a microsecond or two; a replan of a few hundred of '
-              f'them is cold {plan["cold_us"] / plan["warm_us"]:.1f} times its warm time. Its '
-              f'steps alone add up to {steps:.0f} us, more than the whole '
-              f'({plan["cold_us"]:.0f} us): they share what the first one brings back into '
-              f'the caches. After spinning instead of sleeping it takes {spun["cold_us"]:.0f} '
-              f'us, {spun["cold_us"] / spun["warm_us"]:.1f} times warm: idle CPU states are '
-              'not the cause, or not all of it; what else runs on the host between two '
-              'replans is. The two kernel calls are the compiled floor of the same solve and '
-              'first block.', '']
+              'few, where warm they cost a microsecond or two; the general path\'s replan of a '
+              f'few hundred of them is cold {general["cold_us"] / general["warm_us"]:.1f} '
+              f'times its warm time. Its steps alone add up to {steps:.0f} us, more than the '
+              f'whole ({general["cold_us"]:.0f} us): they share what the first one brings back '
+              'into the caches. The direct path makes the same replan in one kernel call and '
+              f'the Python around it: {plan["cold_us"]:.0f} us cold, '
+              f'{general["cold_us"] / plan["cold_us"]:.1f} times faster. After spinning '
+              f'instead of sleeping it takes {spun["cold_us"]:.0f} us, '
+              f'{spun["cold_us"] / spun["warm_us"]:.1f} times warm: idle CPU states are not '
+              'the cause, or not all of it; what else runs on the host between two replans '
+              'is. The two kernel calls are the compiled floor of the general path\'s solve '
+              'and first block; a kernel call costs tens of microseconds cold whatever it '
+              'does, and a few more for each array it takes.', '']
     return '\n'.join(lines)
 
 

@@ -322,3 +322,23 @@ def test_big_endian_bytes_go_the_general_way():
         '', *_motion(np.random.default_rng(29), 4))))
     data[1] = 0                 # the same bytes said to be big-endian: another message
     assert kernels.pose_array_header(bytes(data)) is None
+
+
+@needs_kernels
+@pytest.mark.parametrize('step, planned', [(1.0, True), (0.3, False)])
+def test_the_norm_guard_refines_or_refuses_as_before(step, planned, monkeypatch):
+    """shortest_path false, a quaternion's sign turned: segments that the guard must refine."""
+    replanner = _replanner(shortest_path=False)
+    rotations = np.zeros((6, 3))
+    rotations[:, 2] = step * np.arange(6)
+    quats = quat.from_rotvec(rotations)
+    quats[3] *= -1.0
+    data = _data(np.zeros((6, 3)) + np.arange(6)[:, None], quats)
+    header = kernels.pose_array_header(data)
+    solved = kernels.pose_plan(data, header, 1.0, None, None, direct.BOUNDS, False, 0.1,
+                               2.0 ** -44, 0, PERIOD_NS, 8)
+    assert len(solved.solve.suspects) > 0         # this input has work for the guard
+    taken, node, general = _both(replanner, data, _basis(served=False), monkeypatch)
+    assert taken == planned
+    assert isinstance(general, str) != planned
+    assert_same(node, general)

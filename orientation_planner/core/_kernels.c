@@ -1600,14 +1600,14 @@ static void rate_from_omega(const double *q, const double *w, double *out)
     out[3] = 0.5 * (q[0] * w[2] - (q[1] * w[1] - q[2] * w[0]));
 }
 
-enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS, NOT_FINITE_AT_KNOTS };
+enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
 
 /*
  * pose_plan(data, offset, n, step, lead, state (19,) or None, max_time, min_step, silent,
  *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns,
  *           slopes (14,), times (N,), points (N, 3), aligned (N, 4), columns (4, 7, N - 1),
  *           bounds (N - 1,), scale (N - 1,), rows (N + m, 19))
- *     -> (status, lowest, peak, position, orientation)
+ *     -> (status, lowest, peak, suspects, position, orientation)
  *
  * The default plan of a PoseArray in one call (ros/direct.py), as replan.plan_input and the
  * first block of ros/plan.py make it: the n poses at byte offset of data (pose_array_header)
@@ -1616,11 +1616,12 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS, NOT_FINITE_A
  * points; their unit quaternions, aligned as solve_pose aligns them): with state (a
  * sample row p, q, v, omega, ...) and lead NaN the state's pose in place of waypoint 0, with
  * lead given before it at t = 0 (N = n + 1, waypoints at lead + k step); the start slopes
- * from the state (else zero), the end's zero (slopes: start, end); the spline (solve_pose)
- * and the knot rows and m tick rows after them (block_rows) with their peak |omega|^2.
- * status: PLANNED, or why the caller plans it the general way (which names what is wrong):
- * REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NORM_SUSPECTS (a segment needs its exact
- * norm minimum), NOT_FINITE_AT_KNOTS.
+ * from the state (else zero), the end's zero (slopes: start, end); the spline (solve_pose:
+ * lowest, and the suspects' segment indexes, a tuple) and the knot rows and m tick rows after
+ * them (block_rows) with their peak |omega|^2. status: PLANNED, or why the caller plans it
+ * the general way (which names what is wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR,
+ * NOT_FINITE_AT_KNOTS. Rows is the scratch until block_rows fills it (it holds 19 (N + m)
+ * doubles, more than the 6 n + 5 N needed).
  */
 static PyObject *pose_plan(PyObject *self, PyObject *args)
 {
@@ -1665,16 +1666,11 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         return size_error(a, OUTPUTS, "pose_plan: sizes do not match");
     }
     double *slopes = a[SLOPES].data, *times = a[TIMES].data, *points = a[POINTS].data, first[7];
-    /* given times, norms, quaternions as sent (n each), the knots' unit ones, suspects */
-    double *scratch = PyMem_RawMalloc(sizeof(double) * (size_t)(6 * n + 5 * big));
-    if (scratch == NULL) {
-        PyBuffer_Release(&data);
-        release(&state, 1);
-        release(a, OUTPUTS);
-        return PyErr_NoMemory();
-    }
-    double *given = scratch, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
+    /* Scratch in rows, which block_rows fills last: the times as given, the norms and the
+     * quaternions as sent (n each), the knots' unit quaternions, the suspects. */
+    double *given = a[ROWS].data, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
            *suspects = quats + 4 * big;
+    PyObject *suspect_list = NULL;
     int status = PLANNED;
     Py_ssize_t count = 0;
     double lowest = NAN, peak = NAN, pose[7];
@@ -1709,14 +1705,17 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         int info = solve_pose(big, times, points, quats, shortest, slopes, slopes + 7,
                               min_squared, resolution, a[ALIGNED].data, a[COLUMNS].data,
                               a[BOUNDS].data, a[SCALE].data, suspects, &count, &lowest);
-        if (info < 0) {
-            PyMem_RawFree(scratch);
+        if (info == 0)
+            suspect_list = PyTuple_New(count);
+        if (info < 0 || (info == 0 && suspect_list == NULL)) {
             PyBuffer_Release(&data);
             release(&state, 1);
             release(a, OUTPUTS);
-            return PyErr_NoMemory();
+            return info < 0 ? PyErr_NoMemory() : NULL;
         }
-        status = info ? SINGULAR : count ? NORM_SUSPECTS : PLANNED;
+        for (Py_ssize_t k = 0; k < count; k++)
+            PyTuple_SET_ITEM(suspect_list, k, PyLong_FromSsize_t((Py_ssize_t)suspects[k]));
+        status = info ? SINGULAR : PLANNED;
     }
     if (status == PLANNED) {
         block_rows(big, times, a[COLUMNS].data, big, first_ns, period_ns, big + m,
@@ -1724,12 +1723,13 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         if (!figure_values(a[ROWS].data, big + m, big, &peak))
             status = NOT_FINITE_AT_KNOTS;
     }
-    PyMem_RawFree(scratch);
     PyBuffer_Release(&data);
     release(&state, 1);
     release(a, OUTPUTS);
-    return Py_BuildValue("(idd(ddd)(dddd))", status, lowest, peak, first[0], first[1], first[2],
-                         first[3], first[4], first[5], first[6]);
+    if (suspect_list == NULL)
+        suspect_list = PyTuple_New(0);
+    return Py_BuildValue("(iddN(ddd)(dddd))", status, lowest, peak, suspect_list, first[0],
+                         first[1], first[2], first[3], first[4], first[5], first[6]);
 }
 
 static PyMethodDef METHODS[] = {

@@ -512,9 +512,9 @@ def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | N
     pose_spline; ``count`` ticks from first_ns, ``period_ns`` apart, sampled after the knots as
     pose_block does. None for anything that the general path (``replan.plan_input``, then
     ``Plan.first_block``) must plan or refuse itself: a check that fails, a repeated waypoint,
-    a start state that is not finite, a singular solve, a segment whose norm needs its exact
-    minimum, a plan not finite at its knots. Where it plans, it plans what that path does, bit
-    for bit (test/test_direct.py): that path is its twin.
+    a start state that is not finite, a singular solve, a plan not finite at its knots (the
+    norm guard's suspects are the caller's, as pose_spline's are). Where it plans, it plans
+    what that path does, bit for bit (test/test_direct.py): that path is its twin.
     """
     knots = header.count + (lead is not None)
     slopes, times, points, aligned = (np.empty(14), np.empty(knots), np.empty((knots, 3)),
@@ -522,14 +522,15 @@ def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | N
     columns = np.empty((4, 7, knots - 1))
     norm_bounds, scale = np.empty(knots - 1), np.empty(knots - 1)
     rows = np.empty((knots + count, POSE_ROW))
-    status, lowest, peak, position, orientation = COMPILED.pose_plan(
+    status, lowest, peak, suspects, position, orientation = COMPILED.pose_plan(
         data, header.offset, header.count, step, math.nan if lead is None else lead, state,
         *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, slopes, times,
         points, aligned, columns, norm_bounds, scale, rows)
     if status != 0:
         return None
+    suspects = np.array(suspects, dtype=int) if suspects else NO_INDICES
     return PosePlan(position, orientation, slopes, times, points,
-                    PoseSplineSolve(aligned, columns, norm_bounds, scale, NO_INDICES, lowest),
+                    PoseSplineSolve(aligned, columns, norm_bounds, scale, suspects, lowest),
                     rows, _figures(True, peak))
 
 
