@@ -342,3 +342,17 @@ def test_the_norm_guard_refines_or_refuses_as_before(step, planned, monkeypatch)
     assert taken == planned
     assert isinstance(general, str) != planned
     assert_same(node, general)
+
+
+@needs_kernels
+def test_the_node_s_pose_array_topic_takes_the_direct_path(monkeypatch):
+    """The node's own InputTopic of PoseArrays (its kind from the subscription's type)."""
+    from geometry_msgs.msg import PoseArray
+    from orientation_planner.ros.inputs import InputTopic
+    replanner = _replanner()
+    replanner._inputs['waypoints'] = InputTopic(SimpleNamespace(msg_type=PoseArray),
+                                                messages.read_pose_array)
+    taken, node, general = _both(replanner, _data(*_motion(np.random.default_rng(31), 9)),
+                                 _basis(), monkeypatch)
+    assert taken
+    assert_same(node, general)
