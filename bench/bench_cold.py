@@ -29,6 +29,7 @@ from rclpy.serialization import serialize_message
 
 from orientation_planner.core import kernels, quaternion as quat
 from orientation_planner.core.config import DEFAULTS, make_config
+from orientation_planner.core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
 from orientation_planner.core.replan import plan_input
 from orientation_planner.core.scaling import SpeedSchedule
 from orientation_planner.ros import direct, messages, replanner
@@ -116,7 +117,7 @@ class DefaultReplan:
         basis = self.basis
         row = basis.served.state_row(basis.grid, basis.next_tick_ns, basis.schedule)
         kernels.pose_plan(self.data, self.header, 1.0, None, row, direct.BOUNDS, True,
-                          0.1, 2.0 ** -44, 0, PERIOD_NS, 8)
+                          DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8)
 
     def read(self) -> None:
         """Read the PoseArray's CDR bytes (messages.read_pose_array)."""

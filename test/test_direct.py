@@ -13,6 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 from orientation_planner.core import kernels, quaternion as quat
 from orientation_planner.core.config import DEFAULTS, make_config
+from orientation_planner.core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
+from orientation_planner.core.replan import NS
 from orientation_planner.core.scaling import SpeedSchedule
 from orientation_planner.errors import PlanningError
 from orientation_planner.ros import direct, messages
@@ -43,23 +45,24 @@ def _motion(rng, n, step=0.3):
     return positions, quats
 
 
-def _data(positions, quats, stamp_ns=0, frame='', raw=False):
-    """CDR bytes of a PoseArray; ``raw``: the quaternions as given (not made unit)."""
-    msg = messages.pose_array_message(frame, positions, quats if raw else quats, stamp_ns)
-    return serialize_message(msg)
+def _data(positions, quats, stamp_ns=0, frame=''):
+    """Return the CDR bytes of a PoseArray (the quaternions as given, wxyz)."""
+    return serialize_message(messages.pose_array_message(frame, positions, quats, stamp_ns))
 
 
-def _basis(served=True, refilled=True):
-    """Return a basis at NOW_NS: nothing served, or a moving plan sampled at the next tick."""
-    grid, schedule = Grid(0, PERIOD_NS), SpeedSchedule.start(1.0, 0)
+def _basis(served=True, refilled=True, waypoints=8, period_ns=PERIOD_NS):
+    """Return a basis at NOW_NS: nothing served, or a plan sampled at the next tick."""
+    grid, schedule = Grid(0, period_ns), SpeedSchedule.start(1.0, 0)
+    next_tick = grid.stamp(grid.first_at(NOW_NS))
     if not served:
-        return Basis(None, grid, NEXT_TICK_NS, 0, schedule)
-    positions, quats = _motion(np.random.default_rng(1), 8)
-    plan, _ = _replanner().plan('waypoints', _data(positions, quats), 0,
-                                Basis(None, grid, 0, 0, schedule))
+        return Basis(None, grid, next_tick, 0, schedule)
+    positions, quats = _motion(np.random.default_rng(1), waypoints)
+    first = _replanner(rate_hz=NS / period_ns)
+    plan, _ = first.plan('waypoints', _data(positions, quats), 0,
+                         Basis(None, grid, 0, 0, schedule))
     if refilled:
-        plan.refill(grid, grid.first_at(NEXT_TICK_NS), schedule)
-    return Basis(plan, grid, NEXT_TICK_NS, 3, schedule)
+        plan.refill(grid, grid.first_at(next_tick), schedule)
+    return Basis(plan, grid, next_tick, 3, schedule)
 
 
 def _plan(replanner, data, basis):
@@ -71,12 +74,20 @@ def _plan(replanner, data, basis):
 
 
 def _both(replanner, data, basis, monkeypatch):
-    """Plan ``data`` on both paths -> (direct taken, as the node plans, the general path's)."""
+    """
+    Plan ``data`` on both paths -> (direct taken, as the node plans, the general path's).
+
+    Taken: the direct path planned it, or refused it itself (the norm guard).
+    """
     taken = []
     plan = direct.plan
 
     def watched(*args):
-        result = plan(*args)
+        try:
+            result = plan(*args)
+        except PlanningError:
+            taken.append(True)
+            raise
         taken.append(result is not None)
         return result
 
@@ -281,6 +292,10 @@ def test_random_inputs_plan_the_same(seed, monkeypatch):
     stamp = int(rng.choice([0, NEXT_TICK_NS + int(rng.integers(-10**9, 10**9))]))
     taken, node, general = _both(replanner, _data(positions, quats, stamp), basis, monkeypatch)
     assert_same(node, general)
+    # Only a continued plan from between two ticks goes the general way (the state there).
+    between = (basis.served is not None and replanner._parameters.config.replan == 'continuous'
+               and 0 < stamp - NEXT_TICK_NS < PERIOD_NS)
+    assert taken != between
 
 
 def test_without_the_extension_there_is_no_direct_path(monkeypatch):
@@ -309,7 +324,9 @@ def test_the_compiled_header_reads_as_the_python_reader(frame, n):
             assert header is None, cut
             continue
         assert header is not None, cut
-        assert (header.stamp_ns, header.frame_id, header.count) == (stamp, frame_id, count)
+        text = part[header.frame_start:header.frame_start + header.frame_length]
+        assert (header.stamp_ns, text.decode('utf-8', 'replace'), header.count) == (
+            stamp, frame_id, count)
         assert messages.input_extent(part) == messages.InputExtent(cut, count)
         if cut == len(data):
             assert header.offset + 56 * n == len(data)
@@ -317,11 +334,69 @@ def test_the_compiled_header_reads_as_the_python_reader(frame, n):
                 assert cdr.doubles(7 * n).tobytes() == part[header.offset:]
 
 
-def test_big_endian_bytes_go_the_general_way():
-    data = bytearray(serialize_message(messages.pose_array_message(
-        '', *_motion(np.random.default_rng(29), 4))))
-    data[1] = 0                 # the same bytes said to be big-endian: another message
-    assert kernels.pose_array_header(bytes(data)) is None
+def _big_endian(data):
+    """Return the same PoseArray as big-endian CDR bytes (every number's bytes turned)."""
+    header = kernels.pose_array_header(data)
+    count_at = header.frame_start + header.frame_length + 1     # after the frame's NUL
+    count_at += -(count_at - 4) % 4
+    out = bytearray(data)
+    out[1] = 0
+    for at in (4, 8, 12, count_at):
+        out[at:at + 4] = data[at:at + 4][::-1]
+    for at in range(header.offset, header.offset + 56 * header.count, 8):
+        out[at:at + 8] = data[at:at + 8][::-1]
+    return bytes(out)
+
+
+@needs_kernels
+@pytest.mark.parametrize('frame', ['world', 'ab'])     # no padding before the poses, and some
+def test_big_endian_bytes_go_the_general_way(frame, monkeypatch):
+    positions, quats = _motion(np.random.default_rng(29), 7)
+    data = _big_endian(_data(positions, quats, frame=frame))
+    assert kernels.pose_array_header(data) is None
+    waypoints = messages.read_pose_array(data)      # the reader takes either byte order
+    assert np.array_equal(waypoints.positions, positions) and waypoints.frame_id == frame
+    replanner = _replanner(frame_id=frame)
+    taken, node, general = _both(replanner, data, _basis(), monkeypatch)
+    assert not taken and not isinstance(node, str)
+    assert_same(node, general)
+
+
+#: name -> (basis overrides, parameters, stamp of waypoint 0 relative to S, ns, or None: zero)
+EDGES = {
+    'served plan past its end (its final row)': ({'waypoints': 2}, {}, None),
+    'past its end, waypoint 0 later': ({'waypoints': 2}, {}, 400_000_000),
+    '250 Hz, replaced': ({'period_ns': 4_000_000}, {'rate_hz': 250.0}, None),
+    '250 Hz, waypoint 0 one period on': ({'period_ns': 4_000_000}, {'rate_hz': 250.0},
+                                         4_000_000),
+    'the planner frame named': ({}, {'frame': 'world'}, None),
+    'a longer planner frame': ({}, {'frame': 'base_link_of_a_long_name', 'frame_id':
+                                    'base_link_of_a_long_name'}, None),
+    'stamp exactly S': ({}, {}, 0),
+    'stamp 1 ns before S': ({}, {}, -1),
+    'stamp one period less 1 ns after S': ({}, {}, PERIOD_NS - 1),
+    'stamp exactly one period after S': ({}, {}, PERIOD_NS),
+    'a negative stamp': ({}, {}, -NEXT_TICK_NS - 5_000_000_000),
+}
+
+
+@needs_kernels
+@pytest.mark.parametrize('name', EDGES)
+def test_edge_cases_plan_the_same(name, monkeypatch):
+    overrides, parameters, lead = EDGES[name]
+    parameters = dict(parameters)
+    frame = parameters.pop('frame', '')
+    basis = _basis(**overrides)
+    replanner = _replanner(**{'rate_hz': NS / basis.grid.period_ns, **parameters})
+    stamp = 0 if lead is None else basis.next_tick_ns + lead
+    positions, quats = _motion(np.random.default_rng(37), 10)
+    taken, node, general = _both(replanner, _data(positions, quats, stamp, frame), basis,
+                                 monkeypatch)
+    assert_same(node, general)
+    within = lead is not None and 0 < lead < basis.grid.period_ns
+    assert taken != within
+    if name.startswith('served plan past'):
+        assert basis.next_tick_ns > basis.served.end_ns    # its final row is the state
 
 
 @needs_kernels
@@ -335,11 +410,11 @@ def test_the_norm_guard_refines_or_refuses_as_before(step, planned, monkeypatch)
     quats[3] *= -1.0
     data = _data(np.zeros((6, 3)) + np.arange(6)[:, None], quats)
     header = kernels.pose_array_header(data)
-    solved = kernels.pose_plan(data, header, 1.0, None, None, direct.BOUNDS, False, 0.1,
-                               2.0 ** -44, 0, PERIOD_NS, 8)
+    solved = kernels.pose_plan(data, header, 1.0, None, None, direct.BOUNDS, False,
+                               DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8)
     assert len(solved.solve.suspects) > 0         # this input has work for the guard
     taken, node, general = _both(replanner, data, _basis(served=False), monkeypatch)
-    assert taken == planned
+    assert taken                                # planned, or refused by the guard itself
     assert isinstance(general, str) != planned
     assert_same(node, general)
 

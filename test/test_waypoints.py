@@ -105,6 +105,12 @@ def test_unknown_top_level_key():
     rejected(document(planner='fast'), 'unknown key', "'planner'")
 
 
+def test_limits_take_their_magnitudes_and_retime_only():
+    """Limits.active is worked out, not a key of the file (it was a TypeError once)."""
+    message = rejected(document(limits={'active': True}), 'unknown key', "'active'")
+    assert 'max_angular_velocity' in message and 'retime' in message
+
+
 def test_long_values_are_echoed_cut_short():
     message = rejected(document(**{'k' * 10_000: 1}), 'unknown key', "'kkk",
                        '... (10002 characters)')

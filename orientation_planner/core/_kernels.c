@@ -1542,13 +1542,13 @@ static int little_endian(void)
 }
 
 /*
- * pose_array_header(data) -> (stamp_ns, frame_id, count, offset) or None
+ * pose_array_header(data) -> (stamp_ns, frame_start, frame_length, count, offset) or None
  *
  * A geometry_msgs/PoseArray's plain little-endian CDR bytes read as messages._Cdr reads them:
- * the header stamp, ns; its frame_id (str, UTF-8 decoded with replacement); the pose count;
- * the byte offset where its poses (7 float64 each) start, whether or not the bytes hold them.
- * None for another encapsulation, bytes that end before the count, or a machine of the other
- * byte order.
+ * the header stamp, ns; where its frame_id's bytes are (start, length: the text without its
+ * NUL, not decoded); the pose count; the byte offset where its poses (7 float64 each) start,
+ * whether or not the bytes hold them. None for another encapsulation, bytes that end before
+ * the count, or a machine of the other byte order.
  */
 static PyObject *pose_array_header(PyObject *self, PyObject *args)
 {
@@ -1559,19 +1559,16 @@ static PyObject *pose_array_header(PyObject *self, PyObject *args)
     Py_ssize_t size = data.len, at = 16;
     int32_t sec;
     uint32_t nanosec, length, count;
-    PyObject *result = NULL, *frame = NULL;
+    PyObject *result = NULL;
     if (!little_endian() || size < 16 || bytes[0] != 0 || bytes[1] != 1)
         goto none;
     memcpy(&sec, bytes + 4, 4);
     memcpy(&nanosec, bytes + 8, 4);
     memcpy(&length, bytes + 12, 4);
-    if ((Py_ssize_t)length > size - at)
+    if ((size_t)length > (size_t)(size - at))
         goto none;
-    frame = PyUnicode_DecodeUTF8((const char *)bytes + at, length > 0 ? (Py_ssize_t)length - 1
-                                 : 0, "replace");
-    if (frame == NULL)
-        goto done;
-    at += length;
+    Py_ssize_t text = length > 0 ? (Py_ssize_t)length - 1 : 0;
+    at += (Py_ssize_t)length;
     at += (4 - (at - 4) % 4) % 4;
     if (at + 4 > size)
         goto none;
@@ -1579,16 +1576,13 @@ static PyObject *pose_array_header(PyObject *self, PyObject *args)
     at += 4;
     if (count > 0)
         at += (8 - (at - 4) % 8) % 8;
-    result = Py_BuildValue("(LOnn)", (long long)sec * 1000000000LL + (long long)nanosec, frame,
-                           (Py_ssize_t)count, at);
-    goto done;
-none:
-    result = Py_None;
-    Py_INCREF(result);
-done:
-    Py_XDECREF(frame);
+    result = Py_BuildValue("(Lnnnn)", (long long)sec * 1000000000LL + (long long)nanosec,
+                           (Py_ssize_t)16, text, (Py_ssize_t)count, at);
     PyBuffer_Release(&data);
     return result;
+none:
+    PyBuffer_Release(&data);
+    Py_RETURN_NONE;
 }
 
 /* xi_dot = E(xi)^T omega / 2 (eq. 10) of q (4,) wxyz and omega (3,), as pose_spline.py's. */
@@ -1680,9 +1674,9 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         split_rows(1, pose, points + 3 * (before + k), raw + 4 * k);
         given[k] = step * (double)k;
     }
-    if (duplicate_at(n, points + 3 * before, raw, NULL) ||
-            !check_rows(n, given, raw, points + 3 * before, max_time, min_step, silent,
-                        max_coordinate, norms, quats + 4 * before))
+    int good = check_rows(n, given, raw, points + 3 * before, max_time, min_step, silent,
+                          max_coordinate, norms, quats + 4 * before);
+    if (!good || duplicate_at(n, points + 3 * before, raw, NULL))
         status = REFUSED;
     memcpy(first, points + 3 * before, sizeof(double) * 3);
     memcpy(first + 3, quats + 4 * before, sizeof(double) * 4);
@@ -1713,8 +1707,17 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
             release(a, OUTPUTS);
             return info < 0 ? PyErr_NoMemory() : NULL;
         }
-        for (Py_ssize_t k = 0; k < count; k++)
-            PyTuple_SET_ITEM(suspect_list, k, PyLong_FromSsize_t((Py_ssize_t)suspects[k]));
+        for (Py_ssize_t k = 0; k < count; k++) {
+            PyObject *index = PyLong_FromSsize_t((Py_ssize_t)suspects[k]);
+            if (index == NULL) {
+                Py_DECREF(suspect_list);
+                PyBuffer_Release(&data);
+                release(&state, 1);
+                release(a, OUTPUTS);
+                return NULL;
+            }
+            PyTuple_SET_ITEM(suspect_list, k, index);
+        }
         status = info ? SINGULAR : PLANNED;
     }
     if (status == PLANNED) {

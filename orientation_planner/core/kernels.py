@@ -5,7 +5,9 @@ The planning core's inner loops, compiled where the C extension is built, numpy 
 does in tens of small calls: a planning is hundreds of them, and their fixed cost, not the
 arithmetic, is most of its time. Each function here takes the compiled loop when ``COMPILED``
 is the extension module and its numpy twin otherwise; the two give the same numbers
-(test/test_kernels.py: bit for bit, but for the norm bounds, which agree to rounding).
+(test/test_kernels.py: bit for bit, but for the norm bounds, which agree to rounding). The
+direct path's two (``pose_array_header``, ``pose_plan``) are compiled only: without them the
+node plans the general way, the same plan (test/test_direct.py).
 """
 
 from dataclasses import dataclass
@@ -478,11 +480,13 @@ class PoseArrayHeader(NamedTuple):
     """
     A PoseArray's CDR bytes up to its poses.
 
-    Header stamp, ns; frame_id; the pose count; the byte offset where the poses start.
+    Header stamp, ns; where its frame_id's UTF-8 bytes are (start, length; not decoded); the
+    pose count; the byte offset where the poses start.
     """
 
     stamp_ns: int
-    frame_id: str
+    frame_start: int
+    frame_length: int
     count: int
     offset: int
 
@@ -492,7 +496,8 @@ def pose_array_header(data: bytes) -> PoseArrayHeader | None:
     Read a geometry_msgs/PoseArray's header from its CDR bytes, as ``ros/messages.py`` does.
 
     None unless compiled, for bytes other than plain little-endian CDR on a little-endian
-    machine, and bytes that end before the pose count; the poses may be cut short.
+    machine, and bytes that end before the pose count; the poses may be cut short. Nothing is
+    decoded or copied: it sizes an input before it is read (``messages.input_extent``).
     """
     header = None if COMPILED is None else COMPILED.pose_array_header(data)
     return None if header is None else PoseArrayHeader(*header)
@@ -513,9 +518,12 @@ def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | N
     pose_block does. None for anything that the general path (``replan.plan_input``, then
     ``Plan.first_block``) must plan or refuse itself: a check that fails, a repeated waypoint,
     a start state that is not finite, a singular solve, a plan not finite at its knots (the
-    norm guard's suspects are the caller's, as pose_spline's are). Where it plans, it plans
-    what that path does, bit for bit (test/test_direct.py): that path is its twin.
+    norm guard's suspects are the caller's, as pose_spline's are), and where the extension is
+    not built: compiled only, its twin is that general path, which plans the same bit for bit
+    (test/test_direct.py).
     """
+    if COMPILED is None:
+        return None
     knots = header.count + (lead is not None)
     slopes, times, points, aligned = (np.empty(14), np.empty(knots), np.empty((knots, 3)),
                                       np.empty((knots, 4)))

@@ -212,6 +212,7 @@ def plan_input(config: Config, waypoints: Waypoints, now_ns: int, next_tick_ns: 
     at S or at waypoint 0's later stamp, from waypoint 0. PlanningError names what is wrong
     with a bad input. ``check_knots``: see build_trajectory.
     """
+    # ros/direct.py admits PoseArrays by these same rules: a rule added here goes there too.
     frames = {waypoints.frame_id, *(waypoints.pose_frames or ())} - {'', config.frame_id}
     if frames:
         raise PlanningError(f'frame_id: {clip(repr(sorted(frames)[0]))} is not the planner '

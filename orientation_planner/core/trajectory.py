@@ -12,7 +12,7 @@ Pose trajectories: a position path and an orientation on one clock.
   plan's own duration.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -44,7 +44,8 @@ class Limits:
     Largest magnitudes allowed (0 = no limit): rad/s, rad/s^2, m/s, m/s^2, and how to meet them.
 
     ``retime``: ``uniform`` (one time-scaling factor for the whole plan) or ``optimal`` (the
-    fastest timing along the same path, never faster than the plan's own).
+    fastest timing along the same path, never faster than the plan's own). ``active``: whether
+    any limit is set.
     """
 
     max_angular_velocity: float = 0.0
@@ -52,8 +53,6 @@ class Limits:
     max_linear_velocity: float = 0.0
     max_linear_acceleration: float = 0.0
     retime: str = 'uniform'
-    #: Whether any limit is set (worked out once: every planning asks).
-    active: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in LIMIT_MAGNITUDES:
@@ -63,6 +62,8 @@ class Limits:
         if self.retime not in RETIME_METHODS:
             raise PlanningError(f'limits.retime: must be one of {", ".join(RETIME_METHODS)}, '
                                 f'got {clip(repr(self.retime))}')
+        # Whether any limit is set: an attribute, not a field (files and records take the fields),
+        # worked out once since every planning asks.
         object.__setattr__(self, 'active', any(getattr(self, name) > 0
                                                for name in LIMIT_MAGNITUDES))
 

@@ -7,9 +7,13 @@ A replan in a robot graph comes cold, and cold, each Python and numpy call of th
 planned on the default plan (``spline`` position path and orientation, no limits, no speed
 scaling, its waypoints ``segment_duration`` apart), from its bytes to its first block of ticks
 in one call of ``kernels.pose_plan``, and builds around the result the objects that path
-builds. Any other input, and any that the call finds wrong, it leaves to the general path
-(None), which plans it or names what is wrong. The two give the same plan bit for bit: the
-same knots, spline, first block, start state, offset and note (test/test_direct.py).
+builds. It admits an input by the rules of ``core.replan.plan_input`` (frames, counts, knot
+times, start delay: a rule added there must be added here) and starts it by the same
+``start_rule``. Any other input, and any that the call finds wrong, it leaves to the general
+path (None), which plans it or names what is wrong; the only error it raises itself is the
+norm guard's (``PoseSpline.from_solve``), the general path's same message. The two give the
+same plan bit for bit: the same knots, spline, first block, start state, offset, note and
+error (test/test_direct.py).
 """
 
 from dataclasses import dataclass
@@ -51,12 +55,22 @@ class DirectPlan:
     count: int
 
 
+def _planner_frame(data: bytes, header: kernels.PoseArrayHeader, config: Config) -> bool:
+    """Tell whether the frame_id's bytes are the planner frame's (UTF-8, as the reader decodes)."""
+    try:
+        frame = config.frame_id.encode('utf-8')
+    except UnicodeEncodeError:              # no bytes decode to it: the general path says so
+        return False
+    return data[header.frame_start:header.frame_start + header.frame_length] == frame
+
+
 def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan | None:
     """
     Plan a PoseArray's CDR bytes received at ``now_ns`` from ``basis`` -> DirectPlan.
 
     None: the general path plans it (another kind of plan, another encoding, or anything that
-    path would refuse or plan otherwise, such as a served state not sampled yet).
+    path would refuse or plan otherwise, such as a served state not sampled yet). PlanningError
+    where the norm guard refuses the spline, as the general path does.
     """
     options = config.options
     if (kernels.COMPILED is None or options.position_path != 'spline'
@@ -64,7 +78,7 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
             or basis.schedule.scaled):
         return None
     header = kernels.pose_array_header(data)
-    if header is None or header.frame_id not in ('', config.frame_id):
+    if header is None or header.frame_length and not _planner_frame(data, header, config):
         return None
     n, step = header.count, config.segment_duration
     if (n < 2 or n > config.max_waypoints or len(data) - header.offset < POSE_BYTES * n

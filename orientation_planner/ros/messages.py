@@ -183,7 +183,7 @@ class InputExtent:
 def input_extent(data: bytes, kind: InputKind = InputKind.POSE_ARRAY) -> InputExtent:
     """Read the pose (point) count of an input's CDR bytes after their header (never raises)."""
     if kind is InputKind.POSE_ARRAY:
-        header = pose_array_header(data)    # compiled: one call (None: read below)
+        header = pose_array_header(data)    # compiled, nothing decoded (None: read below)
         if header is not None:
             return InputExtent(len(data), header.count)
     joints = None
@@ -228,35 +228,19 @@ def largest_input(poses: int, frame_bytes: int, kind: bool | InputKind) -> int:
     return len(CDR_LE) + header + 4 + 7 + poses * pose + 3      # count, padding to 8
 
 
-@dataclass(frozen=True, slots=True)
-class PoseArrayPoses:
-    """A PoseArray's CDR bytes, read up to its poses: header stamp ns, frame, poses (7 n,)."""
-
-    stamp_ns: int
-    frame_id: str
-    poses: np.ndarray       # x y z qx qy qz qw a pose, float64 in the bytes' order (a view)
-
-
-def pose_array_poses(data: bytes) -> PoseArrayPoses | None:
-    """Read a geometry_msgs/PoseArray's plain CDR bytes -> PoseArrayPoses; None: not plain CDR."""
-    try:
-        cdr = _Cdr(data)
-    except _Cdr.Unsupported:
-        return None
-    stamp, frame = cdr.header()
-    return PoseArrayPoses(stamp, frame, cdr.doubles(7 * cdr.uint32()))
-
-
 def read_pose_array(data: bytes | PoseArray) -> Waypoints:
     """geometry_msgs/PoseArray, as CDR bytes or a message -> Waypoints."""
     if isinstance(data, PoseArray):
         positions, quats = _split_poses([_pose_row(p) for p in data.poses])
         return Waypoints(to_ns(data.header.stamp), data.header.frame_id, positions, quats)
-    read = pose_array_poses(data)
-    if read is None:
+    try:
+        cdr = _Cdr(data)
+    except _Cdr.Unsupported:
         return read_pose_array(_deserialize(data, PoseArray))
-    positions, quats = _split_poses(read.poses)
-    return Waypoints(read.stamp_ns, read.frame_id, positions, quats)
+    stamp, frame = cdr.header()
+    count = cdr.uint32()
+    positions, quats = _split_poses(cdr.doubles(7 * count))
+    return Waypoints(stamp, frame, positions, quats)
 
 
 def read_pose_stamped(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
