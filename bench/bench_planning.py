@@ -7,8 +7,9 @@ plan's first block of ticks sampled with the knot check (``ros/plan.Plan.first_b
 Each plan continues a served plan that is moving (``replan: continuous``, the node's default), at
 1 kHz, and is taken cold: after ``--idle`` s (0.1) of sleep, as a replan in a robot graph comes.
 
-Every tree runs in a worker process of its own (``PYTHONPATH`` = the tree); the driver asks the
-workers in turn, one batch of each case at a time, so old and new share the machine's load.
+Every tree runs in a worker process of its own (``PYTHONPATH`` = the tree), with glibc's large
+blocks kept as planner_node keeps them (``reuse_large_blocks``); the driver asks the workers in
+turn, one batch of each case at a time, so old and new share the machine's load.
 Cases: the default plan, the other orientation methods and position paths, ``limits.retime:
 optimal`` (and ``uniform``), at 100 waypoints; the default plan at 10 to 10^4 waypoints.
 
@@ -61,9 +62,12 @@ def _worker(tree):
     from orientation_planner.core import quaternion as quat
     from orientation_planner.core.config import DEFAULTS, make_config
     from orientation_planner.ros import messages
+    from orientation_planner.ros.node import reuse_large_blocks
     from orientation_planner.ros.plan import FIRST_BLOCK, Grid
     from orientation_planner.ros.replanner import Replanner
     from orientation_planner.ros.ticker import Basis
+
+    reuse_large_blocks()            # glibc's large blocks kept, as planner_node's main does
 
     # Trees from speed scaling on plan on a factor schedule (1: the plan's own clock).
     try:
