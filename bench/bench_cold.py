@@ -32,6 +32,7 @@ from orientation_planner.core.config import DEFAULTS, make_config
 from orientation_planner.core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
 from orientation_planner.core.replan import plan_input
 from orientation_planner.core.scaling import SpeedSchedule
+from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.ros import direct, messages, replanner
 from orientation_planner.ros.plan import Grid, Plan
 from orientation_planner.ros.replanner import Replanner
@@ -116,7 +117,7 @@ class DefaultReplan:
         """Run the direct path's one kernel call (kernels.pose_plan) from the served row."""
         basis = self.basis
         row = basis.served.state_row(basis.grid, basis.next_tick_ns, basis.schedule)
-        kernels.pose_plan(self.data, self.header, 1.0, None, row, direct.BOUNDS, True,
+        kernels.pose_plan(self.data, self.header, 1.0, None, row, CHECK_BOUNDS, True,
                           DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8)
 
     def read(self) -> None:

@@ -16,6 +16,7 @@ from orientation_planner.core.config import DEFAULTS, make_config
 from orientation_planner.core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
 from orientation_planner.core.replan import NS
 from orientation_planner.core.scaling import SpeedSchedule
+from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.errors import PlanningError
 from orientation_planner.ros import direct, messages
 from orientation_planner.ros.plan import Grid
@@ -410,7 +411,7 @@ def test_the_norm_guard_refines_or_refuses_as_before(step, planned, monkeypatch)
     quats[3] *= -1.0
     data = _data(np.zeros((6, 3)) + np.arange(6)[:, None], quats)
     header = kernels.pose_array_header(data)
-    solved = kernels.pose_plan(data, header, 1.0, None, None, direct.BOUNDS, False,
+    solved = kernels.pose_plan(data, header, 1.0, None, None, CHECK_BOUNDS, False,
                                DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8)
     assert len(solved.solve.suspects) > 0         # this input has work for the guard
     taken, node, general = _both(replanner, data, _basis(served=False), monkeypatch)

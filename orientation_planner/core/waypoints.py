@@ -35,6 +35,8 @@ MAX_TIME = 1e9
 MIN_KNOT_INTERVAL = 0.5e-9          # a ROS stamp's 1 ns step passes, with rounding
 MAX_COORDINATE = 1e9
 MAX_HELIX_RATE = 1e6                # rad/s and rad
+#: The one-pass check's bounds (kernels.check_waypoints), as validate_request checks a request.
+CHECK_BOUNDS = (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION, MAX_COORDINATE)
 #: Largest deviation of a given rotation matrix from orthonormal (4-digit matrices as the paper's).
 MATRIX_TOLERANCE = 1e-3
 #: Plannings of a replan with optimal retiming whose moving start the limits cannot keep (see
@@ -155,8 +157,7 @@ def validate_request(request: WaypointRequest, max_waypoints: int | None = None
     positions = None if request.positions is None else np.asarray(request.positions, float)
     warnings = tuple(request.warnings)
     shaped = positions is None or positions.shape == (n, 3)
-    check = check_waypoints(times, quats, positions if shaped else None,
-                            (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION, MAX_COORDINATE))
+    check = check_waypoints(times, quats, positions if shaped else None, CHECK_BOUNDS)
     if not (check.ok and shaped):
         warnings += tuple(_scan(times, quats, check.norms, positions))
     _check_rates(request, n)

@@ -27,13 +27,10 @@ from ..core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
 from ..core.pose_spline import PoseSpline
 from ..core.replan import NS, Replan, start_rule, StartOffset
 from ..core.trajectory import PoseTrajectory
-from ..core.waypoints import (is_moving, MAX_COORDINATE, MAX_TIME, MIN_KNOT_INTERVAL,
-                              SILENT_NORM_DEVIATION)
+from ..core.waypoints import CHECK_BOUNDS, is_moving
 from .plan import FIRST_BLOCK, tick_count
 from .ticker import Basis
 
-#: check_waypoints' bounds, as validate_request checks a request.
-BOUNDS = (MAX_TIME, MIN_KNOT_INTERVAL, SILENT_NORM_DEVIATION, MAX_COORDINATE)
 POSE_BYTES = 7 * 8          # a Pose in CDR: position and orientation, 7 float64
 
 
@@ -96,7 +93,7 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
     duration = step * (n - 1) if lead is None else lead + step * (n - 1)
     first = grid.first_at(start)
     count = tick_count(start + round(duration * NS), grid, first, FIRST_BLOCK)
-    solved = kernels.pose_plan(data, header, step, lead, row, BOUNDS, options.shortest_path,
+    solved = kernels.pose_plan(data, header, step, lead, row, CHECK_BOUNDS, options.shortest_path,
                                DEFAULT_MIN_NORM, NORM_RESOLUTION, grid.stamp(first) - start,
                                grid.period_ns, count)
     if solved is None:
