@@ -1594,6 +1594,20 @@ static void rate_from_omega(const double *q, const double *w, double *out)
     out[3] = 0.5 * (q[0] * w[2] - (q[1] * w[1] - q[2] * w[0]));
 }
 
+/* A tuple of the first count values (whole numbers held as doubles) as ints; NULL: error. */
+static PyObject *index_tuple(const double *values, Py_ssize_t count)
+{
+    PyObject *tuple = PyTuple_New(count);
+    for (Py_ssize_t k = 0; tuple != NULL && k < count; k++) {
+        PyObject *index = PyLong_FromSsize_t((Py_ssize_t)values[k]);
+        if (index == NULL)
+            Py_CLEAR(tuple);
+        else
+            PyTuple_SET_ITEM(tuple, k, index);
+    }
+    return tuple;
+}
+
 enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
 
 /*
@@ -1664,7 +1678,7 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
      * quaternions as sent (n each), the knots' unit quaternions, the suspects. */
     double *given = a[ROWS].data, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
            *suspects = quats + 4 * big;
-    PyObject *suspect_list = NULL;
+    PyObject *suspect_list, *result = NULL;
     int status = PLANNED;
     Py_ssize_t count = 0;
     double lowest = NAN, peak = NAN, pose[7];
@@ -1699,40 +1713,29 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         int info = solve_pose(big, times, points, quats, shortest, slopes, slopes + 7,
                               min_squared, resolution, a[ALIGNED].data, a[COLUMNS].data,
                               a[BOUNDS].data, a[SCALE].data, suspects, &count, &lowest);
-        if (info == 0)
-            suspect_list = PyTuple_New(count);
-        if (info < 0 || (info == 0 && suspect_list == NULL)) {
-            PyBuffer_Release(&data);
-            release(&state, 1);
-            release(a, OUTPUTS);
-            return info < 0 ? PyErr_NoMemory() : NULL;
-        }
-        for (Py_ssize_t k = 0; k < count; k++) {
-            PyObject *index = PyLong_FromSsize_t((Py_ssize_t)suspects[k]);
-            if (index == NULL) {
-                Py_DECREF(suspect_list);
-                PyBuffer_Release(&data);
-                release(&state, 1);
-                release(a, OUTPUTS);
-                return NULL;
-            }
-            PyTuple_SET_ITEM(suspect_list, k, index);
+        if (info < 0) {
+            PyErr_NoMemory();
+            goto done;
         }
         status = info ? SINGULAR : PLANNED;
     }
+    /* the suspects (read before block_rows overwrites the scratch), none if not solved */
+    suspect_list = index_tuple(suspects, status == PLANNED ? count : 0);
+    if (suspect_list == NULL)
+        goto done;
     if (status == PLANNED) {
         block_rows(big, times, a[COLUMNS].data, big, first_ns, period_ns, big + m,
                    a[ROWS].data);
         if (!figure_values(a[ROWS].data, big + m, big, &peak))
             status = NOT_FINITE_AT_KNOTS;
     }
+    result = Py_BuildValue("(iddN(ddd)(dddd))", status, lowest, peak, suspect_list, first[0],
+                           first[1], first[2], first[3], first[4], first[5], first[6]);
+done:
     PyBuffer_Release(&data);
     release(&state, 1);
     release(a, OUTPUTS);
-    if (suspect_list == NULL)
-        suspect_list = PyTuple_New(0);
-    return Py_BuildValue("(iddN(ddd)(dddd))", status, lowest, peak, suspect_list, first[0],
-                         first[1], first[2], first[3], first[4], first[5], first[6]);
+    return result;
 }
 
 static PyMethodDef METHODS[] = {

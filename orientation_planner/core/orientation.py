@@ -327,8 +327,8 @@ class QuaternionSpline:
         self.quats = quats
         self._spline = spline
         bounds, scales = _segment_norm_bounds(self._spline, min_norm, solved)
-        # Any bound below (fmin skips NaN); the solve's least bound holds if none was refined.
-        lowest = (solved.lowest if solved is not None and not len(solved.suspects)
+        # Any bound below (fmin skips NaN); the solve's least bound holds if it settled it.
+        lowest = (solved.lowest if solved is not None and guard_settled(solved, min_norm)
                   else np.fmin.reduce(bounds))
         if lowest < min_norm:
             refused = bounds < min_norm
@@ -378,6 +378,16 @@ NORM_RESOLUTION = 256 * np.finfo(float).eps
 def _segment_polynomials(spline, segments=slice(None)):
     """|z(tau)|^2 per segment as a degree-6 polynomial in tau = (t - t_k) / h_k; shape (m, 7)."""
     return (PAIRS_TO_POWERS @ pair_products(spline.times, spline._columns, segments)).T
+
+
+def guard_settled(solved: PoseSplineSolve, min_norm: float) -> bool:
+    """
+    Tell whether a solve's own bounds pass the norm guard: none to refine, none below.
+
+    ``solved``: ``kernels.pose_spline``'s, with ``min_norm``. Then building the orientation on
+    it can refuse nothing, and a PoseSpline may build it later (``PoseSpline.from_solve``).
+    """
+    return not len(solved.suspects) and not solved.lowest < min_norm
 
 
 def _segment_norm_bounds(spline, min_norm, solved=None):

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from ..errors import format_numbers, PlanningError
 from .kernels import (A, ALPHA, OMEGA, P, pose_block, pose_rows, pose_spline, PoseSplineSolve, Q,
                       RowFigures, V)
-from .orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION, QuaternionSpline
+from .orientation import DEFAULT_MIN_NORM, guard_settled, NORM_RESOLUTION, QuaternionSpline
 from .position import SplinePath
 from .spline import ClampedCubicSpline, Kinematics
 
@@ -62,7 +62,6 @@ class PoseSpline:
         self.start_time = self._position.start_time
         self.duration = self._position.duration
         self._spline = spline
-        self._parts = None
 
     @classmethod
     def checked(cls, times: np.ndarray, points: np.ndarray, quats_wxyz: np.ndarray,
@@ -99,9 +98,10 @@ class PoseSpline:
         joint._spline = ClampedCubicSpline.from_columns(knots, solved.columns)
         joint.start_time = float(times[0])
         joint.duration = float(knots[-1])
-        joint._parts = (times, points, solved, start, end)
+        joint._times, joint._points, joint._solved = times, points, solved
+        joint._start_velocity, joint._end_velocity = start[:3], end[:3]
         joint._orientation = joint._position = None
-        if len(solved.suspects) or solved.lowest < DEFAULT_MIN_NORM:
+        if not guard_settled(solved, DEFAULT_MIN_NORM):
             joint.orientation           # the norm guard refines its bounds, or refuses, now
         return joint
 
@@ -109,18 +109,18 @@ class PoseSpline:
     def orientation(self) -> QuaternionSpline:
         """Return the QuaternionSpline of components 3 to 6 (from_solve: built when asked)."""
         if self._orientation is None:
-            times, _, solved, _, _ = self._parts
             self._orientation = QuaternionSpline.on_spline(
-                self._spline.components(slice(3, 7)), times, solved.aligned, solved=solved)
+                self._spline.components(slice(3, 7)), self._times, self._solved.aligned,
+                solved=self._solved)
         return self._orientation
 
     @property
     def position(self) -> SplinePath:
         """Return the SplinePath of components 0 to 2 (from_solve: built when first asked)."""
         if self._position is None:
-            times, points, _, start, end = self._parts
-            self._position = SplinePath.on_spline(self._spline.components(slice(0, 3)), times,
-                                                  points, start[:3], end[:3])
+            self._position = SplinePath.on_spline(self._spline.components(slice(0, 3)),
+                                                  self._times, self._points,
+                                                  self._start_velocity, self._end_velocity)
         return self._position
 
     def same_from(self, other: 'PoseSpline') -> float:
