@@ -166,6 +166,20 @@ def header_stamps(log):
     return [messages.to_ns(msg.header.stamp) for _, msg in log]
 
 
+def common_span(*logs):
+    """
+    Return the logs from Probe.listen cut to the ticks that all of them span.
+
+    Each subscription matches the node's publisher at its own instant, and the last messages
+    may still be on their way: the first stamp all received, to the last all received.
+    """
+    logs = [list(log) for log in logs]
+    spans = [header_stamps(log) for log in logs]
+    first, last = max(span[0] for span in spans), min(span[-1] for span in spans)
+    return [[message for message, stamp in zip(log, span) if first <= stamp <= last]
+            for log, span in zip(logs, spans)]
+
+
 def missed_ticks(stamps, period):
     """Assert ``stamps`` (ns) lie on a grid of ``period`` ns, increasing; the ticks missing."""
     steps = np.diff(stamps)

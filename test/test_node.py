@@ -32,8 +32,8 @@ from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rclpy.serialization import serialize_message
-from ros_fixtures import (diagnostics_of, header_stamps, missed_ticks, planner_command, RELIABLE,
-                          wait_until)
+from ros_fixtures import (common_span, diagnostics_of, header_stamps, missed_ticks,
+                          planner_command, RELIABLE, wait_until)
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -272,12 +272,11 @@ def test_continuous_replanning_has_no_jump(ros):
         assert float(values[f'continuity_{key}']) < 1e-9
     for key in ('orientation', 'omega'):
         assert float(values[f'continuity_{key}']) < 1e-6
+    poses, twists, accels = common_span(poses, twists, accels)
     stamps, p, q = _poses(poses)
-    n = min(len(stamps), len(twists), len(accels))
-    stamps, p, q = stamps[:n], p[:n], q[:n]
-    assert header_stamps(twists)[:n] == header_stamps(accels)[:n] == list(stamps)
-    v, omega = _vectors(twists[:n], 'twist')
-    a, alpha = _vectors(accels[:n], 'accel')
+    assert header_stamps(twists) == header_stamps(accels) == list(stamps)     # none lost
+    v, omega = _vectors(twists, 'twist')
+    a, alpha = _vectors(accels, 'accel')
     dt = np.diff(stamps)[:, None] / NS
 
     def bound(rate):                    # one tick of motion, at the larger of the two samples

@@ -16,7 +16,7 @@ from orientation_planner.core import quaternion as quat
 from orientation_planner.errors import PlanningError
 from orientation_planner.ros import messages
 from orientation_planner.ros.node import PlannerNode
-from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, wait_until
+from ros_fixtures import common_span, diagnostics_of, header_stamps, missed_ticks, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -45,10 +45,9 @@ class Outputs:
 
     def arrays(self):
         """Return stamps (n,), p (n, 3), q (n, 4) wxyz, v, omega, a, alpha (n, 3)."""
-        count = min(len(self.poses), len(self.twists), len(self.accels))
-        poses, twists, accels = (log[:count] for log in (self.poses, self.twists, self.accels))
+        poses, twists, accels = common_span(self.poses, self.twists, self.accels)
         stamps = np.array(header_stamps(poses))
-        assert header_stamps(twists) == stamps.tolist() == header_stamps(accels)
+        assert header_stamps(twists) == stamps.tolist() == header_stamps(accels)   # none lost
 
         def xyz(values):
             return np.array([[v.x, v.y, v.z] for v in values])
