@@ -7,9 +7,10 @@ calls; compiled kernels on prepared arrays (one, and the two a default plan's so
 block take); the node's own steps of a 100-waypoint default replan on the general path, each
 alone (read, the plan, the first block) and together (``Replanner.plan`` with the direct path
 off); the direct path (ros/direct.py: its kernel call alone, ``direct.plan``, and
-``Replanner.plan``, what bench_planning times). One more probe spins for the idle time instead
-of sleeping: if it is still cold, idle CPU states are not the cause (or not all of it), the
-caches are (other tenants of the host between our calls).
+``Replanner.plan``, what bench_planning times; each with the arrays it fills allocated ahead,
+as the node allocates them after a hand-over, ``Replanner.prepare``). One more probe spins for
+the idle time instead of sleeping: if it is still cold, idle CPU states are not the cause (or
+not all of it), the caches are (other tenants of the host between our calls).
 
 Writes bench/results/cold.json and cold.md. From the repository root::
 
@@ -96,6 +97,12 @@ class DefaultReplan:
         self.header = kernels.pose_array_header(self.data)
         self.waypoints = messages.read_pose_array(self.data)
         self.replan = self.plan_input()
+        self.buffers = None
+
+    def prepare(self) -> None:
+        """Allocate what the next direct plan fills, as the node does after a hand-over."""
+        self.replanner.prepare()
+        self.buffers = kernels.PlanBuffers.allocate(WAYPOINTS, 8)
 
     def replanner_plan(self) -> None:
         """Run Replanner.plan: read, check, plan, first block with the knot check."""
@@ -111,14 +118,14 @@ class DefaultReplan:
 
     def direct_plan(self) -> None:
         """Run direct.plan: the direct path without the Plan made of it."""
-        direct.plan(self.parameters.config, self.data, NOW_NS, self.basis)
+        direct.plan(self.parameters.config, self.data, NOW_NS, self.basis, self.buffers)
 
     def direct_kernel(self) -> None:
         """Run the direct path's one kernel call (kernels.pose_plan) from the served row."""
         basis = self.basis
         row = basis.served.state_row(basis.grid, basis.next_tick_ns, basis.schedule)
         kernels.pose_plan(self.data, self.header, 1.0, None, row, CHECK_BOUNDS, True,
-                          DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8)
+                          DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8, self.buffers)
 
     def read(self) -> None:
         """Read the PoseArray's CDR bytes (messages.read_pose_array)."""
@@ -160,8 +167,12 @@ def _kernel_probes():
                 solve_and_first_block}
 
 
-def _time(probe, idle, samples, spin=False):
-    """Time ``probe`` cold (after ``idle`` s asleep, or spinning) and warm -> medians, us."""
+def _time(probe, idle, samples, spin=False, after=lambda: None):
+    """
+    Time ``probe`` cold (after ``idle`` s asleep, or spinning) and warm -> medians, us.
+
+    ``after``: called after each timing, untimed (what the node does after a hand-over).
+    """
     cold, warm = [], []
     for _ in range(samples):
         if spin:
@@ -172,10 +183,12 @@ def _time(probe, idle, samples, spin=False):
             time.sleep(idle)
         began = time.perf_counter_ns()
         probe()
-        middle = time.perf_counter_ns()
+        cold.append(time.perf_counter_ns() - began)
+        after()
+        began = time.perf_counter_ns()
         probe()
-        warm.append(time.perf_counter_ns() - middle)
-        cold.append(middle - began)
+        warm.append(time.perf_counter_ns() - began)
+        after()
     return {'cold_us': statistics.median(cold) / 1e3, 'warm_us': statistics.median(warm) / 1e3,
             'cold_p99_us': sorted(cold)[min(len(cold) - 1, int(0.99 * len(cold)))] / 1e3}
 
@@ -193,9 +206,12 @@ def run(args):
               'direct path: its kernel call (kernels.pose_plan)': replan.direct_kernel,
               'direct path: direct.plan': replan.direct_plan,
               'direct path: Replanner.plan (all of it)': replan.replanner_plan}
-    results = {name: _time(probe, args.idle, args.samples) for name, probe in probes.items()}
+    direct_probes = [name for name in probes if name.startswith('direct path')]
+    results = {name: _time(probe, args.idle, args.samples,
+                           after=replan.prepare if name in direct_probes else lambda: None)
+               for name, probe in probes.items()}
     results['Replanner.plan after spinning, not sleeping'] = _time(
-        replan.replanner_plan, args.idle, args.samples, spin=True)
+        replan.replanner_plan, args.idle, args.samples, spin=True, after=replan.prepare)
     return {'machine': {'python': platform.python_version(), 'idle_s': args.idle,
                         'samples': args.samples, 'compiled_kernels': kernels.COMPILED is not None},
             'probes': results}

@@ -8,8 +8,9 @@ Each plan continues a served plan that is moving (``replan: continuous``, the no
 1 kHz, and is taken cold: after ``--idle`` s (0.1) of sleep, as a replan in a robot graph comes.
 
 Every tree runs in a worker process of its own (``PYTHONPATH`` = the tree), with glibc's large
-blocks kept as planner_node keeps them (``reuse_large_blocks``); the driver asks the workers in
-turn, one batch of each case at a time, so old and new share the machine's load.
+blocks kept as planner_node keeps them (``reuse_large_blocks``), and after each planning what the
+node does after a hand-over (``Replanner.prepare``, where the tree has it); the driver asks the
+workers in turn, one batch of each case at a time, so old and new share the machine's load.
 Cases: the default plan, the other orientation methods and position paths, ``limits.retime:
 optimal`` (and ``uniform``), at 100 waypoints; the default plan at 10 to 10^4 waypoints.
 
@@ -97,6 +98,7 @@ def _worker(tree):
                                 kind=getattr(messages, 'InputKind', None) and
                                 messages.InputKind.POSE_ARRAY)
         replanner = Replanner(None, {'waypoints': topic}, parameters, time.monotonic_ns)
+        prepare = getattr(replanner, 'prepare', lambda: None)
         grid = Grid(0, PERIOD_NS)
         served, _ = replanner.plan('waypoints', message(waypoints), 0,
                                    Basis(None, grid, 0, 0, *schedule))
@@ -110,6 +112,7 @@ def _worker(tree):
             began = time.perf_counter_ns()
             replanner.plan('waypoints', inputs[k % len(inputs)], now, basis)
             times.append(time.perf_counter_ns() - began)
+            prepare()                   # what the node does after a hand-over (newer trees)
         print(json.dumps({'ns': times}), flush=True)
 
 

@@ -432,3 +432,58 @@ def test_the_node_s_pose_array_topic_takes_the_direct_path(monkeypatch):
                                  _basis(), monkeypatch)
     assert taken
     assert_same(node, general)
+
+
+@needs_kernels
+@pytest.mark.parametrize('mode', ['continuous', 'restart'])
+def test_arrays_allocated_ahead_are_used_once_and_plan_the_same(mode, monkeypatch):
+    """Replanner.prepare after a plan: the next input as large fills them, the plan before kept."""
+    replanner, basis, rng = _replanner(replan=mode), _basis(), np.random.default_rng(41)
+    first, _ = replanner.plan('waypoints', _data(*_motion(rng, 30)), NOW_NS, basis)
+    kept = _bits(first.block.rows.array), _bits(first.trajectory._knot_times)
+    replanner.prepare()
+    buffers = replanner._buffers
+    assert buffers is not None and buffers.knots == 30
+    data = _data(*_motion(rng, 30))
+    taken, node, general = _both(replanner, data, basis, monkeypatch)
+    assert taken
+    second = node[0]
+    assert np.shares_memory(second.trajectory._knot_times, buffers.times)    # filled
+    assert np.shares_memory(second.block.rows.array, buffers.rows)
+    assert np.shares_memory(second.previous.position, buffers.start) == (mode == 'continuous')
+    assert replanner._buffers is None                               # used once
+    assert (_bits(first.block.rows.array), _bits(first.trajectory._knot_times)) == kept
+    third, _ = replanner.plan('waypoints', data, NOW_NS, basis)     # nothing prepared
+    assert not np.shares_memory(third.block.rows.array, second.block.rows.array)
+    assert_same(node, general)
+
+
+@needs_kernels
+def test_arrays_allocated_for_another_size_are_left(monkeypatch):
+    """Prepared for 30 waypoints, an input of 31 (or one whose state comes before) is its own."""
+    replanner, basis, rng = _replanner(), _basis(), np.random.default_rng(43)
+    for stamp in (0, NEXT_TICK_NS + 500_000_000):       # 31 knots either way
+        replanner.plan('waypoints', _data(*_motion(rng, 30)), NOW_NS, basis)
+        replanner.prepare()
+        buffers = replanner._buffers
+        data = _data(*_motion(rng, 31 - (stamp != 0)), stamp)
+        taken, node, general = _both(replanner, data, basis, monkeypatch)
+        assert taken
+        assert not np.shares_memory(node[0].trajectory._knot_times, buffers.times)
+        assert_same(node, general)
+
+
+@needs_kernels
+def test_the_header_read_when_sized_plans_the_same(monkeypatch):
+    """The node passes the header that InputExtent read: the plan is the one read again gives."""
+    replanner, basis = _replanner(), _basis()
+    data = _data(*_motion(np.random.default_rng(47), 12), NEXT_TICK_NS + 200_000_000)
+    extent = messages.input_extent(data)
+    assert extent.header == kernels.pose_array_header(data) and extent.poses == 12
+    with monkeypatch.context() as patch:           # not read again
+        patch.setattr(kernels, 'pose_array_header', None)
+        sized = replanner.plan('waypoints', data, NOW_NS, basis, extent.header)
+    assert replanner._planned is not None          # by the direct path
+    taken, _, general = _both(replanner, data, basis, monkeypatch)
+    assert taken
+    assert_same(sized, general)

@@ -1614,7 +1614,7 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  * pose_plan(data, offset, n, step, lead, state (19,) or None, max_time, min_step, silent,
  *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns,
  *           slopes (14,), times (N,), points (N, 3), aligned (N, 4), columns (4, 7, N - 1),
- *           bounds (N - 1,), scale (N - 1,), rows (N + m, 19))
+ *           bounds (N - 1,), scale (N - 1,), start (13,), rows (N + m, 19))
  *     -> (status, lowest, peak, suspects, position, orientation)
  *
  * The default plan of a PoseArray in one call (ros/direct.py), as replan.plan_input and the
@@ -1623,8 +1623,9 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  * check_rows), waypoint 0 (position, unit quaternion: the last two results), the knots (times,
  * points; their unit quaternions, aligned as solve_pose aligns them): with state (a
  * sample row p, q, v, omega, ...) and lead NaN the state's pose in place of waypoint 0, with
- * lead given before it at t = 0 (N = n + 1, waypoints at lead + k step); the start slopes
- * from the state (else zero), the end's zero (slopes: start, end); the spline (solve_pose:
+ * lead given before it at t = 0 (N = n + 1, waypoints at lead + k step); the state's p, v, q,
+ * omega in start (left as it is without one); the start slopes from the state (else zero), the
+ * end's zero (slopes: start, end); the spline (solve_pose:
  * lowest, and the suspects' segment indexes, a tuple) and the knot rows and m tick rows after
  * them (block_rows) with their peak |omega|^2. status: PLANNED, or why the caller plans it
  * the general way (which names what is wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR,
@@ -1633,7 +1634,7 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  */
 static PyObject *pose_plan(PyObject *self, PyObject *args)
 {
-    enum { SLOPES, TIMES, POINTS, ALIGNED, COLUMNS, BOUNDS, SCALE, ROWS, OUTPUTS };
+    enum { SLOPES, TIMES, POINTS, ALIGNED, COLUMNS, BOUNDS, SCALE, START, ROWS, OUTPUTS };
     PyObject *objects[OUTPUTS], *state_object;
     Array a[OUTPUTS], state = {0};
     Py_buffer data;
@@ -1641,11 +1642,12 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
     double step, lead, max_time, min_step, silent, max_coordinate, min_squared, resolution;
     int shortest;
     long long first_ns, period_ns;
-    if (!PyArg_ParseTuple(args, "y*nnddOddddpddLLOOOOOOOO", &data, &offset, &n, &step, &lead,
+    if (!PyArg_ParseTuple(args, "y*nnddOddddpddLLOOOOOOOOO", &data, &offset, &n, &step, &lead,
                           &state_object, &max_time, &min_step, &silent, &max_coordinate,
                           &shortest, &min_squared, &resolution, &first_ns, &period_ns,
                           &objects[SLOPES], &objects[TIMES], &objects[POINTS], &objects[ALIGNED],
-                          &objects[COLUMNS], &objects[BOUNDS], &objects[SCALE], &objects[ROWS]))
+                          &objects[COLUMNS], &objects[BOUNDS], &objects[SCALE], &objects[START],
+                          &objects[ROWS]))
         return NULL;
     int with_state = state_object != Py_None, before = !isnan(lead);
     if (!little_endian() || (before && !with_state) || n < 2 || offset < 0 ||
@@ -1668,7 +1670,8 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
     if ((with_state && state.size != 19) || a[SLOPES].size != 14 || a[TIMES].size != big ||
             a[POINTS].size != 3 * big || a[ALIGNED].size != 4 * big ||
             a[COLUMNS].size != 28 * (big - 1) || a[BOUNDS].size != big - 1 ||
-            a[SCALE].size != big - 1 || a[ROWS].size != 19 * (big + m) || m < 0) {
+            a[SCALE].size != big - 1 || a[START].size != 13 || a[ROWS].size != 19 * (big + m) ||
+            m < 0) {
         PyBuffer_Release(&data);
         release(&state, 1);
         return size_error(a, OUTPUTS, "pose_plan: sizes do not match");
@@ -1705,6 +1708,11 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         memcpy(quats, row + 3, sizeof(double) * 4);
         memcpy(slopes, row + 7, sizeof(double) * 3);
         rate_from_omega(row + 3, row + 10, slopes + 3);
+        double *start = a[START].data;          /* p, v, q, omega */
+        memcpy(start, row, sizeof(double) * 3);
+        memcpy(start + 3, row + 7, sizeof(double) * 3);
+        memcpy(start + 6, row + 3, sizeof(double) * 4);
+        memcpy(start + 10, row + 10, sizeof(double) * 3);
         for (int c = 0; c < 7; c++)
             if (!isfinite(slopes[c]) && status == PLANNED)
                 status = STATE_NOT_FINITE;
@@ -1770,7 +1778,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 6
+#define KERNELS_VERSION 7
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

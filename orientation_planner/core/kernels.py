@@ -21,7 +21,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 6
+VERSION = 7
 
 try:
     from . import _kernels as COMPILED
@@ -460,14 +460,16 @@ class PosePlan:
     A PoseArray's default plan as ``pose_plan`` solved it: N knots, m ticks after them.
 
     ``position`` (3 floats, m) and ``orientation`` (4 floats, unit wxyz): waypoint 0 as sent;
-    ``slopes`` (14,): the spline's start, then end, slopes [v, xi_dot]; ``times`` (N,) s from
-    0 and ``points`` (N, 3) m: the knots; ``solve``: the spline as ``pose_spline`` gives it;
-    ``rows`` (N + m, POSE_ROW) at the knots, then at the ticks, and their ``figures`` (split
-    after the knots).
+    ``state``: the start state's p (3,), v (3,), q (4,), omega (3,), copied from the state row
+    (None without one); ``slopes`` (14,): the spline's start, then end, slopes [v, xi_dot];
+    ``times`` (N,) s from 0 and ``points`` (N, 3) m: the knots; ``solve``: the spline as
+    ``pose_spline`` gives it; ``rows`` (N + m, POSE_ROW) at the knots, then at the ticks, and
+    their ``figures`` (split after the knots).
     """
 
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float]
+    state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
     slopes: np.ndarray
     times: np.ndarray
     points: np.ndarray
@@ -503,9 +505,45 @@ def pose_array_header(data: bytes) -> PoseArrayHeader | None:
     return None if header is None else PoseArrayHeader(*header)
 
 
+@dataclass(frozen=True, slots=True)
+class PlanBuffers:
+    """
+    The arrays that one ``pose_plan`` call of ``knots`` knots and ``ticks`` ticks fills.
+
+    Allocated ahead of an input (``allocate``), so that its replan allocates none; used once, as
+    the plan made keeps them: ``slopes`` (14,), ``times`` (knots,), ``points`` (knots, 3),
+    ``aligned`` (knots, 4), ``columns`` (4, 7, knots - 1), ``bounds`` and ``scale`` (knots -
+    1,), ``start`` (13,) the start state's p, v, q, omega and ``state`` its four views (a
+    StartState's arrays), ``rows`` (knots + ticks, POSE_ROW).
+    """
+
+    knots: int
+    ticks: int
+    slopes: np.ndarray
+    times: np.ndarray
+    points: np.ndarray
+    aligned: np.ndarray
+    columns: np.ndarray
+    bounds: np.ndarray
+    scale: np.ndarray
+    start: np.ndarray
+    state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    rows: np.ndarray
+
+    @classmethod
+    def allocate(cls, knots: int, ticks: int) -> 'PlanBuffers':
+        """Allocate the arrays of a plan of ``knots`` knots (>= 2) and ``ticks`` ticks."""
+        start = np.empty(13)
+        return cls(knots, ticks, np.empty(14), np.empty(knots), np.empty((knots, 3)),
+                   np.empty((knots, 4)), np.empty((4, 7, knots - 1)), np.empty(knots - 1),
+                   np.empty(knots - 1), start, (start[:3], start[3:6], start[6:10], start[10:]),
+                   np.empty((knots + ticks, POSE_ROW)))
+
+
 def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | None,
               state: np.ndarray | None, bounds: tuple, shortest: bool, min_norm: float,
-              resolution: float, first_ns: int, period_ns: int, count: int) -> PosePlan | None:
+              resolution: float, first_ns: int, period_ns: int, count: int,
+              buffers: PlanBuffers | None = None) -> PosePlan | None:
     """
     Plan a PoseArray's default plan and its first block in one compiled call -> PosePlan.
 
@@ -515,31 +553,30 @@ def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | N
     the waypoints ``lead`` s later; its v and omega are the start slopes (none: at rest).
     ``bounds`` as check_waypoints takes them; ``shortest``, ``min_norm``, ``resolution`` as
     pose_spline; ``count`` ticks from first_ns, ``period_ns`` apart, sampled after the knots as
-    pose_block does. None for anything that the general path (``replan.plan_input``, then
-    ``Plan.first_block``) must plan or refuse itself: a check that fails, a repeated waypoint,
-    a start state that is not finite, a singular solve, a plan not finite at its knots (the
-    norm guard's suspects are the caller's, as pose_spline's are), and where the extension is
-    not built: compiled only, its twin is that general path, which plans the same bit for bit
-    (test/test_direct.py).
+    pose_block does, into ``buffers`` where they have these sizes (else new arrays). None for
+    anything that the general path (``replan.plan_input``, then ``Plan.first_block``) must plan
+    or refuse itself: a check that fails, a repeated waypoint, a start state that is not
+    finite, a singular solve, a plan not finite at its knots (the norm guard's suspects are
+    the caller's, as pose_spline's are), and where the extension is not built: compiled only,
+    its twin is that general path, which plans the same bit for bit (test/test_direct.py).
     """
     if COMPILED is None:
         return None
     knots = header.count + (lead is not None)
-    slopes, times, points, aligned = (np.empty(14), np.empty(knots), np.empty((knots, 3)),
-                                      np.empty((knots, 4)))
-    columns = np.empty((4, 7, knots - 1))
-    norm_bounds, scale = np.empty(knots - 1), np.empty(knots - 1)
-    rows = np.empty((knots + count, POSE_ROW))
+    if buffers is None or buffers.knots != knots or buffers.ticks != count:
+        buffers = PlanBuffers.allocate(knots, count)
+    b = buffers
     status, lowest, peak, suspects, position, orientation = COMPILED.pose_plan(
         data, header.offset, header.count, step, math.nan if lead is None else lead, state,
-        *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, slopes, times,
-        points, aligned, columns, norm_bounds, scale, rows)
+        *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, b.slopes, b.times,
+        b.points, b.aligned, b.columns, b.bounds, b.scale, b.start, b.rows)
     if status != 0:
         return None
     suspects = np.array(suspects, dtype=int) if suspects else NO_INDICES
-    return PosePlan(position, orientation, slopes, times, points,
-                    PoseSplineSolve(aligned, columns, norm_bounds, scale, suspects, lowest),
-                    rows, _figures(True, peak))
+    return PosePlan(position, orientation, None if state is None else b.state, b.slopes,
+                    b.times, b.points,
+                    PoseSplineSolve(b.aligned, b.columns, b.bounds, b.scale, suspects, lowest),
+                    b.rows, _figures(True, peak))
 
 
 def tick_times(first_ns: int, period_ns: int, count: int) -> np.ndarray:

@@ -99,7 +99,7 @@ class PoseSpline:
         joint.start_time = float(times[0])
         joint.duration = float(knots[-1])
         joint._times, joint._points, joint._solved = times, points, solved
-        joint._start_velocity, joint._end_velocity = start[:3], end[:3]
+        joint._end_slopes = start, end         # (7,) each: the position path's are [:3]
         joint._orientation = joint._position = None
         if not guard_settled(solved, DEFAULT_MIN_NORM):
             joint.orientation           # the norm guard refines its bounds, or refuses, now
@@ -118,9 +118,9 @@ class PoseSpline:
     def position(self) -> SplinePath:
         """Return the SplinePath of components 0 to 2 (from_solve: built when first asked)."""
         if self._position is None:
+            start, end = self._end_slopes
             self._position = SplinePath.on_spline(self._spline.components(slice(0, 3)),
-                                                  self._times, self._points,
-                                                  self._start_velocity, self._end_velocity)
+                                                  self._times, self._points, start[:3], end[:3])
         return self._position
 
     def same_from(self, other: 'PoseSpline') -> float:

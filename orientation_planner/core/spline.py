@@ -74,7 +74,6 @@ class ClampedCubicSpline:
         """Hold a whole solve: ``columns`` (4, d, n - 1) on ``times`` (n,)."""
         self.times = times
         self._columns = columns
-        self._coefficients = columns.transpose(2, 0, 1)    # (n-1, 4, d) view: a, b, c, d
         self._base, self._first = columns, 0               # the whole solve, and where in it
 
     def components(self, rows: slice) -> 'ClampedCubicSpline':
@@ -82,7 +81,6 @@ class ClampedCubicSpline:
         part = object.__new__(ClampedCubicSpline)
         part.times = self.times
         part._columns = self._columns[:, rows]
-        part._coefficients = part._columns.transpose(2, 0, 1)
         part._base, part._first = self._base, self._first + rows.indices(self.dimension)[0]
         return part
 
@@ -103,7 +101,7 @@ class ClampedCubicSpline:
     @property
     def dimension(self) -> int:
         """Return the number of components d."""
-        return self._coefficients.shape[2]
+        return self._columns.shape[1]
 
     def columns(self, t: ArrayLike, order: int = 2) -> np.ndarray:
         """

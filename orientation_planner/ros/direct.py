@@ -20,13 +20,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import messages
 from ..core import kernels
 from ..core.config import Config
 from ..core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
 from ..core.pose_spline import PoseSpline
 from ..core.replan import NS, Replan, start_rule, StartOffset
-from ..core.trajectory import PoseTrajectory
+from ..core.trajectory import PoseTrajectory, StartState
 from ..core.waypoints import CHECK_BOUNDS, is_moving
 from .plan import FIRST_BLOCK, tick_count
 from .ticker import Basis
@@ -34,16 +33,15 @@ from .ticker import Basis
 POSE_BYTES = 7 * 8          # a Pose in CDR: position and orientation, 7 float64
 
 
-@dataclass(frozen=True, slots=True)
-class DirectPlan:
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DirectPlan(Replan):
     """
-    A PoseArray planned in one call: its Replan and its first block, for ``Plan.take_block``.
+    A PoseArray planned in one call: a Replan with its first block, for ``Plan.take_block``.
 
     ``waypoints``: their count; ``rows`` (knots + count, 19) at the ``knots`` knots, then at
     ``count`` ticks from tick ``first``; ``figures``: theirs.
     """
 
-    replan: Replan
     waypoints: int
     rows: np.ndarray
     knots: int
@@ -61,10 +59,14 @@ def _planner_frame(data: bytes, header: kernels.PoseArrayHeader, config: Config)
     return data[header.frame_start:header.frame_start + header.frame_length] == frame
 
 
-def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan | None:
+def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
+         buffers: kernels.PlanBuffers | None = None,
+         header: kernels.PoseArrayHeader | None = None) -> DirectPlan | None:
     """
     Plan a PoseArray's CDR bytes received at ``now_ns`` from ``basis`` -> DirectPlan.
 
+    ``buffers``: arrays allocated ahead for it (``buffers_after``), used if their sizes are its;
+    ``header``: its pose_array_header, if read already (else read here).
     None: the general path plans it (another kind of plan, another encoding, or anything that
     path would refuse or plan otherwise, such as a served state not sampled yet). PlanningError
     where the norm guard refuses the spline, as the general path does.
@@ -74,7 +76,8 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
             or options.orientation_method != 'spline' or options.limits.active
             or basis.schedule.scaled):
         return None
-    header = kernels.pose_array_header(data)
+    if header is None:
+        header = kernels.pose_array_header(data)
     if header is None or header.frame_length and not _planner_frame(data, header, config):
         return None
     n, step = header.count, config.segment_duration
@@ -95,10 +98,10 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
     count = tick_count(start + round(duration * NS), grid, first, FIRST_BLOCK)
     solved = kernels.pose_plan(data, header, step, lead, row, CHECK_BOUNDS, options.shortest_path,
                                DEFAULT_MIN_NORM, NORM_RESOLUTION, grid.stamp(first) - start,
-                               grid.period_ns, count)
+                               grid.period_ns, count, buffers)
     if solved is None:
         return None
-    state = None if row is None else messages.row_state(row.tolist())
+    state = None if solved.state is None else StartState(*solved.state)
     times = solved.times
     joint = PoseSpline.from_solve(times, times, solved.points, solved.solve,
                                   solved.slopes[:7], solved.slopes[7:])
@@ -108,5 +111,10 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis) -> DirectPlan |
     offset = None
     if state is not None and lead is None:      # its pose replaced waypoint 0
         offset = StartOffset.between(solved.position, solved.orientation, state, config)
-    return DirectPlan(Replan(trajectory, start, note, state, offset), n, solved.rows,
-                      len(times), solved.figures, first, count)
+    return DirectPlan(trajectory, start, note, state, offset, waypoints=n, rows=solved.rows,
+                      knots=len(times), figures=solved.figures, first=first, count=count)
+
+
+def buffers_after(planned: DirectPlan) -> kernels.PlanBuffers:
+    """Allocate the arrays of the next plan of a PoseArray as large as ``planned``'s input."""
+    return kernels.PlanBuffers.allocate(planned.knots, FIRST_BLOCK)

@@ -9,7 +9,7 @@ as CDR too (:func:`path_cdr`, :func:`trajectory_cdr`), the other outputs built a
 Times are int nanoseconds of the node clock at this edge (bench/results/costs.md: the costs).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from operator import itemgetter
 import struct
@@ -25,7 +25,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import quaternion as quat
-from ..core.kernels import pose_array_header, split_poses
+from ..core.kernels import pose_array_header, PoseArrayHeader, split_poses
 from ..core.replan import NS, Waypoints
 from ..errors import PlanningError
 from ..core.trajectory import StartState, TrajectorySample
@@ -172,12 +172,15 @@ class InputExtent:
 
     size: bytes, the encapsulation header included; poses: the length of its ``poses`` (a
     MultiDOFJointTrajectory: ``points``) sequence, None when the bytes are not plain CDR or end
-    before it; joints: a MultiDOFJointTrajectory's ``joint_names`` count, else None.
+    before it; joints: a MultiDOFJointTrajectory's ``joint_names`` count, else None; header: a
+    PoseArray's as ``kernels.pose_array_header`` reads it (None where it does not), for the
+    direct path (ros/direct.py) not to read it again.
     """
 
     size: int
     poses: int | None = None
     joints: int | None = None
+    header: PoseArrayHeader | None = field(default=None, compare=False, repr=False)
 
 
 def input_extent(data: bytes, kind: InputKind = InputKind.POSE_ARRAY) -> InputExtent:
@@ -185,7 +188,7 @@ def input_extent(data: bytes, kind: InputKind = InputKind.POSE_ARRAY) -> InputEx
     if kind is InputKind.POSE_ARRAY:
         header = pose_array_header(data)    # compiled, nothing decoded (None: read below)
         if header is not None:
-            return InputExtent(len(data), header.count)
+            return InputExtent(len(data), header.count, header=header)
     joints = None
     try:
         cdr = _Cdr(data)
@@ -299,15 +302,15 @@ def read_trajectory(data: bytes | MultiDOFJointTrajectory) -> Waypoints:
     count = cdr.uint32()
     rows, times, twists = [], [], {}             # not sized by the count: the bytes end first
     for k in range(count):
-        for field, size in (('transforms', 7), ('velocities', 6), ('accelerations', 6)):
+        for part, size in (('transforms', 7), ('velocities', 6), ('accelerations', 6)):
             n = cdr.uint32()
-            if n > 1 or (n == 0 and field == 'transforms'):
-                raise PlanningError(f'waypoint {k}: {field}: {n} for one joint (need '
+            if n > 1 or (n == 0 and part == 'transforms'):
+                raise PlanningError(f'waypoint {k}: {part}: {n} for one joint (need '
                                     f'{"exactly" if size == 7 else "at most"} one)')
             values = cdr.doubles(size * n)
-            if field == 'transforms':
+            if part == 'transforms':
                 rows.append(values)
-            elif n and field == 'velocities' and k in (0, count - 1):
+            elif n and part == 'velocities' and k in (0, count - 1):
                 twists[k] = values.copy()
         times.append(cdr.duration_ns())
     times = np.array(times, dtype=np.int64)

@@ -303,7 +303,7 @@ class PlannerNode(LifecycleNode):
         if self._recorder is not None:
             self._recorder.write(source.subscription.topic_name, data, now)
         try:
-            plan, note = self._replanner.accept(topic, data, now)
+            plan, note = self._replanner.accept(topic, data, now, extent.header)
         except PlanningError as error:
             self._reject(topic, str(error), now, extent)
             return

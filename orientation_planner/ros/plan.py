@@ -63,7 +63,7 @@ class SampleBlock:
 
     grid: Grid | None
     first: int
-    rows: messages.SampleRows | list
+    rows: messages.SampleRows | tuple
     peak_omega: float
     schedule: SpeedSchedule | None = None
     moving: int = 0
@@ -108,6 +108,12 @@ class Figures:
     continuity: Continuity | None = None
 
 
+#: A plan's figures before it is handed over, and its block before it is sampled (both frozen,
+#: shared: a plan replaces them).
+NO_FIGURES = Figures()
+NOT_SAMPLED = SampleBlock(None, 0, (), 0.0)
+
+
 class Plan:
     """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
 
@@ -133,9 +139,9 @@ class Plan:
         self.previous = previous
         self.origin = origin
         self.start_offset = start_offset
-        self.figures = Figures()
+        self.figures = NO_FIGURES
         self.ended = False              # its end sample went out (hold_after_end false)
-        self.block = SampleBlock(None, 0, [], 0.0)
+        self.block = NOT_SAMPLED
         self.start_tau = None           # tau(start_ns), fixed when it takes over
         self._end_rows = None
         self._over = None               # (grid, schedule, j): tick j was past the end
@@ -253,7 +259,7 @@ class Plan:
             self.block = SampleBlock(block.grid, block.first + ticks, block.rows, block.peak_omega,
                                      schedule, block.moving)
         else:
-            self.block = SampleBlock(None, 0, [], block.peak_omega)
+            self.block = SampleBlock(None, 0, (), block.peak_omega)
 
     def first_block(self, grid: Grid, j: int, schedule: SpeedSchedule) -> None:
         """Sample the first ticks from tick j and check the plan finite at its knots, together."""

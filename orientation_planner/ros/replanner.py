@@ -16,6 +16,7 @@ at the reader. See ros/ticker.py for the hand-over.
 import time
 from typing import Callable
 
+from ..core.kernels import PlanBuffers, PoseArrayHeader
 from ..core.replan import NS, plan_input
 from ..errors import PlanningError
 from . import direct
@@ -46,6 +47,8 @@ class Replanner:
         self._parameters = parameters
         self._now = now_ns
         self._lead = INITIAL_LEAD           # s, see basis
+        self._planned: direct.DirectPlan | None = None     # the last input the direct path took
+        self._buffers: PlanBuffers | None = None      # for the next one, see prepare
 
     def basis(self) -> Basis:
         """
@@ -64,9 +67,12 @@ class Replanner:
                 basis = Basis(basis.served, grid, lead, basis.switches, basis.schedule)
         return basis
 
-    def accept(self, topic: str, data: bytes, now_ns: int) -> tuple[Plan, str]:
+    def accept(self, topic: str, data: bytes, now_ns: int,
+               header: PoseArrayHeader | None = None) -> tuple[Plan, str]:
         """
         Plan one input and make it the pending plan -> (Plan, log note); PlanningError if bad.
+
+        ``header``: a PoseArray's, read when it was sized (InputExtent), else read here.
 
         If a pending plan took over or the grid restarted meanwhile (the state planned from is
         stale), or a continuing plan's start went out before planning was done, it plans again
@@ -76,7 +82,7 @@ class Replanner:
         for attempt in range(1, PLAN_ATTEMPTS + 1):
             basis = self.basis()
             began = time.perf_counter()
-            plan, note = self.plan(topic, data, now_ns, basis)
+            plan, note = self.plan(topic, data, now_ns, basis, header)
             self._lead = max(LEAD_FACTOR * (time.perf_counter() - began),
                              LEAD_DECAY * self._lead)
             continuing = (basis.served is not None and
@@ -91,14 +97,28 @@ class Replanner:
                 # the served one: the jump is reported.
                 note += (f'; planned past its start {PLAN_ATTEMPTS} times: starts '
                          f'{(plan.start_ns - planned_start) / NS:.4f} s late, with a jump')
+            self.prepare()
             return plan, note
         raise PlanningError(f'the served plan changed {PLAN_ATTEMPTS} times while this input '
                             'was planned; send it again')
 
-    def plan(self, topic: str, data: bytes, now_ns: int,
-             basis: Basis | None = None) -> tuple[Plan, str]:
+    def prepare(self) -> None:
+        """
+        Allocate the arrays of the next input the direct path plans, if like the last one.
+
+        After a hand-over (accept), not in the planning time: a replan of a PoseArray as large
+        as the last then allocates nothing. Each set is used once (the plan keeps its arrays).
+        """
+        planned, self._planned = self._planned, None
+        if planned is not None:
+            self._buffers = direct.buffers_after(planned)
+
+    def plan(self, topic: str, data: bytes, now_ns: int, basis: Basis | None = None,
+             header: PoseArrayHeader | None = None) -> tuple[Plan, str]:
         """
         Parse, check and plan one input (CDR bytes) from ``basis`` -> (Plan, note).
+
+        ``header``: a PoseArray's (pose_array_header), if read already.
 
         The plan is not offered to the ticks (see accept); its first ticks are sampled.
         PlanningError if the input is bad.
@@ -107,10 +127,12 @@ class Replanner:
         served, grid, schedule = basis.served, basis.grid, basis.schedule
         source = self._inputs[topic]
         config = self._parameters.config
-        fast = (direct.plan(config, data, now_ns, basis)
+        buffers, self._buffers = self._buffers, None        # used once
+        fast = (direct.plan(config, data, now_ns, basis, buffers, header)
                 if source.kind is InputKind.POSE_ARRAY else None)
+        self._planned = fast
         if fast is not None:
-            replan, waypoints = fast.replan, fast.waypoints
+            replan, waypoints = fast, fast.waypoints
         else:
             read = source.read(data)
             replan = plan_input(
