@@ -188,7 +188,7 @@ class Replan:
     start_ns: int
     note: str
     start_state: StartState | None
-    start_offset: StartOffset | None = None
+    start_offset: StartOffset | None
 
 
 def _duplicate(waypoints: Waypoints, times: np.ndarray) -> int | None:

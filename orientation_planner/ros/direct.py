@@ -33,7 +33,7 @@ from .ticker import Basis
 POSE_BYTES = 7 * 8          # a Pose in CDR: position and orientation, 7 float64
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@dataclass(frozen=True, slots=True)
 class DirectPlan(Replan):
     """
     A PoseArray planned in one call: a Replan with its first block, for ``Plan.take_block``.
@@ -111,8 +111,8 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
     offset = None
     if state is not None and lead is None:      # its pose replaced waypoint 0
         offset = StartOffset.between(solved.position, solved.orientation, state, config)
-    return DirectPlan(trajectory, start, note, state, offset, waypoints=n, rows=solved.rows,
-                      knots=len(times), figures=solved.figures, first=first, count=count)
+    return DirectPlan(trajectory, start, note, state, offset, n, solved.rows, len(times),
+                      solved.figures, first, count)
 
 
 def buffers_after(planned: DirectPlan) -> kernels.PlanBuffers:
