@@ -35,7 +35,7 @@ from orientation_planner.core.replan import plan_input
 from orientation_planner.core.scaling import SpeedSchedule
 from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.ros import direct, messages, replanner
-from orientation_planner.ros.plan import Grid, Plan
+from orientation_planner.ros.plan import FIRST_BLOCK, Grid, Plan
 from orientation_planner.ros.replanner import Replanner
 from orientation_planner.ros.ticker import Basis
 
@@ -102,7 +102,7 @@ class DefaultReplan:
     def prepare(self) -> None:
         """Allocate what the next direct plan fills, as the node does after a hand-over."""
         self.replanner.prepare()
-        self.buffers = kernels.PlanBuffers.allocate(WAYPOINTS, 8)
+        self.buffers = kernels.PlanBuffers.allocate(WAYPOINTS, FIRST_BLOCK)
 
     def replanner_plan(self) -> None:
         """Run Replanner.plan: read, check, plan, first block with the knot check."""
@@ -125,7 +125,8 @@ class DefaultReplan:
         basis = self.basis
         row = basis.served.state_row(basis.grid, basis.next_tick_ns, basis.schedule)
         kernels.pose_plan(self.data, self.header, 1.0, None, row, CHECK_BOUNDS, True,
-                          DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, 8, self.buffers)
+                          DEFAULT_MIN_NORM, NORM_RESOLUTION, 0, PERIOD_NS, FIRST_BLOCK,
+                          self.buffers)
 
     def read(self) -> None:
         """Read the PoseArray's CDR bytes (messages.read_pose_array)."""

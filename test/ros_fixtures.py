@@ -175,9 +175,12 @@ def common_span(*logs):
     """
     logs = [list(log) for log in logs]
     spans = [header_stamps(log) for log in logs]
+    assert all(spans), 'a log is empty'
     first, last = max(span[0] for span in spans), min(span[-1] for span in spans)
-    return [[message for message, stamp in zip(log, span) if first <= stamp <= last]
-            for log, span in zip(logs, spans)]
+    cut = [[message for message, stamp in zip(log, span) if first <= stamp <= last]
+           for log, span in zip(logs, spans)]
+    assert len(cut[0]) >= 2, f'the logs span {len(cut[0])} common ticks'
+    return cut
 
 
 def missed_ticks(stamps, period):

@@ -21,7 +21,7 @@ from orientation_planner.errors import PlanningError
 from orientation_planner.ros import direct, messages
 from orientation_planner.ros.plan import Grid
 from orientation_planner.ros.replanner import Replanner
-from orientation_planner.ros.ticker import Basis
+from orientation_planner.ros.ticker import Basis, Offer
 import pytest
 from rclpy.serialization import serialize_message
 
@@ -453,9 +453,56 @@ def test_arrays_allocated_ahead_are_used_once_and_plan_the_same(mode, monkeypatc
     assert np.shares_memory(second.previous.position, buffers.start) == (mode == 'continuous')
     assert replanner._buffers is None                               # used once
     assert (_bits(first.block.rows.array), _bits(first.trajectory._knot_times)) == kept
-    third, _ = replanner.plan('waypoints', data, NOW_NS, basis)     # nothing prepared
-    assert not np.shares_memory(third.block.rows.array, second.block.rows.array)
     assert_same(node, general)
+
+
+@needs_kernels
+def test_a_plan_shorter_than_a_block_gets_arrays_of_its_own_tick_count(monkeypatch):
+    """Two waypoints 2 ms apart at 1 kHz: 4 ticks in the first block, and so in the next set."""
+    replanner, basis = _replanner(segment_duration=0.002), _basis(served=False)
+    data = _data(*_motion(np.random.default_rng(45), 2))
+    first, _ = replanner.plan('waypoints', data, NOW_NS, basis)
+    replanner.prepare()
+    buffers = replanner._buffers
+    assert (buffers.knots, buffers.ticks) == (2, len(first.block.rows.array)) == (2, 4)
+    taken, node, general = _both(replanner, data, basis, monkeypatch)
+    assert taken and np.shares_memory(node[0].block.rows.array, buffers.rows)
+    assert_same(node, general)
+
+
+class _Ticker:
+    """A ticker whose served plan changes under the first ``stale`` offers, then takes one."""
+
+    threaded = False
+
+    def __init__(self, basis, stale):
+        self._basis, self._stale, self.offered = basis, stale, []
+
+    def basis(self):
+        return self._basis
+
+    def offer(self, plan, basis, late_ok):
+        self.offered.append(plan)
+        return Offer.STALE if len(self.offered) <= self._stale else Offer.PENDING
+
+
+@needs_kernels
+def test_a_plan_made_again_after_a_stale_offer_has_arrays_of_its_own(monkeypatch):
+    """A second attempt of accept: the first took the set allocated ahead, this one allocates."""
+    basis, rng = _basis(), np.random.default_rng(49)
+    replanner = _replanner()
+    replanner._ticker = ticker = _Ticker(basis, stale=1)
+    replanner.plan('waypoints', _data(*_motion(rng, 30)), NOW_NS, basis)
+    replanner.prepare()
+    buffers = replanner._buffers
+    data = _data(*_motion(rng, 30))
+    plan, note = replanner.accept('waypoints', data, NOW_NS)
+    stale, taken = ticker.offered
+    assert plan is taken and replanner._buffers is None
+    assert np.shares_memory(stale.block.rows.array, buffers.rows)
+    assert not np.shares_memory(taken.block.rows.array, buffers.rows)
+    _, _, general = _both(replanner, data, basis, monkeypatch)
+    assert_same((plan, note), general)
 
 
 @needs_kernels

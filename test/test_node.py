@@ -825,3 +825,23 @@ def test_large_blocks_are_reused_instead_of_mapped_afresh():
         return faults
     faults_of_three_blocks()
     assert faults_of_three_blocks() < 0.01 * 3 * (6 << 20) // 4096
+
+
+def test_the_next_pose_array_fills_the_arrays_allocated_after_a_hand_over(ros):
+    """After each hand-over the node allocates what the next as large an input fills."""
+    planner = ros.planner('/prepared', rate_hz=200.0, segment_duration=0.3)
+    probe = ros.probe('/prepared')
+    diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
+    probe.publish('waypoints', _pose_array())
+    _diagnostics(diagnostics, planner, inputs_accepted='1')
+    replanner = planner._replanner
+    assert wait_until(lambda: replanner._buffers is not None)
+    buffers = replanner._buffers
+    assert buffers.knots == len(POSITIONS)
+    probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))
+    _diagnostics(diagnostics, planner, inputs_accepted='2')
+    assert wait_until(lambda: replanner._buffers is not buffers)   # a new set for the third
+    taken = planner._ticker.pending or planner._ticker.served
+    assert taken.source == 'waypoints'
+    assert np.shares_memory(taken.trajectory._knot_times, buffers.times)
+    assert not np.shares_memory(replanner._buffers.rows, buffers.rows)

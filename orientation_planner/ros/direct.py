@@ -65,8 +65,8 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
     """
     Plan a PoseArray's CDR bytes received at ``now_ns`` from ``basis`` -> DirectPlan.
 
-    ``buffers``: arrays allocated ahead for it (``buffers_after``), used if their sizes are its;
-    ``header``: its pose_array_header, if read already (else read here).
+    ``buffers``: arrays allocated ahead for it (``Replanner.prepare``), used if their sizes are
+    its; ``header``: ``pose_array_header(data)`` if read already (else read here).
     None: the general path plans it (another kind of plan, another encoding, or anything that
     path would refuse or plan otherwise, such as a served state not sampled yet). PlanningError
     where the norm guard refuses the spline, as the general path does.
@@ -113,8 +113,3 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
         offset = StartOffset.between(solved.position, solved.orientation, state, config)
     return DirectPlan(trajectory, start, note, state, offset, n, solved.rows, len(times),
                       solved.figures, first, count)
-
-
-def buffers_after(planned: DirectPlan) -> kernels.PlanBuffers:
-    """Allocate the arrays of the next plan of a PoseArray as large as ``planned``'s input."""
-    return kernels.PlanBuffers.allocate(planned.knots, FIRST_BLOCK)

@@ -317,6 +317,7 @@ class PlannerNode(LifecycleNode):
         self._ticker.let_start(plan)
         self._ticker.free_retired()
         try:
+            self._replanner.prepare()       # the arrays of the next input, after the hand-over
             self.get_logger().info(
                 f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '
                 f'{plan.trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} '

@@ -47,8 +47,8 @@ class Replanner:
         self._parameters = parameters
         self._now = now_ns
         self._lead = INITIAL_LEAD           # s, see basis
-        self._planned: direct.DirectPlan | None = None     # the last input the direct path took
-        self._buffers: PlanBuffers | None = None      # for the next one, see prepare
+        self._planned: tuple[int, int] | None = None   # (knots, ticks) of the last direct plan
+        self._buffers: PlanBuffers | None = None        # for the next one, see prepare
 
     def basis(self) -> Basis:
         """
@@ -72,7 +72,8 @@ class Replanner:
         """
         Plan one input and make it the pending plan -> (Plan, log note); PlanningError if bad.
 
-        ``header``: a PoseArray's, read when it was sized (InputExtent), else read here.
+        ``header``: ``pose_array_header(data)`` of these bytes, read when they were sized
+        (InputExtent), else read here.
 
         If a pending plan took over or the grid restarted meanwhile (the state planned from is
         stale), or a continuing plan's start went out before planning was done, it plans again
@@ -97,28 +98,28 @@ class Replanner:
                 # the served one: the jump is reported.
                 note += (f'; planned past its start {PLAN_ATTEMPTS} times: starts '
                          f'{(plan.start_ns - planned_start) / NS:.4f} s late, with a jump')
-            self.prepare()
             return plan, note
         raise PlanningError(f'the served plan changed {PLAN_ATTEMPTS} times while this input '
                             'was planned; send it again')
 
     def prepare(self) -> None:
         """
-        Allocate the arrays of the next input the direct path plans, if like the last one.
+        Allocate the arrays of the next input the direct path plans, if sized like the last.
 
-        After a hand-over (accept), not in the planning time: a replan of a PoseArray as large
-        as the last then allocates nothing. Each set is used once (the plan keeps its arrays).
+        After a hand-over (the node calls it once the plan's first tick has had its turn), not
+        in the planning time: a replan of a PoseArray as large as the last then allocates
+        nothing. Each set is used once (the plan keeps its arrays).
         """
         planned, self._planned = self._planned, None
         if planned is not None:
-            self._buffers = direct.buffers_after(planned)
+            self._buffers = PlanBuffers.allocate(*planned)
 
     def plan(self, topic: str, data: bytes, now_ns: int, basis: Basis | None = None,
              header: PoseArrayHeader | None = None) -> tuple[Plan, str]:
         """
         Parse, check and plan one input (CDR bytes) from ``basis`` -> (Plan, note).
 
-        ``header``: a PoseArray's (pose_array_header), if read already.
+        ``header``: ``pose_array_header(data)``, if read already.
 
         The plan is not offered to the ticks (see accept); its first ticks are sampled.
         PlanningError if the input is bad.
@@ -130,7 +131,7 @@ class Replanner:
         buffers, self._buffers = self._buffers, None        # used once
         fast = (direct.plan(config, data, now_ns, basis, buffers, header)
                 if source.kind is InputKind.POSE_ARRAY else None)
-        self._planned = fast
+        self._planned = None if fast is None else (fast.knots, fast.count)
         if fast is not None:
             replan, waypoints = fast, fast.waypoints
         else:
