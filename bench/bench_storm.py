@@ -125,16 +125,22 @@ def main():
     print(text)
 
 
+def _tree(results, name):
+    """Return the tree that the runs called ``name`` ran."""
+    return next(run['tree'] for run in results['runs'] if run['name'] == name)
+
+
 def markdown(results):
     """Render the results as storm.md."""
     s = results['settings']
     lines = ['# The storm: planner_node under a flood of inputs (bench/bench_storm.py)', '',
              f'planner_node at {s["node_rate"]:g} Hz, recording, default tick_priority; a '
              f'client sends {s["rate"]:g} PoseArrays a second for {s["duration"]:g} s (2 to 30 '
-             f'random unit quaternions, {100 * s["bad"]:.0f} % malformed). Old (6d9d6cd: '
-             'tick_priority 0 by default) and new (tick_priority 50, SCHED_FIFO) in turn, on '
-             f'{results["machine"]["cpus"]} cores shared with the client; 1-minute load '
-             f'average {results["machine"]["load_average_1min_at_end"]} at the end.', '',
+             f'random unit quaternions, {100 * s["bad"]:.0f} % malformed). Old '
+             f'(`{_tree(results, "old")}`; 6d9d6cd had tick_priority 0 by default) and new '
+             f'(`{_tree(results, "new")}`) in turn, on {results["machine"]["cpus"]} cores '
+             'shared with the client; 1-minute load average '
+             f'{results["machine"]["load_average_1min_at_end"]} at the end.', '',
              '| tree | ticks in its log | log span s | ticks missed (log) | sent | malformed | '
              'logged | accepted | rejected | exit | SCHED_FIFO refused |',
              '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |']
