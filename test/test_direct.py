@@ -534,3 +534,20 @@ def test_the_header_read_when_sized_plans_the_same(monkeypatch):
     taken, _, general = _both(replanner, data, basis, monkeypatch)
     assert taken
     assert_same(sized, general)
+
+
+@needs_kernels
+@pytest.mark.parametrize('wrong', ['start', 'rows', 'slopes'])
+def test_the_kernel_refuses_arrays_of_other_sizes(wrong):
+    """pose_plan checks every output's size before it writes: a ValueError, nothing planned."""
+    data = _data(*_motion(np.random.default_rng(53), 5))
+    header = kernels.pose_array_header(data)
+    b = kernels.PlanBuffers.allocate(5, 8)
+    # rows sets the tick count (its rows after the knots): fewer rows than knots is wrong
+    short = {'start': b.start[:12], 'rows': b.rows[:4], 'slopes': b.slopes[:13]}
+    outputs = {'slopes': b.slopes, 'start': b.start, 'rows': b.rows, wrong: short[wrong]}
+    with pytest.raises(ValueError, match='sizes do not match'):
+        kernels.COMPILED.pose_plan(
+            data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS, True,
+            DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, outputs['slopes'], b.times,
+            b.points, b.aligned, b.columns, b.bounds, b.scale, outputs['start'], outputs['rows'])
