@@ -120,10 +120,10 @@ def test_nothing_before_a_plan_then_rate_and_stamps(ros):
     assert not (poses or twists or accels)
     probe.publish('waypoints', _pose_array())
     assert wait_until(lambda: len(accels) >= 200)
-    time.sleep(0.05)
-    n = 150
-    stamps = header_stamps(poses)[:n]
-    assert stamps == header_stamps(twists)[:n] == header_stamps(accels)[:n]
+    poses, twists, accels = common_span(poses, twists, accels)
+    stamps = header_stamps(poses)
+    assert stamps == header_stamps(twists) == header_stamps(accels)     # none lost
+    assert len(stamps) >= 150
     # On the grid, and every tick absent from what the probe got is one the node counted missed
     # (the rate itself is bench/bench_node.py's: it depends on the host).
     assert missed_ticks(stamps, NS // 200) <= planner._counts.ticks_missed
