@@ -7,12 +7,12 @@ a zero quaternion, a quaternion of norm 2, one pose only, a waypoint repeated). 
 as its own process (bench/soak.py's ``Node``: record on, ``initial_pose`` held from the start,
 segment_duration 0.5, everything else at its default, tick_priority included), from the old
 tree and from this one in turn, ``--runs`` times each. Figures: ticks missed in the node's own
-log (gaps in its pose stamps) over the run, inputs logged, accepted and rejected (every one
-accounted for), the node's exit.
+log (gaps in its pose stamps) over the run, and their median per tree, inputs logged, accepted
+and rejected (every one accounted for), the node's exit.
 
 Writes bench/results/storm.json and storm.md. One command, from the repository root::
 
-    .venv/bin/python -m bench.bench_storm --old /work/wt-old [--runs 2]
+    .venv/bin/python -m bench.bench_storm --old /work/wt-old [--runs 3]
 """
 
 import argparse
@@ -20,6 +20,7 @@ import json
 import os
 from pathlib import Path
 import platform
+import statistics
 import tempfile
 import time
 
@@ -94,7 +95,7 @@ def main():
     """Run the storms, old and new in turn, and write bench/results/storm.json and storm.md."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--old', required=True, help='checkout of the old code (6d9d6cd)')
-    parser.add_argument('--runs', type=int, default=2, help='storms per tree')
+    parser.add_argument('--runs', type=int, default=3, help='storms per tree')
     parser.add_argument('--duration', type=float, default=10.0, help='s of storm')
     parser.add_argument('--rate', type=float, default=200.0, help='inputs a second')
     parser.add_argument('--bad', type=float, default=0.4, help='share of malformed inputs')
@@ -151,9 +152,15 @@ def markdown(results):
                      f'{run["inputs_accepted"]} | {run["inputs_rejected"]} | '
                      f'{run["exit_status"]}{" traceback" if run["traceback"] else ""} | '
                      f'{"yes" if run["tick_priority_refused"] else "no"} |')
-    lines += ['', 'Logged inputs are those the node took (its subscription keeps the newest '
-              'unread one: a flood is coalesced); accepted + rejected is what it planned or '
-              'refused of them.']
+    missed = {name: [run['missed_ticks_log'] for run in results['runs'] if run['name'] == name]
+              for name in ('old', 'new')}
+    lines += ['', 'Ticks missed, median of the runs: ' + ', '.join(
+        f'{name} {statistics.median(counts):g} (of {len(counts)})'
+        for name, counts in missed.items() if counts) + '. On this shared host one tree\'s '
+        'count varies from run to run by tens of ticks: compare medians of several runs.', '',
+        'Logged inputs are those the node took (its subscription keeps the newest '
+        'unread one: a flood is coalesced); accepted + rejected is what it planned or '
+        'refused of them.']
     return '\n'.join(lines) + '\n'
 
 
