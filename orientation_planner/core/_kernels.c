@@ -1625,11 +1625,10 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  * sample row p, q, v, omega, ...) and lead NaN the state's pose in place of waypoint 0, with
  * lead given before it at t = 0 (N = n + 1, waypoints at lead + k step); the state's p, v, q,
  * omega in start (left as it is without one); the start slopes from the state (else zero), the
- * end's zero (slopes: start, end); the spline (solve_pose:
- * lowest, and the suspects' segment indexes, a tuple) and the knot rows and m tick rows after
- * them (block_rows) with their peak |omega|^2. status: PLANNED, or why the caller plans it
- * the general way (which names what is wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR,
- * NOT_FINITE_AT_KNOTS. Rows is the scratch until block_rows fills it (it holds 19 (N + m)
+ * end's zero (slopes: start, end); the spline (solve_pose: lowest, and the suspects' segment
+ * indexes, a tuple) and the knot rows and m tick rows after them (block_rows) with their peak
+ * |omega|^2. status: PLANNED, or why the caller plans it the general way (which names what is
+ * wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS. Rows is the scratch until block_rows fills it (it holds 19 (N + m)
  * doubles, more than the 6 n + 5 N needed).
  */
 static PyObject *pose_plan(PyObject *self, PyObject *args)
