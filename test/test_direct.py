@@ -8,6 +8,9 @@ PlanningError: good inputs of every start rule, bad ones of every kind the gener
 random ones. The good ones must have taken the direct path, so that these comparisons compare.
 """
 
+import sys
+import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -551,3 +554,55 @@ def test_the_kernel_refuses_arrays_of_other_sizes(wrong):
             data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS, True,
             DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, outputs['slopes'], b.times,
             b.points, b.aligned, b.columns, b.bounds, b.scale, outputs['start'], outputs['rows'])
+
+
+def _another_thread_ran_inside(call, limit_s=30.0):
+    """
+    Tell whether another Python thread took the GIL while ``call()`` (a kernel) was running.
+
+    The switch interval is made far longer than the test, so the other thread can take the GIL
+    only where it is released: ``call()`` runs again and again until that thread has run, or
+    for ``limit_s`` at most.
+    """
+    inside, seen, go = [False], [], threading.Event()
+
+    def other():
+        go.wait()
+        seen.append(inside[0])
+    thread = threading.Thread(target=other)
+    thread.start()
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(100.0)
+    try:
+        inside[0] = True
+        go.set()
+        deadline = time.monotonic() + limit_s
+        while not seen and time.monotonic() < deadline:
+            call()
+        inside[0] = False
+    finally:
+        sys.setswitchinterval(interval)
+    thread.join()
+    return seen == [True]
+
+
+@needs_kernels
+def test_the_replan_and_tick_kernels_let_the_other_thread_run():
+    """pose_plan (executor) and pose_block (tick thread) release the GIL for their arithmetic."""
+    data = _data(*_motion(np.random.default_rng(59), 1000))
+    header = kernels.pose_array_header(data)
+    b = kernels.PlanBuffers.allocate(1000, 8)
+    compiled = kernels.COMPILED
+
+    def plan():
+        compiled.pose_plan(data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS,
+                           True, DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, b.slopes,
+                           b.times, b.points, b.aligned, b.columns, b.bounds, b.scale, b.start,
+                           b.rows)
+    plan()
+    rows = np.empty((4096, kernels.POSE_ROW))
+    assert _another_thread_ran_inside(plan)
+    assert _another_thread_ran_inside(
+        lambda: compiled.pose_block(b.times, b.columns, False, 0, PERIOD_NS, rows))
+    # the control: a kernel that holds the GIL lets the other thread run only after the loop
+    assert not _another_thread_ran_inside(lambda: compiled.row_figures(rows, 0), limit_s=1.0)

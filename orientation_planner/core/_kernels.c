@@ -1460,10 +1460,9 @@ static int figure_values(const double *rows, Py_ssize_t m, Py_ssize_t first, dou
 }
 
 /* row_figures of rows (m, 19) split at first, as a tuple (finite, peak). */
-static PyObject *figures(const double *rows, Py_ssize_t m, Py_ssize_t first)
+/* row_figures' result, (finite, peak) */
+static PyObject *figures(int finite, double peak)
 {
-    double peak;
-    int finite = figure_values(rows, m, first, &peak);
     return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
 }
 
@@ -1486,7 +1485,9 @@ static PyObject *row_figures(PyObject *self, PyObject *args)
     Py_ssize_t m = a[0].size / 19;
     if (a[0].size != 19 * m || first < 0 || first > m)
         return size_error(a, 1, "row_figures: sizes do not match");
-    PyObject *result = figures(a[0].data, m, first);
+    double peak;
+    int finite = figure_values(a[0].data, m, first, &peak);
+    PyObject *result = figures(finite, peak);
     release(a, 1);
     return result;
 }
@@ -1528,8 +1529,13 @@ static PyObject *pose_block(PyObject *self, PyObject *args)
     Py_ssize_t n = a[0].size, m = a[2].size / 19, at_knots = knots ? n : 0;
     if (n < 2 || a[1].size != 28 * (n - 1) || a[2].size != 19 * m || m < at_knots)
         return size_error(a, 3, "pose_block: sizes do not match");
+    double peak;
+    int finite;
+    Py_BEGIN_ALLOW_THREADS          /* held buffers only: the other thread may run meanwhile */
     block_rows(n, a[0].data, a[1].data, at_knots, first_ns, period_ns, m, a[2].data);
-    PyObject *result = figures(a[2].data, m, at_knots);
+    finite = figure_values(a[2].data, m, at_knots, &peak);
+    Py_END_ALLOW_THREADS
+    PyObject *result = figures(finite, peak);
     release(a, 3);
     return result;
 }
@@ -1681,10 +1687,13 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
     double *given = a[ROWS].data, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
            *suspects = quats + 4 * big;
     PyObject *suspect_list, *result = NULL;
-    int status = PLANNED;
+    int status = PLANNED, out_of_memory = 0;
     Py_ssize_t count = 0;
-    double lowest = NAN, peak = NAN, pose[7];
+    double lowest = NAN, peak = NAN, pose[7], *kept = NULL;
     const unsigned char *poses = (const unsigned char *)data.buf + offset;
+    /* From here to the rows' figures only held buffers are read and written: the tick thread
+     * may run meanwhile. */
+    PyThreadState *thread = PyEval_SaveThread();
     for (Py_ssize_t k = 0; k < n; k++) {
         memcpy(pose, poses + 56 * k, sizeof pose);          /* unaligned in the bytes */
         split_rows(1, pose, points + 3 * (before + k), raw + 4 * k);
@@ -1720,25 +1729,35 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         int info = solve_pose(big, times, points, quats, shortest, slopes, slopes + 7,
                               min_squared, resolution, a[ALIGNED].data, a[COLUMNS].data,
                               a[BOUNDS].data, a[SCALE].data, suspects, &count, &lowest);
-        if (info < 0) {
-            PyErr_NoMemory();
-            goto done;
-        }
+        out_of_memory = info < 0;
         status = info ? SINGULAR : PLANNED;
     }
-    /* the suspects (read before block_rows overwrites the scratch), none if not solved */
-    suspect_list = index_tuple(suspects, status == PLANNED ? count : 0);
-    if (suspect_list == NULL)
-        goto done;
-    if (status == PLANNED) {
+    if (status != PLANNED)
+        count = 0;
+    else if (count > 0) {       /* the suspects, kept before block_rows overwrites the scratch */
+        kept = PyMem_RawMalloc(sizeof(double) * (size_t)count);
+        out_of_memory = kept == NULL;
+        if (kept != NULL)
+            memcpy(kept, suspects, sizeof(double) * (size_t)count);
+    }
+    if (status == PLANNED && !out_of_memory) {
         block_rows(big, times, a[COLUMNS].data, big, first_ns, period_ns, big + m,
                    a[ROWS].data);
         if (!figure_values(a[ROWS].data, big + m, big, &peak))
             status = NOT_FINITE_AT_KNOTS;
     }
+    PyEval_RestoreThread(thread);
+    if (out_of_memory) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    suspect_list = index_tuple(kept, count);
+    if (suspect_list == NULL)
+        goto done;
     result = Py_BuildValue("(iddN(ddd)(dddd))", status, lowest, peak, suspect_list, first[0],
                            first[1], first[2], first[3], first[4], first[5], first[6]);
 done:
+    PyMem_RawFree(kept);
     PyBuffer_Release(&data);
     release(&state, 1);
     release(a, OUTPUTS);
