@@ -7,7 +7,8 @@ calls; compiled kernels on prepared arrays (one, and the two a default plan's so
 block take); the node's own steps of a 100-waypoint default replan on the general path, each
 alone (read, the plan, the first block) and together (``Replanner.plan`` with the direct path
 off); the direct path (ros/direct.py: its kernel call alone, ``direct.plan``, and
-``Replanner.plan``, what bench_planning times; each with the arrays it fills allocated ahead,
+``Replanner.plan``, what bench_planning times, and that with the trajectory that the node
+builds after the hand-over; each with the arrays it fills allocated ahead,
 as the node allocates them after a hand-over, ``Replanner.prepare``). One more probe spins for
 the idle time instead of sleeping: if it is still cold, idle CPU states are not the cause (or
 not all of it), the caches are (other tenants of the host between our calls).
@@ -108,6 +109,11 @@ class DefaultReplan:
         """Run Replanner.plan: read, check, plan, first block with the knot check."""
         self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
 
+    def replanner_plan_built(self):
+        """Run Replanner.plan, then build its trajectory (deferred until after the hand-over)."""
+        plan, _ = self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
+        return plan.trajectory
+
     def general_plan(self) -> None:
         """Run Replanner.plan with the direct path off: the general path's whole replan."""
         replanner.direct = SimpleNamespace(plan=lambda *args: None)
@@ -206,7 +212,9 @@ def run(args):
               'general path: Replanner.plan, the direct path off': replan.general_plan,
               'direct path: its kernel call (kernels.pose_plan)': replan.direct_kernel,
               'direct path: direct.plan': replan.direct_plan,
-              'direct path: Replanner.plan (all of it)': replan.replanner_plan}
+              'direct path: Replanner.plan (all of it, to the hand-over)': replan.replanner_plan,
+              'direct path: Replanner.plan, then the trajectory built':
+                  replan.replanner_plan_built}
     direct_probes = [name for name in probes if name.startswith('direct path')]
     results = {name: _time(probe, args.idle, args.samples,
                            after=replan.prepare if name in direct_probes else lambda: None)
@@ -233,7 +241,8 @@ def markdown(results):
                      f'{row["warm_us"]:.1f} | {ratio:.1f}x |')
     probes = results['probes']
     general = probes['general path: Replanner.plan, the direct path off']
-    plan = probes['direct path: Replanner.plan (all of it)']
+    plan = probes['direct path: Replanner.plan (all of it, to the hand-over)']
+    built = probes['direct path: Replanner.plan, then the trajectory built']
     spun = probes['Replanner.plan after spinning, not sleeping']
     steps = sum(probes[f'general path: {name} only']['cold_us']
                 for name in ('read', 'plan_input', 'first block'))
@@ -244,7 +253,9 @@ def markdown(results):
               f'whole ({general["cold_us"]:.0f} us): they share what the first one brings back '
               'into the caches. The direct path makes the same replan in one kernel call and '
               f'the Python around it: {plan["cold_us"]:.0f} us cold, '
-              f'{general["cold_us"] / plan["cold_us"]:.1f} times faster. After spinning '
+              f'{general["cold_us"] / plan["cold_us"]:.1f} times faster, to the hand-over; '
+              'its trajectory\'s objects are built after it, '
+              f'{built["cold_us"] - plan["cold_us"]:.0f} us more cold. After spinning '
               f'instead of sleeping it takes {spun["cold_us"]:.0f} us, '
               f'{spun["cold_us"] / spun["warm_us"]:.1f} times warm: idle CPU states are not '
               'the cause, or not all of it; what else runs on the host between two replans '

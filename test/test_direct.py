@@ -17,8 +17,9 @@ import numpy as np
 from orientation_planner.core import kernels, quaternion as quat
 from orientation_planner.core.config import DEFAULTS, make_config
 from orientation_planner.core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
-from orientation_planner.core.replan import NS
+from orientation_planner.core.replan import DeferredTrajectory, NS
 from orientation_planner.core.scaling import SpeedSchedule
+from orientation_planner.core.trajectory import PoseTrajectory
 from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.errors import PlanningError
 from orientation_planner.ros import direct, messages
@@ -133,6 +134,12 @@ def assert_same(node, general):
     assert block_a.schedule is block_b.schedule
     assert _bits(block_a.rows.array) == _bits(block_b.rows.array)
     assert _bits(np.float64(block_a.peak_omega)) == _bits(np.float64(block_b.peak_omega))
+    # What the tick thread samples next, the second block: first, as the tick thread may be
+    # the first to ask for a deferred trajectory.
+    grid, schedule = block_a.grid, block_a.schedule
+    a.refill(grid, block_a.first + 1, schedule)
+    b.refill(grid, block_b.first + 1, schedule)
+    assert _bits(a.block.rows.array) == _bits(b.block.rows.array)
     ta, tb = a.trajectory, b.trajectory
     assert (ta.duration, ta.nominal_duration, ta.time_scale, ta._start_rate) == (
         tb.duration, tb.nominal_duration, tb.time_scale, tb._start_rate)
@@ -147,11 +154,6 @@ def assert_same(node, general):
         assert _bits(ta.position.points) == _bits(tb.position.points)
         assert _bits(ta.position.start_velocity) == _bits(tb.position.start_velocity)
     assert ta.peaks == tb.peaks
-    # What the tick thread samples next: the second block.
-    grid, schedule = block_a.grid, block_a.schedule
-    a.refill(grid, block_a.first + 1, schedule)
-    b.refill(grid, block_b.first + 1, schedule)
-    assert _bits(a.block.rows.array) == _bits(b.block.rows.array)
 
 
 #: name -> (stamp of waypoint 0 relative to the next tick S, ns, or 0 for none; served)
@@ -420,6 +422,8 @@ def test_the_norm_guard_refines_or_refuses_as_before(step, planned, monkeypatch)
     taken, node, general = _both(replanner, data, _basis(served=False), monkeypatch)
     assert taken                                # planned, or refused by the guard itself
     assert isinstance(general, str) != planned
+    if planned:                                 # refined before the hand-over: not deferred
+        assert isinstance(node[0]._trajectory, PoseTrajectory)
     assert_same(node, general)
 
 
@@ -457,6 +461,29 @@ def test_arrays_allocated_ahead_are_used_once_and_plan_the_same(mode, monkeypatc
     assert replanner._buffers is None                               # used once
     assert (_bits(first.block.rows.array), _bits(first.trajectory._knot_times)) == kept
     assert_same(node, general)
+
+
+@needs_kernels
+@pytest.mark.parametrize('served', [False, True])
+def test_the_trajectory_is_built_after_the_hand_over_once(served, monkeypatch):
+    """A direct plan is handed over with a DeferredTrajectory of its duration, built once."""
+    replanner, basis = _replanner(), _basis(served=served)
+    plan, _ = replanner.plan('waypoints', _data(*_motion(np.random.default_rng(47), 12)),
+                             NOW_NS, basis)
+    deferred = plan._trajectory
+    assert isinstance(deferred, DeferredTrajectory)
+    builds = []
+
+    def build():
+        builds.append(deferred.build())
+        return builds[-1]
+    plan._trajectory = DeferredTrajectory(deferred.duration, build)
+    trajectory = plan.trajectory
+    assert plan.trajectory is trajectory and builds == [trajectory]       # built once
+    assert isinstance(trajectory, PoseTrajectory)
+    assert trajectory.duration == deferred.duration
+    assert plan.end_ns == plan.start_ns + round(trajectory.duration * NS)
+    assert trajectory._start_rate == (1.0 if served else None)        # the served plan moves
 
 
 @needs_kernels

@@ -92,6 +92,19 @@ class Hold:
 Trajectory = PoseTrajectory | Hold
 
 
+@dataclass(frozen=True, slots=True)
+class DeferredTrajectory:
+    """
+    A trajectory of ``duration`` s that ``build()`` makes when it is first used.
+
+    The direct path (ros/direct.py) hands its plan over with one: the objects around its solve
+    are built after the switch, not before it (ros/plan.py's Plan builds it on first use).
+    """
+
+    duration: float
+    build: Callable[[], PoseTrajectory]
+
+
 def initial_hold(config: Config) -> Hold | None:
     """Return the Hold of ``config.initial_pose`` (x y z qx qy qz qw), or None without one."""
     if not config.initial_pose:
@@ -180,11 +193,12 @@ class Replan:
     """
     An input planned: its trajectory, the instant it starts at and a note for the log.
 
-    ``start_state``: the commanded state it continues (``replan: continuous``), else None;
-    ``start_offset``: how far waypoint 0 was from it when it replaced waypoint 0, else None.
+    ``trajectory``: deferred by the direct path only; ``start_state``: the commanded state it
+    continues (``replan: continuous``), else None; ``start_offset``: how far waypoint 0 was
+    from it when it replaced waypoint 0, else None.
     """
 
-    trajectory: PoseTrajectory
+    trajectory: PoseTrajectory | DeferredTrajectory
     start_ns: int
     note: str
     start_state: StartState | None

@@ -7,7 +7,8 @@ A replan in a robot graph comes cold, and cold, each Python and numpy call of th
 planned on the default plan (``spline`` position path and orientation, no limits, no speed
 scaling, its waypoints ``segment_duration`` apart), from its bytes to its first block of ticks
 in one call of ``kernels.pose_plan``, and builds around the result the objects that path
-builds. It admits an input by the rules of ``core.replan.plan_input`` (frames, counts, knot
+builds: the trajectory's after the plan is handed over (a DeferredTrajectory), the rest before.
+It admits an input by the rules of ``core.replan.plan_input`` (frames, counts, knot
 times, start delay: a rule added there must be added here) and starts it by the same
 ``start_rule``. Any other input, and any that the call finds wrong, it leaves to the general
 path (None), which plans it or names what is wrong; the only error it raises itself is the
@@ -22,10 +23,10 @@ import numpy as np
 
 from ..core import kernels
 from ..core.config import Config
-from ..core.orientation import DEFAULT_MIN_NORM, NORM_RESOLUTION
+from ..core.orientation import DEFAULT_MIN_NORM, guard_settled, NORM_RESOLUTION
 from ..core.pose_spline import PoseSpline
-from ..core.replan import NS, Replan, start_rule, StartOffset
-from ..core.trajectory import PoseTrajectory, StartState
+from ..core.replan import DeferredTrajectory, NS, Replan, start_rule, StartOffset
+from ..core.trajectory import Limits, PoseTrajectory, StartState
 from ..core.waypoints import CHECK_BOUNDS, is_moving
 from .plan import FIRST_BLOCK, tick_count
 from .ticker import Basis
@@ -38,8 +39,9 @@ class DirectPlan(Replan):
     """
     A PoseArray planned in one call: a Replan with its first block, for ``Plan.take_block``.
 
-    ``waypoints``: their count; ``rows`` (knots + count, 19) at the ``knots`` knots, then at
-    ``count`` ticks from tick ``first``; ``figures``: theirs.
+    ``trajectory``: a DeferredTrajectory, built once the plan is handed over (built already
+    where the norm guard had work); ``waypoints``: their count; ``rows`` (knots + count, 19)
+    at the ``knots`` knots, then at ``count`` ticks from tick ``first``; ``figures``: theirs.
     """
 
     waypoints: int
@@ -102,14 +104,22 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
     if solved is None:
         return None
     state = None if solved.state is None else StartState(*solved.state)
-    times = solved.times
-    joint = PoseSpline.from_solve(times, times, solved.points, solved.solve,
-                                  solved.slopes[:7], solved.slopes[7:])
-    trajectory = PoseTrajectory(None, None, limits=options.limits,
-                                knot_times=times, joint=joint,
-                                start_rate=1.0 if is_moving(state) else None)
+    trajectory = DeferredTrajectory(float(solved.times[-1]),
+                                    lambda: _trajectory(solved, options.limits, state))
+    if not guard_settled(solved.solve, DEFAULT_MIN_NORM):
+        trajectory = trajectory.build()     # the norm guard refines its bounds, or refuses, now
     offset = None
     if state is not None and lead is None:      # its pose replaced waypoint 0
         offset = StartOffset.between(solved.position, solved.orientation, state, config)
-    return DirectPlan(trajectory, start, note, state, offset, n, solved.rows, len(times),
+    return DirectPlan(trajectory, start, note, state, offset, n, solved.rows, len(solved.times),
                       solved.figures, first, count)
+
+
+def _trajectory(solved: kernels.PosePlan, limits: Limits,
+                state: StartState | None) -> PoseTrajectory:
+    """Return the trajectory of ``pose_plan``'s solve, as the general path builds it."""
+    times = solved.times
+    joint = PoseSpline.from_solve(times, times, solved.points, solved.solve,
+                                  solved.slopes[:7], solved.slopes[7:])
+    return PoseTrajectory(None, None, limits=limits, knot_times=times, joint=joint,
+                          start_rate=1.0 if is_moving(state) else None)

@@ -317,10 +317,13 @@ class PlannerNode(LifecycleNode):
         self._ticker.let_start(plan)
         self._ticker.free_retired()
         try:
-            self._replanner.prepare()       # the arrays of the next input, after the hand-over
+            # After the hand-over: the trajectory if the direct path deferred it (before the
+            # tick thread's first refill needs it), then the arrays the next input fills.
+            trajectory = plan.trajectory
+            self._replanner.prepare()
             self.get_logger().info(
                 f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '
-                f'{plan.trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} '
+                f'{trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} '
                 f'(in {(plan.start_ns - now) / NS:.3f} s), '
                 f'{self._params.config.replan}{note}')
             if plan.start_offset is not None and plan.start_offset.far:

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import messages
 from ..core.kernels import row_figures, RowFigures, tick_stamps
-from ..core.replan import Continuity, NS, StartOffset, Trajectory
+from ..core.replan import Continuity, DeferredTrajectory, NS, StartOffset, Trajectory
 from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
 from ..core.waypoints import require_finite_at_knots
@@ -117,21 +117,22 @@ NOT_SAMPLED = SampleBlock(None, 0, (), 0.0)
 class Plan:
     """A trajectory on the node clock from ``start_ns``, sampled ahead in blocks of ticks."""
 
-    __slots__ = ('trajectory', 'start_ns', 'end_ns', 'source', 'waypoints', 'previous',
+    __slots__ = ('_trajectory', 'start_ns', 'end_ns', 'source', 'waypoints', 'previous',
                  'origin', 'start_offset', 'figures', 'ended', 'block', 'start_tau', '_end_rows',
                  '_over')
 
-    def __init__(self, trajectory: Trajectory, start_ns: int, source: str, waypoints: int,
-                 previous: StartState | None, origin: Origin | None = None,
+    def __init__(self, trajectory: Trajectory | DeferredTrajectory, start_ns: int, source: str,
+                 waypoints: int, previous: StartState | None, origin: Origin | None = None,
                  start_offset: StartOffset | None = None) -> None:
         """
         Serve ``trajectory`` from ``start_ns``: ``source`` is an input topic or INITIAL_POSE.
 
+        ``trajectory``: deferred, it is built on first use (see ``trajectory``);
         ``waypoints``: their count; ``previous``: the commanded state of the plan it replaces
         at its start (None: nothing to continue); ``start_offset``: how far the waypoint 0 that
         ``previous`` replaced was from it (None: none replaced).
         """
-        self.trajectory = trajectory
+        self._trajectory = trajectory
         self.start_ns = start_ns
         self.end_ns = start_ns + round(trajectory.duration * NS)
         self.source = source
@@ -145,6 +146,19 @@ class Plan:
         self.start_tau = None           # tau(start_ns), fixed when it takes over
         self._end_rows = None
         self._over = None               # (grid, schedule, j): tick j was past the end
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """
+        Return the trajectory served; a deferred one is built on the first call.
+
+        The node calls it once the plan is handed over. Should the tick thread come first, it
+        builds one too: each build gives the same trajectory, and the last one is kept.
+        """
+        trajectory = self._trajectory
+        if trajectory.__class__ is DeferredTrajectory:
+            trajectory = self._trajectory = trajectory.build()
+        return trajectory
 
     def times(self, stamps: np.ndarray, schedule: SpeedSchedule) -> np.ndarray:
         """Return the plan's own times, s, at ``stamps`` (n,) int ns."""
