@@ -566,21 +566,41 @@ def test_the_header_read_when_sized_plans_the_same(monkeypatch):
     assert_same(sized, general)
 
 
+def test_a_plans_buffers_are_views_that_tile_one_block():
+    """PlanBuffers: each array a view of ``block``, in the kernel's order, none overlapping."""
+    b = kernels.PlanBuffers.allocate(5, 8)
+    parts = (b.slopes, b.times, b.points, b.aligned, b.columns, b.bounds, b.scale, b.start,
+             b.rows)
+    assert [part.shape for part in parts] == [(14,), (5,), (5, 3), (5, 4), (4, 7, 4), (4,), (4,),
+                                              (13,), (13, kernels.POSE_ROW)]
+    at = 0
+    for part in parts:
+        assert part.base is b.block and part.flags.c_contiguous
+        assert part.__array_interface__['data'][0] == b.block.ctypes.data + 8 * at
+        at += part.size
+    assert at == b.block.size
+    assert all(np.shares_memory(view, b.start) for view in b.state)
+
+
 @needs_kernels
-@pytest.mark.parametrize('wrong', ['start', 'rows', 'slopes'])
+@pytest.mark.parametrize('wrong', ['block short', 'block long', 'ticks', 'state'])
 def test_the_kernel_refuses_arrays_of_other_sizes(wrong):
-    """pose_plan checks every output's size before it writes: a ValueError, nothing planned."""
+    """pose_plan checks its buffer's and the state's sizes before it writes: a ValueError."""
     data = _data(*_motion(np.random.default_rng(53), 5))
     header = kernels.pose_array_header(data)
-    b = kernels.PlanBuffers.allocate(5, 8)
-    # rows sets the tick count (its rows after the knots): fewer rows than knots is wrong
-    short = {'start': b.start[:12], 'rows': b.rows[:4], 'slopes': b.slopes[:13]}
-    outputs = {'slopes': b.slopes, 'start': b.start, 'rows': b.rows, wrong: short[wrong]}
+    block = kernels.PlanBuffers.allocate(5, 8).block
+    arguments = {'block': block, 'ticks': 8, 'state': None,
+                 **{'block short': {'block': block[:-1]}, 'block long': {'ticks': 7},
+                    'ticks': {'ticks': -1, 'block': block[:-19 * 9]},
+                    'state': {'state': np.zeros(18)}}[wrong]}
     with pytest.raises(ValueError, match='sizes do not match'):
         kernels.COMPILED.pose_plan(
-            data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS, True,
-            DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, outputs['slopes'], b.times,
-            b.points, b.aligned, b.columns, b.bounds, b.scale, outputs['start'], outputs['rows'])
+            data, header.offset, header.count, 1.0, np.nan, arguments['state'], *CHECK_BOUNDS,
+            True, DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, arguments['ticks'],
+            arguments['block'])
+    assert kernels.COMPILED.pose_plan(       # the same call with the right sizes plans
+        data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS, True,
+        DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, 8, block)[0] == 0
 
 
 def _another_thread_ran_inside(call, limit_s=30.0):
@@ -623,9 +643,7 @@ def test_the_replan_and_tick_kernels_let_the_other_thread_run():
 
     def plan():
         compiled.pose_plan(data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS,
-                           True, DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, b.slopes,
-                           b.times, b.points, b.aligned, b.columns, b.bounds, b.scale, b.start,
-                           b.rows)
+                           True, DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, 8, b.block)
     plan()
     rows = np.empty((4096, kernels.POSE_ROW))
     assert _another_thread_ran_inside(plan)

@@ -1618,10 +1618,12 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
 
 /*
  * pose_plan(data, offset, n, step, lead, state (19,) or None, max_time, min_step, silent,
- *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns,
- *           slopes (14,), times (N,), points (N, 3), aligned (N, 4), columns (4, 7, N - 1),
- *           bounds (N - 1,), scale (N - 1,), start (13,), rows (N + m, 19))
+ *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns, m, block)
  *     -> (status, lowest, peak, suspects, position, orientation)
+ *
+ * block: one float64 array holding, in this order, slopes (14,), times (N,), points (N, 3),
+ * aligned (N, 4), columns (4, 7, N - 1), bounds (N - 1,), scale (N - 1,), start (13,) and
+ * rows (N + m, 19) (kernels.PlanBuffers: one buffer to take, not nine).
  *
  * The default plan of a PoseArray in one call (ros/direct.py), as replan.plan_input and the
  * first block of ros/plan.py make it: the n poses at byte offset of data (pose_array_header)
@@ -1639,20 +1641,17 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  */
 static PyObject *pose_plan(PyObject *self, PyObject *args)
 {
-    enum { SLOPES, TIMES, POINTS, ALIGNED, COLUMNS, BOUNDS, SCALE, START, ROWS, OUTPUTS };
-    PyObject *objects[OUTPUTS], *state_object;
-    Array a[OUTPUTS], state = {0};
+    PyObject *block_object, *state_object;
+    Array block, state = {0};
     Py_buffer data;
-    Py_ssize_t offset, n;
+    Py_ssize_t offset, n, m;
     double step, lead, max_time, min_step, silent, max_coordinate, min_squared, resolution;
     int shortest;
     long long first_ns, period_ns;
-    if (!PyArg_ParseTuple(args, "y*nnddOddddpddLLOOOOOOOOO", &data, &offset, &n, &step, &lead,
+    if (!PyArg_ParseTuple(args, "y*nnddOddddpddLLnO", &data, &offset, &n, &step, &lead,
                           &state_object, &max_time, &min_step, &silent, &max_coordinate,
-                          &shortest, &min_squared, &resolution, &first_ns, &period_ns,
-                          &objects[SLOPES], &objects[TIMES], &objects[POINTS], &objects[ALIGNED],
-                          &objects[COLUMNS], &objects[BOUNDS], &objects[SCALE], &objects[START],
-                          &objects[ROWS]))
+                          &shortest, &min_squared, &resolution, &first_ns, &period_ns, &m,
+                          &block_object))
         return NULL;
     int with_state = state_object != Py_None, before = !isnan(lead);
     if (!little_endian() || (before && !with_state) || n < 2 || offset < 0 ||
@@ -1662,29 +1661,30 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
                                           "without a state");
         return NULL;
     }
-    if (take_all(objects, a, OUTPUTS, 0) < 0) {
+    if (take(block_object, &block, 1) < 0) {
         PyBuffer_Release(&data);
         return NULL;
     }
     if (with_state && take(state_object, &state, 0) < 0) {
         PyBuffer_Release(&data);
-        release(a, OUTPUTS);
+        release(&block, 1);
         return NULL;
     }
-    Py_ssize_t big = n + before, m = a[ROWS].size / 19 - big;
-    if ((with_state && state.size != 19) || a[SLOPES].size != 14 || a[TIMES].size != big ||
-            a[POINTS].size != 3 * big || a[ALIGNED].size != 4 * big ||
-            a[COLUMNS].size != 28 * (big - 1) || a[BOUNDS].size != big - 1 ||
-            a[SCALE].size != big - 1 || a[START].size != 13 || a[ROWS].size != 19 * (big + m) ||
-            m < 0) {
+    Py_ssize_t big = n + before;
+    if ((with_state && state.size != 19) || m < 0 ||
+            block.size != 27 + 38 * big - 30 + 19 * (big + m)) {
         PyBuffer_Release(&data);
         release(&state, 1);
-        return size_error(a, OUTPUTS, "pose_plan: sizes do not match");
+        return size_error(&block, 1, "pose_plan: sizes do not match");
     }
-    double *slopes = a[SLOPES].data, *times = a[TIMES].data, *points = a[POINTS].data, first[7];
+    /* block's parts, in the order of the comment above */
+    double *slopes = block.data, *times = slopes + 14, *points = times + big,
+           *aligned = points + 3 * big, *columns = aligned + 4 * big,
+           *bounds = columns + 28 * (big - 1), *scale = bounds + big - 1, *start = scale + big - 1,
+           *rows = start + 13, first[7];
     /* Scratch in rows, which block_rows fills last: the times as given, the norms and the
      * quaternions as sent (n each), the knots' unit quaternions, the suspects. */
-    double *given = a[ROWS].data, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
+    double *given = rows, *norms = given + n, *raw = norms + n, *quats = raw + 4 * n,
            *suspects = quats + 4 * big;
     PyObject *suspect_list, *result = NULL;
     int status = PLANNED, out_of_memory = 0;
@@ -1716,8 +1716,7 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         memcpy(quats, row + 3, sizeof(double) * 4);
         memcpy(slopes, row + 7, sizeof(double) * 3);
         rate_from_omega(row + 3, row + 10, slopes + 3);
-        double *start = a[START].data;          /* p, v, q, omega */
-        memcpy(start, row, sizeof(double) * 3);
+        memcpy(start, row, sizeof(double) * 3);     /* p, v, q, omega */
         memcpy(start + 3, row + 7, sizeof(double) * 3);
         memcpy(start + 6, row + 3, sizeof(double) * 4);
         memcpy(start + 10, row + 10, sizeof(double) * 3);
@@ -1727,8 +1726,8 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
     }
     if (status == PLANNED) {
         int info = solve_pose(big, times, points, quats, shortest, slopes, slopes + 7,
-                              min_squared, resolution, a[ALIGNED].data, a[COLUMNS].data,
-                              a[BOUNDS].data, a[SCALE].data, suspects, &count, &lowest);
+                              min_squared, resolution, aligned, columns, bounds, scale, suspects,
+                              &count, &lowest);
         out_of_memory = info < 0;
         status = info ? SINGULAR : PLANNED;
     }
@@ -1741,9 +1740,8 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
             memcpy(kept, suspects, sizeof(double) * (size_t)count);
     }
     if (status == PLANNED && !out_of_memory) {
-        block_rows(big, times, a[COLUMNS].data, big, first_ns, period_ns, big + m,
-                   a[ROWS].data);
-        if (!figure_values(a[ROWS].data, big + m, big, &peak))
+        block_rows(big, times, columns, big, first_ns, period_ns, big + m, rows);
+        if (!figure_values(rows, big + m, big, &peak))
             status = NOT_FINITE_AT_KNOTS;
     }
     PyEval_RestoreThread(thread);
@@ -1760,7 +1758,7 @@ done:
     PyMem_RawFree(kept);
     PyBuffer_Release(&data);
     release(&state, 1);
-    release(a, OUTPUTS);
+    release(&block, 1);
     return result;
 }
 
@@ -1796,7 +1794,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 7
+#define KERNELS_VERSION 8
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

@@ -21,7 +21,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 7
+VERSION = 8
 
 try:
     from . import _kernels as COMPILED
@@ -511,14 +511,16 @@ class PlanBuffers:
     The arrays that one ``pose_plan`` call of ``knots`` knots and ``ticks`` ticks fills.
 
     Allocated ahead of an input (``allocate``), so that its replan allocates none; used once, as
-    the plan made keeps them: ``slopes`` (14,), ``times`` (knots,), ``points`` (knots, 3),
-    ``aligned`` (knots, 4), ``columns`` (4, 7, knots - 1), ``bounds`` and ``scale`` (knots -
-    1,), ``start`` (13,) the start state's p, v, q, omega and ``state`` its four views (a
+    the plan made keeps them. All are views of ``block``, the one buffer the kernel takes, in
+    this order: ``slopes`` (14,), ``times`` (knots,), ``points`` (knots, 3), ``aligned``
+    (knots, 4), ``columns`` (4, 7, knots - 1), ``bounds`` and ``scale`` (knots - 1,),
+    ``start`` (13,) the start state's p, v, q, omega (``state``: its four views, a
     StartState's arrays), ``rows`` (knots + ticks, POSE_ROW).
     """
 
     knots: int
     ticks: int
+    block: np.ndarray
     slopes: np.ndarray
     times: np.ndarray
     points: np.ndarray
@@ -533,11 +535,17 @@ class PlanBuffers:
     @classmethod
     def allocate(cls, knots: int, ticks: int) -> 'PlanBuffers':
         """Allocate the arrays of a plan of ``knots`` knots (>= 2) and ``ticks`` ticks."""
-        start = np.empty(13)
-        return cls(knots, ticks, np.empty(14), np.empty(knots), np.empty((knots, 3)),
-                   np.empty((knots, 4)), np.empty((4, 7, knots - 1)), np.empty(knots - 1),
-                   np.empty(knots - 1), start, (start[:3], start[3:6], start[6:10], start[10:]),
-                   np.empty((knots + ticks, POSE_ROW)))
+        shapes = ((14,), (knots,), (knots, 3), (knots, 4), (4, 7, knots - 1), (knots - 1,),
+                  (knots - 1,), (13,), (knots + ticks, POSE_ROW))
+        block = np.empty(sum(math.prod(shape) for shape in shapes))
+        parts, at = [], 0
+        for shape in shapes:
+            size = math.prod(shape)
+            parts.append(block[at:at + size].reshape(shape))
+            at += size
+        slopes, times, points, aligned, columns, bounds, scale, start, rows = parts
+        return cls(knots, ticks, block, slopes, times, points, aligned, columns, bounds, scale,
+                   start, (start[:3], start[3:6], start[6:10], start[10:]), rows)
 
 
 def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | None,
@@ -568,8 +576,7 @@ def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | N
     b = buffers
     status, lowest, peak, suspects, position, orientation = COMPILED.pose_plan(
         data, header.offset, header.count, step, math.nan if lead is None else lead, state,
-        *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, b.slopes, b.times,
-        b.points, b.aligned, b.columns, b.bounds, b.scale, b.start, b.rows)
+        *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, count, b.block)
     if status != 0:
         return None
     suspects = np.array(suspects, dtype=int) if suspects else NO_INDICES
