@@ -279,7 +279,9 @@ def run(args, tree=REPOSITORY):
         'steady': steady, 'replan': replan, 'baseline_bare_rclpy_timer': baseline,
         'replan_above_floor_ms': above,
         'targets': TARGETS,
-        'met': {'missed_ticks': steady['missed_ticks'] <= TARGETS['missed_ticks'],
+        # issue 18: the latency target holds "with 0 missed ticks", the replans' too
+        'met': {'missed_ticks': steady['missed_ticks'] + replan['missed_ticks']
+                <= TARGETS['missed_ticks'],
                 'period_error_p99': steady['period_error_published']['p99_ms']
                 < TARGETS['period_error_p99_ms'],
                 'replan_latency_p99': above['p99_ms'] < TARGETS['replan_above_floor_p99_ms'],
@@ -365,7 +367,8 @@ def markdown(results):
         f'{replan["node_receipt_to_first_pose"]["p50_ms"]:.3f} ms, p99 '
         f'{replan["node_receipt_to_first_pose"]["p99_ms"]:.3f} ms.',
         '',
-        f'Targets: no missed ticks, p99 period error < {TARGETS["period_error_p99_ms"]:g} ms, '
+        'Targets: no missed ticks (steady and replan phases), p99 period error < '
+        f'{TARGETS["period_error_p99_ms"]:g} ms, '
         f'replan latency p99 < {TARGETS["replan_above_floor_p99_ms"]:g} ms above the floor. '
         'Met: ' + ', '.join(f'{k} {"yes" if v else "NO"}' for k, v in results['met'].items())
         + '.',
