@@ -7,8 +7,8 @@ calls; compiled kernels on prepared arrays (one, and the two a default plan's so
 block take); the node's own steps of a 100-waypoint default replan on the general path, each
 alone (read, the plan, the first block) and together (``Replanner.plan`` with the direct path
 off); the direct path (ros/direct.py: its kernel call alone, ``direct.plan``, and
-``Replanner.plan``, what bench_planning times, and that with the trajectory that the node
-builds after the hand-over; each with the arrays it fills allocated ahead,
+``Replanner.plan``, what bench_planning times, and the build of its trajectory that the node
+does after the hand-over, timed alone; each with the arrays it fills allocated ahead,
 as the node allocates them after a hand-over, ``Replanner.prepare``). One more probe spins for
 the idle time instead of sleeping: if it is still cold, idle CPU states are not the cause (or
 not all of it), the caches are (other tenants of the host between our calls).
@@ -99,6 +99,7 @@ class DefaultReplan:
         self.waypoints = messages.read_pose_array(self.data)
         self.replan = self.plan_input()
         self.buffers = None
+        self.handed_over = None
 
     def prepare(self) -> None:
         """Allocate what the next direct plan fills, as the node does after a hand-over."""
@@ -109,10 +110,13 @@ class DefaultReplan:
         """Run Replanner.plan: read, check, plan, first block with the knot check."""
         self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
 
-    def replanner_plan_built(self):
-        """Run Replanner.plan, then build its trajectory (deferred until after the hand-over)."""
-        plan, _ = self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
-        return plan.trajectory
+    def plan_to_build(self) -> None:
+        """Run Replanner.plan and keep the plan, whose trajectory is not built yet."""
+        self.handed_over, _ = self.replanner.plan('waypoints', self.data, NOW_NS, self.basis)
+
+    def build(self) -> float:
+        """Build the kept plan's trajectory, as the node does after the hand-over -> duration."""
+        return self.handed_over.trajectory.duration
 
     def general_plan(self) -> None:
         """Run Replanner.plan with the direct path off: the general path's whole replan."""
@@ -174,11 +178,13 @@ def _kernel_probes():
                 solve_and_first_block}
 
 
-def _time(probe, idle, samples, spin=False, after=lambda: None):
+def _time(probe, idle, samples, spin=False, after=lambda: None, before=None):
     """
     Time ``probe`` cold (after ``idle`` s asleep, or spinning) and warm -> medians, us.
 
-    ``after``: called after each timing, untimed (what the node does after a hand-over).
+    ``after``: called after each timing, untimed (what the node does after a hand-over);
+    ``before``: called before each timing, untimed, after the idle time (what comes before the
+    step timed).
     """
     cold, warm = [], []
     for _ in range(samples):
@@ -188,10 +194,14 @@ def _time(probe, idle, samples, spin=False, after=lambda: None):
                 pass
         else:
             time.sleep(idle)
+        if before is not None:
+            before()
         began = time.perf_counter_ns()
         probe()
         cold.append(time.perf_counter_ns() - began)
         after()
+        if before is not None:
+            before()
         began = time.perf_counter_ns()
         probe()
         warm.append(time.perf_counter_ns() - began)
@@ -213,11 +223,12 @@ def run(args):
               'direct path: its kernel call (kernels.pose_plan)': replan.direct_kernel,
               'direct path: direct.plan': replan.direct_plan,
               'direct path: Replanner.plan (all of it, to the hand-over)': replan.replanner_plan,
-              'direct path: Replanner.plan, then the trajectory built':
-                  replan.replanner_plan_built}
+              'direct path: its trajectory built after the hand-over (Replanner.plan before '
+              'it, untimed)': replan.build}
     direct_probes = [name for name in probes if name.startswith('direct path')]
     results = {name: _time(probe, args.idle, args.samples,
-                           after=replan.prepare if name in direct_probes else lambda: None)
+                           after=replan.prepare if name in direct_probes else lambda: None,
+                           before=replan.plan_to_build if probe == replan.build else None)
                for name, probe in probes.items()}
     results['Replanner.plan after spinning, not sleeping'] = _time(
         replan.replanner_plan, args.idle, args.samples, spin=True, after=replan.prepare)
@@ -242,7 +253,8 @@ def markdown(results):
     probes = results['probes']
     general = probes['general path: Replanner.plan, the direct path off']
     plan = probes['direct path: Replanner.plan (all of it, to the hand-over)']
-    built = probes['direct path: Replanner.plan, then the trajectory built']
+    built = probes['direct path: its trajectory built after the hand-over (Replanner.plan '
+                   'before it, untimed)']
     spun = probes['Replanner.plan after spinning, not sleeping']
     steps = sum(probes[f'general path: {name} only']['cold_us']
                 for name in ('read', 'plan_input', 'first block'))
@@ -255,7 +267,8 @@ def markdown(results):
               f'the Python around it: {plan["cold_us"]:.0f} us cold, '
               f'{general["cold_us"] / plan["cold_us"]:.1f} times faster, to the hand-over; '
               'its trajectory\'s objects are built after it, '
-              f'{built["cold_us"] - plan["cold_us"]:.0f} us more cold. After spinning '
+              f'{built["cold_us"]:.0f} us more, timed alone (on caches the plan has just '
+              'warmed). After spinning '
               f'instead of sleeping it takes {spun["cold_us"]:.0f} us, '
               f'{spun["cold_us"] / spun["warm_us"]:.1f} times warm: idle CPU states are not '
               'the cause, or not all of it; what else runs on the host between two replans '

@@ -8,6 +8,7 @@ PlanningError: good inputs of every start rule, bad ones of every kind the gener
 random ones. The good ones must have taken the direct path, so that these comparisons compare.
 """
 
+import gc
 import sys
 import threading
 import time
@@ -23,7 +24,7 @@ from orientation_planner.core.trajectory import PoseTrajectory
 from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.errors import PlanningError
 from orientation_planner.ros import direct, messages
-from orientation_planner.ros.plan import Grid
+from orientation_planner.ros.plan import BLOCK, CATCH_UP_TICKS, FIRST_BLOCK, Grid
 from orientation_planner.ros.replanner import Replanner
 from orientation_planner.ros.ticker import Basis, Offer
 import pytest
@@ -135,10 +136,10 @@ def assert_same(node, general):
     assert _bits(block_a.rows.array) == _bits(block_b.rows.array)
     assert _bits(np.float64(block_a.peak_omega)) == _bits(np.float64(block_b.peak_omega))
     # What the tick thread samples next, the second block: first, as the tick thread may be
-    # the first to ask for a deferred trajectory.
+    # the first to ask for a deferred trajectory (at the latest tick it waits for it to).
     grid, schedule = block_a.grid, block_a.schedule
-    a.refill(grid, block_a.first + 1, schedule)
-    b.refill(grid, block_b.first + 1, schedule)
+    j = max(block_a.first + 1, block_a.first + len(block_a.rows) - CATCH_UP_TICKS)
+    assert a.refill(grid, j, schedule) == b.refill(grid, j, schedule)
     assert _bits(a.block.rows.array) == _bits(b.block.rows.array)
     ta, tb = a.trajectory, b.trajectory
     assert (ta.duration, ta.nominal_duration, ta.time_scale, ta._start_rate) == (
@@ -487,6 +488,27 @@ def test_the_trajectory_is_built_after_the_hand_over_once(served, monkeypatch):
 
 
 @needs_kernels
+@pytest.mark.parametrize('built', [False, True])
+def test_the_tick_thread_leaves_a_deferred_trajectory_to_the_executor_a_few_ticks(built):
+    """Plan.refill after the switch: it waits for the build while more than 5 rows are left."""
+    replanner, basis = _replanner(), _basis()
+    plan, _ = replanner.plan('waypoints', _data(*_motion(np.random.default_rng(61), 20)),
+                             NOW_NS, basis)
+    grid, schedule, first = basis.grid, basis.schedule, plan.block.first
+    assert len(plan.block.rows) == FIRST_BLOCK
+    if built:                                               # the executor came first
+        assert isinstance(plan.trajectory, PoseTrajectory)
+    waits = [] if built else [1, 2]                         # 7 and 6 rows left
+    for j in waits:
+        assert not plan.refill(grid, first + j, schedule)
+        assert isinstance(plan._trajectory, DeferredTrajectory) and plan.block.first == first
+    j = first + FIRST_BLOCK - CATCH_UP_TICKS if not built else first + 1
+    assert plan.refill(grid, j, schedule)                   # builds it itself if it must
+    assert isinstance(plan._trajectory, PoseTrajectory)
+    assert (plan.block.first, len(plan.block.rows)) == (j, BLOCK)
+
+
+@needs_kernels
 def test_a_plan_shorter_than_a_block_gets_arrays_of_its_own_tick_count(monkeypatch):
     """Two waypoints 2 ms apart at 1 kHz: 4 ticks in the first block, and so in the next set."""
     replanner, basis = _replanner(segment_duration=0.002), _basis(served=False)
@@ -620,6 +642,8 @@ def _another_thread_ran_inside(call, limit_s=30.0):
     thread.start()
     interval = sys.getswitchinterval()
     sys.setswitchinterval(100.0)
+    gc.collect()
+    gc.disable()            # no finalizer of another test's garbage releases the GIL meanwhile
     try:
         inside[0] = True
         go.set()
@@ -628,6 +652,7 @@ def _another_thread_ran_inside(call, limit_s=30.0):
             call()
         inside[0] = False
     finally:
+        gc.enable()
         sys.setswitchinterval(interval)
     thread.join()
     return seen == [True]
@@ -642,9 +667,10 @@ def test_the_replan_and_tick_kernels_let_the_other_thread_run():
     compiled = kernels.COMPILED
 
     def plan():
-        compiled.pose_plan(data, header.offset, header.count, 1.0, np.nan, None, *CHECK_BOUNDS,
-                           True, DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0, PERIOD_NS, 8, b.block)
-    plan()
+        return compiled.pose_plan(data, header.offset, header.count, 1.0, np.nan, None,
+                                  *CHECK_BOUNDS, True, DEFAULT_MIN_NORM ** 2, NORM_RESOLUTION, 0,
+                                  PERIOD_NS, 8, b.block)
+    assert plan()[0] == 0                   # planned: pose_block below samples its spline
     rows = np.empty((4096, kernels.POSE_ROW))
     assert _another_thread_ran_inside(plan)
     assert _another_thread_ran_inside(

@@ -1459,8 +1459,7 @@ static int figure_values(const double *rows, Py_ssize_t m, Py_ssize_t first, dou
     return finite;
 }
 
-/* row_figures of rows (m, 19) split at first, as a tuple (finite, peak). */
-/* row_figures' result, (finite, peak) */
+/* row_figures' result: (finite, peak) as a tuple */
 static PyObject *figures(int finite, double peak)
 {
     return Py_BuildValue("(Nd)", PyBool_FromLong(finite), peak);
@@ -1636,8 +1635,9 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  * end's zero (slopes: start, end); the spline (solve_pose: lowest, and the suspects' segment
  * indexes, a tuple) and the knot rows and m tick rows after them (block_rows) with their peak
  * |omega|^2. status: PLANNED, or why the caller plans it the general way (which names what is
- * wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS. Rows is the scratch until block_rows fills it (it holds 19 (N + m)
- * doubles, more than the 6 n + 5 N needed).
+ * wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS. Rows is the
+ * scratch until block_rows fills it (it holds 19 (N + m) doubles, more than the 6 n + 5 N
+ * needed). Between the bytes' poses and the rows' figures it runs without the GIL.
  */
 static PyObject *pose_plan(PyObject *self, PyObject *args)
 {
@@ -1671,7 +1671,7 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
         return NULL;
     }
     Py_ssize_t big = n + before;
-    if ((with_state && state.size != 19) || m < 0 ||
+    if ((with_state && state.size != 19) || m < 0 || m > block.size / 19 ||
             block.size != 27 + 38 * big - 30 + 19 * (big + m)) {
         PyBuffer_Release(&data);
         release(&state, 1);

@@ -315,11 +315,12 @@ class PlannerNode(LifecycleNode):
         self._counts.inputs_accepted += 1
         self._error = None
         self._ticker.let_start(plan)
-        self._ticker.free_retired()
         try:
-            # After the hand-over: the trajectory if the direct path deferred it (before the
-            # tick thread's first refill needs it), then the arrays the next input fills.
+            # After the hand-over: the trajectory if the direct path deferred it (the tick
+            # thread's refill waits for it a few ticks: Plan.refill), then the arrays the next
+            # input fills.
             trajectory = plan.trajectory
+            self._ticker.free_retired()
             self._replanner.prepare()
             self.get_logger().info(
                 f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '

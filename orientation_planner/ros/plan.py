@@ -19,9 +19,10 @@ from ..core.scaling import scale_sample, SpeedSchedule
 from ..core.trajectory import StartState
 from ..core.waypoints import require_finite_at_knots
 
+CATCH_UP_TICKS = 5          # a late tick call publishes at most this many due ticks
 #: Ticks sampled when a plan starts (small: replan latency): those the first tick call can
-#: publish at once (ticker.CATCH_UP_TICKS, 5) and some; the tick thread samples the next block
-#: after that first tick.
+#: publish at once (CATCH_UP_TICKS) and some; the tick thread samples the next block after
+#: that first tick, or a few ticks later if the plan's trajectory is still deferred (refill).
 FIRST_BLOCK = 8
 BLOCK = 256                 # ticks sampled at a time afterwards
 REFILL = 32                 # sample the next block when fewer rows than this are left
@@ -211,11 +212,17 @@ class Plan:
         return block.rows, k
 
     def refill(self, grid: Grid, j: int, schedule: SpeedSchedule) -> bool:
-        """Sample a block from tick j when fewer than REFILL rows are left; tell if it did."""
+        """
+        Sample a block from tick j when fewer than REFILL rows are left; tell if it did.
+
+        While the trajectory is deferred (the direct path), not before the rows left are as few
+        as a late tick call may publish (CATCH_UP_TICKS): the executor builds it meanwhile.
+        """
         block = self.block
         end = block.first + len(block.rows)
         if (grid is block.grid and schedule is block.schedule and
-                (end - j >= REFILL or self.past_end(grid, end, schedule))):
+                (end - j >= REFILL or self.past_end(grid, end, schedule) or
+                 end - j > CATCH_UP_TICKS and self._trajectory.__class__ is DeferredTrajectory)):
             return False
         self._sample(grid, j, BLOCK, schedule)
         return True

@@ -71,11 +71,10 @@ from ..bag.records import HELD
 from ..core.config import Config
 from ..core.replan import Hold, NS
 from ..core.scaling import SpeedSchedule
-from .plan import Grid, INITIAL_POSE, Origin, Plan
+from .plan import CATCH_UP_TICKS, Grid, INITIAL_POSE, Origin, Plan
 from .tick_log import TickLog
 
 JUMP_NS = NS                # ticks this far off the clock restart the tick grid
-CATCH_UP_TICKS = 5          # a late timer call publishes at most this many due ticks
 TAKE_OVER_WAIT = 0.05       # s: most the executor waits for a new plan's first tick
 #: The sources of plans that hold a pose at rest (duration 0): holding, whatever the factor.
 RESTING = (INITIAL_POSE, HELD)
