@@ -10,7 +10,7 @@ inside the 256 eps S^2 that the norm guard leaves for rounding.
 """
 
 from contextlib import contextmanager
-from dataclasses import replace
+from dataclasses import astuple, replace
 from pathlib import Path
 import re
 import sys
@@ -23,7 +23,8 @@ from orientation_planner.core.chain import Chain
 from orientation_planner.core.orientation import align_signs, PiecewisePointToPoint, PointToPoint
 from orientation_planner.core.pose_spline import PoseSpline
 from orientation_planner.core.replan import Hold
-from orientation_planner.core.trajectory import Limits, StartState
+from orientation_planner.core.trajectory import (Limits, PEAK_MIN_SAMPLES, PEAK_SAMPLE_RATE,
+                                                 PEAK_SAMPLES_PER_SEGMENT, StartState)
 from orientation_planner.core.waypoints import (build_trajectory, PlanOptions, validate_request,
                                                 WaypointRequest)
 from orientation_planner.errors import PlanningError
@@ -524,6 +525,41 @@ def test_row_figures_are_the_numpy_ones():
         assert np.isnan(compiled.peak_omega) and np.isnan(twin.peak_omega)
     compiled, twin = both(kernels.row_figures, rows, len(rows))    # no rows after first
     assert np.isnan(compiled.peak_omega) and np.isnan(twin.peak_omega)
+
+
+def test_row_peaks_are_the_numpy_norms_and_the_first_largest():
+    """row_peaks: the largest |omega|, |alpha|, |v|, |a| and the first row of |omega|'s."""
+    rows = RNG.normal(0.0, 2.0, (500, kernels.POSE_ROW))
+    rows[400, kernels.OMEGA] = rows[123, kernels.OMEGA][::-1]       # a tie: the first is kept
+    rows[123, kernels.OMEGA] *= 10.0
+    rows[400, kernels.OMEGA] = rows[123, kernels.OMEGA][[2, 0, 1]]
+    compiled, twin = both(kernels.row_peaks, rows)
+    assert compiled == twin
+    norms = [np.linalg.norm(rows[:, part], axis=1).max()
+             for part in (kernels.OMEGA, kernels.ALPHA, kernels.V, kernels.A)]
+    assert list(compiled[:4]) == norms and compiled.at == 123
+    rows[7, 11], rows[9, 10], rows[3, 8] = np.nan, np.nan, np.nan
+    compiled, twin = both(kernels.row_peaks, rows)
+    for peaks in (compiled, twin):
+        assert np.isnan(peaks.angular_velocity) and np.isnan(peaks.linear_velocity)
+        assert peaks.at == 7 and peaks.angular_acceleration == norms[1]
+    with pytest.raises(ValueError, match='sizes do not match'):
+        kernels.row_peaks(rows[:0])
+
+
+def test_a_trajectorys_peaks_are_those_of_its_samples():
+    """PoseTrajectory.peaks from one pass over its rows: the norms of ``sample``'s arrays."""
+    request = _request(12)
+    for trajectory in (build_trajectory(request), build_trajectory(
+            replace(request, options=replace(request.options, orientation_method='slerp')))):
+        count = min(max(PEAK_MIN_SAMPLES, PEAK_SAMPLES_PER_SEGMENT * 11 + 1),
+                    max(PEAK_MIN_SAMPLES, int(trajectory.duration * PEAK_SAMPLE_RATE) + 1))
+        s = trajectory.sample(np.linspace(0.0, trajectory.duration, count))
+        speed = np.linalg.norm(s.omega, axis=1)
+        expected = (speed.max(), np.linalg.norm(s.alpha, axis=1).max(),
+                    np.linalg.norm(s.v, axis=1).max(), np.linalg.norm(s.a, axis=1).max(),
+                    s.t[np.argmax(speed)])
+        assert astuple(trajectory.peaks) == expected
 
 
 def test_a_flipped_last_waypoint_keeps_its_end_omega():

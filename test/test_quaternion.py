@@ -442,3 +442,16 @@ def test_euler_conversions_vectorised():
     rpy, singular = quat.to_rpy(quat.from_rpy(angles))
     np.testing.assert_array_equal(singular, [False, False, False])
     np.testing.assert_allclose(rpy[0], angles[0], atol=1e-12)
+
+
+def test_multiply_is_the_cross_product_formula_bit_for_bit():
+    """Written out by component, the product keeps np.cross's values (logs verify alike)."""
+    rng = np.random.default_rng(11)
+    for p, q in ((rng.normal(size=(300, 4)), rng.normal(size=(300, 4))),
+                 (rng.normal(size=4), rng.normal(size=(7, 5, 4))),
+                 (rng.normal(size=(6, 1, 4)), rng.normal(size=(5, 4)))):
+        pw, pv, qw, qv = p[..., :1], p[..., 1:], q[..., :1], q[..., 1:]
+        expected = np.concatenate([pw * qw - np.sum(pv * qv, -1, keepdims=True),
+                                   pw * qv + qw * pv + np.cross(pv, qv)], -1)
+        product = quat.multiply(p, q)
+        assert product.shape == expected.shape and product.tobytes() == expected.tobytes()

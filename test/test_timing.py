@@ -3,7 +3,7 @@
 from hypothesis import assume, given, settings, strategies as st
 import numpy as np
 from orientation_planner.errors import PlanningError
-from orientation_planner.core.timing import check_law, LAWS, timing_law
+from orientation_planner.core.timing import check_law, LAWS, POLYNOMIAL_LAWS, timing_law
 import pytest
 
 T = 2.5
@@ -111,3 +111,17 @@ def test_unknown_law(law):
 def test_bad_duration(duration):
     with pytest.raises(PlanningError, match='duration'):
         timing_law(0.5, duration, 'cubic')
+
+
+@pytest.mark.parametrize('law', sorted(POLYNOMIAL_LAWS))
+def test_polynomial_laws_are_numpys_polynomials_bit_for_bit(law):
+    """Horner's rule on the kept coefficients gives numpy Polynomial's values and derivatives."""
+    coefficients = {'cubic': [0, 0, 3, -2], 'quintic': [0, 0, 0, 10, -15, 6],
+                    'septic': [0, 0, 0, 0, 35, -84, 70, -20]}[law]
+    poly = np.polynomial.Polynomial(coefficients)
+    rng = np.random.default_rng(5)
+    for tau in (rng.random(1000), np.array(0.3), rng.random((5, 7)),
+                np.array([0.0, 1.0, -0.0, np.nan])):
+        expected = np.stack([poly.deriv(order)(tau) for order in range(4)])
+        got = timing_law(tau, 1.0, law)            # on T = 1 s: s(t) = s(tau), exactly
+        assert got.shape == expected.shape and got.tobytes() == expected.tobytes()

@@ -1491,6 +1491,50 @@ static PyObject *row_figures(PyObject *self, PyObject *args)
     return result;
 }
 
+/* Keep the largest of value and *best, and its row at: NaN (the first one) once there is one,
+ * as np.max and np.argmax. */
+static void track(double value, Py_ssize_t row, double *best, Py_ssize_t *at)
+{
+    if (!isnan(*best) && (isnan(value) || value > *best)) {
+        *best = value;
+        *at = row;
+    }
+}
+
+/*
+ * row_peaks(rows (m, 19)) -> (omega, alpha, v, a, at)
+ *
+ * The largest |omega|, |alpha|, |v| and |a| of m >= 1 pose rows, each sqrt((x^2 + y^2) + z^2)
+ * as np.linalg.norm(axis=1) sums it, and at, the first row of the largest |omega| (kernels.py's
+ * numpy twin).
+ */
+static PyObject *row_peaks(PyObject *self, PyObject *args)
+{
+    PyObject *object;
+    Array a[1];
+    if (!PyArg_ParseTuple(args, "O", &object))
+        return NULL;
+    if (take_all(&object, a, 1, 1) < 0)
+        return NULL;
+    Py_ssize_t m = a[0].size / 19;
+    if (a[0].size != 19 * m || m < 1)
+        return size_error(a, 1, "row_peaks: sizes do not match");
+    static const int parts[4] = {10, 16, 7, 13};        /* omega, alpha, v, a */
+    double best[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
+    Py_ssize_t at[4] = {0, 0, 0, 0};
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < m; r++) {
+        const double *row = a[0].data + 19 * r;
+        for (int k = 0; k < 4; k++) {
+            const double *x = row + parts[k];
+            track(sqrt((x[0] * x[0] + x[1] * x[1]) + x[2] * x[2]), r, &best[k], &at[k]);
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release(a, 1);
+    return Py_BuildValue("(ddddn)", best[0], best[1], best[2], best[3], at[0]);
+}
+
 /*
  * pose_block(times (n,), columns (4, 7, n - 1), knots, first_ns, period_ns, rows (m, 19))
  *     -> (finite, peak)
@@ -1781,6 +1825,7 @@ static PyMethodDef METHODS[] = {
     {"time_at", time_at, METH_VARARGS, "When an optimal timing reaches s (kernels.py)."},
     {"last_difference", last_difference, METH_VARARGS, "Where two splines last differ."},
     {"pose_block", pose_block, METH_VARARGS, "A block of tick rows and its figures."},
+    {"row_peaks", row_peaks, METH_VARARGS, "Peak |omega|, |alpha|, |v|, |a| of pose rows."},
     {"pose_plan", pose_plan, METH_VARARGS, "A PoseArray's default plan (ros/direct.py)."},
     {"pose_array_header", pose_array_header, METH_VARARGS, "A PoseArray's CDR header."},
     {NULL, NULL, 0, NULL},
@@ -1794,7 +1839,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 8
+#define KERNELS_VERSION 9
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

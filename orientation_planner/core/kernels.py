@@ -21,7 +21,7 @@ from scipy.linalg.lapack import dgtsv
 from ..errors import PlanningError
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 8
+VERSION = 9
 
 try:
     from . import _kernels as COMPILED
@@ -418,6 +418,30 @@ def row_figures(rows: np.ndarray, first: int) -> RowFigures:
     omega = rows[first:, OMEGA]
     return _figures(bool(np.isfinite(rows[:first]).all()),
                     float(np.max(np.sum(omega * omega, axis=1), initial=-np.inf)))
+
+
+class RowPeaks(NamedTuple):
+    """The largest |omega|, |alpha| (rad/s, rad/s^2), |v|, |a| (m/s, m/s^2) of pose rows."""
+
+    angular_velocity: float
+    angular_acceleration: float
+    linear_velocity: float
+    linear_acceleration: float
+    at: int                     # the first row of the largest |omega|
+
+
+def row_peaks(rows: np.ndarray) -> RowPeaks:
+    """
+    Find the peaks of pose rows (m >= 1, POSE_ROW) in one pass -> RowPeaks.
+
+    Each norm as np.linalg.norm takes it; NaN where one is NaN, and ``at`` the first NaN's row.
+    """
+    if COMPILED is not None:
+        return RowPeaks(*COMPILED.row_peaks(rows))
+    speed, spin, linear, linear_rate = (np.linalg.norm(rows[:, part], axis=1)
+                                        for part in (OMEGA, ALPHA, V, A))
+    return RowPeaks(float(speed.max()), float(spin.max()), float(linear.max()),
+                    float(linear_rate.max()), int(np.argmax(speed)))
 
 
 def _figures(finite: bool, peak_squared: float) -> RowFigures:

@@ -126,13 +126,21 @@ def conjugate(q: ArrayLike) -> np.ndarray:
 
 
 def multiply(p: ArrayLike, q: ArrayLike) -> np.ndarray:
-    """Hamilton product p q (apply q, then p); shapes broadcast over (..., 4)."""
+    """
+    Hamilton product p q (apply q, then p); shapes broadcast over (..., 4).
+
+    eta_p eta_q - eps_p . eps_q, eta_p eps_q + eta_q eps_p + eps_p x eps_q (eq. 7), written out
+    by component: np.cross's own order of operations without its axis handling.
+    """
     p, q = _as_quaternion(p), _as_quaternion(q)
-    pw, pv = p[..., :1], p[..., 1:]
-    qw, qv = q[..., :1], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, -1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    return np.concatenate([w, v], -1)
+    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[..., 0] = pw * qw - (px * qx + py * qy + pz * qz)
+    out[..., 1] = pw * qx + qw * px + (py * qz - pz * qy)
+    out[..., 2] = pw * qy + qw * py + (pz * qx - px * qz)
+    out[..., 3] = pw * qz + qw * pz + (px * qy - py * qx)
+    return out
 
 
 def rotate(q: ArrayLike, v: ArrayLike) -> np.ndarray:

@@ -16,20 +16,42 @@ NS = 1_000_000_000
 LAWS = ('cubic', 'quintic', 'septic', 'harmonic', 'cycloidal')
 
 
-def _polynomial(coefficients: list, tau: np.ndarray) -> np.ndarray:
-    """s(tau) = sum c_k tau^k and its first three tau-derivatives; shape (4, *tau.shape)."""
-    poly = np.polynomial.Polynomial(coefficients)
-    return np.stack([poly(tau), poly.deriv(1)(tau), poly.deriv(2)(tau), poly.deriv(3)(tau)])
+def _with_derivatives(coefficients: tuple) -> tuple:
+    """Return the coefficients c_0, c_1, ... of s(tau) and of its first three derivatives."""
+    rows = [tuple(float(c) for c in coefficients)]
+    for _ in range(3):
+        rows.append(tuple(k * c for k, c in enumerate(rows[-1]))[1:] or (0.0,))
+    return tuple(rows)
+
+
+#: The polynomial laws: s(tau) and its first three tau-derivatives, coefficients from c_0.
+POLYNOMIAL_LAWS = {
+    'cubic': _with_derivatives((0, 0, 3, -2)),      # 3 tau^2 - 2 tau^3: the paper's example
+    'quintic': _with_derivatives((0, 0, 0, 10, -15, 6)),        # also s'' = 0 at both ends
+    'septic': _with_derivatives((0, 0, 0, 0, 35, -84, 70, -20)),    # also s''' = 0 at ends
+}
+
+
+def _polynomial(rows: tuple, tau: np.ndarray) -> np.ndarray:
+    """
+    Evaluate the polynomials ``rows`` (4 coefficient tuples, from c_0) at tau -> (4, *tau.shape).
+
+    Horner's rule in the order of operations of numpy's polyval (its values, bit for bit),
+    without building Polynomial objects on every call.
+    """
+    out = np.empty((4,) + np.shape(tau))
+    for k, coefficients in enumerate(rows):
+        value = coefficients[-1] + tau * 0.0
+        for c in coefficients[-2::-1]:
+            value = c + value * tau
+        out[k] = value
+    return out
 
 
 def _normalised_law(law: str, tau: np.ndarray) -> np.ndarray:
     """Evaluate the law on tau in [0, 1] and its first three d/dtau; (4, *tau.shape)."""
-    if law == 'cubic':          # 3 tau^2 - 2 tau^3: the paper's example
-        return _polynomial([0, 0, 3, -2], tau)
-    if law == 'quintic':        # also s'' = 0 at both ends
-        return _polynomial([0, 0, 0, 10, -15, 6], tau)
-    if law == 'septic':         # also s''' = 0 at both ends
-        return _polynomial([0, 0, 0, 0, 35, -84, 70, -20], tau)
+    if law in POLYNOMIAL_LAWS:
+        return _polynomial(POLYNOMIAL_LAWS[law], tau)
     if law == 'harmonic':       # (1 - cos(pi tau)) / 2
         w = np.pi
         return np.stack([(1 - np.cos(w * tau)) / 2, w * np.sin(w * tau) / 2,

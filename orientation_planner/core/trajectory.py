@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import clip, PlanningError
-from .kernels import row_figures, RowFigures, tick_times, timed_rows
+from .kernels import row_figures, row_peaks, RowFigures, tick_times, timed_rows
 from .retime import optimal_staging
 
 #: Samples per second used to find the peaks of a trajectory (at least PEAK_MIN_SAMPLES).
@@ -358,13 +358,9 @@ class PoseTrajectory:
                 cap = min(cap, max(PEAK_MIN_SAMPLES,
                                    PEAK_SAMPLES_PER_SEGMENT * (len(self._knot_times) - 1) + 1))
             count = min(cap, max(PEAK_MIN_SAMPLES, int(self.duration * PEAK_SAMPLE_RATE) + 1))
-            s = self.sample(np.linspace(0.0, self.duration, count))
-            speed = np.linalg.norm(s.omega, axis=1)
-            self._peaks = Peaks(float(speed.max()),
-                                float(np.linalg.norm(s.alpha, axis=1).max()),
-                                float(np.linalg.norm(s.v, axis=1).max()),
-                                float(np.linalg.norm(s.a, axis=1).max()),
-                                float(s.t[np.argmax(speed)]))
+            times = np.linspace(0.0, self.duration, count)
+            peaks = row_peaks(self.rows(times))     # one pass over the samples
+            self._peaks = Peaks(*peaks[:4], float(times[peaks.at]))
         return self._peaks
 
 
