@@ -43,25 +43,16 @@ def _unit_quaternions(quats: ArrayLike, name: str = 'orientation') -> np.ndarray
     return q / norms[:, None]
 
 
-def normalised_derivatives(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray) -> Kinematics:
+def _normalised(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray) -> Kinematics:
     """
-    Normalise z to xi = z / |z| with its first two time derivatives (eq. 15, 16 and on).
+    Return (q, omega, alpha) of xi = z / |z| from raw z, z', z'' (m, 4) each (eq. 15, 16, 11).
 
-    With u = z / v, v = |z|: v' = u.z', u' = (z' - u v') / v and
-    u'' = (z'' - 2 u' v' - u v'') / v with v'' = u'.z' + u.z''. Shapes (n, 4) each.
+    ``normalised_kinematics`` on their component rows: no (m, 3, 4) matrices; z is scaled in
+    place.
     """
-    v = np.linalg.norm(z, axis=-1, keepdims=True)
-    u = z / v
-    v_dot = np.sum(u * z_dot, axis=-1, keepdims=True)
-    u_dot = (z_dot - u * v_dot) / v
-    v_ddot = np.sum(u_dot * z_dot + u * z_ddot, axis=-1, keepdims=True)
-    u_ddot = (z_ddot - 2.0 * u_dot * v_dot - u * v_ddot) / v
-    return u, u_dot, u_ddot
-
-
-def _kinematics(q: np.ndarray, q_dot: np.ndarray, q_ddot: np.ndarray) -> Kinematics:
-    """(q, omega, alpha) with omega = 2 E(q) q_dot (eq. 11) and alpha = 2 E(q) q_ddot."""
-    return q, quat.omega_from_rate(q, q_dot), quat.omega_from_rate(q, q_ddot)
+    out = [np.empty((len(z), 4)), np.empty((len(z), 3)), np.empty((len(z), 3))]
+    normalised_kinematics(z.T, z_dot.T, z_ddot.T, out)
+    return out[0], out[1], out[2]
 
 
 def _hold_outside(t: np.ndarray, duration: float, q: np.ndarray, omega: np.ndarray,
@@ -134,9 +125,8 @@ class PointToPoint:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         s = timing_law(t, self.duration, self.law)[:, :, None]
         delta = self.qf - self.q0
-        q, q_dot, q_ddot = normalised_derivatives(self.q0 + s[0] * delta, s[1] * delta,
-                                                  s[2] * delta)
-        return _hold_outside(t, self.duration, *_kinematics(q, q_dot, q_ddot))
+        return _hold_outside(t, self.duration,
+                             *_normalised(self.q0 + s[0] * delta, s[1] * delta, s[2] * delta))
 
 
 class PiecewisePointToPoint:
@@ -213,9 +203,7 @@ class PiecewisePointToPoint:
         law[1:, (local < 0) | (local > h)] = 0.0
         s = law[:3, :, None]
         delta = self._delta[k]
-        q, q_dot, q_ddot = normalised_derivatives(self.quats[k] + s[0] * delta, s[1] * delta,
-                                                  s[2] * delta)
-        return _kinematics(q, q_dot, q_ddot)
+        return _normalised(self.quats[k] + s[0] * delta, s[1] * delta, s[2] * delta)
 
 
 def _times_e(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
@@ -234,8 +222,8 @@ def normalised_kinematics(z: np.ndarray, z_dot: np.ndarray, z_ddot: np.ndarray,
     Write (q, omega, alpha) of xi = z / |z| from the raw spline rows z, z', z'' (each (4, m)).
 
     Since E(z) z = 0 and E(a) a = 0: omega = 2 E(xi) xi' = 2 E(z) z' / |z|^2 (eq. 11), and its
-    derivative alpha = 2 E(z) z'' / |z|^2 - omega (2 z.z' / |z|^2). The same values as
-    ``normalised_derivatives`` followed by eq. 11, in one pass without (m, 3, 4) matrices.
+    derivative alpha = 2 E(z) z'' / |z|^2 - omega (2 z.z' / |z|^2): xi', xi'' of eq. 15, 16
+    followed by eq. 11, in one pass without (m, 3, 4) matrices.
     ``out`` is (q, omega, alpha) of shapes (m, 4), (m, 3), (m, 3).
     """
     w, x, y, zz = z
