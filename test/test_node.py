@@ -843,5 +843,7 @@ def test_the_next_pose_array_fills_the_arrays_allocated_after_a_hand_over(ros):
     assert wait_until(lambda: replanner._buffers is not buffers)   # a new set for the third
     taken = planner._ticker.pending or planner._ticker.served
     assert taken.source == 'waypoints'
+    # Handed over deferred, its trajectory was built before the next set was allocated.
+    assert type(taken._trajectory).__name__ == 'PoseTrajectory'
     assert np.shares_memory(taken.trajectory._knot_times, buffers.times)
     assert not np.shares_memory(replanner._buffers.rows, buffers.rows)
