@@ -377,6 +377,8 @@ class PlannerNode(LifecycleNode):
                          origin.received_ns, messages.input_extent(origin.data))
             return
         plan.figures = withdrawn.figures
+        # Under a new factor the schedule is scaled: the general path planned it, nothing is
+        # deferred (no trajectory to build, no arrays to allocate, as in _on_input).
         self._ticker.let_start(plan)
         self.get_logger().info(f'{withdrawn.source}: the pending input planned again from the '
                                f'state at its start under the new speed factor{note}')
