@@ -509,6 +509,23 @@ def test_the_tick_thread_leaves_a_deferred_trajectory_to_the_executor_a_few_tick
 
 
 @needs_kernels
+def test_the_tick_thread_publishes_a_switchs_diagnostics_once_the_trajectory_is_built():
+    """PlannerNode._after_tick: not while the served plan is deferred (the executor's work)."""
+    from orientation_planner.ros.node import PlannerNode
+    plan, _ = _replanner().plan('waypoints', _data(*_motion(np.random.default_rng(67), 9)),
+                                NOW_NS, _basis())
+    published, due = [], threading.Event()
+    due.set()
+    node = SimpleNamespace(_ticker=SimpleNamespace(served=plan), _diagnostics_due=due,
+                           _publish_diagnostics=lambda: published.append(plan.deferred))
+    PlannerNode._after_tick(node)
+    assert published == [] and plan.deferred
+    assert isinstance(plan.trajectory, PoseTrajectory)      # the executor built it
+    PlannerNode._after_tick(node)
+    assert published == [False]
+
+
+@needs_kernels
 def test_a_plan_shorter_than_a_block_gets_arrays_of_its_own_tick_count(monkeypatch):
     """Two waypoints 2 ms apart at 1 kHz: 4 ticks in the first block, and so in the next set."""
     replanner, basis = _replanner(segment_duration=0.002), _basis(served=False)

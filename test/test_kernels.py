@@ -530,19 +530,21 @@ def test_row_figures_are_the_numpy_ones():
 def test_row_peaks_are_the_numpy_norms_and_the_first_largest():
     """row_peaks: the largest |omega|, |alpha|, |v|, |a| and the first row of |omega|'s."""
     rows = RNG.normal(0.0, 2.0, (500, kernels.POSE_ROW))
-    rows[400, kernels.OMEGA] = rows[123, kernels.OMEGA][::-1]       # a tie: the first is kept
     rows[123, kernels.OMEGA] *= 10.0
-    rows[400, kernels.OMEGA] = rows[123, kernels.OMEGA][[2, 0, 1]]
+    # A tie (x^2 + y^2 is the same sum swapped): the first row is kept.
+    rows[400, kernels.OMEGA] = rows[123, kernels.OMEGA][[1, 0, 2]]
     compiled, twin = both(kernels.row_peaks, rows)
     assert compiled == twin
-    norms = [np.linalg.norm(rows[:, part], axis=1).max()
+    norms = [np.linalg.norm(rows[:, part], axis=1)
              for part in (kernels.OMEGA, kernels.ALPHA, kernels.V, kernels.A)]
-    assert list(compiled[:4]) == norms and compiled.at == 123
+    assert norms[0][123] == norms[0][400]
+    assert list(compiled[:4]) == [n.max() for n in norms] and compiled.at == 123
+    assert compiled.at == np.argmax(norms[0])
     rows[7, 11], rows[9, 10], rows[3, 8] = np.nan, np.nan, np.nan
     compiled, twin = both(kernels.row_peaks, rows)
     for peaks in (compiled, twin):
         assert np.isnan(peaks.angular_velocity) and np.isnan(peaks.linear_velocity)
-        assert peaks.at == 7 and peaks.angular_acceleration == norms[1]
+        assert peaks.at == 7 and peaks.angular_acceleration == norms[1].max()
     with pytest.raises(ValueError, match='sizes do not match'):
         kernels.row_peaks(rows[:0])
 

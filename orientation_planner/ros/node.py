@@ -53,7 +53,7 @@ from . import messages
 from ..bag.records import (HELD, PARAMETERS_METADATA, ParameterChange, parameters_record,
                            SpeedScaling, Switch)
 from ..bag.recorder import BagRecorder, msg_type_of
-from ..core.replan import Continuity, initial_hold, NS
+from ..core.replan import Continuity, initial_hold, NS, Trajectory
 from ..core.scaling import check_factor
 from .environment import ensure_ament_prefix
 from ..errors import clip, PlanningError
@@ -316,12 +316,7 @@ class PlannerNode(LifecycleNode):
         self._error = None
         self._ticker.let_start(plan)
         try:
-            # After the hand-over: the trajectory if the direct path deferred it (the tick
-            # thread's refill waits for it a few ticks: Plan.refill), then the arrays the next
-            # input fills.
-            trajectory = plan.trajectory
-            self._ticker.free_retired()
-            self._replanner.prepare()
+            trajectory = self._handed_over(plan)
             self.get_logger().info(
                 f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '
                 f'{trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} '
@@ -377,11 +372,23 @@ class PlannerNode(LifecycleNode):
                          origin.received_ns, messages.input_extent(origin.data))
             return
         plan.figures = withdrawn.figures
-        # Under a new factor the schedule is scaled: the general path planned it, nothing is
-        # deferred (no trajectory to build, no arrays to allocate, as in _on_input).
         self._ticker.let_start(plan)
+        self._handed_over(plan)     # the direct path plans it where the factor stays 1
         self.get_logger().info(f'{withdrawn.source}: the pending input planned again from the '
                                f'state at its start under the new speed factor{note}')
+
+    def _handed_over(self, plan: Plan) -> Trajectory:
+        """
+        Do what planning left for after the hand-over of ``plan`` -> its trajectory.
+
+        Build the trajectory if the direct path deferred it (the tick thread's refill and its
+        diagnostics wait for it: Plan.refill, _after_tick), free the replaced plans, allocate
+        what the next input fills (Replanner.prepare).
+        """
+        trajectory = plan.trajectory
+        self._ticker.free_retired()
+        self._replanner.prepare()
+        return trajectory
 
     def _reject(self, topic: str, reason: str, now: int, extent: messages.InputExtent,
                 unread: bool = False) -> None:
@@ -423,8 +430,14 @@ class PlannerNode(LifecycleNode):
                 origin.parameter_changes, origin.speed_scalings).record(), repeat=False)
 
     def _after_tick(self) -> None:
-        """Tick thread, after a tick that sampled no block: the diagnostics of a switch."""
-        if self._diagnostics_due.is_set():
+        """
+        Tick thread, after a tick that sampled no block: the diagnostics of a switch.
+
+        Not while the served plan's trajectory is deferred: the executor builds it and
+        publishes them (_on_input), or a refill builds it a few ticks on.
+        """
+        served = self._ticker.served
+        if self._diagnostics_due.is_set() and (served is None or not served.deferred):
             self._publish_diagnostics()
 
     def _every_second(self) -> None:

@@ -161,6 +161,11 @@ class Plan:
             trajectory = self._trajectory = trajectory.build()
         return trajectory
 
+    @property
+    def deferred(self) -> bool:
+        """Tell whether the trajectory is still to be built (a DeferredTrajectory)."""
+        return self._trajectory.__class__ is DeferredTrajectory
+
     def times(self, stamps: np.ndarray, schedule: SpeedSchedule) -> np.ndarray:
         """Return the plan's own times, s, at ``stamps`` (n,) int ns."""
         start_tau = self.start_tau
@@ -222,7 +227,7 @@ class Plan:
         end = block.first + len(block.rows)
         if (grid is block.grid and schedule is block.schedule and
                 (end - j >= REFILL or self.past_end(grid, end, schedule) or
-                 end - j > CATCH_UP_TICKS and self._trajectory.__class__ is DeferredTrajectory)):
+                 end - j > CATCH_UP_TICKS and self.deferred)):
             return False
         self._sample(grid, j, BLOCK, schedule)
         return True

@@ -47,7 +47,8 @@ Which thread owns what:
   executor waits on it before its display work, which holding the interpreter lock would make
   that tick late), ``_regrid`` (rate_hz changed: the tick thread restarts the grid), ``_stop``;
   the node's ``_diagnostics_due`` (set at a switch: the tick thread publishes the diagnostics
-  after the next tick that samples no block, unless the executor has published them first).
+  after the next tick that samples no block, once the plan's trajectory is built, unless the
+  executor has published them first).
 - Replaced whole and read without the lock: the Grid, a plan's SampleBlock and Figures, the
   serving state, ``hold_after_end``; the node's Config, last Rejection and MissedMark, which
   its diagnostics read from either thread. A reader takes the reference once and sees one
