@@ -172,7 +172,14 @@ def test_paper_helix_end_to_end(ros):
 
     assert _ok_unless_ticks_were_missed(values)
     assert float(values['plan_duration']) == 2.0 and float(values['time_scale']) == 1.0
-    assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
+    # max_omega is the plan's own peak (1000 samples and every tick sampled); the ticks that
+    # went out reach it within 1 % unless the node missed the ones near it (a loaded host).
+    planned = build_trajectory(request).sample(np.linspace(0.0, 2.0, 1000))
+    assert float(values['max_omega']) == pytest.approx(
+        np.linalg.norm(planned.omega, axis=1).max(), rel=1e-3)
+    assert peak <= float(values['max_omega']) * (1.0 + 1e-9)
+    if planner._counts.ticks_missed == 0:
+        assert float(values['max_omega']) == pytest.approx(peak, rel=0.01)
     assert values['plan_waypoints'] == '5' and values['plan_source'] == '/helix/waypoint_path'
     assert 0.0 < float(values['planning_ms']) < 1000.0     # receipt to hand-over
     # It starts at the first tick not yet out when its input came: on the grid; and on a loaded
