@@ -455,3 +455,13 @@ def test_multiply_is_the_cross_product_formula_bit_for_bit():
                                    pw * qv + qw * pv + np.cross(pv, qv)], -1)
         product = quat.multiply(p, q)
         assert product.shape == expected.shape and product.tobytes() == expected.tobytes()
+
+
+def test_cross_is_numpys_cross_bit_for_bit():
+    """quat.cross: np.cross's values for (..., 3) vectors, shapes broadcast."""
+    rng = np.random.default_rng(13)
+    for u, w in ((rng.normal(size=(200, 3)), rng.normal(size=(200, 3))),
+                 (rng.normal(size=3), rng.normal(size=(4, 6, 3))),
+                 (rng.normal(size=(5, 1, 3)), rng.normal(size=(7, 3)))):
+        got, expected = quat.cross(u, w), np.cross(u, w)
+        assert got.shape == expected.shape and got.tobytes() == expected.tobytes()

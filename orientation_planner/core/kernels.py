@@ -19,6 +19,7 @@ import numpy as np
 from scipy.linalg.lapack import dgtsv
 
 from ..errors import PlanningError
+from . import quaternion as quat
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
 VERSION = 9
@@ -735,14 +736,8 @@ def _ellipse(first, second, step, bound, fraction):
     rate = first / (2.0 * step[:, None])
     a = (rate + fraction * second) / bound
     c = ((1.0 - fraction) * second - rate) / bound
-    cross = _cross(rate / bound, second / bound)
+    cross = quat.cross(rate / bound, second / bound)
     return _dot(c, c), _dot(a, c), _dot(a, a), _dot(cross, cross)
-
-
-def _cross(u, w):
-    """Row-wise cross products of (N, 3) arrays (np.cross without its axis handling)."""
-    return np.stack([u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1], u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2],
-                     u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]], axis=1)
 
 
 def _binding(ellipse, xcap, ycap):

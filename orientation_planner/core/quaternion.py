@@ -129,17 +129,29 @@ def multiply(p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """
     Hamilton product p q (apply q, then p); shapes broadcast over (..., 4).
 
-    eta_p eta_q - eps_p . eps_q, eta_p eps_q + eta_q eps_p + eps_p x eps_q (eq. 7), written out
-    by component: np.cross's own order of operations without its axis handling.
+    eta_p eta_q - eps_p . eps_q, eta_p eps_q + eta_q eps_p + eps_p x eps_q (eq. 7), by
+    component (``cross``), with the values of the np.sum and np.cross formula.
     """
     p, q = _as_quaternion(p), _as_quaternion(q)
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    pw, pv, qw, qv = p[..., :1], p[..., 1:], q[..., :1], q[..., 1:]
     out = np.empty(np.broadcast_shapes(p.shape, q.shape))
-    out[..., 0] = pw * qw - (px * qx + py * qy + pz * qz)
-    out[..., 1] = pw * qx + qw * px + (py * qz - pz * qy)
-    out[..., 2] = pw * qy + qw * py + (pz * qx - px * qz)
-    out[..., 3] = pw * qz + qw * pz + (px * qy - py * qx)
+    out[..., 0] = pw[..., 0] * qw[..., 0] - (pv[..., 0] * qv[..., 0] + pv[..., 1] * qv[..., 1]
+                                             + pv[..., 2] * qv[..., 2])
+    out[..., 1:] = pw * qv + qw * pv + cross(pv, qv)
+    return out
+
+
+def cross(u: ArrayLike, w: ArrayLike) -> np.ndarray:
+    """
+    Cross products u x w of vectors (..., 3), shapes broadcast.
+
+    By component, in np.cross's order of operations (its values) without its axis handling.
+    """
+    u, w = np.asarray(u, dtype=float), np.asarray(w, dtype=float)
+    out = np.empty(np.broadcast_shapes(u.shape, w.shape))
+    out[..., 0] = u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1]
+    out[..., 1] = u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2]
+    out[..., 2] = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
     return out
 
 

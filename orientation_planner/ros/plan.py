@@ -156,7 +156,7 @@ class Plan:
         The node calls it once the plan is handed over. Should the tick thread come first, it
         builds one too: each build gives the same trajectory, and the last one is kept.
         """
-        trajectory = self._trajectory
+        trajectory = self._trajectory       # read once: the other thread may build it too
         if trajectory.__class__ is DeferredTrajectory:
             trajectory = self._trajectory = trajectory.build()
         return trajectory
