@@ -65,6 +65,9 @@ class Ros:
             self.executor.spin()
         except ExternalShutdownException:
             pass
+        except Exception:                   # noqa: B902 - rclpy's RCLError is private
+            if self.context.ok():           # a wait set made as close() shut the context
+                raise
 
     def add(self, node):
         """Spin ``node`` from now on; it is destroyed by :meth:`remove` or :meth:`close`."""

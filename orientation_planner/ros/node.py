@@ -478,18 +478,24 @@ class PlannerNode(LifecycleNode):
             frame, now, p[frames], q[frames], axis, knots))
 
     def _publish_diagnostics(self) -> None:
-        """Publish the planner's status (either thread: it reads what is replaced whole)."""
+        """
+        Publish the planner's status (either thread: it reads what is replaced whole).
+
+        The counts are read once: the tick thread counts on meanwhile, and ticks_missed and
+        ticks_missed_recently must come from the same reading.
+        """
         self._diagnostics_due.clear()
         now = self._now_ns()
         config = self._params.config
         state = self._ticker.state.value
         schedule = self._ticker.schedule
         lifecycle = 'active' if self._ticker.running else 'inactive'
+        counts = asdict(self._counts)
         values = {'state': state, 'lifecycle': lifecycle, 'rate_hz': config.rate_hz,
                   'replan': config.replan,
                   **dict(zip(('pose_topic', 'twist_topic', 'accel_topic'), self._state_topics)),
                   'speed_scaling': float(schedule.at([now]).factor[0]),
-                  'speed_scaling_target': schedule.target, **asdict(self._counts)}
+                  'speed_scaling_target': schedule.target, **counts}
         plan = self._ticker.served
         if plan is not None:
             figures = plan.figures
@@ -527,8 +533,8 @@ class PlannerNode(LifecycleNode):
         if plan is not None and plan.start_offset is not None and plan.start_offset.far:
             warnings.append(plan.start_offset.describe())
         since = self._missed_since
-        missed = self._counts.ticks_missed - since.count
-        if missed:                          # a stall: for at least one diagnostics period
+        missed = counts['ticks_missed'] - since.count
+        if missed > 0:                      # a stall: for at least one diagnostics period
             values['ticks_missed_recently'] = missed
             warnings.append(f'{missed} ticks missed in the last {(now - since.at_ns) / NS:.1f} s')
         level, message = ('warn' if warnings else 'ok'), '; '.join(
