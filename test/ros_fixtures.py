@@ -79,7 +79,8 @@ class Ros:
         """Stop spinning ``node`` and destroy it, in the executor's thread (between callbacks)."""
         self._nodes.remove(node)
         task = self.executor.create_task(self._destroy, node)
-        assert wait_until(task.done), node.get_fully_qualified_name()
+        # generous: a planner's destroy waits for its tick thread, then finishes its bag
+        assert wait_until(task.done, timeout=60.0), node.get_fully_qualified_name()
 
     def _destroy(self, node):
         self.executor.remove_node(node)

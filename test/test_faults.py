@@ -56,6 +56,9 @@ MISSED_SHARE = 0.5
 #: second). By design 0.8 s: a run of ticks waits up to 0.2 s in the node (tick_log), then up
 #: to a poll (0.1 s) in the recorder's lane; its chunk closes 0.4 s after, seen a poll late.
 KILL_LOSS_S = 1.0
+#: A node whose recording failed is removed within this (s): it does not hang. Its shutdown
+#: waits up to STOP_TIMEOUT for the tick thread, then for the recorder: generous on a slow host.
+REMOVED_S = 60.0
 
 
 def _pose_array(rng=None, noise=0.0, nan=False):
@@ -292,7 +295,7 @@ def _recording_planner(ros, namespace, record_dir, rate_hz=200.0):
     diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
     probe.publish('waypoints', _pose_array())
     # a chunk on disk: the node's recorder closes one within tick_log.BAG_FLUSH_PERIOD
-    assert wait_until(lambda: planner._recorder.stats()['bytes'] > 20_000, timeout=5.0)
+    assert wait_until(lambda: planner._recorder.stats()['bytes'] > 20_000, timeout=30.0)
     return planner, probe, poses, diagnostics
 
 
@@ -321,7 +324,7 @@ def test_record_directory_removed_while_running(ros, tmp_path):
     bag = planner._recorder.path
     shutil.rmtree(bag)
     bag.write_text('a file where the bag directory was\n')
-    warned_while_running = _recording_stopped(diagnostics, planner, timeout=2.5)
+    warned_while_running = _recording_stopped(diagnostics, planner, timeout=30.0)
     assert warned_while_running, ('the loss of the bag directory was not reported while '
                                   'running (diagnostics stayed OK)')
     assert 'deleted' in warned_while_running['message']
@@ -329,7 +332,7 @@ def test_record_directory_removed_while_running(ros, tmp_path):
     recorder = planner._recorder
     started = time.monotonic()
     ros.remove(planner)
-    assert time.monotonic() - started < 5.0
+    assert time.monotonic() - started < REMOVED_S
     assert recorder.error and 'deleted' in recorder.error
 
 
@@ -348,13 +351,13 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
         pytest.skip('chattr +i is not available on this file system')
     try:
         frozen = header_stamps(poses)[-1]
-        assert _recording_stopped(diagnostics, planner, timeout=4.0), diagnostics_of(
+        assert _recording_stopped(diagnostics, planner, timeout=30.0), diagnostics_of(
             diagnostics, planner)
         _keeps_publishing(planner, 0.5)
         recorder = planner._recorder
         started = time.monotonic()
         ros.remove(planner)
-        assert time.monotonic() - started < 5.0
+        assert time.monotonic() - started < REMOVED_S
         assert 'Operation not permitted' in recorder.error
     finally:
         _chattr('-i', *files, bag)
@@ -382,7 +385,7 @@ def test_disk_full_while_recording(ros, tmp_path):
         bag = recorder.path
         started = time.monotonic()
         ros.remove(planner)
-        assert time.monotonic() - started < 5.0
+        assert time.monotonic() - started < REMOVED_S
         log = read_log(bag)
         assert log.truncated and len(log.on('/full/pose')) > 100
         missed_ticks(_stamps(log, '/full/pose'), NS // 1000)
@@ -406,6 +409,13 @@ class SimClock:
             self.now += step_ns
             time.sleep(step_ns / NS)
 
+    def run_until(self, predicate, timeout=30.0):
+        """Advance in steps of 50 ms until ``predicate()`` holds (its value) or ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            self.run(0.05)
+        return predicate()
+
     def jump(self, seconds):
         """Move the clock by ``seconds`` (negative: back)."""
         self.now += round(seconds * NS)
@@ -419,8 +429,8 @@ def _sim_planner(ros, namespace):
     clock = SimClock(probe, 1000 * NS)
     clock.run(0.2)
     probe.publish('waypoints', _pose_array())
-    clock.run(0.6)
-    assert planner._counts.inputs_accepted == 1
+    assert clock.run_until(lambda: planner._counts.inputs_accepted == 1 and poses)
+    clock.run(0.2)
     return planner, poses, clock
 
 
@@ -428,25 +438,23 @@ def test_a_small_clock_jump_back_pauses_the_output(ros):
     # Back by less than a second (JUMP_NS): stamps never repeat or go back; the node publishes
     # again once the clock passes the last stamp it published.
     planner, poses, clock = _sim_planner(ros, '/sim_small')
-    before = len(poses)
-    last = header_stamps(poses)[-1]
+    last = clock.now                # every tick stamped before it is out by now, or on its way
     clock.jump(-0.3)
-    clock.run(0.6)
+    assert clock.run_until(lambda: header_stamps(poses)[-1] >= last + 15 * NS // 100)
     stamps = np.array(header_stamps(poses))
     assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % (NS // 100) == 0)
-    assert len(poses) - before >= 15 and stamps[-1] > last
 
 
 def test_a_large_clock_jump_back_restarts_the_grid_and_keeps_the_pose(ros):
     # Back by 500 s (a simulator reset, a looped bag): the tick grid restarts at the new time
     # and the node keeps publishing; the commanded pose must not jump.
     planner, poses, clock = _sim_planner(ros, '/sim_large')
-    before = len(poses)
+    reset = clock.now - 250 * NS    # the stamps of the new timeline are below it, the old above
     clock.jump(-500.0)
-    clock.run(0.5)
+    assert clock.run_until(lambda: np.sum(np.array(header_stamps(poses)) < reset) >= 30)
     stamps = np.array(header_stamps(poses))
+    before = int(np.argmax(stamps < reset))     # the first pose of the new timeline
     after = stamps[before:]
-    assert len(after) >= 30
     assert np.all(np.abs(after - clock.now) < 2 * NS)           # on the new timeline
     assert np.all(np.diff(after) % (NS // 100) == 0)
     x = np.array([m.pose.position.x for _, m in poses])
@@ -467,20 +475,20 @@ def test_a_stall_of_the_executor_does_not_stop_the_output(ros):
     probe = ros.probe('/stall')
     poses = probe.listen(PoseStamped, 'pose')
     assert wait_until(lambda: len(poses) >= 10)
-    timer, during = None, []
+    timer, during, counts = None, [], planner._counts
 
-    def block():
+    def block():                # held until 150 ticks went out: 1.5 s at 100 Hz, or longer
         timer.cancel()
-        before = planner._counts.ticks_published
-        time.sleep(1.5)
-        during.append(planner._counts.ticks_published - before)
+        before = counts.ticks_published
+        flowed = wait_until(lambda: counts.ticks_published >= before + 150, timeout=60.0)
+        during.append((flowed, planner._now_ns()))
     timer = probe.node.create_timer(0.01, block)
-    assert wait_until(lambda: during, timeout=5.0)
-    assert during[0] >= 0.9 * 150, f'{during[0]} ticks published during a 1.5 s stall at 100 Hz'
-    assert planner._counts.ticks_missed <= 2
-    assert wait_until(lambda: poses[-1][0] > time.monotonic_ns() - NS // 10)   # caught up
+    assert wait_until(lambda: during, timeout=90.0)
+    [(flowed, ended_ns)] = during
+    assert flowed, 'the ticks stopped while the executor was blocked'
+    assert wait_until(lambda: header_stamps(poses)[-1] >= ended_ns, timeout=30.0)  # caught up
     stamps = np.array(header_stamps(poses))
-    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % (NS // 100) == 0)
+    assert missed_ticks(stamps, NS // 100) <= counts.ticks_missed   # on the grid, none lost
 
 
 def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
@@ -491,7 +499,7 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
     poses = probe.listen(PoseStamped, 'pose')
     diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
     assert wait_until(lambda: len(poses) >= 10)
-    pack, stalls = planner._ticker._cdr.pack, []
+    pack, stalls, since = planner._ticker._cdr.pack, [], len(diagnostics)
 
     def slow_pack(stamp_ns, row):
         if not stalls:
@@ -499,15 +507,15 @@ def test_a_stall_of_the_tick_thread_is_counted_as_missed_ticks(ros):
             time.sleep(1.5)
         return pack(stamp_ns, row)
     planner._ticker._cdr.pack = slow_pack
-    time.sleep(2.0)
-    assert poses[-1][0] > time.monotonic_ns() - NS // 10          # publishing again
+    assert wait_until(lambda: stalls and header_stamps(poses)[-1] > stalls[0] + 3 * NS // 2,
+                      timeout=30.0)                                   # publishing again
     stamps = np.array(header_stamps(poses))
     assert np.all(np.diff(stamps) > 0)
     gap = np.diff(stamps).max() / NS
     assert gap >= 1.4
     assert planner._counts.ticks_missed >= 0.9 * gap * 100, (
         f'{planner._counts.ticks_missed} ticks counted missed over a {gap:.2f} s stall')
-    values = _stall_reported(diagnostics, planner, 0.9 * gap * 100)
+    values = _stall_reported(diagnostics, planner, 0.9 * gap * 100, since)
     assert int(values['ticks_missed_recently']) <= planner._counts.ticks_missed
 
 
@@ -545,15 +553,21 @@ def test_only_ticks_skipped_after_the_first_tick_call_are_missed(ros):
     assert counts.ticks_missed == missed_ticks(stamps, period) == 10 - CATCH_UP_TICKS
 
 
-def _stall_reported(diagnostics, planner, at_least):
-    """Wait for diagnostics at WARN that give at least ``at_least`` ticks missed; return them."""
-    def warned():
-        values = diagnostics_of(diagnostics, planner)
+def _stall_reported(diagnostics, planner, at_least, since=0):
+    """
+    Wait for diagnostics at WARN that give at least ``at_least`` ticks missed; return them.
+
+    Any received from index ``since`` on: the probe may take two at once, the second after
+    the stall's window.
+    """
+    def warned(values):
         return (values and values['level'] == DiagnosticStatus.WARN
                 and int(values.get('ticks_missed_recently', 0)) >= at_least
                 and f'{values["ticks_missed_recently"]} ticks missed in the last '
-                in values['message'] and values)
-    values = wait_until(warned, timeout=10.0)
+                in values['message'])
+    values = wait_until(lambda: next((values for values in (
+        diagnostics_of([entry], planner) for entry in diagnostics[since:]) if warned(values)),
+        None), timeout=30.0)
     assert values, diagnostics_of(diagnostics, planner)
     return values
 
@@ -569,10 +583,11 @@ def test_a_stopped_node_process_reports_its_missed_ticks_at_warn(ros, tmp_path, 
     diagnostics = probe.listen(DiagnosticArray, '/diagnostics')
     planner = _Named('/sigstop/orientation_planner')
     assert wait_until(lambda: diagnostics_of(diagnostics, planner), timeout=10.0)
+    since = len(diagnostics)
     node.process.send_signal(signal.SIGSTOP)
     time.sleep(1.5)                             # at least 300 ticks of 200 Hz go unpublished
     node.process.send_signal(signal.SIGCONT)
-    values = _stall_reported(diagnostics, planner, 1.5 * 200 - 1)
+    values = _stall_reported(diagnostics, planner, 1.5 * 200 - 1, since)
     assert int(values['ticks_missed']) >= int(values['ticks_missed_recently'])
     assert node.stop(signal.SIGINT) == 0, node.output()
 

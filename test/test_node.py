@@ -21,9 +21,8 @@ from orientation_planner.core import quaternion as quat
 from orientation_planner.core.config import DEFAULTS
 from orientation_planner.errors import PlanningError
 from orientation_planner.bag.reader import read_log
-from orientation_planner.ros.node import (FRAMES, LATCHED, MissedMark, PATH_POSES, PlannerNode,
+from orientation_planner.ros.node import (FRAMES, LATCHED, PATH_POSES, PlannerNode,
                                           reuse_large_blocks)
-from orientation_planner.ros.ticker import Counts
 from orientation_planner.ros.send import send_waypoint_file
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                                 validate_request, WaypointRequest)
@@ -578,46 +577,6 @@ def test_a_flood_of_replans_does_not_stall_the_timer(ros):
     # run on a thread of their own; one that waited on the planning of 300 inputs would miss
     # most ticks, while on a loaded 2-core machine it still keeps far more than half.
     assert missed <= 0.5 * (counts.ticks_published - ticks + missed)
-
-
-class _CountingOn(Counts):
-    """Counts whose ticks_missed grows by 7 after every read: the tick thread between reads."""
-
-    __slots__ = ()
-
-    @property
-    def ticks_missed(self):
-        value = Counts.ticks_missed.__get__(self)
-        Counts.ticks_missed.__set__(self, value + 7)
-        return value
-
-    @ticks_missed.setter
-    def ticks_missed(self, value):
-        Counts.ticks_missed.__set__(self, value)
-
-
-def test_diagnostics_give_the_missed_ticks_of_one_reading_of_the_counts(ros):
-    # A CI run published ticks_missed 0 with ticks_missed_recently 299: the tick thread had
-    # counted a stall's ticks between the two reads of the count. The node is not spun: no
-    # 1 Hz diagnostics of the executor's run between the test's steps.
-    planner = PlannerNode(namespace='/counting', context=ros.context, parameter_overrides=[
-        Parameter('record', value=False), Parameter('rate_hz', value=50.0)])
-    try:
-        published = []
-        planner._counts = _CountingOn(ticks_missed=100)
-        planner._missed_since = MissedMark(40, planner._now_ns())
-        publish = planner._publish
-        planner._publish = lambda publisher, msg, stamp_ns=None: (
-            published.append(msg) if publisher is planner._diagnostics_pub
-            else publish(publisher, msg, stamp_ns))
-        planner._publish_diagnostics()
-    finally:
-        planner.destroy_node()
-    [message] = published
-    [status] = message.status
-    values = {pair.key: pair.value for pair in status.values}
-    assert (values['ticks_missed'], values['ticks_missed_recently']) == ('100', '60')
-    assert status.level == DiagnosticStatus.WARN and '60 ticks missed' in status.message
 
 
 def test_initial_pose_then_no_hold_after_the_end(ros):

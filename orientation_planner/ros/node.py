@@ -69,6 +69,8 @@ PATH_POSES = 100            # poses in planned_path
 FRAMES = 20                 # orientation frames in markers
 AXIS_SHARE = 0.1            # marker axis length / the plan's largest extent...
 AXIS_MIN = 0.05             # ... but at least this, m
+DIAGNOSTICS_PERIOD = 1.0    # s, the diagnostics timer's
+MISSED_WINDOW = 0.9         # s, the missed-ticks marks' least spacing (timer jitter: < 1 s)
 STOP_POLL = 0.1             # s: main() looks for a stop signal at least this often
 STOP_TIMEOUT = 5.0          # s: destroy_node waits this long for the tick thread
 SWITCH_INTERVAL = 1e-4      # s, sys.setswitchinterval of the node's process (main)
@@ -181,8 +183,8 @@ class PlannerNode(LifecycleNode):
         self._counts = Counts()
         self._rejection = None              # the last rejected input
         self._error = None                  # the same, while no input was accepted since
-        # ticks_missed at the 1 Hz diagnostics before the last one and at the last one: misses
-        # since the first are reported, so for a diagnostics period at least.
+        # ticks_missed at two 1 Hz diagnostics at least MISSED_WINDOW apart (_every_second):
+        # misses since the first are reported, so for about a diagnostics period at least.
         self._missed_since = self._missed_last = MissedMark(0, self._now_ns())
         self._diagnostics_due = threading.Event()   # a plan took over: the ticks publish them
         hold = initial_hold(config)
@@ -195,7 +197,7 @@ class PlannerNode(LifecycleNode):
             self._recorder.add_metadata(*SpeedScaling(
                 0, schedule.base_ns, schedule.factor, schedule.base_ns, schedule.base_ns,
                 config.speed_scaling_ramp, 'speed_scaling parameter').record())
-        self.create_timer(1.0, self._every_second)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._every_second)
         if hold is not None:
             self._display(self._ticker.served)
         return super().on_configure(state)
@@ -441,10 +443,18 @@ class PlannerNode(LifecycleNode):
             self._publish_diagnostics()
 
     def _every_second(self) -> None:
-        """Executor thread, 1 Hz: free replaced plans no input freed, publish diagnostics."""
+        """
+        Executor thread, 1 Hz: free replaced plans no input freed, publish diagnostics.
+
+        The missed-ticks marks move on only MISSED_WINDOW after the last (or on a clock jump
+        back): a timer late by a stall fires again at once, and a stall's count must not leave
+        the diagnostics with that second call.
+        """
         self._ticker.free_retired()
-        self._missed_since, self._missed_last = self._missed_last, MissedMark(
-            self._counts.ticks_missed, self._now_ns())
+        now, last = self._now_ns(), self._missed_last
+        if not 0 <= now - last.at_ns < MISSED_WINDOW * NS:
+            self._missed_since, self._missed_last = last, MissedMark(
+                self._counts.ticks_missed, now)
         self._publish_diagnostics()
 
     def _publish(self, publisher: Publisher, msg: object, stamp_ns: int | None = None) -> None:
