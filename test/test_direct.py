@@ -517,7 +517,7 @@ def test_the_tick_thread_publishes_a_switchs_diagnostics_once_the_trajectory_is_
     published, due = [], threading.Event()
     due.set()
     node = SimpleNamespace(_ticker=SimpleNamespace(served=plan), _diagnostics_due=due,
-                           _publish_diagnostics=lambda: published.append(plan.deferred))
+                           _publish_diagnostics=lambda wait: published.append(plan.deferred))
     PlannerNode._after_tick(node)
     assert published == [] and plan.deferred
     assert isinstance(plan.trajectory, PoseTrajectory)      # the executor built it

@@ -1,4 +1,4 @@
-"""The diagnostics' missed-ticks figures: one reading of the counts, a window a stall stays in."""
+"""Diagnostics from two threads: one reading of the counts, one at a time, a stall's window."""
 
 from types import SimpleNamespace
 
@@ -31,23 +31,31 @@ class _CountingOn(Counts):
         Counts.ticks_missed.__set__(self, value)
 
 
-def test_diagnostics_give_the_missed_ticks_of_one_reading_of_the_counts(ros):
-    # A CI run published ticks_missed 0 with ticks_missed_recently 299: the tick thread had
-    # counted a stall's ticks between the two reads of the count. The node is not spun: no
-    # 1 Hz diagnostics of the executor's run between the test's steps.
-    planner = PlannerNode(namespace='/counting', context=ros.context, parameter_overrides=[
+@pytest.fixture
+def unspun(ros):
+    """
+    Make a planner no executor spins; yield it and the diagnostics it publishes (a list).
+
+    No 1 Hz diagnostics of the executor's run between a test's steps; no plan, so no switch
+    for the tick thread to publish.
+    """
+    planner = PlannerNode(namespace='/unspun', context=ros.context, parameter_overrides=[
         Parameter('record', value=False), Parameter('rate_hz', value=50.0)])
-    try:
-        published = []
-        planner._counts = _CountingOn(ticks_missed=100)
-        planner._missed_since = MissedMark(40, planner._now_ns())
-        publish = planner._publish
-        planner._publish = lambda publisher, msg, stamp_ns=None: (
-            published.append(msg) if publisher is planner._diagnostics_pub
-            else publish(publisher, msg, stamp_ns))
-        planner._publish_diagnostics()
-    finally:
-        planner.destroy_node()
+    published, publish = [], planner._publish
+    planner._publish = lambda publisher, msg, stamp_ns=None: (
+        published.append(msg) if publisher is planner._diagnostics_pub
+        else publish(publisher, msg, stamp_ns))
+    yield planner, published
+    planner.destroy_node()
+
+
+def test_diagnostics_give_the_missed_ticks_of_one_reading_of_the_counts(unspun):
+    # A CI run published ticks_missed 0 with ticks_missed_recently 299: the tick thread had
+    # counted a stall's ticks between the two reads of the count.
+    planner, published = unspun
+    planner._counts = _CountingOn(ticks_missed=100)
+    planner._missed_since = MissedMark(40, planner._now_ns())
+    planner._publish_diagnostics()
     [message] = published
     [status] = message.status
     values = {pair.key: pair.value for pair in status.values}
@@ -72,3 +80,15 @@ def test_a_stalls_missed_ticks_stay_in_the_diagnostics_when_the_late_timer_fires
     assert reported == [(0, 0), (299, NS), (299, NS), (299, NS), (0, round(2.5 * NS)),
                         (0, round(3.6 * NS))]
     assert MISSED_WINDOW < DIAGNOSTICS_PERIOD
+
+
+def test_the_tick_thread_leaves_a_switchs_diagnostics_due_while_the_executor_publishes(unspun):
+    # One thread at a time, so that they go out in the order they were read; the tick thread
+    # does not wait for the executor's: the switch stays due and goes out at a later tick.
+    planner, published = unspun
+    planner._diagnostics_due.set()
+    with planner._diagnostics_lock:                 # the executor publishing
+        planner._publish_diagnostics(wait=False)
+    assert published == [] and planner._diagnostics_due.is_set()
+    planner._publish_diagnostics(wait=False)
+    assert len(published) == 1 and not planner._diagnostics_due.is_set()

@@ -187,6 +187,7 @@ class PlannerNode(LifecycleNode):
         # misses since the first are reported, so for about a diagnostics period at least.
         self._missed_since = self._missed_last = MissedMark(0, self._now_ns())
         self._diagnostics_due = threading.Event()   # a plan took over: the ticks publish them
+        self._diagnostics_lock = threading.Lock()   # one thread at a time publishes them
         hold = initial_hold(config)
         self._ticker = Ticker(self, config, self._counts, state_pubs, tick_log,
                               None if hold is None else Plan(hold, 0, INITIAL_POSE, 1, None),
@@ -440,7 +441,7 @@ class PlannerNode(LifecycleNode):
         """
         served = self._ticker.served
         if self._diagnostics_due.is_set() and (served is None or not served.deferred):
-            self._publish_diagnostics()
+            self._publish_diagnostics(wait=False)
 
     def _every_second(self) -> None:
         """
@@ -487,14 +488,29 @@ class PlannerNode(LifecycleNode):
         self._publish(self._markers_pub, messages.frame_markers(
             frame, now, p[frames], q[frames], axis, knots))
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, wait: bool = True) -> None:
         """
-        Publish the planner's status (either thread: it reads what is replaced whole).
+        Publish the planner's status, from either thread, one at a time.
+
+        One at a time, so that they go out in the order they were read. ``wait`` False (the
+        tick thread) returns at once while the other thread publishes: the switch stays due,
+        and the tick thread publishes it at a later tick.
+        """
+        if not self._diagnostics_lock.acquire(blocking=wait):
+            return
+        try:
+            self._diagnostics_due.clear()
+            self._send_status()
+        finally:
+            self._diagnostics_lock.release()
+
+    def _send_status(self) -> None:
+        """
+        Read the planner's status and publish it (it reads what is replaced whole).
 
         The counts are read once: the tick thread counts on meanwhile, and ticks_missed and
         ticks_missed_recently must come from the same reading.
         """
-        self._diagnostics_due.clear()
         now = self._now_ns()
         config = self._params.config
         state = self._ticker.state.value
