@@ -48,7 +48,9 @@ Which thread owns what:
   that tick late), ``_regrid`` (rate_hz changed: the tick thread restarts the grid), ``_stop``;
   the node's ``_diagnostics_due`` (set at a switch: the tick thread publishes the diagnostics
   after the next tick that samples no block, once the plan's trajectory is built, unless the
-  executor has published them first).
+  executor has published them first). The node's ``_diagnostics_lock``: one thread at a time
+  reads and publishes diagnostics; the tick thread never waits on it (the switch stays due).
+  The Counts are read once per message.
 - Replaced whole and read without the lock: the Grid, a plan's SampleBlock and Figures, the
   serving state, ``hold_after_end``; the node's Config, last Rejection and MissedMark, which
   its diagnostics read from either thread. A reader takes the reference once and sees one
