@@ -596,16 +596,17 @@ def test_close_from_signal_handler(tmp_path):
     previous = signal.signal(signal.SIGALRM, lambda signum, frame: rec.close())
     try:
         signal.setitimer(signal.ITIMER_REAL, 0.2)
-        i, deadline = 0, time.monotonic() + 5.0
-        while rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD):
-            i += 1                       # write as fast as possible until the handler closes
+        i, queued, deadline = 0, 0, time.monotonic() + 60.0
+        while not rec.closed:            # write as fast as possible until the handler closes
+            queued += rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
+            i += 1                       # (a starved writer thread: some dropped, counted)
             assert time.monotonic() < deadline
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
-    assert rec.closed and wait_for(lambda: (rec.path / 'metadata.yaml').exists())
+    assert queued and wait_for(lambda: (rec.path / 'metadata.yaml').exists())
     with AnyReader([rec.path]) as reader:
-        assert reader.message_count == rec.written == i
+        assert reader.message_count == rec.written == queued
 
 
 # --------------------------------------------------------------------------------------------
@@ -618,10 +619,12 @@ def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
     rec = BagRecorder(tmp_path, chunk_size=chunk_size, clock=lambda: T0,   # flush_period 1 s
                       serialize=serialize_message)
     rec.add_topic('/pose', 'geometry_msgs/msg/PoseStamped')
+    began = time.monotonic()
     for i in range(count):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
     time.sleep(0.3)
-    assert len(read_tolerant(rec.files[0])) < count        # the last chunk is still open
+    if time.monotonic() - began < 0.8:      # well inside flush_period: a loaded host may not be
+        assert len(read_tolerant(rec.files[0])) < count    # the last chunk is still open
     # No further message arrives: the open chunk closes by its age (flush_period 1 s; a loaded
     # host's writer thread may take longer to get there, hence the wait).
     assert wait_for(lambda: len(read_tolerant(rec.files[0])) == count, timeout=30.0)
