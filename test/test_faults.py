@@ -58,7 +58,7 @@ MISSED_SHARE = 0.5
 KILL_LOSS_S = 1.0
 #: A node whose recording failed is removed within this (s): it does not hang. Its shutdown
 #: waits up to STOP_TIMEOUT for the tick thread, then for the recorder: generous on a slow host.
-REMOVED_S = 60.0
+REMOVED_S = 30.0
 
 
 def _pose_array(rng=None, noise=0.0, nan=False):
@@ -307,14 +307,14 @@ def _recording_stopped(diagnostics, planner, timeout):
     return wait_until(warned, timeout=timeout)
 
 
-def _keeps_publishing(planner, seconds):
-    # The node's own counts: ticks go out, and those that do not are counted missed (a tick
-    # thread stuck on the failed disk would do neither). How many it misses is the host's.
+def _keeps_publishing(planner, ticks):
+    # The node's own counts: ``ticks`` more go out, and those that do not are counted missed (a
+    # tick thread stuck on the failed disk would do neither). How many it misses is the host's.
     counts = planner._counts
     published, missed = counts.ticks_published, counts.ticks_missed
-    time.sleep(seconds)
+    assert wait_until(lambda: counts.ticks_published >= published + ticks, timeout=30.0)
     published, missed = counts.ticks_published - published, counts.ticks_missed - missed
-    assert published > 0 and missed <= MISSED_SHARE * (published + missed), (published, missed)
+    assert missed <= MISSED_SHARE * (published + missed), (published, missed)
 
 
 def test_record_directory_removed_while_running(ros, tmp_path):
@@ -328,7 +328,7 @@ def test_record_directory_removed_while_running(ros, tmp_path):
     assert warned_while_running, ('the loss of the bag directory was not reported while '
                                   'running (diagnostics stayed OK)')
     assert 'deleted' in warned_while_running['message']
-    _keeps_publishing(planner, 1.0)
+    _keeps_publishing(planner, 100)
     recorder = planner._recorder
     started = time.monotonic()
     ros.remove(planner)
@@ -353,7 +353,7 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
         frozen = header_stamps(poses)[-1]
         assert _recording_stopped(diagnostics, planner, timeout=30.0), diagnostics_of(
             diagnostics, planner)
-        _keeps_publishing(planner, 0.5)
+        _keeps_publishing(planner, 50)
         recorder = planner._recorder
         started = time.monotonic()
         ros.remove(planner)
@@ -380,7 +380,7 @@ def test_disk_full_while_recording(ros, tmp_path):
         values = _recording_stopped(diagnostics, planner, timeout=30.0)
         assert values and 'No space left on device' in values['message'], diagnostics_of(
             diagnostics, planner)
-        _keeps_publishing(planner, 1.0)
+        _keeps_publishing(planner, 500)
         recorder = planner._recorder
         bag = recorder.path
         started = time.monotonic()
@@ -478,6 +478,8 @@ def test_a_stall_of_the_executor_does_not_stop_the_output(ros):
     timer, during, counts = None, [], planner._counts
 
     def block():                # held until 150 ticks went out: 1.5 s at 100 Hz, or longer
+        if during or timer is None:     # once; not before create_timer has returned
+            return
         timer.cancel()
         before = counts.ticks_published
         flowed = wait_until(lambda: counts.ticks_published >= before + 150, timeout=60.0)
@@ -587,8 +589,11 @@ def test_a_stopped_node_process_reports_its_missed_ticks_at_warn(ros, tmp_path, 
     node.process.send_signal(signal.SIGSTOP)
     time.sleep(1.5)                             # at least 300 ticks of 200 Hz go unpublished
     node.process.send_signal(signal.SIGCONT)
-    values = _stall_reported(diagnostics, planner, 1.5 * 200 - 1, since)
-    assert int(values['ticks_missed']) >= int(values['ticks_missed_recently'])
+    _stall_reported(diagnostics, planner, 1.5 * 200 - 1, since)
+    for entry in diagnostics[since:]:       # every message: one reading of the counts
+        values = diagnostics_of([entry], planner)
+        if values is not None:
+            assert int(values['ticks_missed']) >= int(values.get('ticks_missed_recently', 0))
     assert node.stop(signal.SIGINT) == 0, node.output()
 
 

@@ -36,11 +36,13 @@ def unspun(ros):
     """
     Make a planner no executor spins; yield it and the diagnostics it publishes (a list).
 
-    No 1 Hz diagnostics of the executor's run between a test's steps; no plan, so no switch
-    for the tick thread to publish.
+    No 1 Hz diagnostics of the executor's run between a test's steps; configured, not active:
+    no tick thread to publish them either.
     """
     planner = PlannerNode(namespace='/unspun', context=ros.context, parameter_overrides=[
-        Parameter('record', value=False), Parameter('rate_hz', value=50.0)])
+        Parameter('record', value=False), Parameter('rate_hz', value=50.0),
+        Parameter('autostart', value=False)])
+    planner.trigger_configure()
     published, publish = [], planner._publish
     planner._publish = lambda publisher, msg, stamp_ns=None: (
         published.append(msg) if publisher is planner._diagnostics_pub

@@ -623,8 +623,9 @@ def test_chunk_flushed_without_close(tmp_path, count, chunk_size):
     for i in range(count):
         assert rec.write('/pose', pose_stamped(T0 + i * PERIOD, i), T0 + i * PERIOD)
     time.sleep(0.3)
-    if time.monotonic() - began < 0.8:      # well inside flush_period: a loaded host may not be
-        assert len(read_tolerant(rec.files[0])) < count    # the last chunk is still open
+    read = len(read_tolerant(rec.files[0]))
+    if time.monotonic() - began < 1.0:      # inside flush_period (a loaded host may not be):
+        assert read < count                 # the last chunk is still open
     # No further message arrives: the open chunk closes by its age (flush_period 1 s; a loaded
     # host's writer thread may take longer to get there, hence the wait).
     assert wait_for(lambda: len(read_tolerant(rec.files[0])) == count, timeout=30.0)

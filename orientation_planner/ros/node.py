@@ -516,6 +516,7 @@ class PlannerNode(LifecycleNode):
         state = self._ticker.state.value
         schedule = self._ticker.schedule
         lifecycle = 'active' if self._ticker.running else 'inactive'
+        since = self._missed_since          # before the counts: never above them
         counts = asdict(self._counts)
         values = {'state': state, 'lifecycle': lifecycle, 'rate_hz': config.rate_hz,
                   'replan': config.replan,
@@ -558,11 +559,11 @@ class PlannerNode(LifecycleNode):
             warnings.append(f'recording stopped: {self._recorder.error}')
         if plan is not None and plan.start_offset is not None and plan.start_offset.far:
             warnings.append(plan.start_offset.describe())
-        since = self._missed_since
         missed = counts['ticks_missed'] - since.count
-        if missed > 0:                      # a stall: for at least one diagnostics period
+        if missed > 0:                      # a stall: for MISSED_WINDOW at least
             values['ticks_missed_recently'] = missed
-            warnings.append(f'{missed} ticks missed in the last {(now - since.at_ns) / NS:.1f} s')
+            window = max(0, now - since.at_ns) / NS     # 0 after a clock jump back
+            warnings.append(f'{missed} ticks missed in the last {window:.1f} s')
         level, message = ('warn' if warnings else 'ok'), '; '.join(
             [state if lifecycle == 'active' else lifecycle, *warnings])
         error = self._error
