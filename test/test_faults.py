@@ -347,10 +347,11 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
     planner, probe, poses, diagnostics = _recording_planner(ros, '/read_only', tmp_path)
     bag = planner._recorder.path
     files = list(bag.iterdir())
+    on_disk = _stamps(read_log(bag), '/read_only/pose')    # its closed chunks: kept
     if shutil.which('chattr') is None or not _chattr('+i', *files, bag):
         pytest.skip('chattr +i is not available on this file system')
     try:
-        frozen = header_stamps(poses)[-1]
+        frozen = planner._ticker._published_ns      # no later tick can reach the disk
         assert _recording_stopped(diagnostics, planner, timeout=30.0), diagnostics_of(
             diagnostics, planner)
         _keeps_publishing(planner, 50)
@@ -364,7 +365,9 @@ def test_record_directory_made_read_only_while_running(ros, tmp_path):
     log = read_log(bag)
     assert log.truncated
     stamps = _stamps(log, '/read_only/pose')
-    assert len(stamps) > 50 and stamps[-1] <= frozen + int(1.5 * NS)   # 0.25 s at 200 Hz
+    assert len(on_disk) and set(on_disk.tolist()) <= set(stamps.tolist())
+    assert stamps[-1] <= frozen
+    missed_ticks(stamps, NS // 200)                             # what is there is on the grid
 
 
 def test_disk_full_while_recording(ros, tmp_path):
