@@ -36,7 +36,7 @@ from orientation_planner.core.replan import plan_input
 from orientation_planner.core.scaling import SpeedSchedule
 from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.ros import direct, messages, replanner
-from orientation_planner.ros.plan import FIRST_BLOCK, Grid, Plan
+from orientation_planner.ros.plan import FIRST_BLOCK, Grid, Origin, Plan
 from orientation_planner.ros.replanner import Replanner
 from orientation_planner.ros.ticker import Basis
 
@@ -127,8 +127,9 @@ class DefaultReplan:
             replanner.direct = direct
 
     def direct_plan(self) -> None:
-        """Run direct.plan: the direct path without the Plan made of it."""
-        direct.plan(self.parameters.config, self.data, NOW_NS, self.basis, self.buffers)
+        """Run direct.plan: the direct path to its Plan, without the Replanner around it."""
+        direct.plan(self.parameters.config, 'waypoints', self.data, NOW_NS, self.basis,
+                    Origin(NOW_NS, NOW_NS + PERIOD_NS, 1, 0), self.buffers)
 
     def direct_kernel(self) -> None:
         """Run the direct path's one kernel call (kernels.pose_plan) from the served row."""

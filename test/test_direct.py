@@ -24,7 +24,7 @@ from orientation_planner.core.trajectory import PoseTrajectory
 from orientation_planner.core.waypoints import CHECK_BOUNDS
 from orientation_planner.errors import PlanningError
 from orientation_planner.ros import direct, messages
-from orientation_planner.ros.plan import BLOCK, CATCH_UP_TICKS, FIRST_BLOCK, Grid
+from orientation_planner.ros.plan import BLOCK, CATCH_UP_TICKS, FIRST_BLOCK, Grid, Origin
 from orientation_planner.ros.replanner import Replanner
 from orientation_planner.ros.ticker import Basis, Offer
 import pytest
@@ -309,8 +309,10 @@ def test_without_the_extension_there_is_no_direct_path(monkeypatch):
     monkeypatch.setattr(kernels, 'COMPILED', None)
     replanner = _replanner()
     positions, quats = _motion(np.random.default_rng(19), 6)
-    assert direct.plan(replanner._parameters.config, _data(positions, quats), NOW_NS,
-                       _basis(served=False)) is None
+    data = _data(positions, quats)
+    origin = Origin(NOW_NS, NEXT_TICK_NS, None, 0, 0, data)
+    assert direct.plan(replanner._parameters.config, 'waypoints', data, NOW_NS,
+                       _basis(served=False), origin) is None
 
 
 @needs_kernels

@@ -1662,7 +1662,7 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
 /*
  * pose_plan(data, offset, n, step, lead, state (19,) or None, max_time, min_step, silent,
  *           max_coordinate, shortest, min_squared, resolution, first_ns, period_ns, m, block)
- *     -> (status, lowest, peak, suspects, position, orientation)
+ *     -> (status, lowest, peak, duration, suspects, position, orientation)
  *
  * block: one float64 array holding, in this order, slopes (14,), times (N,), points (N, 3),
  * aligned (N, 4), columns (4, 7, N - 1), bounds (N - 1,), scale (N - 1,), start (13,) and
@@ -1678,7 +1678,7 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  * omega in start (left as it is without one); the start slopes from the state (else zero), the
  * end's zero (slopes: start, end); the spline (solve_pose: lowest, and the suspects' segment
  * indexes, a tuple) and the knot rows and m tick rows after them (block_rows) with their peak
- * |omega|^2. status: PLANNED, or why the caller plans it the general way (which names what is
+ * |omega|^2; duration: the last knot's time. status: PLANNED, or why the caller plans it the general way (which names what is
  * wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS. Rows is the
  * scratch until block_rows fills it (it holds 19 (N + m) doubles, more than the 6 n + 5 N
  * needed). Between the bytes' poses and the rows' figures it runs without the GIL.
@@ -1796,8 +1796,9 @@ static PyObject *pose_plan(PyObject *self, PyObject *args)
     suspect_list = index_tuple(kept, count);
     if (suspect_list == NULL)
         goto done;
-    result = Py_BuildValue("(iddN(ddd)(dddd))", status, lowest, peak, suspect_list, first[0],
-                           first[1], first[2], first[3], first[4], first[5], first[6]);
+    result = Py_BuildValue("(idddN(ddd)(dddd))", status, lowest, peak, times[big - 1],
+                           suspect_list, first[0], first[1], first[2], first[3], first[4],
+                           first[5], first[6]);
 done:
     PyMem_RawFree(kept);
     PyBuffer_Release(&data);
@@ -1839,7 +1840,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 9
+#define KERNELS_VERSION 10
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

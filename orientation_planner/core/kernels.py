@@ -22,7 +22,7 @@ from ..errors import PlanningError
 from . import quaternion as quat
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 9
+VERSION = 10
 
 try:
     from . import _kernels as COMPILED
@@ -479,28 +479,57 @@ def pose_block(times: np.ndarray, columns: np.ndarray, knots: bool, first_ns: in
     return rows, row_figures(rows, at_knots)
 
 
-@dataclass(frozen=True, slots=True)
-class PosePlan:
+class PosePlan(NamedTuple):
     """
     A PoseArray's default plan as ``pose_plan`` solved it: N knots, m ticks after them.
 
     ``position`` (3 floats, m) and ``orientation`` (4 floats, unit wxyz): waypoint 0 as sent;
     ``state``: the start state's p (3,), v (3,), q (4,), omega (3,), copied from the state row
-    (None without one); ``slopes`` (14,): the spline's start, then end, slopes [v, xi_dot];
-    ``times`` (N,) s from 0 and ``points`` (N, 3) m: the knots; ``solve``: the spline as
-    ``pose_spline`` gives it; ``rows`` (N + m, POSE_ROW) at the knots, then at the ticks, and
-    their ``figures`` (split after the knots).
+    (None without one); ``duration``: the last knot's time, s; ``buffers``: what it filled,
+    read through ``slopes`` (14,): the spline's start, then end, slopes [v, xi_dot]; ``times``
+    (N,) s from 0 and ``points`` (N, 3) m: the knots; ``rows`` (N + m, POSE_ROW) at the knots,
+    then at the ticks, and their ``figures`` (split after the knots). ``suspects`` and
+    ``lowest``: the norm guard's, as ``pose_spline`` gives them; ``solve``: the spline, made
+    when asked for (a plan handed over before its trajectory is built needs none). A
+    NamedTuple, like the plan's other objects made before the hand-over (``direct.DirectPlan``):
+    a frozen dataclass's fields cost more there.
     """
 
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float]
     state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
-    slopes: np.ndarray
-    times: np.ndarray
-    points: np.ndarray
-    solve: PoseSplineSolve
-    rows: np.ndarray
+    duration: float
+    buffers: 'PlanBuffers'
+    suspects: np.ndarray
+    lowest: float
     figures: RowFigures
+
+    @property
+    def slopes(self) -> np.ndarray:
+        """Return the spline's start, then end, slopes [v, xi_dot], (14,)."""
+        return self.buffers.slopes
+
+    @property
+    def times(self) -> np.ndarray:
+        """Return the knots' instants (N,) s from 0."""
+        return self.buffers.times
+
+    @property
+    def points(self) -> np.ndarray:
+        """Return the knots' positions (N, 3) m."""
+        return self.buffers.points
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Return the samples at the knots, then at the ticks: (N + m, POSE_ROW)."""
+        return self.buffers.rows
+
+    @property
+    def solve(self) -> PoseSplineSolve:
+        """Return the spline as ``pose_spline`` gives it."""
+        b = self.buffers
+        return PoseSplineSolve(b.aligned, b.columns, b.bounds, b.scale, self.suspects,
+                               self.lowest)
 
 
 class PoseArrayHeader(NamedTuple):
@@ -599,16 +628,14 @@ def pose_plan(data: bytes, header: PoseArrayHeader, step: float, lead: float | N
     if buffers is None or buffers.knots != knots or buffers.ticks != count:
         buffers = PlanBuffers.allocate(knots, count)
     b = buffers
-    status, lowest, peak, suspects, position, orientation = COMPILED.pose_plan(
+    status, lowest, peak, duration, suspects, position, orientation = COMPILED.pose_plan(
         data, header.offset, header.count, step, math.nan if lead is None else lead, state,
         *bounds, shortest, min_norm ** 2, resolution, first_ns, period_ns, count, b.block)
     if status != 0:
         return None
-    suspects = np.array(suspects, dtype=int) if suspects else NO_INDICES
-    return PosePlan(position, orientation, None if state is None else b.state, b.slopes,
-                    b.times, b.points,
-                    PoseSplineSolve(b.aligned, b.columns, b.bounds, b.scale, suspects, lowest),
-                    b.rows, _figures(True, peak))
+    return PosePlan(position, orientation, None if state is None else b.state, duration, b,
+                    np.array(suspects, dtype=int) if suspects else NO_INDICES, lowest,
+                    _figures(True, peak))
 
 
 def tick_times(first_ns: int, period_ns: int, count: int) -> np.ndarray:

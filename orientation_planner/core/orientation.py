@@ -372,8 +372,9 @@ def guard_settled(solved: PoseSplineSolve, min_norm: float) -> bool:
     """
     Tell whether a solve's own bounds pass the norm guard: none to refine, none below.
 
-    ``solved``: ``kernels.pose_spline``'s, with ``min_norm``. Then building the orientation on
-    it can refuse nothing, and a PoseSpline may build it later (``PoseSpline.from_solve``).
+    ``solved``: ``kernels.pose_spline``'s (or ``pose_plan``'s PosePlan: its ``suspects`` and
+    ``lowest``), with ``min_norm``. Then building the orientation on it can refuse nothing, and a
+    PoseSpline may build it later (``PoseSpline.from_solve``).
     """
     return not len(solved.suspects) and not solved.lowest < min_norm
 

@@ -6,8 +6,9 @@ A replan in a robot graph comes cold, and cold, each Python and numpy call of th
 (bench/results/cold.md). ``plan`` takes a PoseArray in plain CDR of this machine's byte order,
 planned on the default plan (``spline`` position path and orientation, no limits, no speed
 scaling, its waypoints ``segment_duration`` apart), from its bytes to its first block of ticks
-in one call of ``kernels.pose_plan``, and builds around the result the objects that path
-builds: the trajectory's after the plan is handed over (a DeferredTrajectory), the rest before.
+in one call of ``kernels.pose_plan``, and builds around the result the Plan that path builds
+(``Replanner.plan``): the trajectory's objects after it is handed over (a DeferredTrajectory),
+the rest before.
 It admits an input by the rules of ``core.replan.plan_input`` (frames, counts, knot
 times, start delay: a rule added there must be added here) and starts it by the same
 ``start_rule``. Any other input, and any that the call finds wrong, it leaves to the general
@@ -17,39 +18,33 @@ same plan bit for bit: the same knots, spline, first block, start state, offset,
 error (test/test_direct.py).
 """
 
-from dataclasses import dataclass
-
-import numpy as np
+from typing import NamedTuple
 
 from ..core import kernels
 from ..core.config import Config
 from ..core.orientation import DEFAULT_MIN_NORM, guard_settled, NORM_RESOLUTION
 from ..core.pose_spline import PoseSpline
-from ..core.replan import DeferredTrajectory, NS, Replan, start_rule, StartOffset
+from ..core.replan import DeferredTrajectory, NS, start_rule, StartOffset
 from ..core.trajectory import Limits, PoseTrajectory, StartState
 from ..core.waypoints import CHECK_BOUNDS, is_moving
-from .plan import FIRST_BLOCK, tick_count
+from .plan import FIRST_BLOCK, Origin, Plan, tick_count
 from .ticker import Basis
 
 POSE_BYTES = 7 * 8          # a Pose in CDR: position and orientation, 7 float64
 
 
-@dataclass(frozen=True, slots=True)
-class DirectPlan(Replan):
+class DirectPlan(NamedTuple):
     """
-    A PoseArray planned in one call: a Replan with its first block, for ``Plan.take_block``.
+    A PoseArray planned in one call: its Plan (first block taken) and the note for the log.
 
-    ``trajectory``: a DeferredTrajectory, built once the plan is handed over (built already
-    where the norm guard had work); ``waypoints``: their count; ``rows`` (knots + count, 19)
-    at the ``knots`` knots, then at ``count`` ticks from tick ``first``; ``figures``: theirs.
+    ``buffers``: those it filled (``Replanner.prepare`` allocates the next ones of their
+    sizes). A NamedTuple: made on the replan's path, where a frozen dataclass's fields cost
+    more.
     """
 
-    waypoints: int
-    rows: np.ndarray
-    knots: int
-    figures: kernels.RowFigures
-    first: int
-    count: int
+    plan: Plan
+    note: str
+    buffers: kernels.PlanBuffers
 
 
 def _planner_frame(data: bytes, header: kernels.PoseArrayHeader, config: Config) -> bool:
@@ -61,14 +56,14 @@ def _planner_frame(data: bytes, header: kernels.PoseArrayHeader, config: Config)
     return data[header.frame_start:header.frame_start + header.frame_length] == frame
 
 
-def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
+def plan(config: Config, source: str, data: bytes, now_ns: int, basis: Basis, origin: Origin,
          buffers: kernels.PlanBuffers | None = None,
          header: kernels.PoseArrayHeader | None = None) -> DirectPlan | None:
     """
-    Plan a PoseArray's CDR bytes received at ``now_ns`` from ``basis`` -> DirectPlan.
+    Plan a PoseArray's CDR bytes received at ``now_ns`` on ``source`` from ``basis`` -> DirectPlan.
 
-    ``buffers``: arrays allocated ahead for it (``Replanner.prepare``), used if their sizes are
-    its; ``header``: ``pose_array_header(data)`` if read already (else read here).
+    ``origin``: the Plan's; ``buffers``: arrays allocated ahead for it (``Replanner.prepare``),
+    used if their sizes are its; ``header``: ``pose_array_header(data)`` if read already.
     None: the general path plans it (another kind of plan, another encoding, or anything that
     path would refuse or plan otherwise, such as a served state not sampled yet). PlanningError
     where the norm guard refuses the spline, as the general path does.
@@ -104,15 +99,21 @@ def plan(config: Config, data: bytes, now_ns: int, basis: Basis,
     if solved is None:
         return None
     state = None if solved.state is None else StartState(*solved.state)
-    trajectory = DeferredTrajectory(float(solved.times[-1]),
+    trajectory = DeferredTrajectory(solved.duration,
                                     lambda: _trajectory(solved, options.limits, state))
-    if not guard_settled(solved.solve, DEFAULT_MIN_NORM):
+    if not guard_settled(solved, DEFAULT_MIN_NORM):
         trajectory = trajectory.build()     # the norm guard refines its bounds, or refuses, now
-    offset = None
-    if state is not None and lead is None:      # its pose replaced waypoint 0
-        offset = StartOffset.between(solved.position, solved.orientation, state, config)
-    return DirectPlan(trajectory, start, note, state, offset, n, solved.rows, len(solved.times),
-                      solved.figures, first, count)
+    offset = previous = None
+    if state is not None:
+        previous = state                        # continued: the commanded state at the switch
+        if lead is None:                        # its pose replaced waypoint 0
+            offset = StartOffset.between(solved.position, solved.orientation, state, config)
+    elif served is not None:                    # restarted: the commanded state, for continuity
+        previous = served.state(grid, start, basis.schedule)
+    made = Plan(trajectory, start, source, n, previous, origin, offset)
+    made.take_block(grid, first, solved.rows, solved.buffers.knots, solved.figures,
+                    basis.schedule, count)
+    return DirectPlan(made, note, solved.buffers)
 
 
 def _trajectory(solved: kernels.PosePlan, limits: Limits,

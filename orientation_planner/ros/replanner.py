@@ -47,7 +47,7 @@ class Replanner:
         self._parameters = parameters
         self._now = now_ns
         self._lead = INITIAL_LEAD           # s, see basis
-        self._planned: tuple[int, int] | None = None   # (knots, ticks) of the last direct plan
+        self._planned: PlanBuffers | None = None        # those the last direct plan filled
         self._buffers: PlanBuffers | None = None        # for the next one, see prepare
 
     def basis(self) -> Basis:
@@ -112,7 +112,7 @@ class Replanner:
         """
         planned, self._planned = self._planned, None
         if planned is not None:
-            self._buffers = PlanBuffers.allocate(*planned)
+            self._buffers = PlanBuffers.allocate(planned.knots, planned.ticks)
 
     def plan(self, topic: str, data: bytes, now_ns: int, basis: Basis | None = None,
              header: PoseArrayHeader | None = None) -> tuple[Plan, str]:
@@ -129,30 +129,25 @@ class Replanner:
         source = self._inputs[topic]
         config = self._parameters.config
         buffers, self._buffers = self._buffers, None        # used once
-        fast = (direct.plan(config, data, now_ns, basis, buffers, header)
+        origin = Origin(now_ns, basis.next_tick_ns,
+                        None if served is None else basis.switches, self._parameters.changes,
+                        schedule.version, data)
+        fast = (direct.plan(config, topic, data, now_ns, basis, origin, buffers, header)
                 if source.kind is InputKind.POSE_ARRAY else None)
-        self._planned = None if fast is None else (fast.knots, fast.count)
-        if fast is not None:
-            replan, waypoints = fast, fast.waypoints
-        else:
-            read = source.read(data)
-            replan = plan_input(
-                config, read, now_ns, basis.next_tick_ns,
-                None if served is None else (lambda stamp: served.state(grid, stamp, schedule)),
-                check_knots=False)      # done with its first block, below
-            waypoints = len(read)
+        if fast is not None:            # its first ticks sampled in the same call
+            self._planned = fast.buffers
+            return fast.plan, fast.note
+        self._planned = None
+        read = source.read(data)
+        replan = plan_input(
+            config, read, now_ns, basis.next_tick_ns,
+            None if served is None else (lambda stamp: served.state(grid, stamp, schedule)),
+            check_knots=False)          # done with its first block, below
         # The commanded state at the switch, in either replan mode: continuity is reported.
         previous = replan.start_state
         if previous is None and served is not None:
             previous = served.state(grid, replan.start_ns, schedule)
-        origin = Origin(now_ns, basis.next_tick_ns,
-                        None if served is None else basis.switches, self._parameters.changes,
-                        schedule.version, data)
-        plan = Plan(replan.trajectory, replan.start_ns, topic, waypoints, previous, origin,
+        plan = Plan(replan.trajectory, replan.start_ns, topic, len(read), previous, origin,
                     replan.start_offset)
-        if fast is not None:        # its first ticks, sampled in the same call
-            plan.take_block(grid, fast.first, fast.rows, fast.knots, fast.figures, schedule,
-                            fast.count)
-        else:
-            plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks
+        plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks
         return plan, replan.note
