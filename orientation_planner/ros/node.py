@@ -303,14 +303,14 @@ class PlannerNode(LifecycleNode):
         if refused is not None:             # not decoded, not recorded: a record says why
             self._reject(topic, refused, now, extent, unread=True)
             return
-        if self._recorder is not None:
-            self._recorder.write(source.subscription.topic_name, data, now)
         try:
             plan, note = self._replanner.accept(topic, data, now, extent.header)
         except PlanningError as error:
+            self._record_input(source, data, now)
             self._reject(topic, str(error), now, extent)
             return
         except Exception as error:          # noqa: B902 - a bug must not stop the node
+            self._record_input(source, data, now)
             self.get_logger().error(traceback.format_exc())
             self._reject(topic, f'internal error: {clip(repr(error))}', now, extent)
             return
@@ -318,6 +318,7 @@ class PlannerNode(LifecycleNode):
         self._counts.inputs_accepted += 1
         self._error = None
         self._ticker.let_start(plan)
+        self._record_input(source, data, now)   # after the hand-over: not in the planning time
         try:
             trajectory = self._handed_over(plan)
             self.get_logger().info(
@@ -331,6 +332,11 @@ class PlannerNode(LifecycleNode):
             self._publish_diagnostics()
         except Exception:                   # noqa: B902 - the plan is taken; report the bug
             self.get_logger().error(traceback.format_exc())
+
+    def _record_input(self, source: InputTopic, data: bytes, received_ns: int) -> None:
+        """Record an input read (planned or refused), stamped when it came."""
+        if self._recorder is not None:
+            self._recorder.write(source.subscription.topic_name, data, received_ns)
 
     def _on_speed_scaling(self, msg: Float64) -> None:
         """Executor: a speed factor on the topic; recorded, then taken or refused."""
