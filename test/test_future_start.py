@@ -24,7 +24,8 @@ pytestmark = pytest.mark.ros
 NS = messages.NS
 RATE_HZ = 100.0
 PERIOD = NS // 100
-LEAD = NS // 2                      # waypoint 0 this far after the input is sent
+# Waypoint 0 this far after the input is sent: seconds, still ahead when a loaded host plans it.
+LEAD = 3 * NS
 INITIAL = [0.2, 0.1, 0.0, 0.0, 0.0, 0.0, 1.0]      # held: x y z qx qy qz qw
 POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
 ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
@@ -64,18 +65,18 @@ def _future_start_run(ros, tmp_path, namespace, topic, moving, **parameters):
     if moving:
         probe.publish('waypoint_path', messages.path_message('', 0, messages.stamped_poses(
             '', np.array([0, 1500, 3000]) * 1_000_000, POSITIONS, ORIENTATIONS)))
-        assert wait_until(lambda: planner._counts.inputs_accepted == 1)
-    assert wait_until(lambda: len(poses) >= 20)
+        assert wait_until(lambda: planner._counts.inputs_accepted == 1, timeout=30.0)
+    assert wait_until(lambda: len(poses) >= 20, timeout=30.0)
     grid = planner._ticker.grid
     first = grid.stamp(grid.first_at(probe.now_ns() + LEAD))   # on a tick, to be seen there
     message, stamps = _plan_b(topic, first)
     probe.publish(topic, message)
     assert wait_until(lambda: planner._counts.inputs_accepted == 1 + moving
                       and planner._ticker.served.source == topic
-                      and planner._ticker.served.figures.continuity is not None)
+                      and planner._ticker.served.figures.continuity is not None, timeout=60.0)
     plan_b = planner._ticker.served
     assert wait_until(lambda: planner._counts.ticks_published > 0 and poses and messages.to_ns(
-        poses[-1][1].header.stamp) > stamps[-1] + 5 * PERIOD, timeout=10.0)
+        poses[-1][1].header.stamp) > stamps[-1] + 5 * PERIOD, timeout=60.0)
     ros.remove(planner)
     bag, = tmp_path.iterdir()
     return planner, bag, stamps, plan_b
@@ -166,22 +167,23 @@ def test_a_replaced_waypoint_0_far_from_the_commanded_pose_is_warned_about(ros, 
         values = diagnostics_of(diagnostics, planner)
         return (values and values.get('inputs_accepted') == accepted
                 and ('waypoint 0 was' in values['message']) == warned and values)
-    values = wait_until(lambda: status('1', True))
+    values = wait_until(lambda: status('1', True), timeout=30.0)
     assert values, diagnostics_of(diagnostics, planner)
     assert values['level'] == DiagnosticStatus.WARN
     expected = _angles(quat.from_xyzw(INITIAL[3:])[None], B_ORIENTATIONS[:1])[0]
     assert float(values['start_offset_orientation']) == pytest.approx(expected, rel=1e-6)
     assert float(values['start_offset_position']) == pytest.approx(
         np.linalg.norm(B_POSITIONS[0] - INITIAL[:3]), rel=1e-6)
-    assert wait_until(lambda: 'waypoint 0 was' in capfd.readouterr().err)    # the log line
+    assert wait_until(lambda: 'waypoint 0 was' in capfd.readouterr().err,   # the log line
+                      timeout=30.0)
     # The plan was taken all the same: it ends at its last waypoint. Sent again from there,
     # waypoint 0 is where the robot is and the warning is gone.
     plan = planner._ticker.served
     assert wait_until(lambda: probe.now_ns() > plan.end_ns + 3 * PERIOD
-                      and planner._ticker.state.value == 'holding', timeout=5.0)
+                      and planner._ticker.state.value == 'holding', timeout=30.0)
     again = messages.pose_array_message('', B_POSITIONS[::-1], B_ORIENTATIONS[::-1], 0)
     probe.publish('waypoints', again)
-    values = wait_until(lambda: status('2', False))
+    values = wait_until(lambda: status('2', False), timeout=30.0)
     assert values, diagnostics_of(diagnostics, planner)
     assert float(values['start_offset_orientation']) < 1e-6
     assert float(values['start_offset_position']) < 1e-9

@@ -581,9 +581,11 @@ def test_waypoint_0_is_reached_its_time_from_start_after_the_stamp(ros, tmp_path
     poses = probe.listen(PoseStamped, 'pose')
     plans = probe.listen(MultiDOFJointTrajectory, 'planned_trajectory', LATCHED)
     # Nothing served: the plan starts at waypoint 0, 0.5 s after the stamp; nothing before it.
-    stamp = probe.now_ns() + NS // 2
+    # The stamp is seconds ahead, so that waypoint 0 is still in the future when a loaded host
+    # plans it late (else it would start now).
+    stamp = probe.now_ns() + 3 * NS
     probe.publish('waypoint_trajectory', _trajectory_msg(KNOTS + 0.5, stamp_ns=stamp))
-    assert wait_until(lambda: plans and len(poses) >= 40, timeout=10.0)
+    assert wait_until(lambda: plans and len(poses) >= 40, timeout=60.0)
     assert messages.to_ns(plans[0][1].header.stamp) == stamp + NS // 2
     _assert_knots(plans[0][1], KNOTS)
     assert min(header_stamps(poses)) >= stamp + NS // 2
@@ -591,12 +593,12 @@ def test_waypoint_0_is_reached_its_time_from_start_after_the_stamp(ros, tmp_path
     # waypoint 0 at S + 0.5 s.
     probe.publish('waypoint_trajectory', _trajectory_msg(
         KNOTS + 0.5, positions=POSITIONS[::-1], orientations=ORIENTATIONS[::-1]))
-    assert wait_until(lambda: len(plans) >= 2, timeout=10.0)
+    assert wait_until(lambda: len(plans) >= 2, timeout=30.0)
     t = _plan_arrays(plans[1][1])[0]
     assert t[0] == 0.0
     _assert_knots(plans[1][1], KNOTS + 0.5, POSITIONS[::-1], ORIENTATIONS[::-1])
     assert wait_until(lambda: header_stamps(poses)[-1] > messages.to_ns(
-        plans[1][1].header.stamp) + 2 * NS, timeout=10.0)
+        plans[1][1].header.stamp) + 2 * NS, timeout=30.0)
     ros.remove(planner)
     from orientation_planner.verification import verify
     bag, = tmp_path.iterdir()

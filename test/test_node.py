@@ -380,7 +380,7 @@ def test_a_continuing_plan_that_keeps_missing_its_start_starts_late_and_says_so(
 
 def test_restart_replanning_starts_at_the_first_waypoint(ros):
     run = _switch_run(ros, '/restart', replan='restart')
-    values, switch, (poses, twists, _, _) = run.values, run.switch_ns, run.logs
+    values, switch, poses = run.values, run.switch_ns, run.logs[0]
     stamps, p, q = _poses(poses)
     # Plan B's clock starts at the switch instant, from its first waypoint. Its first tick is
     # the first one at or after the instant not yet published: planning runs beside the tick
@@ -917,7 +917,7 @@ def test_optimal_retiming_replans_continuously_within_the_limits_and_verifies(ro
         'angular_velocity', 'angular_acceleration', 'linear_velocity', 'linear_acceleration')}
     run = _switch_run(ros, '/optimal', limits__retime='optimal', record=True,
                       record_dir=str(tmp_path), **limits)
-    values, (poses, twists, accels, _) = run.values, run.logs
+    values, (_, twists, accels, _) = run.values, run.logs
     for key in ('position', 'velocity'):
         assert float(values[f'continuity_{key}']) < 1e-9
     for key in ('orientation', 'omega'):
