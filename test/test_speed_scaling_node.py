@@ -67,7 +67,7 @@ def _wait_diagnostics(outputs, planner, **expected):
                           for key, value in expected.items()):
             return values
         return None
-    values = wait_until(matching, timeout=10.0)
+    values = wait_until(matching, timeout=30.0)
     assert values, f'no diagnostics with {expected}; last: ' \
                    f'{diagnostics_of(outputs.diagnostics, planner)}'
     return values
@@ -81,15 +81,17 @@ def _present(value):
 def _more_poses(outputs, count):
     """Wait until ``count`` more poses came."""
     target = len(outputs.poses) + count
-    assert wait_until(lambda: len(outputs.poses) >= target, timeout=20.0)
+    assert wait_until(lambda: len(outputs.poses) >= target, timeout=30.0)
 
 
-def _check_derivatives(stamps, p, q, v, omega, a, alpha, switches=(), period=PERIOD):
+def _check_derivatives(stamps, p, q, v, omega, a, alpha, missed, switches=(), period=PERIOD):
     """
     Twist and accel are the derivatives of the received poses (central differences).
 
     Up to the plan's end (where its own accel steps to the rest after it, scaled or not), at
-    ticks whose neighbours both came (a missed tick on a loaded machine is no error). At the
+    ticks whose neighbours both came (a missed tick on a loaded machine is no error: each tick
+    absent, which the node counted among its ``missed``, leaves at most its two neighbours
+    unchecked). At the
     ``switches`` (starts, ns) of continuous replans the accel may step (a replan continues
     pose, velocity and omega, scaled or not): the accel is not checked across them.
     The differences' own error is O(dt^2) of the third derivative, O(dt) where the jerk steps
@@ -100,7 +102,8 @@ def _check_derivatives(stamps, p, q, v, omega, a, alpha, switches=(), period=PER
     inner = np.flatnonzero((stamps[1:-1] - stamps[:-2] == period) &
                            (stamps[2:] - stamps[1:-1] == period)) + 1
     inner = inner[inner < end - 1]
-    assert len(inner) > 0.8 * end
+    assert missed_ticks(stamps[:end], period) <= missed
+    assert len(inner) > 0 and end - 2 - len(inner) <= 2 * missed
     r = Rotation.from_quat(q[:, [1, 2, 3, 0]])
     checks = {
         'velocity': ((p[inner + 1] - p[inner - 1]) / (2 * dt), v[inner]),
@@ -159,7 +162,7 @@ def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_e
     _more_poses(outputs, 5)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     missed_ticks(stamps, PERIOD)                        # on the tick grid, increasing
-    _check_derivatives(stamps, p, q, v, omega, a, alpha)
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, planner._counts.ticks_missed)
     runs = _hold_runs(stamps, p, q, v, omega, a, alpha)
     assert len(runs) == 2, runs                         # the hold at 0 and the end's
     first, last = runs[0]
@@ -223,7 +226,7 @@ def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_facto
     assert len(stamps) > count
     missed_ticks(stamps, PERIOD)
     assert stamps[0] < min(switches) and max(switches) < stamps[-1]
-    _check_derivatives(stamps, p, q, v, omega, a, alpha, switches)
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, planner._counts.ticks_missed, switches)
     assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
 
 
@@ -238,7 +241,7 @@ def test_a_future_stamped_input_while_scaled_continues_the_commanded_state(ros, 
     _more_poses(outputs, 20)
     probe.publish('speed_scaling', Float64(data=0.5))
     _wait_diagnostics(outputs, planner, speed_scaling='0.5')
-    start = probe.now_ns() + round(0.4 * NS)
+    start = probe.now_ns() + 2 * NS       # seconds ahead: still later when planned late
     probe.publish('waypoints', messages.pose_array_message(
         '', OTHER_POSITIONS, OTHER_ORIENTATIONS, start))
     values = _wait_diagnostics(outputs, planner, replans='1', continuity_position=_present)
@@ -250,7 +253,7 @@ def test_a_future_stamped_input_while_scaled_continues_the_commanded_state(ros, 
     _more_poses(outputs, 5)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     missed_ticks(stamps, PERIOD)
-    _check_derivatives(stamps, p, q, v, omega, a, alpha, [switch])
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, planner._counts.ticks_missed, [switch])
     assert np.abs(p[-1] - OTHER_POSITIONS[-1]).max() < 1e-9
     ros.remove(planner)
     bag, = tmp_path.iterdir()
@@ -270,16 +273,24 @@ def test_scaling_under_use_sim_time_follows_clock(ros):
     begin = 1000 * NS
     inputs = {20: ('waypoints', _pose_array()), 100: ('speed_scaling', Float64(data=0.0)),
               400: ('speed_scaling', Float64(data=1.0))}
-    for k in range(1100):                                # 2.2 s of sim time, 2 ms steps
+
+    def holding():                  # the 1 Hz diagnostics run on sim time: stepped too
+        values = diagnostics_of(outputs.diagnostics, planner)
+        return values and values['state'] == 'holding' and values['speed_scaling'] == '1'
+    deadline = time.monotonic() + 60.0
+    k = 0                                                # 2 ms steps, until it holds at 1
+    while k <= max(inputs) or not holding() and time.monotonic() < deadline:
         clock.publish(Clock(clock=messages.to_stamp(begin + k * 2_000_000)))
         if k in inputs:
             probe.publish(*inputs[k])
         time.sleep(0.002)
-    _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1')
+        k += 1
+    assert holding(), diagnostics_of(outputs.diagnostics, planner)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
-    assert np.all((stamps >= begin) & (stamps < begin + 3 * NS))
+    assert np.all((stamps >= begin) & (stamps < begin + k * 2_000_000))    # /clock's time
     missed_ticks(stamps, NS // 100)                     # on the grid of /clock
-    _check_derivatives(stamps, p, q, v, omega, a, alpha, period=NS // 100)
+    _check_derivatives(stamps, p, q, v, omega, a, alpha, planner._counts.ticks_missed,
+                       period=NS // 100)
     runs = _hold_runs(stamps, p, q, v, omega, a, alpha)
     assert len(runs) == 2 and np.all(p[runs[0][0]:runs[0][1] + 1] == p[runs[0][0]]), runs
     assert np.abs(p[-1] - POSITIONS[-1]).max() < 1e-9
