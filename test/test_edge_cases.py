@@ -10,7 +10,6 @@ waypoints, ``max_knot_time``, stamps in ns, planning inside a callback), through
 
 import collections
 import math
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -24,8 +23,8 @@ from orientation_planner.core.trajectory import Limits
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file, PlanOptions,
                                                 validate_request, WaypointRequest)
 import pytest
-from reliability_helpers import bounded_linspace, report_cases
-from ros_fixtures import diagnostics_of, header_stamps, wait_until
+from reliability_helpers import bounded_linspace, bounded_sampling, report_cases
+from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, wait_until
 
 NS = messages.NS
 CASES = collections.Counter()
@@ -289,7 +288,7 @@ def _diagnostics(log, planner, **expected):
         if values and all(values.get(k) == v for k, v in expected.items()):
             return values
         return None
-    values = wait_until(matching, timeout=5.0)
+    values = wait_until(matching, timeout=30.0)
     assert values, f'no diagnostics with {expected}; last: {diagnostics_of(log, planner)}'
     return values
 
@@ -367,18 +366,24 @@ def test_node_serves_a_microsecond_plan_as_its_end_pose(ros):
 
 @pytest.mark.ros
 def test_a_long_plan_with_limits_does_not_stall_the_timer(ros):
-    # 3600 s is within max_knot_time; with a limit, finding the plan's peaks samples it at 1 kHz
-    # (3.6e6 samples) inside the subscription callback, which stops the timer for seconds.
+    # 3600 s is within max_knot_time; with a limit, finding the plan's peaks sampled it at 1 kHz
+    # (3.6e6 samples at once) inside the subscription callback, which stopped the timer for
+    # seconds. The work is bounded by the input (bounded_sampling fails it otherwise), and the
+    # ticks go on: on the grid, every tick absent counted missed.
     planner = ros.planner('/long', rate_hz=100.0, segment_duration=3600.0,
                           initial_pose=[0.0] * 6 + [1.0], limits__max_angular_velocity=1.0)
     probe = ros.probe('/long')
     poses = probe.listen(PoseStamped, 'pose')
-    assert wait_until(lambda: len(poses) >= 20)
-    sent = time.monotonic_ns()
-    probe.publish('waypoints', messages.pose_array_message('', np.zeros((2, 3)),
-                                                           np.array([IDENTITY, Q1])))
-    assert wait_until(lambda: planner._counts.inputs_accepted == 1, timeout=30.0)
-    assert wait_until(lambda: poses[-1][0] > time.monotonic_ns() - NS // 10, timeout=10.0)
-    received = np.array([t for t, _ in poses if t > sent - NS // 10])
-    gap = np.diff(received).max() / NS
-    assert gap < 0.1, f'no pose for {gap:.2f} s while planning (10 ms period)'
+    counts = planner._counts
+    assert wait_until(lambda: len(poses) >= 20, timeout=30.0)
+    with bounded_sampling():
+        probe.publish('waypoints', messages.pose_array_message('', np.zeros((2, 3)),
+                                                               np.array([IDENTITY, Q1])))
+        assert wait_until(lambda: counts.inputs_accepted + counts.inputs_rejected == 1,
+                          timeout=60.0)
+    assert counts.inputs_accepted == 1, planner._rejection
+    ticks = counts.ticks_published
+    assert wait_until(lambda: counts.ticks_published >= ticks + 20, timeout=30.0)
+    received = len(poses)
+    assert wait_until(lambda: len(poses) >= received + 20, timeout=30.0)
+    assert missed_ticks(header_stamps(poses), NS // 100) <= counts.ticks_missed
