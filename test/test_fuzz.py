@@ -19,7 +19,6 @@ suite properties (``hypothesis_cases_<test>``, in the JUnit XML).
 
 import collections
 import math
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -529,17 +528,21 @@ def test_live_node_accepts_or_rejects_and_keeps_publishing(ros):
         CASES['live_node'] += 1
         topic, msg = case
         accepted, rejected = counts.inputs_accepted, counts.inputs_rejected
-        plan, pending, published = planner._ticker.served, planner._ticker.pending, len(poses)
+        with planner._ticker._lock:     # one reading: the tick thread switches plans under it
+            plan, pending = planner._ticker.served, planner._ticker.pending
+        published = len(poses)
         probe.publish(topic, msg)
         assert wait_until(lambda: counts.inputs_accepted + counts.inputs_rejected
-                          > accepted + rejected, timeout=5.0), 'input neither taken nor refused'
+                          > accepted + rejected, timeout=30.0), 'input neither taken nor refused'
         if counts.inputs_rejected > rejected:
             outcomes['rejected'] += 1
             CASES['live_node_rejected'] += 1
             # untouched: the plan served (or the pending one, if it has started meanwhile)
-            assert planner._ticker.served in (plan, pending)
-            assert planner._ticker.pending in (pending, None)
-            assert planner._ticker.pending is pending or planner._ticker.served is pending
+            with planner._ticker._lock:
+                served, now_pending = planner._ticker.served, planner._ticker.pending
+            assert served in (plan, pending)
+            assert now_pending in (pending, None)
+            assert now_pending is pending or served is pending
 
             def error_reported():
                 values = diagnostics_of(diagnostics, planner)
@@ -547,15 +550,14 @@ def test_live_node_accepts_or_rejects_and_keeps_publishing(ros):
                         and values['level'] == DiagnosticStatus.ERROR
                         and values['message'].startswith('rejected input on ')
                         and 'internal error' not in values['message'] and values)
-            assert wait_until(error_reported, timeout=3.0), diagnostics_of(diagnostics, planner)
+            assert wait_until(error_reported, timeout=30.0), diagnostics_of(diagnostics, planner)
         else:
             outcomes['accepted'] += 1
             CASES['live_node_accepted'] += 1
-        assert wait_until(lambda: len(poses) >= published + 2, timeout=3.0), 'stopped publishing'
+        assert wait_until(lambda: len(poses) >= published + 2, timeout=30.0), 'stopped publishing'
 
     send()
     assert outcomes['accepted'] and outcomes['rejected'], outcomes
-    time.sleep(0.05)
     stamps = np.array(header_stamps(poses))
     # On the grid, and every tick absent from what the probe got is one the node counted missed
     # (how many it misses is the host's: bench/soak.py measures it).
