@@ -84,6 +84,22 @@ def _more_poses(outputs, count):
     assert wait_until(lambda: len(outputs.poses) >= target, timeout=30.0)
 
 
+def _caught_up(outputs, planner, ticks=15):
+    """
+    Wait for ``ticks`` more ticks of ``planner``, then until the probe has all it published.
+
+    A loaded probe gets the ticks late: what it has when the diagnostics say something may be
+    older than that, so it is waited for by stamp.
+    """
+    counts = planner._counts
+    target = counts.ticks_published + ticks
+    assert wait_until(lambda: counts.ticks_published >= target, timeout=30.0)
+    last = planner._ticker._published_ns
+    assert wait_until(lambda: all(log and messages.to_ns(log[-1][1].header.stamp) >= last
+                                  for log in (outputs.poses, outputs.twists, outputs.accels)),
+                      timeout=30.0)
+
+
 def _check_derivatives(stamps, p, q, v, omega, a, alpha, missed, switches=(), period=PERIOD):
     """
     Twist and accel are the derivatives of the received poses (central differences).
@@ -159,7 +175,7 @@ def test_scaling_1_half_0_1_during_a_plan_is_smooth_holds_at_0_and_reaches_the_e
     probe.publish('speed_scaling', Float64(data=1.0))
     values = _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1')
     assert values['level'] != DiagnosticStatus.ERROR    # a good factor clears it (WARN: load)
-    _more_poses(outputs, 5)
+    _caught_up(outputs, planner)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     missed_ticks(stamps, PERIOD)                        # on the tick grid, increasing
     _check_derivatives(stamps, p, q, v, omega, a, alpha, planner._counts.ticks_missed)
@@ -215,13 +231,15 @@ def test_a_replan_while_scaled_continues_the_published_state_and_keeps_the_facto
     probe.publish('waypoints', _pose_array())
     values = _wait_diagnostics(outputs, planner, replans='2')
     switches.append(messages.seconds_ns(values['switch_instant']))
-    _more_poses(outputs, 20)
+    assert wait_until(lambda: sum(stamp >= switches[1] for stamp in header_stamps(
+        outputs.twists)) >= 15, timeout=30.0)
     count = len(outputs.poses)
     held = outputs.arrays()
-    assert np.all(held[3][-15:] == 0.0)                     # still stopped: zero twist
+    replanned = held[0] >= switches[1]              # still stopped after it: zero twist
+    assert np.any(replanned) and np.all(held[3][replanned] == 0.0)
     probe.publish('speed_scaling', Float64(data=1.0))
     _wait_diagnostics(outputs, planner, state='holding')
-    _more_poses(outputs, 5)
+    _caught_up(outputs, planner)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     assert len(stamps) > count
     missed_ticks(stamps, PERIOD)
@@ -250,7 +268,7 @@ def test_a_future_stamped_input_while_scaled_continues_the_commanded_state(ros, 
     switch = messages.seconds_ns(values['switch_instant'])
     assert switch < start and values['speed_scaling_target'] == '0.5'
     _wait_diagnostics(outputs, planner, state='holding')
-    _more_poses(outputs, 5)
+    _caught_up(outputs, planner)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     missed_ticks(stamps, PERIOD)
     _check_derivatives(stamps, p, q, v, omega, a, alpha, planner._counts.ticks_missed, [switch])
@@ -278,14 +296,17 @@ def test_scaling_under_use_sim_time_follows_clock(ros):
         values = diagnostics_of(outputs.diagnostics, planner)
         return values and values['state'] == 'holding' and values['speed_scaling'] == '1'
     deadline = time.monotonic() + 60.0
-    k = 0                                                # 2 ms steps, until it holds at 1
-    while k <= max(inputs) or not holding() and time.monotonic() < deadline:
+    k, held_at = 0, None            # 2 ms steps, until 20 ticks after it holds at factor 1
+    while time.monotonic() < deadline and (held_at is None or k < held_at + 100):
         clock.publish(Clock(clock=messages.to_stamp(begin + k * 2_000_000)))
         if k in inputs:
             probe.publish(*inputs[k])
+        if held_at is None and k > max(inputs) and holding():
+            held_at = k
         time.sleep(0.002)
         k += 1
-    assert holding(), diagnostics_of(outputs.diagnostics, planner)
+    assert held_at is not None, diagnostics_of(outputs.diagnostics, planner)
+    _caught_up(outputs, planner, ticks=0)
     stamps, p, q, v, omega, a, alpha = outputs.arrays()
     assert np.all((stamps >= begin) & (stamps < begin + k * 2_000_000))    # /clock's time
     missed_ticks(stamps, NS // 100)                     # on the grid of /clock
@@ -329,4 +350,5 @@ def test_initial_pose_at_factor_0_holds_and_a_plan_waits_for_the_factor(ros):
     assert np.all(p == 0.0) and np.all(np.hstack([v, omega, a, alpha]) == 0.0)   # waits
     probe.publish('speed_scaling', Float64(data=1.0))
     _wait_diagnostics(outputs, planner, state='holding', speed_scaling='1', replans='1')
+    _caught_up(outputs, planner, ticks=0)
     assert np.abs(outputs.arrays()[1][-1] - POSITIONS[-1]).max() < 1e-9
