@@ -205,7 +205,11 @@ def test_paper_helix_end_to_end(ros):
     assert len(path.poses) == PATH_POSES and path.header.frame_id == 'world'
     assert path_stamps[0] == start and path_stamps[-1] == start + 2 * NS
     assert _angle(path_q[-1], request.orientations[-1]) < 1e-6
-    np.testing.assert_allclose(path_p[0], p[0], atol=1e-12)
+    # The path's poses are the published ones at the ticks both have: the start (its first
+    # pose) unless that tick was missed.
+    _, in_path, in_ticks = np.intersect1d(path_stamps, stamps, return_indices=True)
+    assert 0 in in_path or planner._counts.ticks_missed > 0
+    np.testing.assert_allclose(path_p[in_path], p[in_ticks], atol=1e-12)
     axes = [m for m in markers[-1][1].markers if m.ns == 'frames']
     knots = [m for m in markers[-1][1].markers if m.ns == 'waypoints']
     assert [m.type for m in axes] == [Marker.LINE_LIST] * 3
