@@ -485,12 +485,12 @@ class PosePlan(NamedTuple):
 
     ``position`` (3 floats, m) and ``orientation`` (4 floats, unit wxyz): waypoint 0 as sent;
     ``state``: the start state's p (3,), v (3,), q (4,), omega (3,), copied from the state row
-    (None without one); ``duration``: the last knot's time, s; ``buffers``: what it filled,
-    read through ``slopes`` (14,): the spline's start, then end, slopes [v, xi_dot]; ``times``
-    (N,) s from 0 and ``points`` (N, 3) m: the knots; ``rows`` (N + m, POSE_ROW) at the knots,
-    then at the ticks, and their ``figures`` (split after the knots). ``suspects`` and
-    ``lowest``: the norm guard's, as ``pose_spline`` gives them; ``solve``: the spline, made
-    when asked for (a plan handed over before its trajectory is built needs none). A
+    (None without one); ``duration``: the last knot's time, s; ``buffers``: what it filled
+    (PlanBuffers: the spline's start, then end, ``slopes`` [v, xi_dot]; the knots' ``times``
+    from 0 and ``points``; the ``rows`` at the knots, then at the ticks), and ``figures`` of
+    those rows (split after the knots). ``suspects`` and ``lowest``: the norm guard's, as
+    ``pose_spline`` gives them; ``solve``: the spline, made when asked for (a plan handed over
+    before its trajectory is built needs none). A
     NamedTuple, like the plan's other objects made before the hand-over (``direct.DirectPlan``):
     a frozen dataclass's fields cost more there.
     """
@@ -503,26 +503,6 @@ class PosePlan(NamedTuple):
     suspects: np.ndarray
     lowest: float
     figures: RowFigures
-
-    @property
-    def slopes(self) -> np.ndarray:
-        """Return the spline's start, then end, slopes [v, xi_dot], (14,)."""
-        return self.buffers.slopes
-
-    @property
-    def times(self) -> np.ndarray:
-        """Return the knots' instants (N,) s from 0."""
-        return self.buffers.times
-
-    @property
-    def points(self) -> np.ndarray:
-        """Return the knots' positions (N, 3) m."""
-        return self.buffers.points
-
-    @property
-    def rows(self) -> np.ndarray:
-        """Return the samples at the knots, then at the ticks: (N + m, POSE_ROW)."""
-        return self.buffers.rows
 
     @property
     def solve(self) -> PoseSplineSolve:

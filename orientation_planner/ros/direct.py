@@ -111,7 +111,7 @@ def plan(config: Config, source: str, data: bytes, now_ns: int, basis: Basis, or
     elif served is not None:                    # restarted: the commanded state, for continuity
         previous = served.state(grid, start, basis.schedule)
     made = Plan(trajectory, start, source, n, previous, origin, offset)
-    made.take_block(grid, first, solved.rows, solved.buffers.knots, solved.figures,
+    made.take_block(grid, first, solved.buffers.rows, solved.buffers.knots, solved.figures,
                     basis.schedule, count)
     return DirectPlan(made, note, solved.buffers)
 
@@ -119,8 +119,8 @@ def plan(config: Config, source: str, data: bytes, now_ns: int, basis: Basis, or
 def _trajectory(solved: kernels.PosePlan, limits: Limits,
                 state: StartState | None) -> PoseTrajectory:
     """Return the trajectory of ``pose_plan``'s solve, as the general path builds it."""
-    times = solved.times
-    joint = PoseSpline.from_solve(times, times, solved.points, solved.solve,
-                                  solved.slopes[:7], solved.slopes[7:])
-    return PoseTrajectory(None, None, limits=limits, knot_times=times, joint=joint,
+    b = solved.buffers
+    joint = PoseSpline.from_solve(b.times, b.times, b.points, solved.solve, b.slopes[:7],
+                                  b.slopes[7:])
+    return PoseTrajectory(None, None, limits=limits, knot_times=b.times, joint=joint,
                           start_rate=1.0 if is_moving(state) else None)
