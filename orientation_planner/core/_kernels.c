@@ -1678,8 +1678,8 @@ enum { PLANNED, REFUSED, STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS };
  * omega in start (left as it is without one); the start slopes from the state (else zero), the
  * end's zero (slopes: start, end); the spline (solve_pose: lowest, and the suspects' segment
  * indexes, a tuple) and the knot rows and m tick rows after them (block_rows) with their peak
- * |omega|^2; duration: the last knot's time. status: PLANNED, or why the caller plans it the general way (which names what is
- * wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS. Rows is the
+ * |omega|^2; duration: the last knot's time. status: PLANNED, or why the caller plans it the
+ * general way (which names what is wrong): REFUSED (a check), STATE_NOT_FINITE, SINGULAR, NOT_FINITE_AT_KNOTS. Rows is the
  * scratch until block_rows fills it (it holds 19 (N + m) doubles, more than the 6 n + 5 N
  * needed). Between the bytes' poses and the rows' figures it runs without the GIL.
  */

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 from ..errors import clip, PlanningError
-from .kernels import (align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS,
+from .kernels import (align_signs, norm_bounds, pair_products, PAIRS_TO_POWERS, PosePlan,
                       PoseSplineSolve)
 from .spline import CHUNK, check_increasing, ClampedCubicSpline, Kinematics
 from .timing import _normalised_law, check_law, timing_law
@@ -368,7 +368,7 @@ def _segment_polynomials(spline, segments=slice(None)):
     return (PAIRS_TO_POWERS @ pair_products(spline.times, spline._columns, segments)).T
 
 
-def guard_settled(solved: PoseSplineSolve, min_norm: float) -> bool:
+def guard_settled(solved: PoseSplineSolve | PosePlan, min_norm: float) -> bool:
     """
     Tell whether a solve's own bounds pass the norm guard: none to refine, none below.
 

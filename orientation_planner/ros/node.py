@@ -318,9 +318,11 @@ class PlannerNode(LifecycleNode):
         self._counts.inputs_accepted += 1
         self._error = None
         self._ticker.let_start(plan)
-        self._record_input(source, data, now)   # after the hand-over: not in the planning time
         try:
-            trajectory = self._handed_over(plan)
+            try:
+                trajectory = self._handed_over(plan)
+            finally:        # not in the planning time, nor before what the ticks may wait for
+                self._record_input(source, data, now)
             self.get_logger().info(
                 f'{source.subscription.topic_name}: {plan.waypoints} waypoints accepted, '
                 f'{trajectory.duration:.3f} s from t = {plan.start_ns / NS:.3f} '

@@ -47,7 +47,7 @@ class Replanner:
         self._parameters = parameters
         self._now = now_ns
         self._lead = INITIAL_LEAD           # s, see basis
-        self._planned: PlanBuffers | None = None        # those the last direct plan filled
+        self._planned: tuple[int, int] | None = None   # (knots, ticks) of the last direct plan
         self._buffers: PlanBuffers | None = None        # for the next one, see prepare
 
     def basis(self) -> Basis:
@@ -112,7 +112,7 @@ class Replanner:
         """
         planned, self._planned = self._planned, None
         if planned is not None:
-            self._buffers = PlanBuffers.allocate(planned.knots, planned.ticks)
+            self._buffers = PlanBuffers.allocate(*planned)
 
     def plan(self, topic: str, data: bytes, now_ns: int, basis: Basis | None = None,
              header: PoseArrayHeader | None = None) -> tuple[Plan, str]:
@@ -135,7 +135,7 @@ class Replanner:
         fast = (direct.plan(config, topic, data, now_ns, basis, origin, buffers, header)
                 if source.kind is InputKind.POSE_ARRAY else None)
         if fast is not None:            # its first ticks sampled in the same call
-            self._planned = fast.buffers
+            self._planned = fast.buffers.knots, fast.buffers.ticks
             return fast.plan, fast.note
         self._planned = None
         read = source.read(data)
