@@ -357,14 +357,10 @@ def test_a_continuing_plan_that_keeps_missing_its_start_starts_late_and_says_so(
     plan_a = ticker.served
     plan_input, planned = planner._replanner.plan, []
 
-    def gone_out(stamp):
-        with ticker._lock:
-            return ticker._grid.stamp(ticker._tick) >= stamp
-
     def slow(*args):        # in the executor: the ticks go on from their own thread meanwhile
         plan, note = plan_input(*args)
         planned.append((plan.start_ns, wait_until(
-            lambda: gone_out(plan.start_ns + 10 * period), timeout=30.0)))
+            lambda: _last_tick(planner) >= plan.start_ns + 10 * period, timeout=30.0)))
         return plan, note
     planner._replanner.plan = slow
     probe.publish('waypoints', _pose_array(OTHER_POSITIONS, OTHER_ORIENTATIONS))

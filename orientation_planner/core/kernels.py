@@ -490,9 +490,8 @@ class PosePlan(NamedTuple):
     from 0 and ``points``; the ``rows`` at the knots, then at the ticks), and ``figures`` of
     those rows (split after the knots). ``suspects`` and ``lowest``: the norm guard's, as
     ``pose_spline`` gives them; ``solve``: the spline, made when asked for (a plan handed over
-    before its trajectory is built needs none). A
-    NamedTuple, like the plan's other objects made before the hand-over (``direct.DirectPlan``):
-    a frozen dataclass's fields cost more there.
+    before its trajectory is built needs none). A NamedTuple, like the plan's other objects
+    made before the hand-over (``direct.DirectPlan``): a frozen dataclass's fields cost more.
     """
 
     position: tuple[float, float, float]

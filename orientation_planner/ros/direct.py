@@ -27,7 +27,7 @@ from ..core.pose_spline import PoseSpline
 from ..core.replan import DeferredTrajectory, NS, start_rule, StartOffset
 from ..core.trajectory import Limits, PoseTrajectory, StartState
 from ..core.waypoints import CHECK_BOUNDS, is_moving
-from .plan import FIRST_BLOCK, Origin, Plan, tick_count
+from .plan import FIRST_BLOCK, Origin, Plan, state_at_switch, tick_count
 from .ticker import Basis
 
 POSE_BYTES = 7 * 8          # a Pose in CDR: position and orientation, 7 float64
@@ -103,14 +103,11 @@ def plan(config: Config, source: str, data: bytes, now_ns: int, basis: Basis, or
                                     lambda: _trajectory(solved, options.limits, state))
     if not guard_settled(solved, DEFAULT_MIN_NORM):
         trajectory = trajectory.build()     # the norm guard refines its bounds, or refuses, now
-    offset = previous = None
-    if state is not None:
-        previous = state                        # continued: the commanded state at the switch
-        if lead is None:                        # its pose replaced waypoint 0
-            offset = StartOffset.between(solved.position, solved.orientation, state, config)
-    elif served is not None:                    # restarted: the commanded state, for continuity
-        previous = served.state(grid, start, basis.schedule)
-    made = Plan(trajectory, start, source, n, previous, origin, offset)
+    offset = None
+    if state is not None and lead is None:      # its pose replaced waypoint 0
+        offset = StartOffset.between(solved.position, solved.orientation, state, config)
+    made = Plan(trajectory, start, source, n,
+                state_at_switch(state, served, grid, start, basis.schedule), origin, offset)
     made.take_block(grid, first, solved.buffers.rows, solved.buffers.knots, solved.figures,
                     basis.schedule, count)
     return DirectPlan(made, note, solved.buffers)

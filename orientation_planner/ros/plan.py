@@ -336,6 +336,19 @@ class Plan:
         return rows
 
 
+def state_at_switch(continued: StartState | None, served: 'Plan | None', grid: Grid,
+                    start_ns: int, schedule: SpeedSchedule) -> StartState | None:
+    """
+    Return the commanded state a new plan takes over from at ``start_ns`` (its ``previous``).
+
+    ``continued``: the state it continues (``replan: continuous``), else the served plan's
+    state there, in either replan mode, for the continuity reported; None: nothing served.
+    """
+    if continued is not None or served is None:
+        return continued
+    return served.state(grid, start_ns, schedule)
+
+
 def tick_count(end_ns: int, grid: Grid, j: int, count: int) -> int:
     """
     Return the ticks a block of ``count`` from tick j samples of a plan ending at ``end_ns``.

@@ -23,7 +23,7 @@ from . import direct
 from .inputs import InputTopic
 from .messages import InputKind
 from .parameters import NodeParameters
-from .plan import Origin, Plan
+from .plan import Origin, Plan, state_at_switch
 from .ticker import Basis, Offer, Ticker
 
 PLAN_ATTEMPTS = 3           # plannings of one input when the state it started from went stale
@@ -143,11 +143,8 @@ class Replanner:
             config, read, now_ns, basis.next_tick_ns,
             None if served is None else (lambda stamp: served.state(grid, stamp, schedule)),
             check_knots=False)          # done with its first block, below
-        # The commanded state at the switch, in either replan mode: continuity is reported.
-        previous = replan.start_state
-        if previous is None and served is not None:
-            previous = served.state(grid, replan.start_ns, schedule)
-        plan = Plan(replan.trajectory, replan.start_ns, topic, len(read), previous, origin,
-                    replan.start_offset)
+        plan = Plan(replan.trajectory, replan.start_ns, topic, len(read),
+                    state_at_switch(replan.start_state, served, grid, replan.start_ns, schedule),
+                    origin, replan.start_offset)
         plan.first_block(grid, grid.first_at(replan.start_ns), schedule)  # its first ticks
         return plan, replan.note
