@@ -17,10 +17,11 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*_launch.py')),
     ],
     # The planning core's compiled loops (core/kernels.py): optional, the numpy twins run where
-    # no C compiler is. No fused multiply-adds: the numbers are those of the numpy twins.
+    # no C compiler is. No fused multiply-adds and no -ffast-math (-O3 keeps IEEE order): the
+    # numbers are those of the numpy twins.
     ext_modules=[Extension('orientation_planner.core._kernels',
                            ['orientation_planner/core/_kernels.c'],
-                           extra_compile_args=['-O2', '-ffp-contract=off'], optional=True)],
+                           extra_compile_args=['-O3', '-ffp-contract=off'], optional=True)],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
     zip_safe=False,

@@ -522,7 +522,7 @@ static double dot(const double *u, const double *w)
     return (u[0] * w[0] + u[2] * w[2]) + u[1] * w[1];
 }
 
-/* x's cap of R2 at a sample of v_s, omega_s: min(r^2, (W / |omega_s|)^2, (V / |v_s|)^2). */
+/* x's cap of R2 at a sample of v_s, omega_s: min(r^2, W^2 / |omega_s|^2, V^2 / |v_s|^2). */
 static double velocity_cap(const double *v, const double *omega, const double *limits)
 {
     double cap = limits[2] * limits[2];
@@ -530,23 +530,25 @@ static double velocity_cap(const double *v, const double *omega, const double *l
         if (!(limits[k] > 0.0))         /* 0: no limit */
             continue;
         const double *u = k == 0 ? omega : v;
-        double bound = limits[k] / sqrt(dot(u, u));
-        cap = least(cap, bound * bound);
+        cap = least(cap, limits[k] * limits[k] / dot(u, u));
     }
     return cap;
 }
 
-/* The ellipse R4 (xx, xy, yy, det) of first, second (omega_s, alpha_s or v_s, a_s) at fraction. */
-static void cone(const double *first, const double *second, double step, double bound,
+/*
+ * The ellipse R4 (xx, xy, yy, det) of first, second (omega_s, alpha_s or v_s, a_s) at fraction,
+ * of a stage of length d (half = 1 / (2 d)) and the limit A (scale = 1 / A): u = first half
+ * scale, w = second scale, a = u + fraction w, c = (1 - fraction) w - u.
+ */
+static void cone(const double *first, const double *second, double half, double scale,
                  double fraction, double *out)
 {
-    double twice = 2.0 * step, a[3], c[3], u[3], w[3], cross[3];
+    double a[3], c[3], u[3], w[3], cross[3];
     for (int k = 0; k < 3; k++) {
-        double rate = first[k] / twice;
-        a[k] = (rate + fraction * second[k]) / bound;
-        c[k] = ((1.0 - fraction) * second[k] - rate) / bound;
-        u[k] = rate / bound;
-        w[k] = second[k] / bound;
+        u[k] = first[k] * half * scale;
+        w[k] = second[k] * scale;
+        a[k] = u[k] + fraction * w[k];
+        c[k] = (1.0 - fraction) * w[k] - u[k];
     }
     cross[0] = u[1] * w[2] - u[2] * w[1];
     cross[1] = u[2] * w[0] - u[0] * w[2];
@@ -606,6 +608,7 @@ static void set_up(Py_ssize_t n, Py_ssize_t per, const double *inside, Py_ssize_
         double bound = limits[3 + which];
         if (!(bound > 0.0))
             continue;
+        double scale = 1.0 / bound;
         int one = which == 0 ? 2 : 0, other = which == 0 ? 3 : 1;
         for (int j = 0; j < 3; j++, k++)
             for (Py_ssize_t i = 0; i < n; i++) {
@@ -614,7 +617,7 @@ static void set_up(Py_ssize_t n, Py_ssize_t per, const double *inside, Py_ssize_
                 double u[3], w[3], e[4];
                 vector_at(&rows[one], row, u);
                 vector_at(&rows[other], row, w);
-                cone(u, w, step[i], bound, AT[j], e);
+                cone(u, w, 0.5 / step[i], scale, AT[j], e);
                 for (int field = 0; field < 4; field++)
                     ellipses[(4 * k + field) * width + i] = e[field];
             }
@@ -1840,7 +1843,7 @@ static struct PyModuleDef MODULE = {
 /* The interface this source gives (core/kernels.py's VERSION): raise it with every change of
  * a function's name, arguments or results, so that a module left from an earlier build is not
  * taken for this one. */
-#define KERNELS_VERSION 10
+#define KERNELS_VERSION 11
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {

@@ -22,7 +22,7 @@ from ..errors import PlanningError
 from . import quaternion as quat
 
 #: The interface of _kernels.c this module calls (its KERNELS_VERSION).
-VERSION = 10
+VERSION = 11
 
 try:
     from . import _kernels as COMPILED
@@ -716,7 +716,7 @@ def _velocity_caps(samples, inside, angular, linear, max_rate):
         for bound, vectors in ((angular, values[2]), (linear, values[0])):
             if bound > 0:
                 with np.errstate(divide='ignore'):
-                    np.minimum(cap, (bound / np.sqrt(_dot(vectors, vectors))) ** 2, out=cap)
+                    np.minimum(cap, bound * bound / _dot(vectors, vectors), out=cap)
         caps[fraction] = cap
     start, end = caps[0.0], caps[1.0]
     with np.errstate(invalid='ignore'):
@@ -739,10 +739,12 @@ def _ellipse(first, second, step, bound, fraction):
     alpha) / A and a x c = (w x alpha) / (2 d A^2); xx = |c|^2, xy = a.c, yy = |a|^2,
     det = |a x c|^2.
     """
-    rate = first / (2.0 * step[:, None])
-    a = (rate + fraction * second) / bound
-    c = ((1.0 - fraction) * second - rate) / bound
-    cross = quat.cross(rate / bound, second / bound)
+    scale = 1.0 / bound
+    u = first * (0.5 / step[:, None]) * scale
+    w = second * scale
+    a = u + fraction * w
+    c = (1.0 - fraction) * w - u
+    cross = quat.cross(u, w)
     return _dot(c, c), _dot(a, c), _dot(a, a), _dot(cross, cross)
 
 

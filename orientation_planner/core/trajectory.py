@@ -233,6 +233,8 @@ class PoseTrajectory:
 
     def _ends(self):
         """Return the ends of the path's parts on its own clock, s (breakpoints of a retiming)."""
+        if self._position is None:      # a joint's two parts end with it: none built to ask
+            return [0.0, self.nominal_duration, self.nominal_duration, self.nominal_duration]
         return [0.0, self.nominal_duration, self.position.duration, self.orientation.duration]
 
     def finish_timing(self) -> None:
