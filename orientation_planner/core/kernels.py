@@ -399,8 +399,7 @@ def timed_rows(times: np.ndarray, columns: np.ndarray, timing: 'TimingArrays',
     return rows
 
 
-@dataclass(frozen=True, slots=True)
-class RowFigures:
+class RowFigures(NamedTuple):
     """Of pose rows split at ``first``: rows[:first] all finite; the largest |omega| after."""
 
     finite: bool

@@ -92,8 +92,7 @@ class Hold:
 Trajectory = PoseTrajectory | Hold
 
 
-@dataclass(frozen=True, slots=True)
-class DeferredTrajectory:
+class DeferredTrajectory(NamedTuple):
     """
     A trajectory of ``duration`` s that ``build()`` makes when it is first used.
 
@@ -143,8 +142,7 @@ def _angle(a: Sequence[float], b: Sequence[float]) -> float:
     return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
 
-@dataclass(frozen=True, slots=True)
-class StartOffset:
+class StartOffset(NamedTuple):
     """
     A waypoint 0 that the commanded state replaced: how far it was from that state.
 

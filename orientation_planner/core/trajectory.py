@@ -13,6 +13,7 @@ Pose trajectories: a position path and an orientation on one clock.
 """
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -90,8 +91,7 @@ class Peaks:
     angular_velocity_time: float
 
 
-@dataclass(frozen=True)
-class StartState:
+class StartState(NamedTuple):
     """
     A commanded state to start a new plan from.
 

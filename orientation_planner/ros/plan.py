@@ -9,6 +9,7 @@ decided in plan time.
 """
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -53,8 +54,7 @@ class Grid:
         return -((self.epoch_ns - stamp_ns) // self.period_ns)
 
 
-@dataclass(frozen=True, slots=True)
-class SampleBlock:
+class SampleBlock(NamedTuple):
     """
     Rows sampled for ticks ``first`` to ``first + len(rows) - 1`` of ``grid``, under ``schedule``.
 
@@ -76,8 +76,7 @@ class SampleBlock:
         return k if valid and 0 <= k < len(self.rows) else None
 
 
-@dataclass(frozen=True, slots=True)
-class Origin:
+class Origin(NamedTuple):
     """
     Where an input's plan comes from, for its switch record.
 

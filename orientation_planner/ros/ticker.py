@@ -58,7 +58,7 @@ Which thread owns what:
   tick thread, or the executor planning from it): both get the same rows.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import Enum
 import os
 import threading
@@ -276,8 +276,8 @@ class Ticker:
                 return None
             state = served.state(grid, stamp, schedule)     # on the plan's own clock...
             factor = float(schedule.at([stamp]).factor[0])  # ... as published: times the factor
-            published = replace(state, velocity=factor * state.velocity,
-                                omega=factor * state.omega)
+            published = state._replace(velocity=factor * state.velocity,
+                                       omega=factor * state.omega)
             plan = Plan(Hold(state.position, state.orientation), stamp, HELD, 1, published,
                         Origin(now_ns, stamp, self._switches, parameter_changes,
                                schedule.version))
