@@ -152,13 +152,28 @@ def path_grid(breakpoints: np.ndarray, stages: int = STAGES_PER_INTERVAL) -> tup
     """
     b = np.asarray(breakpoints, dtype=float)
     per = _per_interval(len(b), stages)
-    grid = (b[:-1, None] + np.diff(b)[:, None] * (np.arange(per) / per)).ravel()
-    return np.append(grid, b[-1]), np.arange(len(b)) * per
+    return _grid(b, per), np.arange(len(b)) * per
 
 
 def _per_interval(count: int, stages: int) -> int:
     """Return path_grid's stages per interval between ``count`` breakpoints."""
     return max(stages, -(-MIN_STAGES // (count - 1)))
+
+
+#: j / per for j = 0 .. per - 1, by per (path_grid's stages inside an interval).
+_FRACTIONS: dict = {}
+
+
+def _grid(b: np.ndarray, per: int) -> np.ndarray:
+    """Return path_grid's grid (N + 1,) over breakpoints b (m,) float, ``per`` stages each."""
+    fractions = _FRACTIONS.get(per)
+    if fractions is None:
+        fractions = _FRACTIONS[per] = np.arange(per) / per
+    grid = np.empty((len(b) - 1) * per + 1)
+    np.add(b[:-1, None], (b[1:] - b[:-1])[:, None] * fractions,
+           out=grid[:-1].reshape(len(b) - 1, per))
+    grid[-1] = b[-1]
+    return grid
 
 
 def optimal_timing(derivatives: Derivatives, breakpoints: np.ndarray, limits: LimitValues,
@@ -223,7 +238,7 @@ def optimal_staging(derivatives: Derivatives, breakpoints: np.ndarray, limits: L
                  or np.array_equal(previous.breakpoints, breakpoints))):
         grid = previous.grid                            # the same grid: its stages may be kept
     else:
-        grid, previous = path_grid(breakpoints, stages)[0], None
+        grid, previous = _grid(np.asarray(breakpoints, dtype=float), per), None
     return Staging(breakpoints, grid, per, bounds,
                    _staged(derivatives, spline, grid, per, bounds, previous, same_from))
 

@@ -225,10 +225,13 @@ class PoseTrajectory:
             if previous._ends() == self._ends() and (knots is self._knot_times or np.array_equal(
                     knots, self._knot_times)):
                 breakpoints = previous._staging.breakpoints     # its grid, too
+        knots = self._knot_times
+        if breakpoints is None and 'spline' in reuse and knots is not None and np.array_equal(
+                knots, reuse['spline'][0]):
+            breakpoints = knots     # the spline's knots: increasing from 0 to its end, the ends'
         if breakpoints is None:
-            knots = [] if self._knot_times is None else self._knot_times
-            breakpoints = np.unique(np.clip(np.concatenate([self._ends(), knots]), 0.0,
-                                            self.nominal_duration))
+            breakpoints = np.unique(np.clip(np.concatenate(
+                [self._ends(), [] if knots is None else knots]), 0.0, self.nominal_duration))
         self._staging = optimal_staging(self._derivatives, breakpoints, limits, **reuse)
 
     def _ends(self):
