@@ -36,7 +36,7 @@
     speed_scaling: 1.0              # speed factor in [0, 1] at start (the plan's clock rate);
                                     #   a run-time set is a new target, as on the topic
     speed_scaling_ramp: 0.5         # s for a full 0 to 1 change of the factor (> 0)
-    limits:                         # 0: no limit; met as retime says
+    limits:                         # 0: no limit (else >= 1e-150); met as retime says
       max_angular_velocity: 0.0     # rad/s
       max_angular_acceleration: 0.0  # rad/s^2
       max_linear_velocity: 0.0      # m/s

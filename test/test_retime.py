@@ -20,7 +20,7 @@ from orientation_planner.core import waypoints
 from orientation_planner.errors import PlanningError
 from orientation_planner.core.orientation import align_signs, PointToPoint, QuaternionSpline
 from orientation_planner.core.position import HoldPath, PiecewiseLinePath
-from orientation_planner.core.trajectory import Limits, PoseTrajectory, StartState
+from orientation_planner.core.trajectory import Limits, MIN_LIMIT, PoseTrajectory, StartState
 from orientation_planner.core.waypoints import (build_trajectory, load_waypoint_file,
                                                 parse_waypoints, PlanOptions, validate_request,
                                                 WaypointRequest)
@@ -371,3 +371,30 @@ def test_limits_that_leave_no_speed_are_refused():
         PoseTrajectory(plan.position, plan.orientation, Limits(
             max_angular_velocity=1e-300, max_angular_acceleration=1e-300, retime='optimal'),
             knot_times=[0.0, 1.0])
+
+
+@pytest.mark.parametrize('value', [5e-324, 1e-300, 1e-151])
+def test_a_positive_limit_below_the_floor_is_refused(value):
+    with pytest.raises(PlanningError, match='limits.max_angular_acceleration: must be 0'):
+        Limits(max_angular_acceleration=value)
+
+
+def test_the_smallest_limits_on_a_motion_they_do_not_bound_leave_its_timing_alone():
+    """
+    A translation at the smallest angular limits has omega_s = alpha_s = 0 everywhere.
+
+    W^2 / |omega_s|^2 is then inf and alpha_s / A is 0, so the timing is the one without them
+    (no NaN from 0 / 0 or 0 inf).
+    """
+    times = np.array([0.0, 0.5, 1.0, 1.5])
+    points = [[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.1], [0.6, 0.5, 0.3]]
+    request = WaypointRequest(times, np.tile([1.0, 0.0, 0.0, 0.0], (4, 1)), np.array(points),
+                              'map', PlanOptions())
+    linear = {'max_linear_velocity': 0.4, 'max_linear_acceleration': 0.8}
+    alone = build_trajectory(with_limits(request, **linear))
+    smallest = build_trajectory(with_limits(request, max_angular_velocity=MIN_LIMIT,
+                                            max_angular_acceleration=MIN_LIMIT, **linear))
+    assert alone.duration > times[-1]           # the linear limits bind
+    assert smallest.duration == alone.duration
+    t = np.linspace(0.0, alone.duration, 301)
+    assert np.array_equal(smallest.sample(t).p, alone.sample(t).p)

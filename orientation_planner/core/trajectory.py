@@ -37,6 +37,9 @@ SCALING_MARGIN = 1e-3
 LIMIT_MAGNITUDES = ('max_angular_velocity', 'max_angular_acceleration', 'max_linear_velocity',
                     'max_linear_acceleration')
 RETIME_METHODS = ('uniform', 'optimal')
+#: The smallest positive limit: below it a limit's square or reciprocal leaves the float range
+#: (the optimal timing divides by W^2 and multiplies by 1 / A); no robot's limit is near it.
+MIN_LIMIT = 1e-150
 
 
 @dataclass(frozen=True)
@@ -58,8 +61,9 @@ class Limits:
     def __post_init__(self) -> None:
         for name in LIMIT_MAGNITUDES:
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise PlanningError(f'limits.{name}: must be >= 0 (0 = no limit), got {value!r}')
+            if not (np.isfinite(value) and (value == 0 or value >= MIN_LIMIT)):
+                raise PlanningError(f'limits.{name}: must be 0 (no limit) or at least '
+                                    f'{MIN_LIMIT:g}, got {value!r}')
         if self.retime not in RETIME_METHODS:
             raise PlanningError(f'limits.retime: must be one of {", ".join(RETIME_METHODS)}, '
                                 f'got {clip(repr(self.retime))}')
@@ -228,7 +232,7 @@ class PoseTrajectory:
         knots = self._knot_times
         if breakpoints is None and 'spline' in reuse and knots is not None and np.array_equal(
                 knots, reuse['spline'][0]):
-            breakpoints = knots     # the spline's knots: increasing from 0 to its end, the ends'
+            breakpoints = knots     # the spline's: increasing, from 0 to its end (the ends)
         if breakpoints is None:
             breakpoints = np.unique(np.clip(np.concatenate(
                 [self._ends(), [] if knots is None else knots]), 0.0, self.nominal_duration))
