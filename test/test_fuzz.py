@@ -168,7 +168,8 @@ def waypoint_documents(draw):
     if rarely(draw, 4):
         document['limits'] = {draw(st.sampled_from(
             ['max_angular_velocity', 'max_angular_acceleration', 'max_linear_velocity',
-             'max_linear_acceleration'])): draw(maybe(st.floats(0.0, 100.0), HUGE))}
+             'max_linear_acceleration'])): draw(maybe(st.floats(0.0, 100.0), HUGE)),
+            'retime': draw(st.sampled_from(['uniform', 'optimal']))}
     if rarely(draw, 21):
         document[draw(ODD_TEXT)] = draw(JUNK)
     return draw(maybe(st.just(document), JUNK, odds=40))

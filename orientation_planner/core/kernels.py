@@ -736,7 +736,8 @@ def _ellipse(first, second, step, bound, fraction):
     there. With x(lambda) = (1 - lambda) x + lambda y and u = (y - x) / (2 d), the cone is
     |a y + c x| <= 1 with a = (w / (2 d) + lambda alpha) / A, c = (-w / (2 d) + (1 - lambda)
     alpha) / A and a x c = (w x alpha) / (2 d A^2); xx = |c|^2, xy = a.c, yy = |a|^2,
-    det = |a x c|^2.
+    det = |a x c|^2. Computed, as the C kernel does, from u = first / (2 d A) and w = second / A
+    (other names than above): a = u + lambda w, c = (1 - lambda) w - u, a x c = u x w.
     """
     scale = 1.0 / bound
     u = first * (0.5 / step[:, None]) * scale
