@@ -48,6 +48,29 @@ def wait_until(predicate, timeout=5.0, period=0.005):
         time.sleep(period)
 
 
+#: A service call's answer can be lost: the server may answer before its response writer has
+#: matched the client's reader, which wait_for_service cannot see (the service-discovery race of
+#: ROS 2, rmw_fastrtps issue 842). Calls are sent again after this long without an answer...
+ANSWER_TIMEOUT = 5.0
+#: ... up to this many times in all.
+CALL_ATTEMPTS = 4
+
+
+def call_service(client, request):
+    """
+    Call an idempotent service through ``client`` (spun elsewhere) -> its response.
+
+    Sent again where the answer does not come (ANSWER_TIMEOUT, CALL_ATTEMPTS): only for requests
+    that do the same when sent twice.
+    """
+    for _ in range(CALL_ATTEMPTS):
+        future = client.call_async(request)
+        if wait_until(future.done, timeout=ANSWER_TIMEOUT):
+            return future.result()
+        client.remove_pending_request(future)
+    raise AssertionError(f'{client.srv_name}: no answer to {CALL_ATTEMPTS} calls')
+
+
 class Ros:
     """An rclpy context with one SingleThreadedExecutor spinning in a background thread."""
 

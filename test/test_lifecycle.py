@@ -26,7 +26,8 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from ros_fixtures import diagnostics_of, header_stamps, missed_ticks, planner_command, wait_until
+from ros_fixtures import (ANSWER_TIMEOUT, CALL_ATTEMPTS, call_service, diagnostics_of,
+                          header_stamps, missed_ticks, planner_command, wait_until)
 
 pytestmark = pytest.mark.ros
 
@@ -35,6 +36,11 @@ POSITIONS = np.array([[0.0, 0.0, 0.0], [0.3, 0.1, 0.0], [0.5, 0.4, 0.2]])
 ORIENTATIONS = quat.from_rotvec([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [0.1, 0.6, 1.0]])
 HOLD = [0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]
 T = Transition
+#: The state each transition leads to when it is made.
+GOALS = {T.TRANSITION_CONFIGURE: 'inactive', T.TRANSITION_CLEANUP: 'unconfigured',
+         T.TRANSITION_ACTIVATE: 'active', T.TRANSITION_DEACTIVATE: 'inactive',
+         T.TRANSITION_UNCONFIGURED_SHUTDOWN: 'finalized',
+         T.TRANSITION_INACTIVE_SHUTDOWN: 'finalized', T.TRANSITION_ACTIVE_SHUTDOWN: 'finalized'}
 
 
 class Manager:
@@ -51,23 +57,32 @@ class Manager:
         assert all(client.wait_for_service(20.0)
                    for client in (self._change, self._get, self._available))
 
-    def _call(self, client, request):
-        future = client.call_async(request)
-        assert wait_until(future.done, timeout=20.0)
-        return future.result()
-
     def change(self, transition_id, label=''):
-        """Ask for a transition; return its response's success."""
-        return self._call(self._change, ChangeState.Request(
-            transition=Transition(id=transition_id, label=label))).success
+        """
+        Ask for a transition; return its response's success.
+
+        Not idempotent, so not simply sent again (call_service): where its answer is lost, the
+        state tells whether it was made; if the state did not move, it is asked again.
+        """
+        request = ChangeState.Request(transition=Transition(id=transition_id, label=label))
+        for _ in range(CALL_ATTEMPTS):
+            before = self.state()
+            future = self._change.call_async(request)
+            if wait_until(future.done, timeout=ANSWER_TIMEOUT):
+                return future.result().success
+            self._change.remove_pending_request(future)
+            after = self.state()
+            if after != before:
+                return after == GOALS.get(transition_id)
+        raise AssertionError(f'change_state {transition_id}: no answer to {CALL_ATTEMPTS} calls')
 
     def state(self):
         """Return the node's state label."""
-        return self._call(self._get, GetState.Request()).current_state.label
+        return call_service(self._get, GetState.Request()).current_state.label
 
     def available(self):
         """Return the labels of the transitions the node's state has."""
-        return {t.transition.label for t in self._call(
+        return {t.transition.label for t in call_service(
             self._available, GetAvailableTransitions.Request()).available_transitions}
 
 

@@ -28,7 +28,8 @@ from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterTypes,
                                 ListParameters)
 from rclpy.parameter import Parameter
-from ros_fixtures import header_stamps, missed_ticks, planner_executable, wait_until
+from ros_fixtures import (call_service, header_stamps, missed_ticks, planner_executable,
+                          wait_until)
 import yaml
 
 pytestmark = pytest.mark.ros
@@ -49,9 +50,7 @@ def _call(node, service_type, name, request):
     client = node.create_client(service_type, name)
     try:
         assert client.wait_for_service(timeout_sec=10.0), name
-        future = client.call_async(request)
-        assert wait_until(future.done, timeout=10.0), name
-        return future.result()
+        return call_service(client, request)
     finally:
         node.destroy_client(client)
 
